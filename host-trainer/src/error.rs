@@ -1,0 +1,38 @@
+//! The one error type of ingestion: which file, which line, what is wrong.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// A problem with an input file. `line` is 1-based; `None` for whole-file problems.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IngestError {
+    /// The file.
+    pub path: PathBuf,
+    /// The 1-based line, when the problem has one.
+    pub line: Option<usize>,
+    /// What is wrong, in words.
+    pub problem: String,
+}
+
+impl IngestError {
+    /// An error at `line` (1-based) of `path`.
+    pub fn at(path: &Path, line: usize, problem: impl Into<String>) -> Self {
+        IngestError { path: path.to_path_buf(), line: Some(line), problem: problem.into() }
+    }
+
+    /// An error about the whole of `path`.
+    pub fn file(path: &Path, problem: impl Into<String>) -> Self {
+        IngestError { path: path.to_path_buf(), line: None, problem: problem.into() }
+    }
+}
+
+impl fmt::Display for IngestError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "{}:{}: {}", self.path.display(), line, self.problem),
+            None => write!(f, "{}: {}", self.path.display(), self.problem),
+        }
+    }
+}
+
+impl std::error::Error for IngestError {}

@@ -1,0 +1,12 @@
+//! Host side of DLE-PVT: reading RINEX, ground truth and scenario manifests into
+//! `shared-model` types, running the baseline over whole scenarios, and the error statistics
+//! and output files of the evaluation.
+
+pub mod baseline_run;
+pub mod error;
+pub mod evaluation;
+pub mod output;
+pub mod rinex;
+pub mod scenario;
+pub mod text;
+pub mod truth;

@@ -1,0 +1,460 @@
+//! Broadcast ephemerides to satellite position, velocity and clock.
+//!
+//! - GPS, Galileo and BeiDou: Keplerian elements with harmonic corrections (IS-GPS-200,
+//!   Galileo OS SIS ICD, BDS-SIS-ICD), BeiDou GEO satellites through their −5° inclined frame;
+//!   clock polynomial, relativistic eccentricity term and the group delay of the main signal.
+//! - GLONASS: PZ-90 state vector integrated with 4th-order Runge-Kutta under J2, Earth rotation
+//!   and the broadcast luni-solar acceleration (GLONASS ICD 5.1, A.3.1.2).
+//!
+//! Positions are ECEF at the time of transmission (no Earth rotation during flight applied);
+//! every time is GPS time.
+
+use crate::satellite::{Constellation, SatId};
+use crate::time::GpsTime;
+use crate::{Vec3, SPEED_OF_LIGHT};
+
+/// Errors of ephemeris evaluation and selection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EphemerisError {
+    /// No ephemeris for the satellite at all.
+    Missing,
+    /// The nearest ephemeris is further from the requested time than its validity.
+    Stale,
+    /// The only ephemerides available are flagged unhealthy.
+    Unhealthy,
+    /// Elements that cannot describe an orbit (zero semi-major axis, e ≥ 1, non-finite...).
+    InvalidElements,
+}
+
+/// Satellite state from an ephemeris.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SatState {
+    /// ECEF position (m) at the evaluation time.
+    pub pos: Vec3,
+    /// ECEF velocity (m/s).
+    pub vel: Vec3,
+    /// Satellite clock offset (s) for the main signal: polynomial + relativity − group delay.
+    pub clock_bias: f64,
+    /// Satellite clock drift (s/s).
+    pub clock_drift: f64,
+}
+
+/// Keplerian broadcast ephemeris (GPS LNAV, Galileo I/NAV, BeiDou D1/D2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeplerEphemeris {
+    /// Satellite.
+    pub sat: SatId,
+    /// Clock reference time (GPS time).
+    pub toc: GpsTime,
+    /// Ephemeris reference time (GPS time).
+    pub toe: GpsTime,
+    /// Ephemeris reference time as seconds of the constellation's own week (BDT for BeiDou).
+    pub toe_sow: f64,
+    /// Clock bias (s), drift (s/s), drift rate (s/s²).
+    pub af: [f64; 3],
+    /// Issue of data (IODE / IODnav / AODE), for matching with corrections.
+    pub iode: u16,
+    /// Square root of the semi-major axis (m^½).
+    pub sqrt_a: f64,
+    /// Eccentricity.
+    pub e: f64,
+    /// Inclination at reference time (rad) and its rate (rad/s).
+    pub i0: f64,
+    /// Rate of inclination (rad/s).
+    pub idot: f64,
+    /// Longitude of ascending node at weekly epoch (rad).
+    pub omega0: f64,
+    /// Rate of right ascension (rad/s).
+    pub omega_dot: f64,
+    /// Argument of perigee (rad).
+    pub omega: f64,
+    /// Mean anomaly at reference time (rad).
+    pub m0: f64,
+    /// Mean motion difference (rad/s).
+    pub delta_n: f64,
+    /// Harmonic corrections: argument of latitude (rad).
+    pub cuc: f64,
+    /// Harmonic correction (rad).
+    pub cus: f64,
+    /// Harmonic corrections: orbit radius (m).
+    pub crc: f64,
+    /// Harmonic correction (m).
+    pub crs: f64,
+    /// Harmonic corrections: inclination (rad).
+    pub cic: f64,
+    /// Harmonic correction (rad).
+    pub cis: f64,
+    /// Group delay of the main signal (s): GPS TGD, Galileo BGD(E1,E5b), BeiDou TGD1.
+    pub group_delay: f64,
+    /// Health flag of the main signal.
+    pub healthy: bool,
+}
+
+/// GLONASS broadcast ephemeris (PZ-90 state vector at `toe`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GlonassEphemeris {
+    /// Satellite (slot number).
+    pub sat: SatId,
+    /// Reference time tb (GPS time).
+    pub toe: GpsTime,
+    /// Clock bias at `toe`, −τn (s), as broadcast in RINEX.
+    pub clock_bias: f64,
+    /// Relative frequency bias γn.
+    pub relative_frequency_bias: f64,
+    /// Position (m), velocity (m/s), luni-solar acceleration (m/s²), PZ-90 ECEF.
+    pub pos: Vec3,
+    /// Velocity (m/s).
+    pub vel: Vec3,
+    /// Luni-solar acceleration (m/s²).
+    pub acc: Vec3,
+    /// FDMA frequency channel number k (−7..=6).
+    pub channel: i8,
+    /// Health flag.
+    pub healthy: bool,
+}
+
+/// Any broadcast ephemeris.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Ephemeris {
+    /// GPS / Galileo / BeiDou.
+    Kepler(KeplerEphemeris),
+    /// GLONASS.
+    Glonass(GlonassEphemeris),
+}
+
+const GPS_MU: f64 = 3.986_005e14;
+const GAL_BDS_MU: f64 = 3.986_004_418e14;
+const GPS_GAL_OMEGA_E: f64 = 7.292_115_146_7e-5;
+const BDS_OMEGA_E: f64 = 7.292_115e-5;
+const GLO_MU: f64 = 3.986_004_4e14;
+const GLO_J2: f64 = 1.082_625_7e-3;
+const GLO_RE: f64 = 6_378_136.0;
+const GLO_OMEGA_E: f64 = 7.292_115e-5;
+const GLO_STEP_S: f64 = 60.0;
+/// sin and cos of −5°, the BeiDou GEO frame inclination.
+const SIN_M5: f64 = -0.087_155_742_747_658_2;
+const COS_M5: f64 = 0.996_194_698_091_745_6;
+/// Step (s) for the numerical velocity of Keplerian orbits.
+const VELOCITY_STEP_S: f64 = 1e-3;
+
+impl Ephemeris {
+    /// The satellite this ephemeris describes.
+    pub fn sat(&self) -> SatId {
+        match self {
+            Ephemeris::Kepler(k) => k.sat,
+            Ephemeris::Glonass(g) => g.sat,
+        }
+    }
+
+    /// Reference time of the orbit.
+    pub fn toe(&self) -> GpsTime {
+        match self {
+            Ephemeris::Kepler(k) => k.toe,
+            Ephemeris::Glonass(g) => g.toe,
+        }
+    }
+
+    /// Health flag of the main signal.
+    pub fn healthy(&self) -> bool {
+        match self {
+            Ephemeris::Kepler(k) => k.healthy,
+            Ephemeris::Glonass(g) => g.healthy,
+        }
+    }
+
+    /// Largest |t − toe| (s) for which the ephemeris is used (RTKLIB's limits).
+    pub fn max_age_s(&self) -> f64 {
+        match self.sat().constellation {
+            Constellation::Gps => 7200.0,
+            Constellation::Galileo => 10_800.0,
+            Constellation::BeiDou => 21_600.0,
+            Constellation::Glonass => 1800.0,
+        }
+    }
+
+    /// GLONASS FDMA channel (0 for CDMA systems).
+    pub fn glonass_channel(&self) -> i8 {
+        match self {
+            Ephemeris::Kepler(_) => 0,
+            Ephemeris::Glonass(g) => g.channel,
+        }
+    }
+
+    /// Satellite state at GPS time `t` (the signal's transmission time).
+    pub fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+        if libm::fabs(t.diff(self.toe())) > self.max_age_s() {
+            return Err(EphemerisError::Stale);
+        }
+        match self {
+            Ephemeris::Kepler(k) => k.state_at(t),
+            Ephemeris::Glonass(g) => g.state_at(t),
+        }
+    }
+}
+
+impl KeplerEphemeris {
+    fn constants(&self) -> (f64, f64) {
+        match self.sat.constellation {
+            Constellation::Gps => (GPS_MU, GPS_GAL_OMEGA_E),
+            Constellation::Galileo => (GAL_BDS_MU, GPS_GAL_OMEGA_E),
+            Constellation::BeiDou | Constellation::Glonass => (GAL_BDS_MU, BDS_OMEGA_E),
+        }
+    }
+
+    /// Position (m) and eccentric anomaly at `t`.
+    fn position(&self, t: GpsTime) -> Result<(Vec3, f64), EphemerisError> {
+        let (mu, omega_e) = self.constants();
+        let a = self.sqrt_a * self.sqrt_a;
+        if !(a > 1e6 && a < 1e9 && self.e >= 0.0 && self.e < 1.0) {
+            return Err(EphemerisError::InvalidElements);
+        }
+        let tk = t.diff(self.toe);
+        let n = libm::sqrt(mu / (a * a * a)) + self.delta_n;
+        let m = self.m0 + n * tk;
+        let mut ecc_anomaly = m;
+        for _ in 0..30 {
+            let step = (ecc_anomaly - self.e * libm::sin(ecc_anomaly) - m)
+                / (1.0 - self.e * libm::cos(ecc_anomaly));
+            ecc_anomaly -= step;
+            if libm::fabs(step) < 1e-14 {
+                break;
+            }
+        }
+        let (sin_e, cos_e) = (libm::sin(ecc_anomaly), libm::cos(ecc_anomaly));
+        let phi = libm::atan2(libm::sqrt(1.0 - self.e * self.e) * sin_e, cos_e - self.e) + self.omega;
+        let (sin2u, cos2u) = (libm::sin(2.0 * phi), libm::cos(2.0 * phi));
+        let u = phi + self.cus * sin2u + self.cuc * cos2u;
+        let r = a * (1.0 - self.e * cos_e) + self.crs * sin2u + self.crc * cos2u;
+        let i = self.i0 + self.idot * tk + self.cis * sin2u + self.cic * cos2u;
+        let (x, y) = (r * libm::cos(u), r * libm::sin(u));
+        let (sin_i, cos_i) = (libm::sin(i), libm::cos(i));
+        let pos = if self.sat.is_beidou_geo() {
+            let o = self.omega0 + self.omega_dot * tk - omega_e * self.toe_sow;
+            let (sin_o, cos_o) = (libm::sin(o), libm::cos(o));
+            let xg = x * cos_o - y * cos_i * sin_o;
+            let yg = x * sin_o + y * cos_i * cos_o;
+            let zg = y * sin_i;
+            let (s, c) = (libm::sin(omega_e * tk), libm::cos(omega_e * tk));
+            Vec3::new(
+                xg * c + yg * s * COS_M5 + zg * s * SIN_M5,
+                -xg * s + yg * c * COS_M5 + zg * c * SIN_M5,
+                -yg * SIN_M5 + zg * COS_M5,
+            )
+        } else {
+            let o = self.omega0 + (self.omega_dot - omega_e) * tk - omega_e * self.toe_sow;
+            let (sin_o, cos_o) = (libm::sin(o), libm::cos(o));
+            Vec3::new(x * cos_o - y * cos_i * sin_o, x * sin_o + y * cos_i * cos_o, y * sin_i)
+        };
+        if pos.iter().all(|v| v.is_finite()) {
+            Ok((pos, ecc_anomaly))
+        } else {
+            Err(EphemerisError::InvalidElements)
+        }
+    }
+
+    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+        let (mu, _) = self.constants();
+        let (pos, ecc_anomaly) = self.position(t)?;
+        let (ahead, _) = self.position(t.add_seconds(VELOCITY_STEP_S))?;
+        let dt = t.diff(self.toc);
+        let relativity =
+            -2.0 * libm::sqrt(mu) * self.sqrt_a * self.e * libm::sin(ecc_anomaly) / (SPEED_OF_LIGHT * SPEED_OF_LIGHT);
+        Ok(SatState {
+            pos,
+            vel: (ahead - pos) / VELOCITY_STEP_S,
+            clock_bias: self.af[0] + self.af[1] * dt + self.af[2] * dt * dt + relativity - self.group_delay,
+            clock_drift: self.af[1] + 2.0 * self.af[2] * dt,
+        })
+    }
+}
+
+/// Time derivative of the GLONASS state [x, y, z, vx, vy, vz] in PZ-90 (ECEF).
+fn glonass_derivative(s: &[f64; 6], acc: &Vec3) -> [f64; 6] {
+    let [x, y, z, vx, vy, vz] = *s;
+    let r2 = x * x + y * y + z * z;
+    let r3 = r2 * libm::sqrt(r2);
+    let w2 = GLO_OMEGA_E * GLO_OMEGA_E;
+    let a = 1.5 * GLO_J2 * GLO_MU * GLO_RE * GLO_RE / (r2 * r3);
+    let b = 5.0 * z * z / r2;
+    let c = -GLO_MU / r3 - a * (1.0 - b);
+    [
+        vx,
+        vy,
+        vz,
+        (c + w2) * x + 2.0 * GLO_OMEGA_E * vy + acc.x,
+        (c + w2) * y - 2.0 * GLO_OMEGA_E * vx + acc.y,
+        (c - 2.0 * a) * z + acc.z,
+    ]
+}
+
+fn axpy(s: &[f64; 6], k: &[f64; 6], h: f64) -> [f64; 6] {
+    core::array::from_fn(|i| s.get(i).copied().unwrap_or(0.0) + h * k.get(i).copied().unwrap_or(0.0))
+}
+
+impl GlonassEphemeris {
+    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+        if self.pos.norm() < 1e7 || !self.pos.iter().chain(self.vel.iter()).all(|v| v.is_finite()) {
+            return Err(EphemerisError::InvalidElements);
+        }
+        let dt = t.diff(self.toe);
+        let mut s = [self.pos.x, self.pos.y, self.pos.z, self.vel.x, self.vel.y, self.vel.z];
+        let mut remaining = dt;
+        while libm::fabs(remaining) > 1e-9 {
+            let h = if remaining < 0.0 { -GLO_STEP_S.min(-remaining) } else { GLO_STEP_S.min(remaining) };
+            let k1 = glonass_derivative(&s, &self.acc);
+            let k2 = glonass_derivative(&axpy(&s, &k1, h / 2.0), &self.acc);
+            let k3 = glonass_derivative(&axpy(&s, &k2, h / 2.0), &self.acc);
+            let k4 = glonass_derivative(&axpy(&s, &k3, h), &self.acc);
+            s = core::array::from_fn(|i| {
+                let k = |v: &[f64; 6]| v.get(i).copied().unwrap_or(0.0);
+                k(&s) + h / 6.0 * (k(&k1) + 2.0 * k(&k2) + 2.0 * k(&k3) + k(&k4))
+            });
+            remaining -= h;
+        }
+        let [x, y, z, vx, vy, vz] = s;
+        Ok(SatState {
+            pos: Vec3::new(x, y, z),
+            vel: Vec3::new(vx, vy, vz),
+            clock_bias: self.clock_bias + self.relative_frequency_bias * dt,
+            clock_drift: self.relative_frequency_bias,
+        })
+    }
+}
+
+/// The ephemeris to use for `sat` at time `t`: the healthy one with the reference time
+/// nearest `t`, within its validity.
+pub fn select(ephemerides: &[Ephemeris], sat: SatId, t: GpsTime) -> Result<&Ephemeris, EphemerisError> {
+    let mut any = false;
+    let mut any_healthy = false;
+    let mut best: Option<(&Ephemeris, f64)> = None;
+    for eph in ephemerides.iter().filter(|e| e.sat() == sat) {
+        any = true;
+        if !eph.healthy() {
+            continue;
+        }
+        any_healthy = true;
+        let age = libm::fabs(t.diff(eph.toe()));
+        if age <= eph.max_age_s() && best.is_none_or(|(_, a)| age < a) {
+            best = Some((eph, age));
+        }
+    }
+    match best {
+        Some((eph, _)) => Ok(eph),
+        None if !any => Err(EphemerisError::Missing),
+        None if !any_healthy => Err(EphemerisError::Unhealthy),
+        None => Err(EphemerisError::Stale),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// GPS PRN 21, UCR navigation file (COM3_200712.nav), toe 2020-07-12 02:00:00.
+    pub(crate) fn ucr_g21() -> KeplerEphemeris {
+        let t = GpsTime::new(2114, 7200.0);
+        KeplerEphemeris {
+            sat: SatId { constellation: Constellation::Gps, prn: 21 },
+            toc: t,
+            toe: t,
+            toe_sow: 7200.0,
+            af: [0.225_934_199_989e-4, 0.454_747_350_886e-11, 0.0],
+            iode: 17,
+            crs: 0.215_625e2,
+            delta_n: 0.442_982_737_723e-8,
+            m0: -0.231_138_821_332e1,
+            cuc: 0.145_286_321_640e-5,
+            e: 0.238_059_719_559e-1,
+            cus: 0.568_293_035_030e-5,
+            sqrt_a: 0.515_510_982_132e4,
+            cic: 0.212_341_547_012e-6,
+            omega0: 0.212_462_400_870e1,
+            cis: 0.292_435_288_429e-6,
+            i0: 0.953_620_886_389,
+            crc: 0.257_406_25e3,
+            omega: -0.131_343_587_669e1,
+            omega_dot: -0.782_532_595_624e-8,
+            idot: 0.367_515_308_488e-9,
+            group_delay: -0.102_445_483_208e-7,
+            healthy: true,
+        }
+    }
+
+    #[test]
+    fn gps_orbit_radius_and_speed_are_physical() {
+        let eph = Ephemeris::Kepler(ucr_g21());
+        let s = eph.state_at(GpsTime::new(2114, 7000.0)).unwrap();
+        let r = s.pos.norm();
+        assert!((r - 26_560e3).abs() < 700e3, "radius {r}");
+        // ECEF speed of a GPS satellite is 3.0-4.0 km/s.
+        assert!((2_500.0..4_200.0).contains(&s.vel.norm()));
+        // Energy check: |v_inertial|² / 2 − μ/r = −μ/(2a) within the perturbations.
+        let v_inertial = s.vel + Vec3::new(-GPS_GAL_OMEGA_E * s.pos.y, GPS_GAL_OMEGA_E * s.pos.x, 0.0);
+        let a = 0.515_510_982_132e4f64.powi(2);
+        let energy = v_inertial.norm_squared() / 2.0 - GPS_MU / r;
+        assert!((energy + GPS_MU / (2.0 * a)).abs() / (GPS_MU / (2.0 * a)) < 1e-3);
+        // The velocity is the derivative of the position (central difference over 1 s).
+        let later = eph.state_at(GpsTime::new(2114, 7000.5)).unwrap();
+        let earlier = eph.state_at(GpsTime::new(2114, 6999.5)).unwrap();
+        assert!(((later.pos - earlier.pos) - s.vel).norm() < 0.01);
+    }
+
+    #[test]
+    fn stale_unhealthy_and_missing_are_distinguished() {
+        let mut eph = ucr_g21();
+        let list = [Ephemeris::Kepler(eph)];
+        let sat = eph.sat;
+        assert!(select(&list, sat, GpsTime::new(2114, 9000.0)).is_ok());
+        assert_eq!(select(&list, sat, GpsTime::new(2114, 20_000.0)), Err(EphemerisError::Stale));
+        let other = SatId { constellation: Constellation::Gps, prn: 1 };
+        assert_eq!(select(&list, other, GpsTime::new(2114, 7200.0)), Err(EphemerisError::Missing));
+        eph.healthy = false;
+        let list = [Ephemeris::Kepler(eph)];
+        assert_eq!(select(&list, sat, GpsTime::new(2114, 7200.0)), Err(EphemerisError::Unhealthy));
+        assert_eq!(
+            Ephemeris::Kepler(eph).state_at(GpsTime::new(2114, 30_000.0)),
+            Err(EphemerisError::Stale)
+        );
+    }
+
+    #[test]
+    fn invalid_elements_are_refused() {
+        let mut eph = ucr_g21();
+        eph.e = 1.5;
+        assert_eq!(
+            Ephemeris::Kepler(eph).state_at(eph.toe),
+            Err(EphemerisError::InvalidElements)
+        );
+        eph.e = 0.01;
+        eph.sqrt_a = f64::NAN;
+        assert_eq!(
+            Ephemeris::Kepler(eph).state_at(eph.toe),
+            Err(EphemerisError::InvalidElements)
+        );
+    }
+
+    #[test]
+    fn glonass_integration_is_reversible_and_bounded() {
+        // R01, brdc1580.16g, 2016-06-06 00:15:00 UTC.
+        let toe = GpsTime::new(1900, 15.0 * 60.0 + 17.0 + 86_400.0);
+        let eph = GlonassEphemeris {
+            sat: SatId { constellation: Constellation::Glonass, prn: 1 },
+            toe,
+            clock_bias: -0.142_809_003_591e-3,
+            relative_frequency_bias: 0.0,
+            pos: Vec3::new(-0.655_342_626_953e4, 0.226_091_289_062e5, 0.985_101_660_156e4) * 1e3,
+            vel: Vec3::new(-0.518_354_415_894, 0.124_916_648_865e1, -0.321_309_471_130e1) * 1e3,
+            acc: Vec3::new(-0.931_322_574_616e-9, -0.279_396_772_385e-8, 0.0) * 1e3,
+            channel: 1,
+            healthy: true,
+        };
+        let e = Ephemeris::Glonass(eph);
+        let s = e.state_at(toe.add_seconds(900.0)).unwrap();
+        assert!((s.pos.norm() - 25_500e3).abs() < 200e3);
+        // Integrating 900 s forward and then back returns to the broadcast state.
+        let back = GlonassEphemeris { toe: toe.add_seconds(900.0), pos: s.pos, vel: s.vel, ..eph };
+        let s0 = Ephemeris::Glonass(back).state_at(toe).unwrap();
+        assert!((s0.pos - eph.pos).norm() < 1e-3, "{}", (s0.pos - eph.pos).norm());
+        assert_eq!(e.state_at(toe.add_seconds(1801.0)), Err(EphemerisError::Stale));
+    }
+}

@@ -1,0 +1,174 @@
+//! Earth geometry on WGS84: ECEF ⇄ geodetic, the local East-North-Up frame, azimuth and
+//! elevation, and the Earth rotation during signal flight (Sagnac effect).
+
+use crate::{Mat3, Vec3, SPEED_OF_LIGHT};
+
+/// WGS84 semi-major axis (m).
+pub const WGS84_A: f64 = 6_378_137.0;
+/// WGS84 flattening.
+pub const WGS84_F: f64 = 1.0 / 298.257_223_563;
+/// WGS84 Earth rotation rate (rad/s), the value GPS uses for the Sagnac correction.
+pub const OMEGA_EARTH: f64 = 7.292_115_146_7e-5;
+
+const WGS84_E2: f64 = WGS84_F * (2.0 - WGS84_F);
+
+/// Latitude (rad), longitude (rad), ellipsoidal height (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Geodetic {
+    /// Geodetic latitude (rad).
+    pub lat: f64,
+    /// Longitude (rad), east positive.
+    pub lon: f64,
+    /// Height above the WGS84 ellipsoid (m).
+    pub height: f64,
+}
+
+/// ECEF (m) to geodetic coordinates (iterative, converges to < 1e-4 mm in a few steps).
+/// The Earth's centre maps to latitude 0, height −a.
+pub fn ecef_to_geodetic(r: &Vec3) -> Geodetic {
+    let p2 = r.x * r.x + r.y * r.y;
+    let mut z = r.z;
+    let mut zk = 0.0;
+    let mut v = WGS84_A;
+    for _ in 0..20 {
+        if libm::fabs(z - zk) < 1e-4 {
+            break;
+        }
+        zk = z;
+        let sinp = z / libm::sqrt(p2 + z * z);
+        v = WGS84_A / libm::sqrt(1.0 - WGS84_E2 * sinp * sinp);
+        z = r.z + v * WGS84_E2 * sinp;
+    }
+    let (lat, lon) = if p2 > 1e-12 {
+        (libm::atan(z / libm::sqrt(p2)), libm::atan2(r.y, r.x))
+    } else if r.z > 0.0 {
+        (core::f64::consts::FRAC_PI_2, 0.0)
+    } else if r.z < 0.0 {
+        (-core::f64::consts::FRAC_PI_2, 0.0)
+    } else {
+        (0.0, 0.0)
+    };
+    Geodetic { lat, lon, height: libm::sqrt(p2 + z * z) - v }
+}
+
+/// Geodetic coordinates to ECEF (m).
+pub fn geodetic_to_ecef(g: &Geodetic) -> Vec3 {
+    let (sinp, cosp) = (libm::sin(g.lat), libm::cos(g.lat));
+    let (sinl, cosl) = (libm::sin(g.lon), libm::cos(g.lon));
+    let v = WGS84_A / libm::sqrt(1.0 - WGS84_E2 * sinp * sinp);
+    Vec3::new(
+        (v + g.height) * cosp * cosl,
+        (v + g.height) * cosp * sinl,
+        (v * (1.0 - WGS84_E2) + g.height) * sinp,
+    )
+}
+
+/// The rotation from ECEF to the local East-North-Up frame at `at` (rows: E, N, U).
+pub fn enu_rotation(at: &Geodetic) -> Mat3 {
+    let (sinp, cosp) = (libm::sin(at.lat), libm::cos(at.lat));
+    let (sinl, cosl) = (libm::sin(at.lon), libm::cos(at.lon));
+    Mat3::new(-sinl, cosl, 0.0, -sinp * cosl, -sinp * sinl, cosp, cosp * cosl, cosp * sinl, sinp)
+}
+
+/// An ECEF vector (difference) expressed in the local East-North-Up frame at `at`.
+pub fn ecef_to_enu(delta: &Vec3, at: &Geodetic) -> Vec3 {
+    enu_rotation(at) * delta
+}
+
+/// Azimuth in `[0, 2π)` (from north, clockwise) and elevation in `[−π/2, π/2]` (rad) of the
+/// direction `los` (ECEF) seen from `at`.
+pub fn azimuth_elevation(los: &Vec3, at: &Geodetic) -> (f64, f64) {
+    let enu = ecef_to_enu(los, at);
+    let horizontal = libm::sqrt(enu.x * enu.x + enu.y * enu.y);
+    let el = libm::atan2(enu.z, horizontal);
+    let mut az = libm::atan2(enu.x, enu.y);
+    if az < 0.0 {
+        az += 2.0 * core::f64::consts::PI;
+    }
+    (az, el)
+}
+
+/// Geometric range (m) from receiver `rx` to a satellite whose ECEF position is taken at the
+/// transmission time, including the Earth rotation during the flight (Sagnac term), and the
+/// unit line-of-sight vector from receiver to satellite.
+pub fn range_with_sagnac(sat: &Vec3, rx: &Vec3) -> (f64, Vec3) {
+    let d = sat - rx;
+    let r = d.norm();
+    let los = if r > 0.0 { d / r } else { Vec3::zeros() };
+    let sagnac = OMEGA_EARTH * (sat.x * rx.y - sat.y * rx.x) / SPEED_OF_LIGHT;
+    (r + sagnac, los)
+}
+
+/// The ECEF position of a point given in the frame of `flight_time` seconds earlier, rotated
+/// into the frame of the reception time (Earth rotation during signal flight).
+pub fn rotate_earth(pos: &Vec3, flight_time: f64) -> Vec3 {
+    let a = OMEGA_EARTH * flight_time;
+    let (s, c) = (libm::sin(a), libm::cos(a));
+    Vec3::new(c * pos.x + s * pos.y, -s * pos.x + c * pos.y, pos.z)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn deg(x: f64) -> f64 {
+        x.to_radians()
+    }
+
+    #[test]
+    fn geodetic_matches_the_published_ucr_truth() {
+        // groundtruth.csv row 0 of the UCR drive gives both forms of the same point.
+        let ecef = Vec3::new(-2_430_550.69, -4_703_759.45, 3_544_971.765);
+        let g = ecef_to_geodetic(&ecef);
+        assert!((g.lat.to_degrees() - 33.982_147_5).abs() < 1e-7);
+        assert!((g.lon.to_degrees() + 117.326_535).abs() < 1e-7);
+        assert!((g.height - 298.899).abs() < 0.01);
+        // smartLoc: TOW 126641.7 point, published as 52.5045700668 N, 13.3736627708 E, 76.0109 m.
+        let g = Geodetic { lat: deg(52.504_570_066_8), lon: deg(13.373_662_770_8), height: 76.0109 };
+        let r = geodetic_to_ecef(&g);
+        assert!((r - Vec3::new(3_785_108.110_7, 899_901.493_9, 5_037_234.457_2)).norm() < 2e-3);
+    }
+
+    #[test]
+    fn geodetic_round_trip_and_poles() {
+        for &(lat, lon, h) in &[(0.0, 0.0, 0.0), (45.0, -120.0, 1000.0), (-89.9, 179.9, -50.0)] {
+            let g = Geodetic { lat: deg(lat), lon: deg(lon), height: h };
+            let back = ecef_to_geodetic(&geodetic_to_ecef(&g));
+            assert!((back.lat - g.lat).abs() < 1e-11 && (back.height - h).abs() < 1e-5);
+            assert!((back.lon - g.lon).abs() < 1e-11);
+        }
+        let pole = ecef_to_geodetic(&Vec3::new(0.0, 0.0, 6_356_752.314_2));
+        assert!((pole.lat - core::f64::consts::FRAC_PI_2).abs() < 1e-12 && pole.height.abs() < 1e-3);
+        let centre = ecef_to_geodetic(&Vec3::zeros());
+        assert_eq!(centre.lat, 0.0);
+    }
+
+    #[test]
+    fn enu_axes_and_azimuth_elevation() {
+        let at = Geodetic { lat: deg(45.0), lon: deg(90.0), height: 0.0 };
+        // At lon 90°, east is −X and up is (0, cos φ, sin φ).
+        let east = ecef_to_enu(&Vec3::new(-1.0, 0.0, 0.0), &at);
+        assert!((east - Vec3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+        let up = Vec3::new(0.0, deg(45.0).cos(), deg(45.0).sin());
+        let (_, el) = azimuth_elevation(&up, &at);
+        assert!((el - deg(90.0)).abs() < 1e-12);
+        let north = Vec3::new(0.0, -deg(45.0).sin(), deg(45.0).cos());
+        let (az, el) = azimuth_elevation(&(north + up), &at);
+        assert!(az.abs() < 1e-12 && (el - deg(45.0)).abs() < 1e-12);
+        let west = Vec3::new(1.0, 0.0, 0.0);
+        let (az, _) = azimuth_elevation(&west, &at);
+        assert!((az - deg(270.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sagnac_term_is_the_rotation_of_the_satellite() {
+        // The Sagnac-corrected range equals the plain range to the satellite rotated by ωτ.
+        let rx = Vec3::new(-2_430_550.0, -4_703_759.0, 3_544_971.0);
+        let sat = Vec3::new(-15_000_000.0, -20_000_000.0, 8_000_000.0);
+        let (r, _) = range_with_sagnac(&sat, &rx);
+        let tau = (sat - rx).norm() / SPEED_OF_LIGHT;
+        let rotated = rotate_earth(&sat, tau);
+        assert!((r - (rotated - rx).norm()).abs() < 1e-3);
+        assert!((r - (sat - rx).norm()).abs() > 1.0);
+    }
+}

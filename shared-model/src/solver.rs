@@ -1,0 +1,536 @@
+//! Fixed-dimension weighted least squares for one epoch: Gauss-Newton on code for position +
+//! one clock per constellation (7 states), then a linear fit on range rates for velocity +
+//! clock drift (4 states).
+//!
+//! Weights follow goGPS (Herrera et al. 2016): σ² = σ0² · q(C/N0) / sin²(el), with the goGPS
+//! C/N0 function q (1 at 50 dB-Hz and above, 30 at 10 dB-Hz). A measurement may carry its own
+//! σ instead (tokens outside the network at 500 m, MAPA's predicted σ).
+//!
+//! [`Robust::Huber`] re-weights measurements whose normalised residual exceeds `k` times a
+//! robust (MAD) scale, by iteratively re-weighted least squares; [`Robust::Plain`] is the
+//! paper's plain WLS.
+
+use crate::atmosphere::{saastamoinen, Klobuchar};
+use crate::geometry::{azimuth_elevation, ecef_to_geodetic, range_with_sagnac};
+use crate::observables::Measurement;
+use crate::satellite::CONSTELLATIONS;
+use crate::{Vec3, MAX_SATS};
+use nalgebra::{SMatrix, SVector};
+
+/// Position states: ECEF x, y, z and one clock (m) per constellation.
+pub const POSITION_STATES: usize = 3 + CONSTELLATIONS;
+type PosVec = SVector<f64, POSITION_STATES>;
+type PosMat = SMatrix<f64, POSITION_STATES, POSITION_STATES>;
+
+/// Receiver positions closer than this to the Earth's centre are "unknown" (first iteration):
+/// no elevation mask, no atmosphere, zenith weights.
+const KNOWN_POSITION_RADIUS: f64 = 6.0e6;
+const CONVERGED_STEP_M: f64 = 1e-4;
+
+/// Why an epoch has no solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveError {
+    /// Fewer usable measurements than unknowns.
+    TooFewSatellites {
+        /// Measurements that passed the mask.
+        used: u8,
+        /// Unknowns of the fit.
+        needed: u8,
+    },
+    /// The normal matrix is not positive definite (degenerate geometry).
+    SingularGeometry,
+    /// Gauss-Newton did not converge within the iteration limit.
+    NoConvergence,
+}
+
+/// Robust estimation mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Robust {
+    /// Plain weighted least squares.
+    Plain,
+    /// Huber M-estimator: weight `k·s/|u|` beyond `k·s`, `u` normalised residual, `s` MAD scale.
+    Huber {
+        /// Threshold in robust standard deviations.
+        k: f64,
+    },
+}
+
+/// Noise model and fit options.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolverConfig {
+    /// Code noise at zenith and high C/N0 (m).
+    pub code_sigma: f64,
+    /// Range-rate noise at zenith and high C/N0 (m/s).
+    pub rate_sigma: f64,
+    /// Scale σ with C/N0 (goGPS function).
+    pub cn0_weighting: bool,
+    /// Scale σ with 1/sin(el).
+    pub elevation_weighting: bool,
+    /// Measurements below this elevation (rad) are left out of the fit.
+    pub elevation_mask: f64,
+    /// Robust estimation.
+    pub robust: Robust,
+    /// Gauss-Newton iteration limit.
+    pub max_iterations: u8,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig {
+            code_sigma: 1.0,
+            rate_sigma: 0.1,
+            cn0_weighting: true,
+            elevation_weighting: true,
+            elevation_mask: 15f64.to_radians(),
+            robust: Robust::Huber { k: 2.0 },
+            max_iterations: 20,
+        }
+    }
+}
+
+/// What the atmosphere model needs in UD mode; `None` in SD mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Atmosphere {
+    /// Broadcast ionosphere.
+    pub klobuchar: Klobuchar,
+    /// GPS seconds of week of the epoch.
+    pub tow: f64,
+}
+
+/// Fit details of one measurement, aligned with the input slice.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SatFit {
+    /// Azimuth (rad) at the solution.
+    pub az: f64,
+    /// Elevation (rad) at the solution.
+    pub el: f64,
+    /// Code residual: observed − modelled (m).
+    pub code_residual: f64,
+    /// Range-rate residual (m/s), when a range rate exists and the velocity was solved.
+    pub rate_residual: Option<f64>,
+    /// Code σ used (m), before robust down-weighting.
+    pub code_sigma: f64,
+    /// Modelled ionosphere + troposphere (m), UD mode.
+    pub atmosphere: f64,
+    /// In the position fit (above the mask).
+    pub used: bool,
+    /// Final robust weight multiplier (1 = full weight).
+    pub robust_weight: f64,
+}
+
+/// Position, clocks, velocity and per-measurement fit of one epoch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pvt {
+    /// ECEF position (m).
+    pub pos: Vec3,
+    /// Receiver clock (m) per constellation, `None` where no measurement of it was used.
+    pub clocks: [Option<f64>; CONSTELLATIONS],
+    /// ECEF velocity (m/s) and clock drift (m/s), when enough range rates exist.
+    pub velocity: Option<(Vec3, f64)>,
+    /// Gauss-Newton iterations of the last fit.
+    pub iterations: u8,
+    /// Formal ECEF position covariance (m²) of the weighted fit.
+    pub pos_covariance: nalgebra::Matrix3<f64>,
+    /// Per measurement, same order as the input.
+    pub sats: heapless::Vec<SatFit, MAX_SATS>,
+}
+
+/// goGPS C/N0 variance factor: 1 at ≥ 50 dB-Hz, 30 at 10 dB-Hz.
+pub fn cn0_variance_factor(cn0: f64) -> f64 {
+    const S1: f64 = 50.0;
+    const S0: f64 = 10.0;
+    const A: f64 = 30.0;
+    const SLOPE: f64 = 20.0;
+    let s = cn0.clamp(0.0, S1);
+    let at_s0 = libm::pow(10.0, -(S0 - S1) / SLOPE);
+    libm::pow(10.0, -(s - S1) / SLOPE) * ((A / at_s0 - 1.0) / (S0 - S1) * (s - S1) + 1.0)
+}
+
+impl SolverConfig {
+    /// The modelled code σ (m) of a measurement at elevation `el` (rad).
+    pub fn modelled_code_sigma(&self, m: &Measurement, el: f64) -> f64 {
+        m.code_sigma.unwrap_or(self.code_sigma * libm::sqrt(self.variance_factor(m.cn0, el)))
+    }
+
+    fn variance_factor(&self, cn0: Option<f64>, el: f64) -> f64 {
+        let mut f = 1.0;
+        if self.cn0_weighting {
+            f *= cn0.map_or(cn0_variance_factor(30.0), cn0_variance_factor);
+        }
+        if self.elevation_weighting {
+            let s = libm::sin(el).max(0.05);
+            f /= s * s;
+        }
+        f
+    }
+}
+
+struct Geometry {
+    los: Vec3,
+    az: f64,
+    el: f64,
+    atmosphere: f64,
+    predicted: f64,
+}
+
+fn position_of(state: &PosVec) -> Vec3 {
+    state.fixed_rows::<3>(0).into_owned()
+}
+
+fn clock_of(state: &PosVec, k: usize) -> f64 {
+    state.get(3 + k).copied().unwrap_or(0.0)
+}
+
+fn geometry(m: &Measurement, state: &PosVec, atmosphere: Option<&Atmosphere>) -> Geometry {
+    let pos = position_of(state);
+    let (range, los) = range_with_sagnac(&m.sat_pos, &pos);
+    let k = m.sat.constellation.index();
+    if pos.norm() < KNOWN_POSITION_RADIUS {
+        return Geometry { los, az: 0.0, el: core::f64::consts::FRAC_PI_2, atmosphere: 0.0, predicted: range + clock_of(state, k) };
+    }
+    let g = ecef_to_geodetic(&pos);
+    let (az, el) = azimuth_elevation(&los, &g);
+    let delay = atmosphere.map_or(0.0, |a| {
+        a.klobuchar.delay(a.tow, &g, az, el, m.frequency) + saastamoinen(&g, el)
+    });
+    Geometry { los, az, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay }
+}
+
+fn solve_normal<const N: usize>(
+    normal: &SMatrix<f64, N, N>,
+    rhs: &SVector<f64, N>,
+) -> Result<SVector<f64, N>, SolveError> {
+    let chol = nalgebra::linalg::Cholesky::new(*normal).ok_or(SolveError::SingularGeometry)?;
+    let x = chol.solve(rhs);
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err(SolveError::SingularGeometry)
+    }
+}
+
+/// Median of the first `n` values of `buf` (sorted in place); 0 for an empty set.
+fn median(buf: &mut [f64]) -> f64 {
+    buf.sort_unstable_by(|a, b| a.total_cmp(b));
+    let n = buf.len();
+    match n {
+        0 => 0.0,
+        _ if n % 2 == 1 => buf.get(n / 2).copied().unwrap_or(0.0),
+        _ => (buf.get(n / 2 - 1).copied().unwrap_or(0.0) + buf.get(n / 2).copied().unwrap_or(0.0)) / 2.0,
+    }
+}
+
+/// Huber weights from normalised residuals of the used measurements; returns whether any
+/// weight changed by more than 1 %.
+fn update_huber(k: f64, normalized: &[f64], used: &[bool], weights: &mut [f64]) -> bool {
+    let mut abs = [0.0; MAX_SATS];
+    let mut n = 0;
+    for (u, _) in normalized.iter().zip(used).filter(|(_, &used)| used) {
+        if let Some(slot) = abs.get_mut(n) {
+            *slot = libm::fabs(*u);
+            n += 1;
+        }
+    }
+    let scale = (1.4826 * median(abs.get_mut(..n).unwrap_or(&mut []))).max(1.0);
+    let mut changed = false;
+    for ((u, w), _) in normalized.iter().zip(weights.iter_mut()).zip(used) {
+        let a = libm::fabs(*u);
+        let new = if a <= k * scale { 1.0 } else { k * scale / a };
+        changed |= libm::fabs(new - *w) > 0.01;
+        *w = new;
+    }
+    changed
+}
+
+/// Gauss-Newton from `state` with fixed robust weights; returns the state and iterations.
+fn gauss_newton(
+    meas: &[Measurement],
+    robust_weights: &[f64],
+    atmosphere: Option<&Atmosphere>,
+    cfg: &SolverConfig,
+    mut state: PosVec,
+) -> Result<(PosVec, u8, PosMat), SolveError> {
+    for iteration in 1..=cfg.max_iterations {
+        let mut normal = PosMat::zeros();
+        let mut rhs = PosVec::zeros();
+        let mut present = [false; CONSTELLATIONS];
+        let mut used: u8 = 0;
+        for (m, w) in meas.iter().zip(robust_weights) {
+            let g = geometry(m, &state, atmosphere);
+            if g.el < cfg.elevation_mask || *w <= 0.0 {
+                continue;
+            }
+            let sigma = cfg.modelled_code_sigma(m, g.el);
+            let weight = w / (sigma * sigma);
+            let k = m.sat.constellation.index();
+            let mut h = PosVec::zeros();
+            h.fixed_rows_mut::<3>(0).copy_from(&(-g.los));
+            if let Some(c) = h.get_mut(3 + k) {
+                *c = 1.0;
+            }
+            if let Some(p) = present.get_mut(k) {
+                *p = true;
+            }
+            normal += h * h.transpose() * weight;
+            rhs += h * (weight * (m.code - g.predicted));
+            used = used.saturating_add(1);
+        }
+        let clocks = present.iter().filter(|p| **p).count() as u8;
+        if used < 3 + clocks || clocks == 0 {
+            return Err(SolveError::TooFewSatellites { used, needed: 3 + clocks.max(1) });
+        }
+        for (k, p) in present.iter().enumerate() {
+            if !p {
+                // Absent constellation: pin its clock so the system stays regular.
+                if let Some(d) = normal.get_mut((3 + k, 3 + k)) {
+                    *d = 1.0;
+                }
+            }
+        }
+        let step = solve_normal(&normal, &rhs)?;
+        state += step;
+        if step.norm() < CONVERGED_STEP_M {
+            return Ok((state, iteration, normal));
+        }
+    }
+    Err(SolveError::NoConvergence)
+}
+
+/// Solves position, clocks and (when range rates allow) velocity for one epoch.
+///
+/// `initial` seeds Gauss-Newton (the previous epoch's position, or `None` for the Earth's
+/// centre). `atmosphere` is `Some` in UD mode. Measurements beyond [`MAX_SATS`] are ignored.
+pub fn solve(
+    meas: &[Measurement],
+    atmosphere: Option<&Atmosphere>,
+    cfg: &SolverConfig,
+    initial: Option<Vec3>,
+) -> Result<Pvt, SolveError> {
+    let meas = meas.get(..meas.len().min(MAX_SATS)).unwrap_or(&[]);
+    let n = meas.len();
+    let mut weights = [1.0; MAX_SATS];
+    let weights = weights.get_mut(..n).unwrap_or(&mut []);
+    let mut state = PosVec::zeros();
+    if let Some(p) = initial {
+        state.fixed_rows_mut::<3>(0).copy_from(&p);
+    }
+    let (mut state, mut iterations, mut normal) = gauss_newton(meas, weights, atmosphere, cfg, state)?;
+    if let Robust::Huber { k } = cfg.robust {
+        for _ in 0..10 {
+            let mut normalized = [0.0; MAX_SATS];
+            let mut used = [false; MAX_SATS];
+            for ((m, u), flag) in meas.iter().zip(normalized.iter_mut()).zip(used.iter_mut()) {
+                let g = geometry(m, &state, atmosphere);
+                *u = (m.code - g.predicted) / cfg.modelled_code_sigma(m, g.el);
+                *flag = g.el >= cfg.elevation_mask;
+            }
+            if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
+                break;
+            }
+            (state, iterations, normal) = gauss_newton(meas, weights, atmosphere, cfg, state)?;
+        }
+    }
+    let pos = position_of(&state);
+    let mut sats: heapless::Vec<SatFit, MAX_SATS> = heapless::Vec::new();
+    let mut clocks = [None; CONSTELLATIONS];
+    for (m, w) in meas.iter().zip(weights.iter()) {
+        let g = geometry(m, &state, atmosphere);
+        let used = g.el >= cfg.elevation_mask;
+        let k = m.sat.constellation.index();
+        if used {
+            if let Some(c) = clocks.get_mut(k) {
+                *c = Some(clock_of(&state, k));
+            }
+        }
+        // Capacity equals the input bound, so this push cannot fail.
+        let _ = sats.push(SatFit {
+            az: g.az,
+            el: g.el,
+            code_residual: m.code - g.predicted,
+            rate_residual: None,
+            code_sigma: cfg.modelled_code_sigma(m, g.el),
+            atmosphere: g.atmosphere,
+            used,
+            robust_weight: *w,
+        });
+    }
+    let velocity = solve_velocity(meas, &pos, cfg, &mut sats);
+    let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
+    let pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
+    Ok(Pvt { pos, clocks, velocity, iterations, pos_covariance, sats })
+}
+
+/// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
+/// the range-rate residuals. `None` with fewer than 5 range rates (no redundancy).
+fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
+    type V4 = SVector<f64, 4>;
+    let rows = |m: &Measurement, s: &SatFit| -> Option<(V4, f64, f64)> {
+        let rr = m.range_rate.filter(|_| s.used)?;
+        let (_, los) = range_with_sagnac(&m.sat_pos, pos);
+        let h = V4::new(-los.x, -los.y, -los.z, 1.0);
+        let sigma = cfg.rate_sigma * libm::sqrt(cfg.variance_factor(m.cn0, s.el));
+        Some((h, rr - los.dot(&m.sat_vel), sigma))
+    };
+    let mut weights = [1.0; MAX_SATS];
+    let mut x = V4::zeros();
+    for _ in 0..10 {
+        let mut normal = SMatrix::<f64, 4, 4>::zeros();
+        let mut rhs = V4::zeros();
+        let mut count = 0;
+        for ((m, s), w) in meas.iter().zip(sats.iter()).zip(weights.iter()) {
+            if let Some((h, y, sigma)) = rows(m, s) {
+                let weight = w / (sigma * sigma);
+                normal += h * h.transpose() * weight;
+                rhs += h * (weight * y);
+                count += 1;
+            }
+        }
+        if count < 5 {
+            return None;
+        }
+        x = solve_normal(&normal, &rhs).ok()?;
+        let Robust::Huber { k } = cfg.robust else { break };
+        let mut normalized = [0.0; MAX_SATS];
+        let mut has = [false; MAX_SATS];
+        for (((m, s), u), f) in meas.iter().zip(sats.iter()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+            if let Some((h, y, sigma)) = rows(m, s) {
+                *u = (y - h.dot(&x)) / sigma;
+                *f = true;
+            }
+        }
+        let n = meas.len().min(MAX_SATS);
+        let w = weights.get_mut(..n).unwrap_or(&mut []);
+        if !update_huber(k, normalized.get(..n).unwrap_or(&[]), has.get(..n).unwrap_or(&[]), w) {
+            break;
+        }
+    }
+    for (m, s) in meas.iter().zip(sats.iter_mut()) {
+        let residual = rows(m, s).map(|(h, y, _)| y - h.dot(&x));
+        s.rate_residual = residual;
+    }
+    Some((Vec3::new(x.x, x.y, x.z), x.w))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{geodetic_to_ecef, Geodetic};
+    use crate::satellite::{Constellation, SatId};
+
+    /// Satellites on a sky grid around `rx`, with exact codes for clocks `clk` and velocity `v`.
+    fn synthetic(rx: &Vec3, clk: [f64; 4], v: &Vec3, drift: f64, n: usize) -> heapless::Vec<Measurement, MAX_SATS> {
+        let g = ecef_to_geodetic(rx);
+        let mut out = heapless::Vec::new();
+        for i in 0..n {
+            let az = (i as f64) * 2.399; // golden-angle spread
+            let el = (20.0 + 60.0 * ((i * 7 % n) as f64) / n as f64).to_radians();
+            let enu = Vec3::new(el.cos() * az.sin(), el.cos() * az.cos(), el.sin());
+            let (sl, cl, sp, cp) = (g.lon.sin(), g.lon.cos(), g.lat.sin(), g.lat.cos());
+            let dir = Vec3::new(
+                -sl * enu.x - sp * cl * enu.y + cp * cl * enu.z,
+                cl * enu.x - sp * sl * enu.y + cp * sl * enu.z,
+                cp * enu.y + sp * enu.z,
+            );
+            let sat_pos = rx + dir * 2.2e7;
+            let sat_vel = Vec3::new(-dir.y, dir.x, 0.3) * 3000.0;
+            let constellation = Constellation::ALL[i % 3];
+            let sat = SatId { constellation, prn: (i + 1) as u8 };
+            let (range, los) = range_with_sagnac(&sat_pos, rx);
+            let m = Measurement {
+                sat,
+                sat_pos,
+                sat_vel,
+                code: range + clk[constellation.index()],
+                range_rate: Some(los.dot(&(sat_vel - v)) + drift),
+                cn0: Some(45.0),
+                base_cn0: None,
+                frequency: 1.57542e9,
+                code_sigma: None,
+                base_offset: 0.0,
+            };
+            let _ = out.push(m);
+        }
+        out
+    }
+
+    fn receiver() -> Vec3 {
+        geodetic_to_ecef(&Geodetic { lat: 0.593, lon: -2.048, height: 300.0 })
+    }
+
+    #[test]
+    fn exact_measurements_give_the_exact_solution_from_the_earth_centre() {
+        let rx = receiver();
+        let v = Vec3::new(10.0, -5.0, 1.0);
+        let clk = [1.2e5, 1.2e5 + 30.0, 1.2e5 - 12.0, 0.0];
+        let meas = synthetic(&rx, clk, &v, 77.0, 12);
+        for robust in [Robust::Plain, Robust::Huber { k: 2.0 }] {
+            let cfg = SolverConfig { robust, ..SolverConfig::default() };
+            let pvt = solve(&meas, None, &cfg, None).unwrap();
+            assert!((pvt.pos - rx).norm() < 1e-3, "{}", (pvt.pos - rx).norm());
+            assert!((pvt.clocks[1].unwrap() - clk[1]).abs() < 1e-3);
+            assert_eq!(pvt.clocks[3], None);
+            let (vel, drift) = pvt.velocity.unwrap();
+            assert!((vel - v).norm() < 1e-6 && (drift - 77.0).abs() < 1e-6);
+            assert!(pvt.sats.iter().all(|s| s.code_residual.abs() < 1e-3 && s.used));
+        }
+    }
+
+    #[test]
+    fn huber_resists_one_gross_error_that_plain_wls_absorbs() {
+        let rx = receiver();
+        let mut meas = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 14);
+        meas[4].code += 80.0;
+        let plain = solve(&meas, None, &SolverConfig { robust: Robust::Plain, ..Default::default() }, None).unwrap();
+        let huber = solve(&meas, None, &SolverConfig::default(), None).unwrap();
+        let (e_plain, e_huber) = ((plain.pos - rx).norm(), (huber.pos - rx).norm());
+        assert!(e_huber < e_plain / 3.0, "plain {e_plain} huber {e_huber}");
+        assert!(huber.sats[4].robust_weight < 0.2);
+        assert!(huber.sats[4].code_residual > 60.0);
+    }
+
+    #[test]
+    fn error_cases_are_reported() {
+        let rx = receiver();
+        let meas = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 12);
+        let cfg = SolverConfig::default();
+        // Three constellations need 6 measurements.
+        assert_eq!(
+            solve(&meas[..5], None, &cfg, None),
+            Err(SolveError::TooFewSatellites { used: 5, needed: 6 })
+        );
+        assert!(matches!(solve(&[], None, &cfg, None), Err(SolveError::TooFewSatellites { .. })));
+        // All satellites in one direction: singular.
+        let mut same = meas.clone();
+        for m in same.iter_mut() {
+            m.sat_pos = meas[0].sat_pos;
+            m.code = meas[0].code;
+        }
+        assert!(matches!(
+            solve(&same, None, &cfg, Some(rx)),
+            Err(SolveError::SingularGeometry | SolveError::NoConvergence)
+        ));
+        // Nonsense codes: no convergence within one iteration.
+        let mut wild = meas.clone();
+        for (i, m) in wild.iter_mut().enumerate() {
+            m.code += 1e7 * (i as f64 - 6.0);
+        }
+        let once = SolverConfig { max_iterations: 1, ..cfg };
+        assert_eq!(solve(&wild, None, &once, None), Err(SolveError::NoConvergence));
+    }
+
+    #[test]
+    fn goggps_weights_are_monotone_and_pinned() {
+        assert!((cn0_variance_factor(50.0) - 1.0).abs() < 1e-12);
+        assert!((cn0_variance_factor(10.0) - 30.0).abs() < 1e-9);
+        assert!(cn0_variance_factor(20.0) > cn0_variance_factor(30.0));
+        assert_eq!(cn0_variance_factor(60.0), 1.0);
+        let cfg = SolverConfig::default();
+        let rx = receiver();
+        let m = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 6)[0];
+        let high = cfg.modelled_code_sigma(&m, 1.5);
+        let low = cfg.modelled_code_sigma(&m, 0.3);
+        assert!(low > 3.0 * high);
+        let fixed = Measurement { code_sigma: Some(500.0), ..m };
+        assert_eq!(cfg.modelled_code_sigma(&fixed, 0.3), 500.0);
+    }
+}
