@@ -5,6 +5,7 @@
 pub mod baseline_run;
 pub mod error;
 pub mod evaluation;
+pub mod orbit_check;
 pub mod output;
 pub mod rinex;
 pub mod scenario;

@@ -347,38 +347,9 @@ pub fn select(ephemerides: &[Ephemeris], sat: SatId, t: GpsTime) -> Result<&Ephe
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
-
-    /// GPS PRN 21, UCR navigation file (COM3_200712.nav), toe 2020-07-12 02:00:00.
-    pub(crate) fn ucr_g21() -> KeplerEphemeris {
-        let t = GpsTime::new(2114, 7200.0);
-        KeplerEphemeris {
-            sat: SatId { constellation: Constellation::Gps, prn: 21 },
-            toc: t,
-            toe: t,
-            toe_sow: 7200.0,
-            af: [0.225_934_199_989e-4, 0.454_747_350_886e-11, 0.0],
-            iode: 17,
-            crs: 0.215_625e2,
-            delta_n: 0.442_982_737_723e-8,
-            m0: -0.231_138_821_332e1,
-            cuc: 0.145_286_321_640e-5,
-            e: 0.238_059_719_559e-1,
-            cus: 0.568_293_035_030e-5,
-            sqrt_a: 0.515_510_982_132e4,
-            cic: 0.212_341_547_012e-6,
-            omega0: 0.212_462_400_870e1,
-            cis: 0.292_435_288_429e-6,
-            i0: 0.953_620_886_389,
-            crc: 0.257_406_25e3,
-            omega: -0.131_343_587_669e1,
-            omega_dot: -0.782_532_595_624e-8,
-            idot: 0.367_515_308_488e-9,
-            group_delay: -0.102_445_483_208e-7,
-            healthy: true,
-        }
-    }
+    use crate::selftest::reference_ephemeris as ucr_g21;
 
     #[test]
     fn gps_orbit_radius_and_speed_are_physical() {

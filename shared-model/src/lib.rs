@@ -27,6 +27,7 @@ pub mod ephemeris;
 pub mod geometry;
 pub mod observables;
 pub mod satellite;
+pub mod selftest;
 pub mod solver;
 pub mod time;
 

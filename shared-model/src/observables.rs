@@ -169,7 +169,7 @@ pub fn single_differenced(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ephemeris::tests::ucr_g21;
+    use crate::selftest::reference_ephemeris as ucr_g21;
     use crate::satellite::Constellation;
 
     fn obs(code: f64) -> Observation {

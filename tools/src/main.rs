@@ -2,6 +2,7 @@
 
 mod baseline_cmd;
 mod bench_cmd;
+mod orbit_check_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -19,11 +20,14 @@ enum Command {
     Baseline(baseline_cmd::BaselineArgs),
     /// Benchmarks (speed), written as a table for docs/RESULTS.md.
     Bench(bench_cmd::BenchArgs),
+    /// Satellite positions against an independent source (libRSF pseudorange3 records).
+    OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Baseline(args) => baseline_cmd::run(&args),
         Command::Bench(args) => bench_cmd::run(&args),
+        Command::OrbitCheck(args) => orbit_check_cmd::run(&args),
     }
 }
