@@ -23,6 +23,11 @@ pub enum TruthFormat {
     LlhPoint,
     /// Generic CSV with a header naming `gps_week,tow` and `lat,lon,h` or `x,y,z`.
     Csv,
+    /// Google Smartphone Decimeter Challenge 2021: `millisSinceGpsEpoch,latDeg,lngDeg,
+    /// heightAboveWgs84EllipsoidM` (GPS time scale).
+    Gsdc2021,
+    /// GSDC 2022/2023: `UnixTimeMillis` (UTC) with `LatitudeDegrees,LongitudeDegrees,AltitudeMeters`.
+    Gsdc2022,
 }
 
 /// A trajectory sample.
@@ -134,7 +139,9 @@ pub fn read_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offs
                 samples.push(TruthSample { time: GpsTime::new(w, t + time_offset_s), pos: llh(lat, lon, h) });
             }
         }
-        TruthFormat::Csv => samples = read_generic_csv(path, &text, time_offset_s)?,
+        TruthFormat::Csv => samples = read_named_csv(path, &text, time_offset_s, TimeColumns::WeekTow)?,
+        TruthFormat::Gsdc2021 => samples = read_named_csv(path, &text, time_offset_s, TimeColumns::MillisSinceGpsEpoch)?,
+        TruthFormat::Gsdc2022 => samples = read_named_csv(path, &text, time_offset_s, TimeColumns::UnixMillisUtc)?,
     }
     if samples.is_empty() {
         return Err(IngestError::file(path, "no ground-truth samples"));
@@ -147,17 +154,41 @@ pub fn read_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offs
     Ok(Truth::Track(samples))
 }
 
-/// `gps_week,tow,lat,lon,h` (degrees, metres) or `gps_week,tow,x,y,z` (ECEF metres), columns
-/// found by their header names in any order; other columns are ignored.
-fn read_generic_csv(path: &Path, text: &str, time_offset_s: f64) -> Result<Vec<TruthSample>, IngestError> {
+/// How a named-column CSV gives time.
+#[derive(Clone, Copy)]
+enum TimeColumns {
+    /// `gps_week` and `tow` (s).
+    WeekTow,
+    /// `millisSinceGpsEpoch` (GPS time scale).
+    MillisSinceGpsEpoch,
+    /// `UnixTimeMillis` (UTC, leap seconds applied here).
+    UnixMillisUtc,
+}
+
+/// Seconds from the Unix epoch to the GPS epoch (1980-01-06, UTC = GPS then).
+const UNIX_TO_GPS_EPOCH_S: f64 = 315_964_800.0;
+
+/// A CSV whose header names its columns (any order, case-insensitive, other columns ignored):
+/// time as given by `time`, position as `lat,lon,h` (also GSDC's names; degrees, metres) or
+/// `x,y,z` (ECEF metres).
+fn read_named_csv(path: &Path, text: &str, time_offset_s: f64, time: TimeColumns) -> Result<Vec<TruthSample>, IngestError> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let (_, header) = lines.next().ok_or_else(|| IngestError::file(path, "empty truth file"))?;
     let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
-    let col = |n: &str| names.iter().position(|c| c == n);
-    let (Some(wk), Some(tow)) = (col("gps_week"), col("tow")) else {
-        return Err(IngestError::at(path, 1, "header must name gps_week and tow"));
+    let col = |candidates: &[&str]| candidates.iter().find_map(|n| names.iter().position(|c| c == n));
+    let time_cols: Vec<usize> = match time {
+        TimeColumns::WeekTow => [col(&["gps_week"]), col(&["tow"])].into_iter().flatten().collect(),
+        TimeColumns::MillisSinceGpsEpoch => col(&["millissincegpsepoch"]).into_iter().collect(),
+        TimeColumns::UnixMillisUtc => col(&["unixtimemillis"]).into_iter().collect(),
     };
-    let geodetic = match (col("lat"), col("lon"), col("h"), col("x"), col("y"), col("z")) {
+    let needed = if matches!(time, TimeColumns::WeekTow) { 2 } else { 1 };
+    if time_cols.len() != needed {
+        return Err(IngestError::at(path, 1, "header must name the time columns (gps_week,tow / millisSinceGpsEpoch / UnixTimeMillis)"));
+    }
+    let lat = col(&["lat", "latdeg", "latitudedegrees"]);
+    let lon = col(&["lon", "lngdeg", "longitudedegrees"]);
+    let h = col(&["h", "heightabovewgs84ellipsoidm", "altitudemeters"]);
+    let geodetic = match (lat, lon, h, col(&["x"]), col(&["y"]), col(&["z"])) {
         (Some(a), Some(b), Some(c), _, _, _) => (true, [a, b, c]),
         (_, _, _, Some(a), Some(b), Some(c)) => (false, [a, b, c]),
         _ => return Err(IngestError::at(path, 1, "header must name lat,lon,h or x,y,z")),
@@ -172,7 +203,16 @@ fn read_generic_csv(path: &Path, text: &str, time_offset_s: f64) -> Result<Vec<T
         let [a, b, c] = geodetic.1;
         let (a, b, c) = (get(a)?, get(b)?, get(c)?);
         let pos = if geodetic.0 { llh(a, b, c) } else { Vec3::new(a, b, c) };
-        out.push(TruthSample { time: GpsTime::new(get(wk)? as i32, get(tow)? + time_offset_s), pos });
+        let t = match (time, time_cols.as_slice()) {
+            (TimeColumns::WeekTow, [w, tow]) => GpsTime::new(get(*w)? as i32, get(*tow)?),
+            (TimeColumns::MillisSinceGpsEpoch, [ms]) => GpsTime::new(0, get(*ms)? / 1000.0),
+            (TimeColumns::UnixMillisUtc, [ms]) => {
+                let as_if_gps = GpsTime::new(0, get(*ms)? / 1000.0 - UNIX_TO_GPS_EPOCH_S);
+                as_if_gps.add_seconds(f64::from(as_if_gps.leap_seconds()))
+            }
+            _ => return Err(IngestError::at(path, 1, "time columns")),
+        };
+        out.push(TruthSample { time: t.add_seconds(time_offset_s), pos });
     }
     Ok(out)
 }
@@ -222,5 +262,19 @@ mod tests {
         assert_eq!(e.line, Some(2));
         let p = write("f.csv", "week,tow,x,y,z\n");
         assert!(read_truth(&p, TruthFormat::Csv, None, 0.0, false).unwrap_err().problem.contains("gps_week"));
+    }
+
+    #[test]
+    fn gsdc_time_scales() {
+        // 2021: GPS milliseconds; 1273529463442 ms = week 2105, TOW 425 463.442 s (2105 × 604800 = 1273104000).
+        let p = write("g.csv", "collectionName,phoneName,millisSinceGpsEpoch,latDeg,lngDeg,heightAboveWgs84EllipsoidM\nc,p,1273529463442,37.42,-122.09,33.21\n");
+        let Truth::Track(s) = read_truth(&p, TruthFormat::Gsdc2021, None, 0.0, false).unwrap() else { panic!() };
+        assert_eq!(s[0].time.week(), 2105);
+        assert!((s[0].time.tow() - 425_463.442).abs() < 1e-6, "{}", s[0].time.tow());
+        // 2022: UTC Unix milliseconds; 1619735725999 = 2021-04-29 22:35:25.999 UTC = +18 s GPS.
+        let p = write("h.csv", "MessageType,LatitudeDegrees,LongitudeDegrees,AltitudeMeters,UnixTimeMillis\nFix,37.39,-122.10,-4.488,1619735725999\n");
+        let Truth::Track(s) = read_truth(&p, TruthFormat::Gsdc2022, None, 0.0, false).unwrap() else { panic!() };
+        let expected = GpsTime::from_utc(shared_model::time::Calendar { year: 2021, month: 4, day: 29, hour: 22, minute: 35, second: 25.999 }).unwrap();
+        assert!(s[0].time.diff(expected).abs() < 1e-6);
     }
 }

@@ -167,3 +167,41 @@ fn receiver_clock(meas: &[Measurement], pvt: &Pvt) -> f64 {
     }
     0.0
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observables::Observation;
+    use crate::satellite::{Constellation, SatId};
+    use crate::selftest::reference_ephemeris;
+
+    #[test]
+    fn rejections_are_counted_by_reason() {
+        let eph = [Ephemeris::Kepler(reference_ephemeris())];
+        let t = GpsTime::new(2114, 7000.0);
+        let g21 = Observation { sat: reference_ephemeris().sat, code: 2.1e7, doppler: None, cn0: Some(40.0) };
+        let g05 = Observation { sat: SatId { constellation: Constellation::Gps, prn: 5 }, ..g21 };
+        let bad = Observation { code: 5.0, ..g21 };
+        let mut rover = ObsEpoch::new(t);
+        rover.push(g21).unwrap();
+        rover.push(g05).unwrap();
+        let ud = measurements(&rover, None, &eph);
+        assert_eq!(ud.mode, Mode::Undifferenced);
+        assert_eq!((ud.measurements.len(), ud.rejections.missing_ephemeris), (1, 1));
+        // SD: the base does not see G21.
+        let base_epoch = ObsEpoch::new(t);
+        let base = Base { epoch: &base_epoch, position: Vec3::new(-2_430_697.6, -4_704_189.1, 3_544_329.1) };
+        let sd = measurements(&rover, Some(&base), &eph);
+        assert_eq!(sd.mode, Mode::SingleDifferenced);
+        assert_eq!((sd.measurements.len(), sd.rejections.no_base_observation), (0, 1));
+        let mut wrong = ObsEpoch::new(t);
+        wrong.push(bad).unwrap();
+        assert_eq!(measurements(&wrong, None, &eph).rejections.implausible_code, 1);
+        let late = ObsEpoch { time: GpsTime::new(2114, 30_000.0), ..rover.clone() };
+        assert_eq!(measurements(&late, None, &eph).rejections.stale_ephemeris, 1);
+        // Two measurements cannot give a fix: the solver's reason comes back with the counts.
+        let err = solve_epoch(&rover, None, &eph, &Klobuchar::DEFAULT, &SolverConfig::default(), None).unwrap_err();
+        assert!(matches!(err.solve, SolveError::TooFewSatellites { used: 1, .. }));
+        assert_eq!(err.rejections.missing_ephemeris, 1);
+    }
+}

@@ -88,3 +88,21 @@ fn every_shared_rinex_variant_parses() {
         }
     }
 }
+
+#[test]
+fn gsdc_ground_truth_formats_are_read() {
+    use host_trainer::truth::{read_truth, Truth, TruthFormat};
+    let Some(_) = shared_manifest("gsdc_smartphone_excerpts_gnss_lib_py") else { return };
+    let d = repo_root().join("../shared/data/gsdc_smartphone_excerpts_gnss_lib_py");
+    for (file, format, rows) in [
+        ("gsdc2021_pixel4/Pixel4_ground_truth.csv", TruthFormat::Gsdc2021, 199),
+        ("gsdc2022/ground_truth.csv", TruthFormat::Gsdc2022, 200),
+        ("gsdc2023_pixel7pro/ground_truth.csv", TruthFormat::Gsdc2022, 5),
+    ] {
+        let Truth::Track(s) = read_truth(&d.join(file), format, None, 0.0, false).unwrap() else { panic!("{file}") };
+        assert_eq!(s.len(), rows, "{file}");
+        // Mountain View / San Francisco Bay Area, near the surface.
+        let g = shared_model::geometry::ecef_to_geodetic(&s[0].pos);
+        assert!((g.lat.to_degrees() - 37.5).abs() < 0.5 && g.height.abs() < 100.0, "{file}");
+    }
+}

@@ -45,3 +45,47 @@ fn berlin_excerpt_rinex2_dense_urban_is_solved_every_epoch() {
     assert!(fix.pvt.clocks[3].is_some(), "GLONASS clock solved");
     assert!(fix.pvt.velocity.is_some());
 }
+
+#[test]
+fn beidou_geo_satellites_stay_over_one_longitude() {
+    use shared_model::ephemeris::{Ephemeris, KeplerEphemeris};
+    use shared_model::satellite::{Constellation, SatId};
+    let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let mut checked = 0;
+    for eph in scenario.nav.ephemerides.iter().filter(|e| e.sat().is_beidou_geo()) {
+        let Ephemeris::Kepler(k) = eph else { continue };
+        let a = eph.state_at(k.toe).unwrap();
+        let b = eph.state_at(k.toe.add_seconds(3600.0)).unwrap();
+        let g = shared_model::geometry::ecef_to_geodetic(&a.pos);
+        // Geostationary: radius 42 164 km, near the equator, slow in the Earth-fixed frame
+        // (an MEO moves ~3.5 km/s there; old GEOs drift at up to ~0.1 km/s).
+        assert!((a.pos.norm() - 42_164e3).abs() < 100e3, "{:?}", k.sat);
+        assert!(g.lat.to_degrees().abs() < 5.0 && a.vel.norm() < 300.0, "{:?}", k.sat);
+        assert!((a.pos - b.pos).norm() < 1000e3, "{:?}", k.sat);
+        // The GEO frame matters: the MEO/IGSO formula puts the same elements elsewhere.
+        let as_meo = Ephemeris::Kepler(KeplerEphemeris { sat: SatId::new(Constellation::BeiDou, 30).unwrap(), ..*k });
+        assert!((as_meo.state_at(k.toe).unwrap().pos - a.pos).norm() > 100e3);
+        checked += 1;
+    }
+    assert!(checked >= 3, "{checked} GEO records");
+}
+
+#[test]
+fn beidou_geo_residuals_are_as_small_as_the_others() {
+    use shared_model::satellite::Constellation;
+    let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    for force_ud in [false, true] {
+        let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+        let (mut geo, mut other) = (Vec::new(), Vec::new());
+        for fix in run.epochs.iter().filter_map(|e| e.result.as_ref().ok()) {
+            for (m, s) in fix.epoch.measurements.iter().zip(&fix.pvt.sats) {
+                if s.used && m.sat.constellation == Constellation::BeiDou {
+                    if m.sat.is_beidou_geo() { geo.push(s.code_residual.abs()) } else { other.push(s.code_residual.abs()) }
+                }
+            }
+        }
+        let median = |v: &[f64]| host_trainer::evaluation::percentile(v, 50.0).unwrap();
+        assert!(geo.len() > 500, "{} GEO residuals", geo.len());
+        assert!(median(&geo) < 2.0 * median(&other) + 0.5);
+    }
+}
