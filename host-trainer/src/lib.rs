@@ -3,11 +3,15 @@
 //! and output files of the evaluation.
 
 pub mod baseline_run;
+pub mod dataset;
 pub mod error;
 pub mod evaluation;
+pub mod labels;
 pub mod orbit_check;
 pub mod output;
+pub mod prepare;
 pub mod rinex;
 pub mod scenario;
+pub mod split;
 pub mod text;
 pub mod truth;

@@ -117,6 +117,8 @@ pub struct BaselineFix {
     pub pvt: Pvt,
     /// Time of the solution: the rover tag corrected by the receiver clock (GPS time).
     pub time: GpsTime,
+    /// The rover epoch's time tag.
+    pub rover_tag: GpsTime,
 }
 
 /// Why an epoch has no baseline.
@@ -145,7 +147,7 @@ pub fn solve_epoch(
     let pvt = solve(&epoch.measurements, atmosphere, cfg, initial)
         .map_err(|solve| BaselineError { solve, rejections: epoch.rejections })?;
     let clock = receiver_clock(&epoch.measurements, &pvt);
-    Ok(BaselineFix { time: rover.time.add_seconds(-clock / SPEED_OF_LIGHT), epoch, pvt })
+    Ok(BaselineFix { time: rover.time.add_seconds(-clock / SPEED_OF_LIGHT), rover_tag: rover.time, epoch, pvt })
 }
 
 /// The rover's absolute clock (m) for time-tagging: the first constellation's clock, plus in

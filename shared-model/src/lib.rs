@@ -9,7 +9,7 @@
 //! (satellite states from [`ephemeris`], geometry from [`geometry`], atmosphere from
 //! [`atmosphere`] in UD mode, single differences against a base in SD mode) →
 //! [`solver`] (weighted least squares for position/clocks and velocity/drift).
-#![no_std]
+#![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(
     clippy::unwrap_used,
@@ -23,6 +23,7 @@
 pub mod atmosphere;
 pub mod baseline;
 pub mod clock_jump;
+pub mod crc32;
 pub mod ephemeris;
 pub mod geometry;
 pub mod observables;
@@ -30,6 +31,8 @@ pub mod satellite;
 pub mod selftest;
 pub mod solver;
 pub mod time;
+pub mod tokens;
+pub mod window;
 
 /// Largest number of satellites tracked in one epoch (all constellations together).
 pub const MAX_SATS: usize = 64;

@@ -361,11 +361,12 @@ pub fn solve(
 }
 
 /// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
-/// the range-rate residuals. `None` with fewer than 5 range rates (no redundancy).
+/// the range-rate residuals of every measurement with a range rate (also those below the
+/// mask). `None` with fewer than 5 range rates (no redundancy).
 fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
     type V4 = SVector<f64, 4>;
     let rows = |m: &Measurement, s: &SatFit| -> Option<(V4, f64, f64)> {
-        let rr = m.range_rate.filter(|_| s.used)?;
+        let rr = m.range_rate?;
         let (_, los) = range_with_sagnac(&m.sat_pos, pos);
         let h = V4::new(-los.x, -los.y, -los.z, 1.0);
         let sigma = cfg.rate_sigma * libm::sqrt(cfg.variance_factor(m.cn0, s.el));
@@ -378,7 +379,7 @@ fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &m
         let mut rhs = V4::zeros();
         let mut count = 0;
         for ((m, s), w) in meas.iter().zip(sats.iter()).zip(weights.iter()) {
-            if let Some((h, y, sigma)) = rows(m, s) {
+            if let Some((h, y, sigma)) = rows(m, s).filter(|_| s.used) {
                 let weight = w / (sigma * sigma);
                 normal += h * h.transpose() * weight;
                 rhs += h * (weight * y);
@@ -393,7 +394,7 @@ fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &m
         let mut normalized = [0.0; MAX_SATS];
         let mut has = [false; MAX_SATS];
         for (((m, s), u), f) in meas.iter().zip(sats.iter()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
-            if let Some((h, y, sigma)) = rows(m, s) {
+            if let Some((h, y, sigma)) = rows(m, s).filter(|_| s.used) {
                 *u = (y - h.dot(&x)) / sigma;
                 *f = true;
             }

@@ -3,6 +3,7 @@
 mod baseline_cmd;
 mod bench_cmd;
 mod orbit_check_cmd;
+mod prepare_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -20,6 +21,8 @@ enum Command {
     Baseline(baseline_cmd::BaselineArgs),
     /// Benchmarks (speed), written as a table for docs/RESULTS.md.
     Bench(bench_cmd::BenchArgs),
+    /// Tokens, labels and standardization statistics: one dataset file per scenario.
+    Prepare(prepare_cmd::PrepareArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -29,5 +32,6 @@ fn main() -> anyhow::Result<()> {
         Command::Baseline(args) => baseline_cmd::run(&args),
         Command::Bench(args) => bench_cmd::run(&args),
         Command::OrbitCheck(args) => orbit_check_cmd::run(&args),
+        Command::Prepare(args) => prepare_cmd::run(&args),
     }
 }

@@ -1,0 +1,265 @@
+//! `prepare`: scenarios → baseline → labels → tokens → one [`Dataset`] per scenario, plus the
+//! standardization statistics of the training split ([`Stats`], which travel with the model).
+//!
+//! Order of work: every scenario's baseline is run first; the UD clear-sky C/N0 template is
+//! fitted on the training split's measurements (90th percentile of rover C/N0 per 10°
+//! elevation bin); then every scenario is labelled and tokenized with that template; finally
+//! the feature and correction statistics are taken over the training split's included tokens.
+
+use crate::baseline_run::{run_baseline, BaselineOptions, BaselineRun};
+use crate::dataset::{Dataset, TokenRecord};
+use crate::evaluation::percentile;
+use crate::labels::{label_run, ClockGraphConfig};
+use crate::scenario::Scenario;
+use crate::split::{Split, SplitName};
+use serde::{Deserialize, Serialize};
+use shared_model::baseline::Mode;
+use shared_model::tokens::{Cn0Template, RuleCounts, Tokenizer, MP_INDICATORS, TEMPLATE_BINS};
+use shared_model::window::{FeatureStats, MeanStd, Window};
+
+/// Version of the statistics file.
+pub const STATS_VERSION: u32 = 1;
+/// Percentile of rover C/N0 per elevation bin taken as "clear sky".
+const TEMPLATE_PERCENTILE: f64 = 90.0;
+/// Template used for bins without any training measurement: a typical u-blox L1 clear-sky
+/// curve (dB-Hz at 5°, 15°, ..., 85°).
+const FALLBACK_TEMPLATE: [f32; TEMPLATE_BINS] = [34.0, 38.0, 41.0, 43.0, 45.0, 46.0, 47.0, 48.0, 48.0];
+
+/// Mean and standard deviation, as stored in the statistics file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Moments {
+    /// Mean.
+    pub mean: f32,
+    /// Standard deviation.
+    pub std: f32,
+}
+
+impl From<Moments> for MeanStd {
+    fn from(m: Moments) -> Self {
+        MeanStd { mean: m.mean, std: m.std }
+    }
+}
+
+fn moments(values: &[f64]) -> Moments {
+    if values.is_empty() {
+        return Moments { mean: 0.0, std: 1.0 };
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    Moments { mean: mean as f32, std: (var.sqrt() as f32).max(1e-6) }
+}
+
+/// The training split's statistics: feature standardization, correction standardization and
+/// the UD C/N0 template.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// [`STATS_VERSION`].
+    pub version: u32,
+    /// Scenarios (or their blocks) the statistics come from.
+    pub train_scenarios: Vec<String>,
+    /// Included training tokens.
+    pub train_tokens: usize,
+    /// Relative time index of window positions.
+    pub time: Moments,
+    /// Receiver velocity east, north, up.
+    pub velocity: [Moments; 3],
+    /// Multipath indicators.
+    pub mp: [Moments; MP_INDICATORS],
+    /// Labels (corrections) of included training tokens.
+    pub correction: Moments,
+    /// UD clear-sky C/N0 per 10° elevation bin.
+    pub cn0_template: [f32; TEMPLATE_BINS],
+}
+
+impl Stats {
+    /// The standardization the window applies.
+    pub fn feature_stats(&self) -> FeatureStats {
+        FeatureStats { time: self.time.into(), velocity: self.velocity.map(Into::into), mp: self.mp.map(Into::into) }
+    }
+
+    /// The UD template.
+    pub fn template(&self) -> Cn0Template {
+        Cn0Template { cn0: self.cn0_template }
+    }
+}
+
+/// Label statistics of one scenario (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LabelStats {
+    /// Labelled included tokens.
+    pub count: usize,
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+    /// 5th, 50th, 95th percentiles.
+    pub p5: f64,
+    /// Median.
+    pub p50: f64,
+    /// 95th percentile.
+    pub p95: f64,
+}
+
+/// What `prepare` reports per scenario.
+#[derive(Debug, Clone)]
+pub struct ScenarioSummary {
+    /// Scenario name.
+    pub name: String,
+    /// SD or UD.
+    pub mode: Mode,
+    /// Rover epochs.
+    pub epochs: usize,
+    /// Token and rule counts.
+    pub counts: RuleCounts,
+    /// Labels of included tokens, when the scenario has truth.
+    pub labels: Option<LabelStats>,
+}
+
+fn label_stats(v: &[f64]) -> Option<LabelStats> {
+    let m = moments(v);
+    Some(LabelStats {
+        count: v.len(),
+        mean: f64::from(m.mean),
+        std: f64::from(m.std),
+        p5: percentile(v, 5.0)?,
+        p50: percentile(v, 50.0)?,
+        p95: percentile(v, 95.0)?,
+    })
+}
+
+/// Seconds of `t` since the run's first rover epoch.
+fn seconds_in(run: &BaselineRun, t: shared_model::time::GpsTime) -> f64 {
+    run.epochs.first().map_or(0.0, |e| t.diff(e.tag))
+}
+
+fn fit_template(runs: &[(&Scenario, BaselineRun)], split: &Split) -> [f32; TEMPLATE_BINS] {
+    let mut bins: Vec<Vec<f64>> = vec![Vec::new(); TEMPLATE_BINS];
+    for (sc, run) in runs {
+        for e in &run.epochs {
+            let Ok(fix) = &e.result else { continue };
+            if split.of(&sc.manifest.name, seconds_in(run, e.tag)) != Some(SplitName::Train) {
+                continue;
+            }
+            for (m, s) in fix.epoch.measurements.iter().zip(&fix.pvt.sats) {
+                let (Some(cn0), el) = (m.cn0, s.el.to_degrees()) else { continue };
+                if el > 0.0 && el < 90.0 {
+                    bins[((el / 10.0) as usize).min(TEMPLATE_BINS - 1)].push(cn0);
+                }
+            }
+        }
+    }
+    let mut t = FALLBACK_TEMPLATE;
+    for (slot, b) in t.iter_mut().zip(&bins) {
+        if let Some(p) = percentile(b, TEMPLATE_PERCENTILE) {
+            *slot = p as f32;
+        }
+    }
+    t
+}
+
+/// Runs the whole preparation; `progress` is called once per scenario step.
+pub fn prepare(
+    scenarios: &[Scenario],
+    split: &Split,
+    baseline: &BaselineOptions,
+    clock: &ClockGraphConfig,
+    progress: &mut dyn FnMut(&str),
+) -> (Vec<Dataset>, Stats, Vec<ScenarioSummary>) {
+    let runs: Vec<(&Scenario, BaselineRun)> = scenarios
+        .iter()
+        .map(|sc| {
+            progress(&format!("baseline {}", sc.manifest.name));
+            (sc, run_baseline(sc, baseline, &mut || {}))
+        })
+        .collect();
+    let template = Cn0Template { cn0: fit_template(&runs, split) };
+    let mut datasets = Vec::new();
+    let mut summaries = Vec::new();
+    for (sc, run) in &runs {
+        progress(&format!("labels and tokens {}", sc.manifest.name));
+        let labels = sc.truth.as_ref().map(|t| label_run(run, t, clock));
+        let mut tokenizer = Tokenizer::new();
+        let mut records = Vec::new();
+        let mut labelled = Vec::new();
+        for (k, e) in run.epochs.iter().enumerate() {
+            let Ok(fix) = &e.result else {
+                tokenizer.reset();
+                continue;
+            };
+            let epoch_labels = labels.as_ref().and_then(|l| l[k].as_ref());
+            for (i, token) in tokenizer.tokens(fix, &template).into_iter().enumerate() {
+                let label = epoch_labels.and_then(|l| l.get(i).copied()).filter(|v| v.is_finite()).map(|v| v as f32);
+                if let (Some(l), true) = (label, token.exclusion.included()) {
+                    labelled.push(f64::from(l));
+                }
+                records.push(TokenRecord { epoch: k as u32, token, label });
+            }
+        }
+        summaries.push(ScenarioSummary {
+            name: sc.manifest.name.clone(),
+            mode: run.mode,
+            epochs: run.epochs.len(),
+            counts: *tokenizer.counts(),
+            labels: label_stats(&labelled),
+        });
+        datasets.push(Dataset {
+            scenario: sc.manifest.name.clone(),
+            category: sc.manifest.category,
+            mode: run.mode,
+            epochs: run.epochs.len() as u32,
+            tokens: records,
+        });
+    }
+    let stats = training_stats(&datasets, &runs, split, template);
+    (datasets, stats, summaries)
+}
+
+fn training_stats(datasets: &[Dataset], runs: &[(&Scenario, BaselineRun)], split: &Split, template: Cn0Template) -> Stats {
+    let mut velocity: [Vec<f64>; 3] = Default::default();
+    let mut mp: [Vec<f64>; MP_INDICATORS] = Default::default();
+    let mut correction = Vec::new();
+    let mut time = Vec::new();
+    let mut names = Vec::new();
+    let unit = MeanStd { mean: 0.0, std: 1.0 };
+    let raw = FeatureStats { time: unit, velocity: [unit; 3], mp: [unit; MP_INDICATORS] };
+    for (d, (_, run)) in datasets.iter().zip(runs) {
+        let mut window = Window::new();
+        let mut in_train = false;
+        let mut last_epoch = None;
+        for r in &d.tokens {
+            if split.of(&d.scenario, seconds_in(run, r.token.time)) != Some(SplitName::Train) || !r.token.exclusion.included() {
+                continue;
+            }
+            in_train = true;
+            if last_epoch.is_some_and(|e| e != r.epoch) {
+                let t = window.tensors(&raw);
+                time.extend(t.time[..t.len].iter().map(|v| f64::from(*v)));
+            }
+            last_epoch = Some(r.epoch);
+            window.push(r.token);
+            for (v, x) in velocity.iter_mut().zip(r.token.velocity_enu) {
+                v.push(f64::from(x));
+            }
+            for (v, x) in mp.iter_mut().zip(r.token.mp) {
+                v.push(f64::from(x));
+            }
+            if let Some(l) = r.label {
+                correction.push(f64::from(l));
+            }
+        }
+        if in_train {
+            names.push(d.scenario.clone());
+        }
+    }
+    Stats {
+        version: STATS_VERSION,
+        train_scenarios: names,
+        train_tokens: mp[0].len(),
+        time: moments(&time),
+        velocity: [moments(&velocity[0]), moments(&velocity[1]), moments(&velocity[2])],
+        mp: [moments(&mp[0]), moments(&mp[1]), moments(&mp[2]), moments(&mp[3]), moments(&mp[4])],
+        correction: moments(&correction),
+        cn0_template: template.cn0,
+    }
+}

@@ -1,0 +1,69 @@
+//! Labels, tokens and datasets on the shipped real data.
+
+use host_trainer::baseline_run::{run_baseline, BaselineOptions};
+use host_trainer::dataset::{decode, encode};
+use host_trainer::labels::{label_run, ClockGraphConfig};
+use host_trainer::prepare::prepare;
+use host_trainer::scenario::load_scenario;
+use host_trainer::split::Split;
+use shared_model::satellite::{Constellation, SatId};
+use system_tests::shipped_manifest;
+
+#[test]
+fn labels_recover_multipath_injected_into_real_data() {
+    let clean = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let target = SatId::new(Constellation::Gps, 14).unwrap();
+    let mut dirty = clean.clone();
+    // Known multipath: a 25 m NLOS-like delay on one satellite for 100 epochs.
+    for e in &mut dirty.rover.epochs[100..200] {
+        for o in e.observations.iter_mut().filter(|o| o.sat == target) {
+            o.code += 25.0;
+        }
+    }
+    let opts = BaselineOptions::default();
+    let truth = clean.truth.as_ref().unwrap();
+    let label_of = |sc: &host_trainer::scenario::Scenario| {
+        let run = run_baseline(sc, &opts, &mut || {});
+        let labels = label_run(&run, truth, &ClockGraphConfig::default());
+        run.epochs
+            .iter()
+            .zip(labels)
+            .map(|(e, l)| {
+                let fix = e.result.as_ref().ok()?;
+                let i = fix.epoch.measurements.iter().position(|m| m.sat == target)?;
+                l.map(|l| l[i])
+            })
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (label_of(&clean), label_of(&dirty));
+    let mut checked = 0;
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        let (Some(x), Some(y)) = (x, y) else { continue };
+        let injected = if (100..200).contains(&k) { 25.0 } else { 0.0 };
+        assert!((y - x - injected).abs() < 0.3, "epoch {k}: {x} → {y}");
+        checked += 1;
+    }
+    assert!(checked > 250, "{checked}");
+}
+
+#[test]
+fn prepared_shipped_data_has_small_static_labels_and_heavy_urban_tails() {
+    let scenarios: Vec<_> = ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"]
+        .iter()
+        .map(|n| load_scenario(&shipped_manifest(n)).unwrap())
+        .collect();
+    let split = Split { train: vec!["matrtklib_static_nagoya".into()], test: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
+    let (datasets, stats, summaries) = prepare(&scenarios, &split, &BaselineOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let (nagoya, berlin) = (summaries[0].labels.unwrap(), summaries[1].labels.unwrap());
+    assert!(nagoya.std < 1.0 && nagoya.p95 < 1.5, "{nagoya:?}");
+    assert!(berlin.p95 > 10.0 && berlin.p95 - berlin.p50 > 5.0 * (nagoya.p95 - nagoya.p50), "{berlin:?}");
+    // Statistics come from the training scenario only.
+    assert_eq!(stats.train_scenarios, vec!["matrtklib_static_nagoya".to_string()]);
+    assert_eq!(stats.train_tokens as u64, summaries[0].counts.included);
+    assert!((stats.mp[0].mean - 45.0).abs() < 6.0 && stats.cn0_template[8] > stats.cn0_template[0]);
+    for (d, s) in datasets.iter().zip(&summaries) {
+        assert_eq!(d.tokens.len() as u64, s.counts.tokens);
+        assert_eq!(d.tokens.iter().filter(|t| t.token.exclusion.included()).count() as u64, s.counts.included);
+        assert_eq!(encode(&decode(&encode(d)).unwrap()), encode(d));
+    }
+}
