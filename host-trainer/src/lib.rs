@@ -10,6 +10,7 @@ pub mod labels;
 pub mod orbit_check;
 pub mod output;
 pub mod prepare;
+pub mod realism;
 pub mod rinex;
 pub mod scenario;
 pub mod split;

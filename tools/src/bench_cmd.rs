@@ -10,9 +10,14 @@ use std::time::Instant;
 /// Arguments of `dlepvt bench`.
 #[derive(Args)]
 pub struct BenchArgs {
-    /// Scenario manifests to time.
-    #[arg(required = true)]
+    /// Scenario manifests to time (ingest, baseline, feature extraction).
     manifests: Vec<PathBuf>,
+    /// Also time the simulator: one hour of 1 Hz deep-urban drive, generated and written.
+    #[arg(long)]
+    simulate: bool,
+    /// Navigation file for `--simulate`.
+    #[arg(long, default_value = "data/matrtklib_static_nagoya/base.nav")]
+    nav: PathBuf,
     /// Repetitions (the best is reported).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
@@ -27,9 +32,42 @@ struct Sample {
     tokens: u64,
 }
 
+/// Times one hour of 1 Hz deep-urban simulation, generation and file writing (best of `repeat`).
+fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
+    use simulator::generate::{default_start, simulate, Preset, SimConfig};
+    let nav = host_trainer::rinex::nav::read_nav(&args.nav)?;
+    let start = default_start(&nav).ok_or_else(|| anyhow::anyhow!("no ephemeris in {}", args.nav.display()))?;
+    let cfg = SimConfig { duration_s: 3600.0, ..SimConfig::preset(Preset::Deep) };
+    let dir = std::env::temp_dir().join(format!("dlepvt-bench-sim-{}", std::process::id()));
+    let mut best = (f64::INFINITY, f64::INFINITY, 0usize);
+    for seed in 0..args.repeat.max(1) as u64 {
+        let t0 = Instant::now();
+        let sim = simulate(&cfg, &nav, start, seed);
+        let t1 = Instant::now();
+        simulator::output::write_scenario(&dir, "bench", Preset::Deep.category(), "benchmark", &sim, std::slice::from_ref(&args.nav))?;
+        let t2 = Instant::now();
+        let (g, w) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
+        if g + w < best.0 + best.1 {
+            best = (g, w, sim.observations.len());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    println!("| simulator: 1 h deep urban at 1 Hz | generation (s) | writing files (s) | total (s) | observations |");
+    println!("|---|---:|---:|---:|---:|");
+    println!("| seed best of {} | {:.2} | {:.2} | {:.2} | {} |", args.repeat.max(1), best.0, best.1, best.0 + best.1, best.2);
+    Ok(())
+}
+
 /// Runs the subcommand on one thread: ingest (reading every file of the manifest), baseline
-/// and feature extraction (tokens from the baseline fixes), best of `repeat`.
+/// and feature extraction (tokens from the baseline fixes), best of `repeat`; and the
+/// simulator with `--simulate`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    if args.simulate {
+        bench_simulator(args)?;
+    }
+    if args.manifests.is_empty() {
+        return Ok(());
+    }
     let template = Cn0Template { cn0: [40.0; TEMPLATE_BINS] };
     println!("| scenario | epochs | ingest (s) | baseline (s) | ingest + baseline (epochs/s) | tokens | feature extraction (tokens/s) |");
     println!("|---|---:|---:|---:|---:|---:|---:|");

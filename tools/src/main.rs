@@ -4,6 +4,8 @@ mod baseline_cmd;
 mod bench_cmd;
 mod orbit_check_cmd;
 mod prepare_cmd;
+mod realism_cmd;
+mod simulate_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -23,6 +25,10 @@ enum Command {
     Bench(bench_cmd::BenchArgs),
     /// Tokens, labels and standardization statistics: one dataset file per scenario.
     Prepare(prepare_cmd::PrepareArgs),
+    /// Simulated urban scenario (RINEX rover + base, truth, manifest) from a preset and a seed.
+    Simulate(simulate_cmd::SimulateArgs),
+    /// Simulated against real drives: C/N0 by elevation, NLOS-like residuals, scores (table + SVG).
+    Realism(realism_cmd::RealismArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -33,5 +39,7 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(args) => bench_cmd::run(&args),
         Command::OrbitCheck(args) => orbit_check_cmd::run(&args),
         Command::Prepare(args) => prepare_cmd::run(&args),
+        Command::Simulate(args) => simulate_cmd::run(&args),
+        Command::Realism(args) => realism_cmd::run(&args),
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod nav;
 pub mod obs;
+pub mod write;
 
 use shared_model::satellite::{Constellation, SatId};
 use shared_model::time::{Calendar, GpsTime};

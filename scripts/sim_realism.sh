@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Simulated presets side by side with the real drives (docs/RESULTS.md, docs/figures/sim_realism.svg).
+# Berlin-matched simulations use the shipped smartLoc broadcast files (GPS + GLONASS, the
+# constellations of the Berlin drive) at its place and time; the default-nav ones use the
+# shipped Nagoya file (GPS, Galileo, BeiDou, GLONASS). Run from the repository root.
+set -euo pipefail
+DLEPVT="cargo run --release -q -p tools --bin dlepvt --"
+OUT=${OUT:-out/sim-realism}
+B=data/smartloc_berlin_excerpt
+for preset in open medium deep; do
+  for seed in 1 2 3; do
+    $DLEPVT simulate --preset $preset --seed $seed --duration 600 --out $OUT/berlin_${preset}_$seed \
+      --name sim_${preset}_${seed}_gps_glo --nav $B/brdc1580.16n --nav $B/brdc1580.16g \
+      --lat 52.51 --lon 13.37 --start-tow 126600 > /dev/null
+    $DLEPVT simulate --preset $preset --seed $seed --duration 600 --out $OUT/default_${preset}_$seed \
+      --name sim_${preset}_${seed}_4const > /dev/null
+  done
+done
+real=()
+for m in scenarios/shared/smartloc_berlin_potsdamer_platz.toml scenarios/shared/ucr_riverside_dgnss_20200712.toml scenarios/shared/urbannav_hk_tst_static_20200603.toml; do
+  [ -f "$(dirname $m)/../../../shared/data/$(basename $m .toml)/SOURCE.md" ] && real+=("$m")
+done
+$DLEPVT realism "${real[@]}" $OUT/berlin_*/scenario.toml $OUT/default_*/scenario.toml --figure docs/figures/sim_realism.svg

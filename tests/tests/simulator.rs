@@ -1,0 +1,133 @@
+//! The simulator end to end: its files go through the ordinary readers, baseline and labels.
+
+use host_trainer::baseline_run::{run_baseline, summarize, BaselineOptions};
+use host_trainer::labels::{label_run, ClockGraphConfig};
+use host_trainer::rinex::nav::read_nav;
+use host_trainer::scenario::{load_scenario, Scenario};
+use shared_model::baseline::Mode;
+use simulator::generate::{default_start, simulate, Preset, SimConfig, Simulated};
+use simulator::output::write_scenario;
+use std::path::PathBuf;
+use system_tests::repo_root;
+
+fn nav_file() -> PathBuf {
+    repo_root().join("data/matrtklib_static_nagoya/base.nav")
+}
+
+fn run_sim(cfg: &SimConfig, seed: u64, dir_name: &str) -> (Simulated, Scenario, PathBuf) {
+    let nav = read_nav(&nav_file()).unwrap();
+    let sim = simulate(cfg, &nav, default_start(&nav).unwrap(), seed);
+    let dir = std::env::temp_dir().join(format!("dlepvt-sim-{}-{dir_name}", std::process::id()));
+    let manifest = write_scenario(&dir, dir_name, Preset::Medium.category(), "test", &sim, &[nav_file()]).unwrap();
+    let scenario = load_scenario(&manifest).unwrap();
+    (sim, scenario, dir)
+}
+
+fn files(dir: &PathBuf) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn the_same_seed_gives_byte_identical_files() {
+    let cfg = SimConfig { duration_s: 60.0, ..SimConfig::preset(Preset::Deep) };
+    let (_, _, a) = run_sim(&cfg, 5, "same-a");
+    let (_, _, b) = run_sim(&cfg, 5, "same-b");
+    let (_, _, c) = run_sim(&cfg, 6, "same-c");
+    let (fa, fb, fc) = (files(&a), files(&b), files(&c));
+    assert_eq!(fa.len(), 6);
+    // Identical apart from the scenario name inside the manifest.
+    for ((na, da), (nb, db)) in fa.iter().zip(&fb) {
+        assert_eq!(na, nb);
+        if na != "scenario.toml" {
+            assert!(da == db, "{na} differs");
+        }
+    }
+    assert!(fa.iter().zip(&fc).any(|((n, x), (_, y))| n == "rover.obs" && x != y));
+}
+
+#[test]
+fn readers_and_baseline_take_simulated_scenarios_in_both_modes() {
+    for (preset, limit) in [(Preset::Open, 3.0), (Preset::Medium, 8.0)] {
+        let cfg = SimConfig { duration_s: 120.0, ..SimConfig::preset(preset) };
+        let (sim, scenario, _) = run_sim(&cfg, 2, &format!("modes-{}", preset.name()));
+        assert_eq!(scenario.rover.epochs.len(), sim.rover.len());
+        assert_eq!(scenario.base.as_ref().unwrap().obs.epochs.len(), 120);
+        for force_ud in [false, true] {
+            let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+            let s = summarize(&scenario, &run);
+            assert_eq!(s.mode, if force_ud { Mode::Undifferenced } else { Mode::SingleDifferenced });
+            assert!(s.availability() > 0.95, "{} {force_ud}", preset.name());
+            assert!(s.d3.unwrap().p50 < limit, "{} ud={force_ud}: {:?}", preset.name(), s.d3);
+        }
+        // All four constellations of the navigation file are simulated.
+        let first = &scenario.rover.epochs[0];
+        for c in shared_model::satellite::Constellation::ALL {
+            assert!(first.observations.iter().any(|o| o.sat.constellation == c), "{c:?}");
+        }
+    }
+}
+
+/// Per measurement of every labelled epoch: (label, what the simulation says it should be,
+/// the true multipath, the thermal noise in it).
+fn labels_against_truth(sim: &Simulated, scenario: &Scenario, force_ud: bool) -> Vec<(f64, f64, f64, f64)> {
+    let run = run_baseline(scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+    let labels = label_run(&run, scenario.truth.as_ref().unwrap(), &ClockGraphConfig::default());
+    let truth_of = |rover: bool, k: usize, sat| {
+        let tag = if rover { sim.rover[k].time } else { sim.base[k].time };
+        sim.observations.iter().find(|o| o.rover == rover && o.sat == sat && o.tag == tag).copied()
+    };
+    let mut out = Vec::new();
+    for (k, (e, l)) in run.epochs.iter().zip(&labels).enumerate() {
+        let (Ok(fix), Some(l)) = (&e.result, l) else { continue };
+        for (m, label) in fix.epoch.measurements.iter().zip(l) {
+            let Some(r) = truth_of(true, k, m.sat) else { continue };
+            // UD: multipath + noise + what the broadcast models miss. SD: rover multipath and
+            // noise minus base noise, plus the rover−base atmosphere difference.
+            let (expected, noise) = if force_ud {
+                (r.multipath_m + r.noise_m + r.model_error_m, r.noise_m)
+            } else {
+                let Some(b) = truth_of(false, k, m.sat) else { continue };
+                (r.multipath_m + r.noise_m - b.noise_m + r.atmosphere_m - b.atmosphere_m, r.noise_m - b.noise_m)
+            };
+            out.push((*label, expected, r.multipath_m, noise));
+        }
+    }
+    out
+}
+
+#[test]
+fn no_reflections_and_no_noise_give_zero_labels() {
+    let cfg = SimConfig { duration_s: 60.0, ..SimConfig::preset(Preset::Medium) }.ideal();
+    let (sim, scenario, _) = run_sim(&cfg, 3, "ideal");
+    // UD: the receiver's models are the simulation's: every label is zero.
+    let ud = labels_against_truth(&sim, &scenario, true);
+    assert!(ud.len() > 1000, "{} labels", ud.len());
+    let worst = ud.iter().fold(0.0f64, |m, (l, ..)| m.max(l.abs()));
+    assert!(worst < 0.01, "UD worst label {worst} m");
+    // SD: only the atmosphere difference between rover and base remains, exactly.
+    let sd = labels_against_truth(&sim, &scenario, false);
+    let worst = sd.iter().fold(0.0f64, |m, (l, e, ..)| m.max((l - e).abs()));
+    assert!(worst < 0.01, "SD worst |label − atmosphere difference| {worst} m");
+}
+
+#[test]
+fn labels_recover_the_simulated_multipath_within_the_noise() {
+    let cfg = SimConfig { duration_s: 120.0, ..SimConfig::preset(Preset::Medium) };
+    let (sim, scenario, _) = run_sim(&cfg, 4, "labels");
+    for force_ud in [false, true] {
+        let pairs = labels_against_truth(&sim, &scenario, force_ud);
+        let errors: Vec<f64> = pairs.iter().map(|(l, e, ..)| (l - e).abs()).collect();
+        let noise: Vec<f64> = pairs.iter().map(|p| p.3.abs()).collect();
+        let big = pairs.iter().filter(|p| p.2.abs() > 5.0).count();
+        let pct = |v: &[f64]| host_trainer::evaluation::percentile(v, 95.0).unwrap();
+        assert!(errors.len() > 2000 && big > 20, "{} labels, {big} with > 5 m multipath", errors.len());
+        // What remains is the clock estimate's error, smaller than the injected noise itself.
+        assert!(pct(&errors) < pct(&noise), "ud={force_ud}: p95 |label − injected| {} vs p95 |noise| {}", pct(&errors), pct(&noise));
+    }
+}
