@@ -5,7 +5,9 @@
 
 Keeps the RINEX header and the first EPOCHS epochs of the rover file, the navigation records
 whose reference time lies within 3 h (GPS) / 1 h (GLONASS) of the excerpt, and the
-ground-truth lines of the excerpt's time span. Lines are copied unchanged.
+ground-truth lines of the excerpt's time span, and the `pseudorange3` records (satellite
+positions per pseudorange, for the independent orbit check) of the same span. Lines are copied
+unchanged.
 """
 import pathlib
 import sys
@@ -42,3 +44,6 @@ nav_excerpt("brdc1580.16n", 8, 3.0)
 nav_excerpt("brdc1580.16g", 4, 1.0)
 gt = (src / "Berlin_Potsdamer_Platz_GT.txt").read_text().splitlines(keepends=True)
 (dst / "ground_truth.txt").write_text("".join(l for l in gt if float(l.split()[1]) <= span_s + 0.5))
+inp = (src / "Berlin_Potsdamer_Platz_Input.txt").read_text().splitlines(keepends=True)
+(dst / "satellites.txt").write_text(
+    "".join(l for l in inp if l.startswith("pseudorange3") and float(l.split()[1]) < span_s - 0.05))

@@ -89,3 +89,19 @@ fn beidou_geo_residuals_are_as_small_as_the_others() {
         assert!(median(&geo) < 2.0 * median(&other) + 0.5);
     }
 }
+
+#[test]
+fn satellite_positions_match_the_smartloc_reference_on_the_excerpt() {
+    use host_trainer::orbit_check::compare_librsf;
+    use shared_model::satellite::Constellation;
+    let scenario = load_scenario(&shipped_manifest("smartloc_berlin_excerpt")).unwrap();
+    let input = system_tests::repo_root().join("data/smartloc_berlin_excerpt/satellites.txt");
+    let rows = compare_librsf(&input, &scenario, 126_641.7).unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        assert!(r.count > 500 && r.unmatched == 0, "{r:?}");
+        let limit = if r.constellation == Constellation::Glonass { 3.0 } else { 2.0 };
+        assert!(r.plain.0 < limit && r.plain.1 < 2.5 * limit, "{r:?}");
+        assert!(r.rotated.0 > 50.0);
+    }
+}
