@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! "DLEPVTDS"  u32 version  u16 name length, name (UTF-8)  u8 category  u8 mode
-//! u32 epochs  u64 tokens   tokens × 61 bytes:
+//! u32 epochs  u16 GPS week + f64 TOW of the first rover epoch  u64 tokens   tokens × 61 bytes:
 //!   u32 epoch id  u16 GPS week  f64 TOW  u8 constellation  u8 PRN  f32 azimuth  f32 elevation
 //!   f32 × 3 velocity ENU  f32 × 5 MP indicators (NaN = missing)  u8 exclusion bits  f32 label (NaN = none)
 //! u32 CRC-32 of everything before it
@@ -22,7 +22,7 @@ use std::path::Path;
 /// File magic.
 pub const MAGIC: &[u8; 8] = b"DLEPVTDS";
 /// Format version written and accepted.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 const RECORD_BYTES: usize = 4 + 2 + 8 + 1 + 1 + 4 + 4 + 12 + 4 * MP_INDICATORS + 1 + 4;
 
 /// One token and its reference multipath label (m).
@@ -47,6 +47,8 @@ pub struct Dataset {
     pub mode: Mode,
     /// Rover epochs of the scenario.
     pub epochs: u32,
+    /// Time tag of the scenario's first rover epoch (the origin of split time blocks).
+    pub start: GpsTime,
     /// Tokens in epoch order.
     pub tokens: Vec<TokenRecord>,
 }
@@ -70,6 +72,8 @@ pub fn encode(d: &Dataset) -> Vec<u8> {
     b.push(category_code(d.category));
     b.push(u8::from(d.mode == Mode::SingleDifferenced));
     b.extend_from_slice(&d.epochs.to_le_bytes());
+    b.extend_from_slice(&(d.start.week().clamp(0, u16::MAX as i32) as u16).to_le_bytes());
+    b.extend_from_slice(&d.start.tow().to_le_bytes());
     b.extend_from_slice(&(d.tokens.len() as u64).to_le_bytes());
     for r in &d.tokens {
         let t = &r.token;
@@ -139,6 +143,7 @@ pub fn decode(bytes: &[u8]) -> Result<Dataset, String> {
     };
     let mode = if r.u8()? == 1 { Mode::SingleDifferenced } else { Mode::Undifferenced };
     let epochs = u32::from_le_bytes(r.array()?);
+    let start = GpsTime::new(i32::from(u16::from_le_bytes(r.array()?)), f64::from_le_bytes(r.array()?));
     let count = u64::from_le_bytes(r.array()?) as usize;
     if body.len() - r.at != count * RECORD_BYTES {
         return Err(format!("header announces {count} tokens, the file holds {} bytes of records", body.len() - r.at));
@@ -164,7 +169,7 @@ pub fn decode(bytes: &[u8]) -> Result<Dataset, String> {
         let token = Token { sat, time: GpsTime::new(i32::from(week), tow), azimuth, elevation, velocity_enu, mp, exclusion };
         tokens.push(TokenRecord { epoch, token, label });
     }
-    Ok(Dataset { scenario, category, mode, epochs, tokens })
+    Ok(Dataset { scenario, category, mode, epochs, start, tokens })
 }
 
 /// Writes a dataset file (to a temporary name first, then renamed: never half-written).
@@ -199,6 +204,7 @@ mod tests {
             category: Category::HeavyOod,
             mode: Mode::Undifferenced,
             epochs: 2,
+            start: GpsTime::new(1900, 126_641.7),
             tokens: vec![
                 TokenRecord { epoch: 0, token, label: Some(12.5) },
                 TokenRecord { epoch: 1, token: Token { exclusion: Exclusion(0), ..token }, label: None },

@@ -14,6 +14,7 @@ use crate::scenario::Scenario;
 use crate::split::{Split, SplitName};
 use serde::{Deserialize, Serialize};
 use shared_model::baseline::Mode;
+use shared_model::time::GpsTime;
 use shared_model::tokens::{Cn0Template, RuleCounts, Tokenizer, MP_INDICATORS, TEMPLATE_BINS};
 use shared_model::window::{FeatureStats, MeanStd, Window};
 
@@ -129,7 +130,7 @@ fn label_stats(v: &[f64]) -> Option<LabelStats> {
 }
 
 /// Seconds of `t` since the run's first rover epoch.
-fn seconds_in(run: &BaselineRun, t: shared_model::time::GpsTime) -> f64 {
+fn seconds_in(run: &BaselineRun, t: GpsTime) -> f64 {
     run.epochs.first().map_or(0.0, |e| t.diff(e.tag))
 }
 
@@ -208,6 +209,7 @@ pub fn prepare(
             category: sc.manifest.category,
             mode: run.mode,
             epochs: run.epochs.len() as u32,
+            start: run.epochs.first().map_or(GpsTime::new(0, 0.0), |e| e.tag),
             tokens: records,
         });
     }

@@ -6,6 +6,7 @@ mod orbit_check_cmd;
 mod prepare_cmd;
 mod realism_cmd;
 mod simulate_cmd;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -29,6 +30,8 @@ enum Command {
     Simulate(simulate_cmd::SimulateArgs),
     /// Simulated against real drives: C/N0 by elevation, NLOS-like residuals, scores (table + SVG).
     Realism(realism_cmd::RealismArgs),
+    /// Train the transformer: SPRVO, SSL (JEPA + VICReg) or FNT, with checkpoints and --resume.
+    Train(train_cmd::TrainArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -41,5 +44,6 @@ fn main() -> anyhow::Result<()> {
         Command::Prepare(args) => prepare_cmd::run(&args),
         Command::Simulate(args) => simulate_cmd::run(&args),
         Command::Realism(args) => realism_cmd::run(&args),
+        Command::Train(args) => train_cmd::run(&args),
     }
 }

@@ -12,7 +12,7 @@
 //! by both receivers, `m` the multipath error of the tracked signal, `n` thermal noise from C/N0.
 
 use crate::city::{City, CityParams};
-use crate::rng::Rng;
+use host_trainer::rng::Rng;
 use crate::signal::{clear_sky_cn0, code_noise_sigma, dll_error_chips, knife_edge_loss_db, range_rate_noise_sigma};
 use crate::trajectory::{drive, DriveParams};
 use host_trainer::rinex::nav::NavData;

@@ -4,6 +4,5 @@
 pub mod city;
 pub mod generate;
 pub mod output;
-pub mod rng;
 pub mod signal;
 pub mod trajectory;

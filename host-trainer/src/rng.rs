@@ -1,8 +1,8 @@
-//! Deterministic random numbers (SplitMix64): the same seed gives the same world on every
-//! machine, with no dependency.
+//! Deterministic random numbers (SplitMix64): the same seed gives the same simulated world and
+//! the same training samples on every machine, with no dependency; the state can be saved.
 
 /// A SplitMix64 generator.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Rng(u64);
 
 impl Rng {

@@ -1,0 +1,152 @@
+//! Model and training configuration, read from TOML (`config/train.toml` holds the paper's
+//! Table 2 defaults).
+
+use serde::{Deserialize, Serialize};
+
+/// Architecture.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Embedding dimension.
+    pub d_model: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Feed-forward hidden dimension.
+    pub d_ff: usize,
+    /// Encoder blocks.
+    pub encoder_blocks: usize,
+    /// Decoder blocks.
+    pub decoder_blocks: usize,
+    /// Hidden width of the MLP head.
+    pub head_hidden: usize,
+    /// Encoder dropout.
+    pub encoder_dropout: f64,
+    /// Decoder dropout during SSL.
+    pub decoder_dropout_ssl: f64,
+    /// Decoder dropout in supervised training and finetuning.
+    pub decoder_dropout_finetune: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            d_model: 32,
+            heads: 4,
+            d_ff: 128,
+            encoder_blocks: 4,
+            decoder_blocks: 2,
+            head_hidden: 64,
+            encoder_dropout: 0.1,
+            decoder_dropout_ssl: 0.0,
+            decoder_dropout_finetune: 0.1,
+        }
+    }
+}
+
+/// Optimisation of one training stage (the paper's Table 2 row).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageConfig {
+    /// Base learning rate (after warm-up).
+    pub base_lr: f64,
+    /// AdamW weight decay (not applied to embeddings and LayerNorm).
+    pub weight_decay: f64,
+    /// Share of the steps spent in linear warm-up.
+    pub warmup_fraction: f64,
+    /// Epochs.
+    pub epochs: usize,
+    /// Sequences per batch.
+    pub batch_size: usize,
+}
+
+/// The SSL objective (JEPA masking and VICReg weights).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SslConfig {
+    /// Share of the sky (azimuth) of the masked sector.
+    pub sector_fraction: f64,
+    /// Tokens below this elevation (deg) inside the sector are masked.
+    pub max_elevation_deg: f64,
+    /// VICReg invariance weight.
+    pub invariance: f64,
+    /// VICReg variance weight.
+    pub variance: f64,
+    /// VICReg covariance weight.
+    pub covariance: f64,
+}
+
+impl Default for SslConfig {
+    fn default() -> Self {
+        SslConfig { sector_fraction: 0.25, max_elevation_deg: 40.0, invariance: 1.0, variance: 1.0, covariance: 0.01 }
+    }
+}
+
+/// Everything `dlepvt train` needs besides the data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Architecture.
+    #[serde(default)]
+    pub model: ModelConfig,
+    /// SSL pretraining stage.
+    pub pretraining: StageConfig,
+    /// Finetuning stage (encoder frozen).
+    pub finetuning: StageConfig,
+    /// Supervised training from scratch.
+    pub supervised: StageConfig,
+    /// SSL objective.
+    #[serde(default)]
+    pub ssl: SslConfig,
+    /// Sequences per epoch; default: one per epoch-end position of the training data.
+    pub samples_per_epoch: Option<usize>,
+    /// Random seed (initialisation, sampling, dropout).
+    #[serde(default)]
+    pub seed: u64,
+}
+
+impl TrainConfig {
+    /// The paper's Table 2 (pretraining 1e-4 / 0.04 / 30 % / 50 / 1000, finetuning
+    /// 3e-4 / 0.01 / 10 % / 30 / 500, SPRVO 3e-4 / 0.01 / 70 % / 80 / 500).
+    pub fn paper() -> Self {
+        TrainConfig {
+            model: ModelConfig::default(),
+            pretraining: StageConfig { base_lr: 1e-4, weight_decay: 0.04, warmup_fraction: 0.3, epochs: 50, batch_size: 1000 },
+            finetuning: StageConfig { base_lr: 3e-4, weight_decay: 0.01, warmup_fraction: 0.1, epochs: 30, batch_size: 500 },
+            supervised: StageConfig { base_lr: 3e-4, weight_decay: 0.01, warmup_fraction: 0.7, epochs: 80, batch_size: 500 },
+            ssl: SslConfig::default(),
+            samples_per_epoch: None,
+            seed: 0,
+        }
+    }
+}
+
+/// Linear warm-up to `base` over `warmup_fraction` of `total` steps, then cosine decay to
+/// 10 % of `base` at the last step.
+pub fn learning_rate(stage: &StageConfig, step: usize, total: usize) -> f64 {
+    let total = total.max(1) as f64;
+    let warm = (stage.warmup_fraction * total).max(1.0);
+    let s = step as f64;
+    if s < warm {
+        return stage.base_lr * (s + 1.0) / warm;
+    }
+    let progress = ((s - warm) / (total - 1.0 - warm).max(1.0)).clamp(0.0, 1.0);
+    let floor = 0.1 * stage.base_lr;
+    floor + (stage.base_lr - floor) * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_warms_up_then_decays_to_a_tenth() {
+        let s = TrainConfig::paper().supervised;
+        let total = 1000;
+        assert!((learning_rate(&s, 0, total) - s.base_lr / 700.0).abs() < 1e-12);
+        assert!((learning_rate(&s, 699, total) - s.base_lr).abs() < 1e-12);
+        assert!(learning_rate(&s, 800, total) < s.base_lr);
+        assert!((learning_rate(&s, 999, total) - 0.1 * s.base_lr).abs() < 1e-9);
+        let config_file = include_str!("../../../config/train.toml");
+        assert_eq!(toml::from_str::<TrainConfig>(config_file).unwrap(), TrainConfig::paper());
+    }
+}

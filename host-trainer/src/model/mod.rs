@@ -1,0 +1,8 @@
+//! The DLE-PVT transformer on the host (burn): architecture, training sequences, objectives,
+//! and the SPRVO / SSL / FNT training routes.
+
+pub mod batch;
+pub mod config;
+pub mod loss;
+pub mod network;
+pub mod train;

@@ -1,0 +1,351 @@
+//! The three training routes, their optimiser and schedule, validation, checkpoints and resume.
+//!
+//! - SPRVO: supervised from scratch (Laplace heteroscedastic loss on standardized labels).
+//! - SSL: JEPA pretraining: a prediction branch (masked tokens' MP projection replaced by the
+//!   MASK embedding) through encoder, decoder and head must match the target branch's encoder
+//!   representations (the same encoder on the unmasked sequence, no EMA) on the masked tokens;
+//!   VICReg variance and covariance on the target branch's encoder representations.
+//! - FNT: the SSL encoder (token embedding + encoder blocks) frozen, decoder and head new,
+//!   supervised loss.
+//!
+//! AdamW, no weight decay on the embedding tables and LayerNorm parameters; linear warm-up then
+//! cosine decay to 10 % of the base rate. Every step draws its batch with the run's own saved
+//! random generator and re-seeds the backend (dropout) from the seed and the step number, so a
+//! run resumed from its checkpoint continues exactly like an uninterrupted one.
+
+use crate::model::batch::{Batch, Sequence, SequenceSet};
+use crate::model::config::{learning_rate, StageConfig, TrainConfig};
+use crate::model::loss::{covariance_term, gather_rows, laplace_nll, mask_tensor, satellite_means, sector_mask, variance_term};
+use crate::model::network::{Decoder, DleModel};
+use crate::rng::Rng;
+use burn::module::{Module, ParamGroup};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared_model::window::{MeanStd, WINDOW};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The training routes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Route {
+    /// Supervised from scratch.
+    Sprvo,
+    /// Self-supervised pretraining.
+    Ssl,
+    /// Finetuning on a frozen SSL encoder.
+    Fnt,
+}
+
+impl Route {
+    fn stage(self, cfg: &TrainConfig) -> StageConfig {
+        match self {
+            Route::Sprvo => cfg.supervised,
+            Route::Ssl => cfg.pretraining,
+            Route::Fnt => cfg.finetuning,
+        }
+    }
+}
+
+/// Metrics of one epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss of the epoch.
+    pub train_loss: f64,
+    /// Learning rate at the epoch's last step.
+    pub learning_rate: f64,
+    /// Training throughput (token positions of the batches per second, padding excluded).
+    pub tokens_per_s: f64,
+    /// Validation loss (Laplace NLL, or the SSL loss for SSL).
+    pub val_loss: Option<f64>,
+    /// Validation mean absolute error of the corrections (m), supervised routes.
+    pub val_mae_m: Option<f64>,
+    /// Share of validation errors inside the predicted ±σ band, supervised routes.
+    pub val_sigma_coverage: Option<f64>,
+}
+
+/// Progress of a step, for a progress bar.
+#[derive(Debug, Clone, Copy)]
+pub struct StepProgress {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Epochs in all.
+    pub epochs: usize,
+    /// Step within the epoch (1-based).
+    pub step: usize,
+    /// Steps per epoch.
+    pub steps: usize,
+    /// Running mean loss of the epoch.
+    pub loss: f64,
+    /// Current learning rate.
+    pub learning_rate: f64,
+    /// Tokens per second so far in the epoch.
+    pub tokens_per_s: f64,
+}
+
+/// Saved with every checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct TrainState {
+    route: Route,
+    epochs_done: usize,
+    steps_done: usize,
+    rng: Rng,
+    history: Vec<EpochMetrics>,
+}
+
+/// The result of a training run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainOutcome {
+    /// Route.
+    pub route: Route,
+    /// Trainable and frozen parameters of the model.
+    pub parameters: usize,
+    /// Training sequences and their labelled newest-epoch tokens.
+    pub train_sequences: usize,
+    /// Validation sequences.
+    pub validation_sequences: usize,
+    /// Per epoch.
+    pub history: Vec<EpochMetrics>,
+}
+
+/// Data of a run.
+pub struct TrainData {
+    /// Training sequences.
+    pub train: SequenceSet,
+    /// Validation sequences.
+    pub validation: SequenceSet,
+}
+
+fn optimizer(stage: &StageConfig) -> ModuleOptimizer {
+    // No weight decay on the embedding tables (`*_embedding`) and LayerNorms (`norm_*`).
+    let no_decay = ParamGroup::from_any_predicates(vec!["_embedding", "norm_"]);
+    AdamWConfig::new()
+        .with_weight_decay(stage.weight_decay as f32)
+        .init()
+        .with_group(no_decay, AdamWConfig::new().with_weight_decay(0.0).build(), None)
+}
+
+/// Where a run keeps its files.
+pub struct RunFiles {
+    dir: PathBuf,
+}
+
+impl RunFiles {
+    /// Files under `dir`.
+    pub fn new(dir: &Path) -> Self {
+        RunFiles { dir: dir.to_path_buf() }
+    }
+    fn checkpoint(&self) -> PathBuf {
+        self.dir.join("checkpoint")
+    }
+    /// The final model (burnpack).
+    pub fn model(&self) -> PathBuf {
+        self.dir.join("model.bpk")
+    }
+    /// The metrics JSON.
+    pub fn metrics(&self) -> PathBuf {
+        self.dir.join("metrics.json")
+    }
+    /// The training curve CSV.
+    pub fn curve(&self) -> PathBuf {
+        self.dir.join("curve.csv")
+    }
+}
+
+fn io(e: impl std::fmt::Display, what: &Path) -> String {
+    format!("{}: {e}", what.display())
+}
+
+/// Writes model, optimizer and state into a fresh folder, then swaps it in for the previous
+/// checkpoint, so that an interruption leaves either the old or the new checkpoint whole.
+fn save_checkpoint(files: &RunFiles, model: &DleModel, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), String> {
+    let dir = files.checkpoint();
+    let tmp = dir.with_extension("tmp");
+    let old = dir.with_extension("old");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| io(e, &tmp))?;
+    model.clone().save_file(tmp.join("model.bpk")).map_err(|e| io(format!("{e:?}"), &tmp))?;
+    optim.save(tmp.join("optimizer.bpk")).map_err(|e| io(format!("{e:?}"), &tmp))?;
+    let json = serde_json::to_string_pretty(state).map_err(|e| e.to_string())?;
+    std::fs::write(tmp.join("state.json"), json).map_err(|e| io(e, &tmp))?;
+    let _ = std::fs::remove_dir_all(&old);
+    if dir.exists() {
+        std::fs::rename(&dir, &old).map_err(|e| io(e, &dir))?;
+    }
+    std::fs::rename(&tmp, &dir).map_err(|e| io(e, &dir))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
+/// A fresh model of the route (FNT: encoder of the SSL model at `encoder_from`, frozen).
+fn fresh_model(route: Route, cfg: &TrainConfig, encoder_from: Option<&Path>, device: &Device) -> Result<DleModel, String> {
+    device.seed(cfg.seed);
+    Ok(match route {
+        Route::Sprvo => DleModel::supervised(&cfg.model, device),
+        Route::Ssl => DleModel::self_supervised(&cfg.model, device),
+        Route::Fnt => {
+            let path = encoder_from.ok_or("the fnt route needs --encoder <SSL model.bpk>")?;
+            let ssl = DleModel::self_supervised(&cfg.model, device)
+                .try_load_file(path)
+                .map_err(|e| format!("{}: cannot load the SSL model: {e:?}", path.display()))?;
+            DleModel { encoder: ssl.encoder.freeze(), decoder: Decoder::new(&cfg.model, 2, cfg.model.decoder_dropout_finetune, device) }
+        }
+    })
+}
+
+/// Losses of one batch. SSL uses `rng` for the sector masks.
+fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Batch, az_el: &[&[(f32, f32); WINDOW]], rng: &mut Rng) -> Tensor<1> {
+    match route {
+        Route::Sprvo | Route::Fnt => {
+            let out = model.forward(&batch.inputs, None);
+            laplace_nll(out.output, batch.target.clone(), batch.labelled.clone())
+        }
+        Route::Ssl => {
+            let device = batch.target.device();
+            let masks: Vec<[bool; WINDOW]> = az_el
+                .iter()
+                .zip(&batch.valid)
+                .map(|(ae, v)| sector_mask(ae, v, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng))
+                .collect();
+            let (_, target, _) = model.encoder.forward(&batch.inputs, None);
+            let predicted = model.forward(&batch.inputs, Some(mask_tensor(&masks, &device))).output;
+            let masked: Vec<usize> = masks.iter().enumerate().flat_map(|(s, m)| (0..WINDOW).filter(move |&i| m[i]).map(move |i| s * WINDOW + i)).collect();
+            let valid: Vec<usize> = batch.valid.iter().enumerate().flat_map(|(s, v)| (0..WINDOW).filter(move |&i| v[i]).map(move |i| s * WINDOW + i)).collect();
+            let invariance = if masked.is_empty() {
+                Tensor::<1>::zeros([1], &device)
+            } else {
+                let diff = gather_rows(predicted, &masked) - gather_rows(target.clone(), &masked);
+                (diff.clone() * diff).mean()
+            };
+            let variance = variance_term(gather_rows(target.clone(), &valid));
+            let covariance = covariance_term(satellite_means(target, &batch.satellite, &batch.valid));
+            invariance * cfg.ssl.invariance + variance * cfg.ssl.variance + covariance * cfg.ssl.covariance
+        }
+    }
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN)
+}
+
+/// Validation: loss, and for supervised routes MAE (m) and ±σ coverage over labelled positions.
+fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> (Option<f64>, Option<f64>, Option<f64>) {
+    if set.sequences.is_empty() {
+        return (None, None, None);
+    }
+    let model = model.valid();
+    let mut rng = Rng::new(cfg.seed ^ 0x5A11);
+    let (mut loss, mut batches) = (0.0, 0usize);
+    let (mut abs_err, mut inside, mut count) = (0.0, 0usize, 0usize);
+    for chunk in set.sequences.chunks(256) {
+        let refs: Vec<&Sequence> = chunk.iter().collect();
+        let batch = Batch::new(&refs, device);
+        let az_el: Vec<&[(f32, f32); WINDOW]> = chunk.iter().map(|s| &s.az_el).collect();
+        loss += scalar(batch_loss(route, cfg, &model, &batch, &az_el, &mut rng));
+        batches += 1;
+        if route != Route::Ssl {
+            let out = model.forward(&batch.inputs, None).output.into_data().try_to_vec::<f32>().unwrap_or_default();
+            for (s, seq) in chunk.iter().enumerate() {
+                for i in (0..WINDOW).filter(|&i| seq.labelled[i]) {
+                    let (pred, log_sigma) = (out[(s * WINDOW + i) * 2], out[(s * WINDOW + i) * 2 + 1]);
+                    let err = (seq.target[i] - pred).abs();
+                    abs_err += f64::from(err * correction.std);
+                    inside += usize::from(err <= log_sigma.exp());
+                    count += 1;
+                }
+            }
+        }
+    }
+    let (mae, coverage) = if count > 0 { (Some(abs_err / count as f64), Some(inside as f64 / count as f64)) } else { (None, None) };
+    (Some(loss / batches as f64), mae, coverage)
+}
+
+/// Trains `route`; resumes from the checkpoint in `dir` when `resume` is set and one exists.
+/// `stop_after_epochs` ends the run early (after a checkpoint), as an interruption would.
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    route: Route,
+    cfg: &TrainConfig,
+    data: &TrainData,
+    correction: &MeanStd,
+    dir: &Path,
+    resume: bool,
+    encoder_from: Option<&Path>,
+    stop_after_epochs: Option<usize>,
+    device: &Device,
+    progress: &mut dyn FnMut(StepProgress),
+) -> Result<TrainOutcome, String> {
+    let files = RunFiles::new(dir);
+    std::fs::create_dir_all(dir).map_err(|e| io(e, dir))?;
+    let stage = route.stage(cfg);
+    if data.train.sequences.is_empty() {
+        return Err("no training sequences (check the split and the datasets)".into());
+    }
+    let samples = cfg.samples_per_epoch.unwrap_or(data.train.sequences.len()).max(1);
+    let steps_per_epoch = samples.div_ceil(stage.batch_size.max(1));
+    let total_steps = steps_per_epoch * stage.epochs;
+    let mut model = fresh_model(route, cfg, encoder_from, device)?;
+    let mut optim = optimizer(&stage);
+    let mut state = TrainState { route, epochs_done: 0, steps_done: 0, rng: Rng::new(cfg.seed), history: Vec::new() };
+    let ckpt = files.checkpoint();
+    if resume && ckpt.join("state.json").exists() {
+        let text = std::fs::read_to_string(ckpt.join("state.json")).map_err(|e| io(e, &ckpt))?;
+        state = serde_json::from_str(&text).map_err(|e| io(e, &ckpt))?;
+        if state.route != route {
+            return Err(format!("{}: the checkpoint is of route {:?}, not {route:?}", ckpt.display(), state.route));
+        }
+        model = model.try_load_file(ckpt.join("model.bpk")).map_err(|e| io(format!("{e:?}"), &ckpt))?;
+        optim = optim.load(ckpt.join("optimizer.bpk")).map_err(|e| io(format!("{e:?}"), &ckpt))?;
+    }
+    let last_epoch = stop_after_epochs.map_or(stage.epochs, |n| (state.epochs_done + n).min(stage.epochs));
+    while state.epochs_done < last_epoch {
+        let epoch = state.epochs_done + 1;
+        let start = Instant::now();
+        let (mut loss_sum, mut tokens) = (0.0, 0usize);
+        let mut lr = 0.0;
+        for step in 1..=steps_per_epoch {
+            lr = learning_rate(&stage, state.steps_done, total_steps);
+            device.seed(cfg.seed.wrapping_mul(0x9E37_79B9).wrapping_add(state.steps_done as u64));
+            let picks: Vec<&Sequence> = (0..stage.batch_size.min(samples))
+                .map(|_| &data.train.sequences[(state.rng.next_u64() % data.train.sequences.len() as u64) as usize])
+                .collect();
+            tokens += picks.iter().map(|s| s.tensors.len).sum::<usize>();
+            let batch = Batch::new(&picks, device);
+            let az_el: Vec<&[(f32, f32); WINDOW]> = picks.iter().map(|s| &s.az_el).collect();
+            let loss = batch_loss(route, cfg, &model, &batch, &az_el, &mut state.rng);
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            loss_sum += scalar(loss);
+            model = optim.step(lr, model, grads);
+            state.steps_done += 1;
+            let elapsed = start.elapsed().as_secs_f64().max(1e-9);
+            progress(StepProgress { epoch, epochs: stage.epochs, step, steps: steps_per_epoch, loss: loss_sum / step as f64, learning_rate: lr, tokens_per_s: tokens as f64 / elapsed });
+        }
+        let tokens_per_s = tokens as f64 / start.elapsed().as_secs_f64().max(1e-9);
+        let (val_loss, val_mae_m, val_sigma_coverage) = validate(route, cfg, &model, &data.validation, correction, device);
+        state.history.push(EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss, val_mae_m, val_sigma_coverage });
+        state.epochs_done = epoch;
+        save_checkpoint(&files, &model, &optim, &state)?;
+    }
+    let outcome = TrainOutcome {
+        route,
+        parameters: model.num_params(),
+        train_sequences: data.train.sequences.len(),
+        validation_sequences: data.validation.sequences.len(),
+        history: state.history.clone(),
+    };
+    if state.epochs_done == stage.epochs {
+        model.clone().save_file(files.model()).map_err(|e| io(format!("{e:?}"), &files.model()))?;
+        let json = serde_json::to_string_pretty(&outcome).map_err(|e| e.to_string())?;
+        std::fs::write(files.metrics(), json).map_err(|e| io(e, &files.metrics()))?;
+        let mut csv = String::from("epoch,train_loss,learning_rate,tokens_per_s,val_loss,val_mae_m,val_sigma_coverage\n");
+        let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
+        for h in &outcome.history {
+            csv += &format!("{},{:.6},{:.3e},{:.0},{},{},{}\n", h.epoch, h.train_loss, h.learning_rate, h.tokens_per_s, opt(h.val_loss), opt(h.val_mae_m), opt(h.val_sigma_coverage));
+        }
+        std::fs::write(files.curve(), csv).map_err(|e| io(e, &files.curve()))?;
+    }
+    Ok(outcome)
+}

@@ -1,0 +1,119 @@
+//! The transformer and its training routes on tiny configurations and the shipped real data.
+
+use burn::module::Module;
+use burn::prelude::Device;
+use host_trainer::baseline_run::BaselineOptions;
+use host_trainer::labels::ClockGraphConfig;
+use host_trainer::model::batch::SequenceSet;
+use host_trainer::model::config::{ModelConfig, StageConfig, TrainConfig};
+use host_trainer::model::network::{parameter_values, DleModel};
+use host_trainer::model::train::{train, Route, RunFiles, TrainData};
+use host_trainer::prepare::prepare;
+use host_trainer::scenario::load_scenario;
+use host_trainer::split::{Split, SplitName};
+use shared_model::window::MeanStd;
+use std::path::PathBuf;
+use system_tests::{repo_root, shipped_manifest};
+
+fn tiny() -> TrainConfig {
+    let stage = StageConfig { base_lr: 3e-3, weight_decay: 0.01, warmup_fraction: 0.1, epochs: 2, batch_size: 8 };
+    TrainConfig {
+        model: ModelConfig { d_model: 16, heads: 2, d_ff: 32, encoder_blocks: 1, decoder_blocks: 1, head_hidden: 16, ..ModelConfig::default() },
+        pretraining: stage,
+        finetuning: stage,
+        supervised: stage,
+        samples_per_epoch: Some(16),
+        seed: 7,
+        ..TrainConfig::paper()
+    }
+}
+
+/// Sequences of the shipped Nagoya pair (training split) and their correction statistics.
+fn data(limit: usize) -> (TrainData, MeanStd) {
+    let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let split = Split { train: vec!["matrtklib_static_nagoya".into()], ..Split::default() };
+    let (datasets, stats, _) = prepare(&[scenario], &split, &BaselineOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let correction: MeanStd = stats.correction.into();
+    let mut train_set = SequenceSet::build(&datasets, &split, SplitName::Train, &stats.feature_stats(), &correction, true);
+    train_set.sequences.truncate(limit);
+    let validation = SequenceSet { sequences: train_set.sequences[..limit.min(4)].to_vec(), tokens: 0 };
+    (TrainData { train: train_set, validation }, correction)
+}
+
+fn run_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dlepvt-train-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Training device. The backend's random generator (dropout) is process-wide, so training
+/// tests hold this lock to run one at a time.
+fn device() -> (Device, std::sync::MutexGuard<'static, ()>) {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    (Device::flex().autodiff(), guard)
+}
+
+#[test]
+fn parameter_counts_of_the_configurations() {
+    let d = Device::flex();
+    let n = DleModel::supervised(&TrainConfig::paper().model, &d).num_params();
+    eprintln!("default model: {n} parameters");
+    assert!((80_000..=120_000).contains(&n), "{n}");
+    let big: TrainConfig = toml::from_str(&std::fs::read_to_string(repo_root().join("config/train-500k.toml")).unwrap()).unwrap();
+    let n = DleModel::supervised(&big.model, &d).num_params();
+    assert!((450_000..=550_000).contains(&n), "{n}");
+}
+
+#[test]
+fn the_model_overfits_a_small_batch() {
+    let (dev, _serial) = device();
+    let (data, correction) = data(8);
+    let mut cfg = tiny();
+    cfg.supervised = StageConfig { base_lr: 5e-3, weight_decay: 0.0, warmup_fraction: 0.05, epochs: 80, batch_size: 8 };
+    cfg.samples_per_epoch = Some(8);
+    cfg.model.encoder_dropout = 0.0;
+    cfg.model.decoder_dropout_finetune = 0.0;
+    let out = train(Route::Sprvo, &cfg, &data, &correction, &run_dir("overfit"), false, None, None, &dev, &mut |_| {}).unwrap();
+    let (first, last) = (out.history[0].train_loss, out.history.last().unwrap().train_loss);
+    assert!(last < first - 1.0, "loss {first} → {last}");
+}
+
+#[test]
+fn resume_after_an_interruption_gives_the_same_weights() {
+    let (dev, _serial) = device();
+    let (data, correction) = data(32);
+    let cfg = tiny();
+    let (a, b) = (run_dir("resume-a"), run_dir("resume-b"));
+    train(Route::Sprvo, &cfg, &data, &correction, &a, false, None, None, &dev, &mut |_| {}).unwrap();
+    let partial = train(Route::Sprvo, &cfg, &data, &correction, &b, false, None, Some(1), &dev, &mut |_| {}).unwrap();
+    assert_eq!(partial.history.len(), 1);
+    assert!(!RunFiles::new(&b).model().exists(), "an interrupted run writes no final model");
+    let resumed = train(Route::Sprvo, &cfg, &data, &correction, &b, true, None, None, &dev, &mut |_| {}).unwrap();
+    assert_eq!(resumed.history.len(), 2);
+    let load = |dir: &PathBuf| parameter_values(&DleModel::supervised(&cfg.model, &Device::flex()).load_file(RunFiles::new(dir).model()));
+    let (wa, wb) = (load(&a), load(&b));
+    let differing = wa.iter().zip(&wb).filter(|(x, y)| x != y).count();
+    assert_eq!(differing, 0, "{differing} of {} weights differ", wa.len());
+}
+
+#[test]
+fn finetuning_keeps_the_ssl_encoder_bit_identical() {
+    let (dev, _serial) = device();
+    let (data, correction) = data(16);
+    let cfg = tiny();
+    let ssl_dir = run_dir("ssl");
+    let ssl = train(Route::Ssl, &cfg, &data, &correction, &ssl_dir, false, None, None, &dev, &mut |_| {}).unwrap();
+    assert!(ssl.history.iter().all(|h| h.train_loss.is_finite()));
+    let fnt_dir = run_dir("fnt");
+    let ssl_model = RunFiles::new(&ssl_dir).model();
+    train(Route::Fnt, &cfg, &data, &correction, &fnt_dir, false, Some(&ssl_model), None, &dev, &mut |_| {}).unwrap();
+    let d = Device::flex();
+    let pre = DleModel::self_supervised(&cfg.model, &d).load_file(&ssl_model);
+    let post = DleModel::supervised(&cfg.model, &d).load_file(RunFiles::new(&fnt_dir).model());
+    let (before, after) = (parameter_values(&pre.encoder), parameter_values(&post.encoder));
+    assert!(!before.is_empty());
+    assert_eq!(before, after, "the frozen encoder changed during finetuning");
+    // The decoder did learn: it is not the SSL decoder (different head) and not all-zero.
+    assert!(parameter_values(&post.decoder).iter().any(|v| *v != 0.0));
+}

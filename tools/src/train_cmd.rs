@@ -1,0 +1,155 @@
+//! `dlepvt train`: SPRVO, SSL or FNT training on prepared datasets.
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use host_trainer::dataset::read_dataset;
+use host_trainer::model::batch::SequenceSet;
+use host_trainer::model::config::TrainConfig;
+use host_trainer::model::network::DleModel;
+use host_trainer::model::train::{train, Route, TrainData};
+use host_trainer::prepare::Stats;
+use host_trainer::split::{read_split, SplitName};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+/// Training routes.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum RouteArg {
+    /// Supervised from scratch.
+    Sprvo,
+    /// Self-supervised JEPA + VICReg pretraining.
+    Ssl,
+    /// Finetuning decoder and head on a frozen SSL encoder (`--encoder`).
+    Fnt,
+}
+
+/// Compute devices.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum DeviceArg {
+    /// Pure-Rust CPU backend (default, one core).
+    Flex,
+    /// CUDA GPU 0 (build with `--features cuda`).
+    Cuda,
+}
+
+/// Arguments of `dlepvt train`.
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Training route.
+    #[arg(long, value_enum)]
+    route: RouteArg,
+    /// Training configuration (TOML; `config/train.toml` is the paper's Table 2).
+    #[arg(long, default_value = "config/train.toml")]
+    config: PathBuf,
+    /// Folder written by `dlepvt prepare` (<scenario>.dleds files and stats.json).
+    #[arg(long)]
+    data: PathBuf,
+    /// Scenario-level split (TOML).
+    #[arg(long, default_value = "config/split.toml")]
+    split: PathBuf,
+    /// Output folder: checkpoint/, model.bpk, stats.json, metrics.json, curve.csv.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue from the checkpoint in --out.
+    #[arg(long)]
+    resume: bool,
+    /// SSL model (model.bpk) whose encoder the fnt route freezes and finetunes on.
+    #[arg(long)]
+    encoder: Option<PathBuf>,
+    /// Override the stage's epochs (a shorter run; say so next to its numbers).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Override the sequences per epoch.
+    #[arg(long)]
+    samples_per_epoch: Option<usize>,
+    /// Override the random seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "flex")]
+    device: DeviceArg,
+}
+
+fn device(d: DeviceArg) -> anyhow::Result<burn::prelude::Device> {
+    Ok(match d {
+        DeviceArg::Flex => burn::prelude::Device::flex().autodiff(),
+        #[cfg(feature = "cuda")]
+        DeviceArg::Cuda => burn::prelude::Device::cuda(0).autodiff(),
+        #[cfg(not(feature = "cuda"))]
+        DeviceArg::Cuda => bail!("this build has no CUDA backend: rebuild with `--features cuda`"),
+    })
+}
+
+/// Runs the subcommand.
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.config).with_context(|| format!("cannot read {}", args.config.display()))?;
+    let mut cfg: TrainConfig = toml::from_str(&text).with_context(|| format!("{}", args.config.display()))?;
+    let route = match args.route {
+        RouteArg::Sprvo => Route::Sprvo,
+        RouteArg::Ssl => Route::Ssl,
+        RouteArg::Fnt => Route::Fnt,
+    };
+    if let Some(e) = args.epochs {
+        match route {
+            Route::Sprvo => cfg.supervised.epochs = e,
+            Route::Ssl => cfg.pretraining.epochs = e,
+            Route::Fnt => cfg.finetuning.epochs = e,
+        }
+    }
+    cfg.samples_per_epoch = args.samples_per_epoch.or(cfg.samples_per_epoch);
+    cfg.seed = args.seed.unwrap_or(cfg.seed);
+    let stats_path = args.data.join("stats.json");
+    let stats_text = std::fs::read_to_string(&stats_path).with_context(|| format!("cannot read {}", stats_path.display()))?;
+    let stats: Stats = serde_json::from_str(&stats_text).with_context(|| format!("{}", stats_path.display()))?;
+    let split = read_split(&args.split)?;
+    let mut datasets = Vec::new();
+    for entry in std::fs::read_dir(&args.data).with_context(|| format!("cannot list {}", args.data.display()))? {
+        let path = entry?.path();
+        if path.extension().is_some_and(|e| e == "dleds") {
+            datasets.push(read_dataset(&path)?);
+        }
+    }
+    datasets.sort_by(|a, b| a.scenario.cmp(&b.scenario));
+    let features = stats.feature_stats();
+    let correction = stats.correction.into();
+    let need_labels = route != Route::Ssl;
+    let data = TrainData {
+        train: SequenceSet::build(&datasets, &split, SplitName::Train, &features, &correction, need_labels),
+        validation: SequenceSet::build(&datasets, &split, SplitName::Validation, &features, &correction, need_labels),
+    };
+    if data.train.sequences.is_empty() {
+        bail!("no training sequences in {} for split {}", args.data.display(), args.split.display());
+    }
+    let device = device(args.device)?;
+    let parameters = burn::module::Module::num_params(&DleModel::supervised(&cfg.model, &device));
+    println!(
+        "{route:?}: model of {parameters} parameters (supervised head), {} training / {} validation sequences",
+        data.train.sequences.len(),
+        data.validation.sequences.len()
+    );
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::write(args.out.join("stats.json"), &stats_text)?;
+    std::fs::write(args.out.join("train.toml"), toml::to_string(&cfg)?)?;
+    let bar = ProgressBar::new(0);
+    bar.set_style(ProgressStyle::with_template("epoch {msg} [{bar:30}] {pos}/{len}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let outcome = train(route, &cfg, &data, &correction, &args.out, args.resume, args.encoder.as_deref(), None, &device, &mut |p| {
+        bar.set_length(p.steps as u64);
+        bar.set_position(p.step as u64);
+        bar.set_message(format!("{}/{} loss {:.4} lr {:.2e} {:.0} tokens/s", p.epoch, p.epochs, p.loss, p.learning_rate, p.tokens_per_s));
+    })
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    for h in &outcome.history {
+        println!(
+            "epoch {:>3}: train {:.4}  val {}  MAE {}  ±σ coverage {}  {:.0} tokens/s",
+            h.epoch,
+            h.train_loss,
+            h.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+            h.val_mae_m.map_or("-".into(), |v| format!("{v:.3} m")),
+            h.val_sigma_coverage.map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
+            h.tokens_per_s
+        );
+    }
+    println!("model, metrics.json and curve.csv in {}", args.out.display());
+    Ok(())
+}
