@@ -132,7 +132,7 @@ fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
 pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> BaselineRun {
     let mut rover = scenario.rover.epochs.clone();
     let rover_clock_jumps = repair_clock_jumps(&mut rover);
-    let base = scenario.base.as_ref().filter(|_| !opts.force_ud).map(|b| {
+    let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
         let mut epochs = b.obs.epochs.clone();
         let jumps = repair_clock_jumps(&mut epochs);
         epochs.sort_by(|x, y| x.time.diff(y.time).total_cmp(&0.0));

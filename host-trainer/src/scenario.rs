@@ -18,6 +18,9 @@
 //! time_offset_s = 0.0                 # added to the file's times
 //! static = false                      # average the file into one surveyed point
 //! ```
+//!
+//! `undifferenced = true` at the top level processes the scenario in UD mode although it has a
+//! base (for example simulated drives meant to look like base-less ones).
 
 use crate::error::IngestError;
 use crate::rinex::nav::{read_nav, NavData};
@@ -103,6 +106,9 @@ pub struct Manifest {
     pub base: Option<BaseSpec>,
     /// Optional ground truth.
     pub truth: Option<TruthSpec>,
+    /// Process in UD mode even though a base is given (the mode is a property of the scenario).
+    #[serde(default)]
+    pub undifferenced: bool,
 }
 
 /// A loaded base station.

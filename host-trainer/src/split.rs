@@ -4,6 +4,8 @@
 //! train = ["matrtklib_static"]
 //! validation = []
 //! test = ["smartloc_berlin_potsdamer_platz"]
+//! # Generated scenarios by name prefix (e.g. `dlepvt simulate --name simtrain_deep_3`).
+//! train_prefixes = ["simtrain_"]
 //!
 //! # A long drive may be cut into time blocks (seconds from its first epoch, [from_s, to_s[)
 //! # instead of being listed whole; epochs between blocks (the gaps) belong to no split, so
@@ -59,6 +61,15 @@ pub struct Split {
     /// Whole scenarios for testing.
     #[serde(default)]
     pub test: Vec<String>,
+    /// Scenarios whose name starts with one of these are training scenarios.
+    #[serde(default)]
+    pub train_prefixes: Vec<String>,
+    /// Name prefixes of validation scenarios.
+    #[serde(default)]
+    pub validation_prefixes: Vec<String>,
+    /// Name prefixes of test scenarios.
+    #[serde(default)]
+    pub test_prefixes: Vec<String>,
     /// Time blocks of scenarios not listed whole.
     #[serde(default)]
     pub blocks: Vec<Block>,
@@ -72,7 +83,17 @@ impl Split {
         if let Some((s, _)) = whole.iter().find(|(_, list)| list.iter().any(|n| n == scenario)) {
             return Some(*s);
         }
+        if let Some(s) = self.by_prefix(scenario) {
+            return Some(s);
+        }
         self.blocks.iter().find(|b| b.scenario == scenario && t_s >= b.from_s && t_s < b.to_s).map(|b| b.split)
+    }
+
+    fn by_prefix(&self, scenario: &str) -> Option<SplitName> {
+        [(SplitName::Train, &self.train_prefixes), (SplitName::Validation, &self.validation_prefixes), (SplitName::Test, &self.test_prefixes)]
+            .into_iter()
+            .find(|(_, prefixes)| prefixes.iter().any(|p| scenario.starts_with(p.as_str())))
+            .map(|(s, _)| s)
     }
 
     /// Whether any part of `scenario` is in `split`.
@@ -82,11 +103,15 @@ impl Split {
             SplitName::Validation => &self.validation,
             SplitName::Test => &self.test,
         };
-        list.iter().any(|n| n == scenario) || self.blocks.iter().any(|b| b.scenario == scenario && b.split == split)
+        list.iter().any(|n| n == scenario) || self.by_prefix(scenario) == Some(split) || self.blocks.iter().any(|b| b.scenario == scenario && b.split == split)
     }
 
     /// Checks that no scenario is listed twice and that blocks do not overlap.
     fn validate(&self) -> Result<(), String> {
+        let prefixes: Vec<&String> = self.train_prefixes.iter().chain(&self.validation_prefixes).chain(&self.test_prefixes).collect();
+        if let Some((a, b)) = prefixes.iter().enumerate().find_map(|(i, a)| prefixes[i + 1..].iter().find(|b| a.starts_with(b.as_str()) || b.starts_with(a.as_str())).map(|b| (a, b))) {
+            return Err(format!("name prefixes '{a}' and '{b}' overlap"));
+        }
         let mut names: Vec<&String> = self.train.iter().chain(&self.validation).chain(&self.test).collect();
         names.sort();
         if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
@@ -132,6 +157,13 @@ mod tests {
         assert_eq!(s.of("c", 160.0), Some(SplitName::Test));
         assert_eq!(s.of("zzz", 0.0), None);
         assert!(s.contains("c", SplitName::Test) && !s.contains("a", SplitName::Test));
+        let p: Split = toml::from_str("train_prefixes = [\"simtrain_\"]\ntest_prefixes = [\"simtest_\"]\n").unwrap();
+        p.validate().unwrap();
+        assert_eq!(p.of("simtrain_deep_4", 0.0), Some(SplitName::Train));
+        assert_eq!(p.of("simtest_open_1", 0.0), Some(SplitName::Test));
+        assert_eq!(p.of("sim_open_1", 0.0), None);
+        let clash: Split = toml::from_str("train_prefixes = [\"sim\"]\ntest_prefixes = [\"simtest_\"]\n").unwrap();
+        assert!(clash.validate().unwrap_err().contains("overlap"));
     }
 
     #[test]

@@ -18,7 +18,7 @@ fn run_sim(cfg: &SimConfig, seed: u64, dir_name: &str) -> (Simulated, Scenario, 
     let nav = read_nav(&nav_file()).unwrap();
     let sim = simulate(cfg, &nav, default_start(&nav).unwrap(), seed);
     let dir = std::env::temp_dir().join(format!("dlepvt-sim-{}-{dir_name}", std::process::id()));
-    let manifest = write_scenario(&dir, dir_name, Preset::Medium.category(), "test", &sim, &[nav_file()]).unwrap();
+    let manifest = write_scenario(&dir, dir_name, Preset::Medium.category(), "test", &sim, &[nav_file()], false).unwrap();
     let scenario = load_scenario(&manifest).unwrap();
     (sim, scenario, dir)
 }

@@ -15,6 +15,16 @@ pub struct BenchArgs {
     /// Also time the simulator: one hour of 1 Hz deep-urban drive, generated and written.
     #[arg(long)]
     simulate: bool,
+    /// Also time training steps of the default model on the default backend (flex): random
+    /// full windows, batch `--batch`, `--steps` steps after 3 warm-up steps.
+    #[arg(long)]
+    train: bool,
+    /// Sequences per training batch for `--train`.
+    #[arg(long, default_value_t = 64)]
+    batch: usize,
+    /// Timed training steps for `--train`.
+    #[arg(long, default_value_t = 30)]
+    steps: usize,
     /// Navigation file for `--simulate`.
     #[arg(long, default_value = "data/matrtklib_static_nagoya/base.nav")]
     nav: PathBuf,
@@ -44,7 +54,7 @@ fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
         let t0 = Instant::now();
         let sim = simulate(&cfg, &nav, start, seed);
         let t1 = Instant::now();
-        simulator::output::write_scenario(&dir, "bench", Preset::Deep.category(), "benchmark", &sim, std::slice::from_ref(&args.nav))?;
+        simulator::output::write_scenario(&dir, "bench", Preset::Deep.category(), "benchmark", &sim, std::slice::from_ref(&args.nav), false)?;
         let t2 = Instant::now();
         let (g, w) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
         if g + w < best.0 + best.1 {
@@ -58,12 +68,71 @@ fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Training tokens per second of the default model (Laplace loss, AdamW) on random full windows.
+fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
+    use host_trainer::model::batch::{Batch, Sequence};
+    use host_trainer::model::config::TrainConfig;
+    use host_trainer::model::loss::laplace_nll;
+    use host_trainer::model::network::DleModel;
+    use host_trainer::rng::Rng;
+    use shared_model::window::{WindowTensors, WINDOW};
+    let device = burn::prelude::Device::flex().autodiff();
+    let cfg = TrainConfig::paper();
+    let mut model = DleModel::supervised(&cfg.model, &device);
+    let mut optim = burn::optim::AdamWConfig::new().with_weight_decay(0.01).init();
+    let mut rng = Rng::new(1);
+    let mut r = || rng.gauss() as f32;
+    let sequences: Vec<Sequence> = (0..args.batch)
+        .map(|k| Sequence {
+            tensors: WindowTensors {
+                len: WINDOW,
+                valid: [true; WINDOW],
+                constellation: std::array::from_fn(|i| ((i + k) % 4) as u8),
+                satellite: std::array::from_fn(|i| ((i * 7 + k) % WINDOW) as u8),
+                time: std::array::from_fn(|_| r()),
+                angles: std::array::from_fn(|_| [r(), r(), r(), r()]),
+                velocity: std::array::from_fn(|_| [r(), r(), r()]),
+                mp: std::array::from_fn(|_| [r(), r(), r(), r(), r()]),
+            },
+            target: std::array::from_fn(|_| r()),
+            labelled: [true; WINDOW],
+            az_el: [(0.0, 0.0); WINDOW],
+        })
+        .collect();
+    let refs: Vec<&Sequence> = sequences.iter().collect();
+    let mut step = |model: DleModel| {
+        let batch = Batch::new(&refs, &device);
+        let out = model.forward(&batch.inputs, None);
+        let loss = laplace_nll(out.output, batch.target, batch.labelled);
+        let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &model);
+        optim.step(3e-4, model, grads)
+    };
+    for _ in 0..3 {
+        model = step(model);
+    }
+    let t0 = Instant::now();
+    for _ in 0..args.steps {
+        model = step(model);
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    let params = burn::module::Module::num_params(&model);
+    println!(
+        "burn 0.22 flex, {params} parameters, batch {} x {WINDOW}: {:.0} tokens/s",
+        args.batch,
+        (args.steps * args.batch * WINDOW) as f64 / elapsed
+    );
+    Ok(())
+}
+
 /// Runs the subcommand on one thread: ingest (reading every file of the manifest), baseline
 /// and feature extraction (tokens from the baseline fixes), best of `repeat`; and the
 /// simulator with `--simulate`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if args.simulate {
         bench_simulator(args)?;
+    }
+    if args.train {
+        bench_training(args)?;
     }
     if args.manifests.is_empty() {
         return Ok(());

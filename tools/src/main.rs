@@ -2,6 +2,7 @@
 
 mod baseline_cmd;
 mod bench_cmd;
+mod curves_cmd;
 mod orbit_check_cmd;
 mod prepare_cmd;
 mod realism_cmd;
@@ -32,6 +33,8 @@ enum Command {
     Realism(realism_cmd::RealismArgs),
     /// Train the transformer: SPRVO, SSL (JEPA + VICReg) or FNT, with checkpoints and --resume.
     Train(train_cmd::TrainArgs),
+    /// Training curves of runs (their curve.csv) as one SVG figure.
+    Curves(curves_cmd::CurvesArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -45,5 +48,6 @@ fn main() -> anyhow::Result<()> {
         Command::Simulate(args) => simulate_cmd::run(&args),
         Command::Realism(args) => realism_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
+        Command::Curves(args) => curves_cmd::run(&args),
     }
 }

@@ -54,6 +54,9 @@ pub struct SimulateArgs {
     /// No multipath, no noise, exact atmosphere and orbits, ideal clocks.
     #[arg(long)]
     ideal: bool,
+    /// Mark the scenario for UD processing (the base is still simulated and written).
+    #[arg(long)]
+    ud: bool,
     /// Scenario name (default sim_<preset>_<seed>).
     #[arg(long)]
     name: Option<String>,
@@ -90,7 +93,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let sim = simulate(&cfg, &nav, start, args.seed);
     let name = args.name.clone().unwrap_or_else(|| format!("sim_{}_{}", preset.name(), args.seed));
     let description = format!("simulated {} preset, seed {}, {} s at {} Hz{}", preset.name(), args.seed, args.duration, args.rate, if args.ideal { ", ideal" } else { "" });
-    let manifest = write_scenario(&args.out, &name, preset.category(), &description, &sim, &args.nav)?;
+    let manifest = write_scenario(&args.out, &name, preset.category(), &description, &sim, &args.nav, args.ud)?;
     let kinds = |k| sim.observations.iter().filter(|o| o.rover && o.kind == k).count();
     use simulator::generate::SignalKind::*;
     println!(

@@ -30,6 +30,8 @@ pub enum DeviceArg {
     Flex,
     /// CUDA GPU 0 (build with `--features cuda`).
     Cuda,
+    /// LibTorch CPU (build with `--features tch`; needs PyTorch's libtorch).
+    Tch,
 }
 
 /// Arguments of `dlepvt train`.
@@ -77,6 +79,10 @@ fn device(d: DeviceArg) -> anyhow::Result<burn::prelude::Device> {
         DeviceArg::Cuda => burn::prelude::Device::cuda(0).autodiff(),
         #[cfg(not(feature = "cuda"))]
         DeviceArg::Cuda => bail!("this build has no CUDA backend: rebuild with `--features cuda`"),
+        #[cfg(feature = "tch")]
+        DeviceArg::Tch => burn::prelude::Device::libtorch().autodiff(),
+        #[cfg(not(feature = "tch"))]
+        DeviceArg::Tch => bail!("this build has no LibTorch backend: rebuild with `--features tch`"),
     })
 }
 

@@ -18,7 +18,8 @@ fn category_name(c: Category) -> &'static str {
 }
 
 /// Writes the scenario `name` into `dir` (created if needed); returns the manifest's path.
-pub fn write_scenario(dir: &Path, name: &str, category: Category, description: &str, sim: &Simulated, nav_files: &[PathBuf]) -> io::Result<PathBuf> {
+/// With `undifferenced`, the manifest asks for UD processing (the base files are still written).
+pub fn write_scenario(dir: &Path, name: &str, category: Category, description: &str, sim: &Simulated, nav_files: &[PathBuf], undifferenced: bool) -> io::Result<PathBuf> {
     std::fs::create_dir_all(dir)?;
     let approx = sim.truth.first().map(|t| t.1).unwrap_or_default();
     std::fs::write(dir.join("rover.obs"), obs_text(&sim.rover, "dlepvt simulate", "SIM ROVER", &approx))?;
@@ -62,7 +63,7 @@ pub fn write_scenario(dir: &Path, name: &str, category: Category, description: &
     let nav_list = nav_names.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(", ");
     let p = sim.base_position;
     let manifest = format!(
-        "name = \"{name}\"\ncategory = \"{}\"\ndescription = \"{description}\"\nrover = \"rover.obs\"\nnavigation = [{nav_list}]\n\n[base]\nobservations = \"base.obs\"\nposition_ecef = [{:.4}, {:.4}, {:.4}]\n\n[truth]\nformat = \"csv\"\npath = \"truth.csv\"\n",
+        "name = \"{name}\"\ncategory = \"{}\"\ndescription = \"{description}\"\nundifferenced = {undifferenced}\nrover = \"rover.obs\"\nnavigation = [{nav_list}]\n\n[base]\nobservations = \"base.obs\"\nposition_ecef = [{:.4}, {:.4}, {:.4}]\n\n[truth]\nformat = \"csv\"\npath = \"truth.csv\"\n",
         category_name(category),
         p.x,
         p.y,
