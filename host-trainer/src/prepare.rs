@@ -213,11 +213,11 @@ pub fn prepare(
             tokens: records,
         });
     }
-    let stats = training_stats(&datasets, &runs, split, template);
+    let stats = training_stats(&datasets, split, template);
     (datasets, stats, summaries)
 }
 
-fn training_stats(datasets: &[Dataset], runs: &[(&Scenario, BaselineRun)], split: &Split, template: Cn0Template) -> Stats {
+fn training_stats(datasets: &[Dataset], split: &Split, template: Cn0Template) -> Stats {
     let mut velocity: [Vec<f64>; 3] = Default::default();
     let mut mp: [Vec<f64>; MP_INDICATORS] = Default::default();
     let mut correction = Vec::new();
@@ -225,12 +225,12 @@ fn training_stats(datasets: &[Dataset], runs: &[(&Scenario, BaselineRun)], split
     let mut names = Vec::new();
     let unit = MeanStd { mean: 0.0, std: 1.0 };
     let raw = FeatureStats { time: unit, velocity: [unit; 3], mp: [unit; MP_INDICATORS] };
-    for (d, (_, run)) in datasets.iter().zip(runs) {
+    for d in datasets {
         let mut window = Window::new();
         let mut in_train = false;
         let mut last_epoch = None;
         for r in &d.tokens {
-            if split.of(&d.scenario, seconds_in(run, r.token.time)) != Some(SplitName::Train) || !r.token.exclusion.included() {
+            if split.of(&d.scenario, r.token.time.diff(d.start)) != Some(SplitName::Train) || !r.token.exclusion.included() {
                 continue;
             }
             in_train = true;

@@ -59,7 +59,35 @@ fn test() -> Result<(), String> {
     } else {
         eprintln!("xtask: qemu-system-arm not available: the QEMU system test will report itself skipped");
     }
-    run(cargo().args(["test", "--workspace", "--exclude", "firmware"]))
+    run_tests(cargo().args(["test", "--workspace", "--exclude", "firmware"]))
+}
+
+/// Runs `cargo test`, echoing its output, and closes with one summary line of the passed and
+/// failed tests of every test binary (`summary: N passed, M failed`).
+fn run_tests(cmd: &mut Command) -> Result<(), String> {
+    use std::io::{BufRead, BufReader};
+    eprintln!("xtask: {cmd:?}");
+    let mut child = cmd.stdout(std::process::Stdio::piped()).spawn().map_err(|e| format!("cannot start {cmd:?}: {e}"))?;
+    let (mut passed, mut failed) = (0u64, 0u64);
+    if let Some(out) = child.stdout.take() {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            println!("{line}");
+            if let Some(rest) = line.strip_prefix("test result: ") {
+                let count = |word: &str| {
+                    rest.split(';').find_map(|part| part.trim().strip_suffix(word).and_then(|n| n.trim().rsplit(' ').next()?.parse::<u64>().ok()))
+                };
+                passed += count("passed").unwrap_or(0);
+                failed += count("failed").unwrap_or(0);
+            }
+        }
+    }
+    let status = child.wait().map_err(|e| e.to_string())?;
+    println!("summary: {passed} passed, {failed} failed");
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("{cmd:?} failed with {status}"))
+    }
 }
 
 fn main() -> ExitCode {
