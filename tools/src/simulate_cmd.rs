@@ -51,6 +51,27 @@ pub struct SimulateArgs {
     /// Longitude of the city (deg).
     #[arg(long, default_value_t = 136.98)]
     lon: f64,
+    /// Override the preset's building heights: minimum and maximum (m).
+    #[arg(long, num_args = 2, value_names = ["MIN", "MAX"])]
+    building_height: Option<Vec<f64>>,
+    /// Override the preset's street width (m).
+    #[arg(long)]
+    street_width: Option<f64>,
+    /// Override the preset's block side (m).
+    #[arg(long)]
+    block_size: Option<f64>,
+    /// Override the preset's share of lots with a building (0..1).
+    #[arg(long)]
+    fill: Option<f64>,
+    /// Override the preset's share of street sides with a row of trees (0..1).
+    #[arg(long)]
+    trees: Option<f64>,
+    /// Override the preset's cruise speed (m/s).
+    #[arg(long)]
+    speed: Option<f64>,
+    /// Distance of the base station from the city (m).
+    #[arg(long)]
+    base_distance: Option<f64>,
     /// No multipath, no noise, exact atmosphere and orbits, ideal clocks.
     #[arg(long)]
     ideal: bool,
@@ -87,6 +108,43 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     cfg.duration_s = args.duration;
     cfg.rate_hz = args.rate;
     cfg.origin = Geodetic { lat: args.lat.to_radians(), lon: args.lon.to_radians(), height: 40.0 };
+    if let Some(h) = &args.building_height {
+        let [lo, hi] = h[..] else { bail!("--building-height takes MIN MAX") };
+        if !(0.0 <= lo && lo <= hi) {
+            bail!("--building-height: need 0 <= MIN <= MAX");
+        }
+        cfg.city.height_m = (lo, hi);
+    }
+    let share = |v: Option<f64>, what: &str| -> anyhow::Result<Option<f64>> {
+        match v {
+            Some(x) if !(0.0..=1.0).contains(&x) => bail!("--{what} must lie in [0, 1]"),
+            other => Ok(other),
+        }
+    };
+    let positive = |v: Option<f64>, what: &str| -> anyhow::Result<Option<f64>> {
+        match v {
+            Some(x) if !(x > 0.0) => bail!("--{what} must be positive"),
+            other => Ok(other),
+        }
+    };
+    if let Some(v) = positive(args.street_width, "street-width")? {
+        cfg.city.street_m = v;
+    }
+    if let Some(v) = positive(args.block_size, "block-size")? {
+        cfg.city.block_m = v;
+    }
+    if let Some(v) = share(args.fill, "fill")? {
+        cfg.city.fill = v;
+    }
+    if let Some(v) = share(args.trees, "trees")? {
+        cfg.city.tree_probability = v;
+    }
+    if let Some(v) = positive(args.speed, "speed")? {
+        cfg.drive.cruise_mps = v;
+    }
+    if let Some(v) = positive(args.base_distance, "base-distance")? {
+        cfg.base_distance_m = v;
+    }
     if args.ideal {
         cfg = cfg.ideal();
     }
