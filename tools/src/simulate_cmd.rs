@@ -123,7 +123,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     };
     let positive = |v: Option<f64>, what: &str| -> anyhow::Result<Option<f64>> {
         match v {
-            Some(x) if !(x > 0.0) => bail!("--{what} must be positive"),
+            Some(x) if x.is_nan() || x <= 0.0 => bail!("--{what} must be positive"),
             other => Ok(other),
         }
     };
