@@ -32,6 +32,7 @@ pub mod selftest;
 pub mod solver;
 pub mod time;
 pub mod tokens;
+pub mod ubx;
 pub mod window;
 
 /// Largest number of satellites tracked in one epoch (all constellations together).

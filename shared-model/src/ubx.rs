@@ -1,0 +1,344 @@
+//! u-blox UBX framing and the RXM-RAWX raw-measurement message, for the co-processor's rover
+//! link and the host's stream replay.
+//!
+//! Frame: `0xB5 0x62`, class, id, little-endian payload length, payload, and the 8-bit
+//! Fletcher checksum (CK_A, CK_B) over class, id, length and payload. [`FrameDecoder`] takes
+//! bytes as they arrive, yields checksum-verified frames, and resynchronizes after garbage,
+//! corrupt or truncated frames by dropping one byte and searching the next sync pair. It never
+//! panics and holds at most `N` bytes.
+
+use crate::observables::{ObsEpoch, Observation};
+use crate::satellite::{Constellation, SatId};
+use crate::time::GpsTime;
+
+/// UBX sync characters.
+pub const SYNC: [u8; 2] = [0xB5, 0x62];
+/// RXM class and RAWX id.
+pub const RXM_RAWX: (u8, u8) = (0x02, 0x15);
+/// Bytes of the RAWX header and of each measurement block.
+const RAWX_HEADER: usize = 16;
+const RAWX_MEAS: usize = 32;
+
+/// The checksum of class, id, length and payload.
+pub fn checksum(bytes: &[u8]) -> [u8; 2] {
+    let (mut a, mut b) = (0u8, 0u8);
+    for &x in bytes {
+        a = a.wrapping_add(x);
+        b = b.wrapping_add(a);
+    }
+    [a, b]
+}
+
+/// A verified frame: class, id and payload (borrowed from the decoder).
+#[derive(Debug, PartialEq, Eq)]
+pub struct Frame<'a> {
+    /// Message class.
+    pub class: u8,
+    /// Message id.
+    pub id: u8,
+    /// Payload.
+    pub payload: &'a [u8],
+}
+
+/// Counters of what the decoder dropped.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct DecoderStats {
+    /// Frames that passed the checksum.
+    pub frames: u32,
+    /// Frames whose checksum failed.
+    pub bad_checksum: u32,
+    /// Frames announcing more payload than the decoder holds.
+    pub oversize: u32,
+    /// Bytes skipped while searching for a frame start.
+    pub skipped_bytes: u32,
+}
+
+/// Streaming UBX frame decoder with an `N`-byte buffer.
+#[derive(Debug)]
+pub struct FrameDecoder<const N: usize> {
+    buf: [u8; N],
+    len: usize,
+    /// Bytes of a frame already handed out, dropped at the next call.
+    consumed: usize,
+    stats: DecoderStats,
+}
+
+impl<const N: usize> Default for FrameDecoder<N> {
+    fn default() -> Self {
+        FrameDecoder { buf: [0; N], len: 0, consumed: 0, stats: DecoderStats::default() }
+    }
+}
+
+impl<const N: usize> FrameDecoder<N> {
+    /// An empty decoder.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// What was decoded and dropped so far.
+    pub fn stats(&self) -> DecoderStats {
+        self.stats
+    }
+
+    fn drop_front(&mut self, n: usize) {
+        let n = n.min(self.len);
+        self.buf.copy_within(n..self.len, 0);
+        self.len -= n;
+    }
+
+    /// Appends as many of `bytes` as fit; returns how many were taken (call [`Self::next_frame`]
+    /// until it returns `None`, then push the rest).
+    pub fn push(&mut self, bytes: &[u8]) -> usize {
+        let done = core::mem::take(&mut self.consumed);
+        self.drop_front(done);
+        let room = N - self.len;
+        let n = bytes.len().min(room);
+        if let (Some(dst), Some(src)) = (self.buf.get_mut(self.len..self.len + n), bytes.get(..n)) {
+            dst.copy_from_slice(src);
+            self.len += n;
+        }
+        n
+    }
+
+    /// The next verified frame in the buffer, if a whole one is there.
+    pub fn next_frame(&mut self) -> Option<Frame<'_>> {
+        let done = core::mem::take(&mut self.consumed);
+        self.drop_front(done);
+        loop {
+            // Find the sync pair.
+            let start = (0..self.len.saturating_sub(1)).find(|&i| self.buf.get(i..i + 2) == Some(&SYNC[..]));
+            match start {
+                Some(s) => {
+                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(s as u32);
+                    self.drop_front(s);
+                }
+                None => {
+                    // Keep a trailing 0xB5: it may start the next frame.
+                    let keep = usize::from(self.len > 0 && self.buf.get(self.len - 1) == Some(&SYNC[0]));
+                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add((self.len - keep) as u32);
+                    self.drop_front(self.len - keep);
+                    return None;
+                }
+            }
+            if self.len < 6 {
+                return None;
+            }
+            let byte = |i: usize| self.buf.get(i).copied().unwrap_or(0);
+            let length = usize::from(u16::from_le_bytes([byte(4), byte(5)]));
+            let total = 6 + length + 2;
+            if total > N {
+                self.stats.oversize = self.stats.oversize.saturating_add(1);
+                self.drop_front(1);
+                continue;
+            }
+            if self.len < total {
+                return None;
+            }
+            let ck = checksum(self.buf.get(2..6 + length).unwrap_or(&[]));
+            if self.buf.get(6 + length..total) != Some(&ck[..]) {
+                self.stats.bad_checksum = self.stats.bad_checksum.saturating_add(1);
+                self.drop_front(1);
+                continue;
+            }
+            self.stats.frames = self.stats.frames.saturating_add(1);
+            self.consumed = total;
+            let (class, id) = (byte(2), byte(3));
+            return Some(Frame { class, id, payload: self.buf.get(6..6 + length).unwrap_or(&[]) });
+        }
+    }
+}
+
+/// Why a RAWX payload was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RawxError {
+    /// Shorter than its header, or than its announced measurements.
+    Truncated,
+    /// Time fields out of range.
+    BadTime,
+}
+
+fn f64_at(p: &[u8], at: usize) -> Option<f64> {
+    let b: [u8; 8] = p.get(at..at + 8)?.try_into().ok()?;
+    Some(f64::from_le_bytes(b))
+}
+
+fn f32_at(p: &[u8], at: usize) -> Option<f32> {
+    let b: [u8; 4] = p.get(at..at + 4)?.try_into().ok()?;
+    Some(f32::from_le_bytes(b))
+}
+
+/// UBX gnssId and the main-signal sigIds DLE-PVT uses.
+fn main_signal(gnss_id: u8, sig_id: u8) -> Option<Constellation> {
+    match (gnss_id, sig_id) {
+        (0, 0) => Some(Constellation::Gps),            // L1 C/A
+        (2, 0) | (2, 1) => Some(Constellation::Galileo), // E1 C / E1 B
+        (3, 0) | (3, 1) => Some(Constellation::BeiDou),  // B1I D1 / D2
+        (6, 0) => Some(Constellation::Glonass),        // L1OF
+        _ => None,
+    }
+}
+
+/// Parses an RXM-RAWX payload into an epoch: main-frequency measurements with a valid
+/// pseudorange (trkStat bit 0); Doppler and C/N0 as reported. Other signals are left out.
+pub fn parse_rawx(p: &[u8]) -> Result<ObsEpoch, RawxError> {
+    let tow = f64_at(p, 0).ok_or(RawxError::Truncated)?;
+    let week = u16::from_le_bytes([*p.get(8).ok_or(RawxError::Truncated)?, *p.get(9).ok_or(RawxError::Truncated)?]);
+    let n = usize::from(*p.get(11).ok_or(RawxError::Truncated)?);
+    if p.len() < RAWX_HEADER + n * RAWX_MEAS {
+        return Err(RawxError::Truncated);
+    }
+    if !(tow.is_finite() && (0.0..604_800.0).contains(&tow)) {
+        return Err(RawxError::BadTime);
+    }
+    let mut epoch = ObsEpoch::new(GpsTime::new(i32::from(week), tow));
+    for k in 0..n {
+        let m = p.get(RAWX_HEADER + k * RAWX_MEAS..RAWX_HEADER + (k + 1) * RAWX_MEAS).ok_or(RawxError::Truncated)?;
+        let at = |i: usize| m.get(i).copied().unwrap_or(0);
+        let (gnss, sv, sig, cno, trk) = (at(20), at(21), at(22), at(26), at(30));
+        let Some(c) = main_signal(gnss, sig) else { continue };
+        let Some(sat) = SatId::new(c, sv) else { continue };
+        let (Some(code), Some(doppler)) = (f64_at(m, 0), f32_at(m, 16)) else { continue };
+        if trk & 1 == 0 || !code.is_finite() {
+            continue;
+        }
+        let doppler = Some(f64::from(doppler)).filter(|d| d.is_finite() && *d != 0.0);
+        let cn0 = Some(f64::from(cno)).filter(|c| *c > 0.0);
+        // A full epoch is a receiver fault, not a reason to stop: keep what fits.
+        let _ = epoch.push(Observation { sat, code, doppler, cn0 });
+    }
+    Ok(epoch)
+}
+
+fn gnss_id(c: Constellation) -> u8 {
+    match c {
+        Constellation::Gps => 0,
+        Constellation::Galileo => 2,
+        Constellation::BeiDou => 3,
+        Constellation::Glonass => 6,
+    }
+}
+
+/// Copies `bytes` into `out` at `at`; `None` when they do not fit.
+fn put(out: &mut [u8], at: usize, bytes: &[u8]) -> Option<()> {
+    out.get_mut(at..at + bytes.len())?.copy_from_slice(bytes);
+    Some(())
+}
+
+/// Writes the UBX RXM-RAWX frame of `epoch` into `out`; returns its length, or `None` when
+/// `out` is too small. GLONASS frequency numbers come from `glonass_channel` (−7..6).
+pub fn encode_rawx(epoch: &ObsEpoch, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
+    let n = epoch.observations.len();
+    let length = RAWX_HEADER + n * RAWX_MEAS;
+    let total = 6 + length + 2;
+    let frame = out.get_mut(..total)?;
+    frame.fill(0);
+    put(frame, 0, &SYNC)?;
+    put(frame, 2, &[RXM_RAWX.0, RXM_RAWX.1])?;
+    put(frame, 4, &(length as u16).to_le_bytes())?;
+    put(frame, 6, &epoch.time.tow().to_le_bytes())?;
+    put(frame, 14, &(epoch.time.week().clamp(0, i32::from(u16::MAX)) as u16).to_le_bytes())?;
+    // leapS, numMeas, recStat (leap seconds valid), version.
+    put(frame, 16, &[epoch.time.leap_seconds() as u8, n as u8, 0x01, 0x01])?;
+    for (k, o) in epoch.observations.iter().enumerate() {
+        let m = 6 + RAWX_HEADER + k * RAWX_MEAS;
+        put(frame, m, &o.code.to_le_bytes())?;
+        put(frame, m + 16, &(o.doppler.unwrap_or(0.0) as f32).to_le_bytes())?;
+        let freq = (glonass_channel(o.sat) + 7) as u8;
+        put(frame, m + 20, &[gnss_id(o.sat.constellation), o.sat.prn, 0, freq])?;
+        put(frame, m + 26, &[o.cn0.map_or(0.0, |c| libm::round(c).clamp(0.0, 255.0)) as u8])?;
+        put(frame, m + 30, &[0x01])?; // trkStat: pseudorange valid
+    }
+    let ck = checksum(frame.get(2..6 + length)?);
+    put(frame, 6 + length, &ck)?;
+    Some(total)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn epoch() -> ObsEpoch {
+        let mut e = ObsEpoch::new(GpsTime::new(2114, 5783.994));
+        for (c, prn, cn0) in [(Constellation::Gps, 24, 40.0), (Constellation::BeiDou, 20, 50.0), (Constellation::Glonass, 7, 33.0), (Constellation::Galileo, 3, 45.0)] {
+            let sat = SatId::new(c, prn).unwrap();
+            e.push(Observation { sat, code: 21_710_986.981 + f64::from(prn), doppler: Some(-1528.782), cn0: Some(cn0) }).unwrap();
+        }
+        e
+    }
+
+    fn frame_of(e: &ObsEpoch) -> std::vec::Vec<u8> {
+        let mut buf = [0u8; 2048];
+        let n = encode_rawx(e, &|_| 1, &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    #[test]
+    fn checksum_of_a_known_frame() {
+        // UBX-MON-VER poll: B5 62 0A 04 00 00 → CK 0E 34.
+        assert_eq!(checksum(&[0x0A, 0x04, 0x00, 0x00]), [0x0E, 0x34]);
+    }
+
+    #[test]
+    fn rawx_round_trip_through_the_decoder() {
+        let e = epoch();
+        let bytes = frame_of(&e);
+        let mut d = FrameDecoder::<1024>::new();
+        assert_eq!(d.push(&bytes), bytes.len());
+        let f = d.next_frame().unwrap();
+        assert_eq!((f.class, f.id), RXM_RAWX);
+        let back = parse_rawx(f.payload).unwrap();
+        assert_eq!(back.time, e.time);
+        assert_eq!(back.observations.len(), 4);
+        for (a, b) in back.observations.iter().zip(&e.observations) {
+            assert_eq!((a.sat, a.code, a.cn0), (b.sat, b.code, b.cn0));
+            assert_eq!(a.doppler, Some(f64::from(-1528.782f32)));
+        }
+        assert!(d.next_frame().is_none());
+    }
+
+    #[test]
+    fn garbage_flipped_bits_and_truncation_are_survived() {
+        let good = frame_of(&epoch());
+        let mut corrupt = good.clone();
+        corrupt[40] ^= 0x04;
+        let mut stream = std::vec::Vec::new();
+        stream.extend_from_slice(&[0x00, 0xB5, 0x13, 0xB5]);
+        stream.extend_from_slice(&corrupt);
+        stream.extend_from_slice(&good[..30]); // truncated frame
+        stream.extend_from_slice(&[0xFF; 7]);
+        stream.extend_from_slice(&good);
+        let mut d = FrameDecoder::<1024>::new();
+        let mut found = 0;
+        let mut rest: &[u8] = &stream;
+        while !rest.is_empty() {
+            let n = d.push(&rest[..rest.len().min(37)]);
+            rest = &rest[n..];
+            while let Some(f) = d.next_frame() {
+                assert_eq!(parse_rawx(f.payload).unwrap().observations.len(), 4);
+                found += 1;
+            }
+        }
+        assert_eq!(found, 1, "only the intact frame comes out");
+        assert!(d.stats().bad_checksum >= 1 && d.stats().skipped_bytes > 0);
+        assert_eq!(parse_rawx(&[0u8; 10]), Err(RawxError::Truncated));
+    }
+
+    proptest! {
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..3000)) {
+            let mut d = FrameDecoder::<512>::new();
+            let mut rest: &[u8] = &bytes;
+            while !rest.is_empty() {
+                let n = d.push(rest);
+                rest = &rest[n..];
+                while let Some(f) = d.next_frame() {
+                    let _ = parse_rawx(f.payload);
+                }
+                if n == 0 && d.next_frame().is_none() {
+                    break;
+                }
+            }
+        }
+    }
+}
