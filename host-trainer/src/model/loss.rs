@@ -11,7 +11,7 @@
 
 use crate::rng::Rng;
 use burn::prelude::*;
-use burn::tensor::{Bool, Int, TensorData};
+use burn::tensor::{Bool, IndexingUpdateOp, Int, TensorData};
 use shared_model::window::WINDOW;
 
 /// Mean Laplace negative log-likelihood (up to log 2) of the labelled positions:
@@ -66,28 +66,35 @@ pub fn gather_rows(x: Tensor<3>, index: &[usize]) -> Tensor<2> {
 /// One sample per (sequence, satellite): the mean representation of its valid tokens
 /// (`[groups, d]`), from `z` `[b, n, d]`.
 pub fn satellite_means(z: Tensor<3>, satellite: &[[u8; WINDOW]], valid: &[[bool; WINDOW]]) -> Tensor<2> {
-    let [b, n, d] = z.dims();
-    // Row g of `weights` averages the valid tokens of group g = (sequence, satellite).
-    let mut weights: Vec<f32> = Vec::new();
-    let mut groups = 0;
+    let [_, n, d] = z.dims();
+    // Group of every valid token, numbered per (sequence, satellite) in order of appearance;
+    // the group sums are accumulated by index (memory linear in the tokens) and divided by the
+    // group sizes.
+    let mut rows = Vec::new();
+    let mut group_of = Vec::new();
+    let mut sizes: Vec<f32> = Vec::new();
     for (s, (sats, val)) in satellite.iter().zip(valid).enumerate() {
-        let mut seen: Vec<u8> = Vec::new();
+        let mut seen: Vec<(u8, usize)> = Vec::new();
         for i in (0..n).filter(|&i| val[i]) {
-            if seen.contains(&sats[i]) {
-                continue;
-            }
-            seen.push(sats[i]);
-            let members: Vec<usize> = (0..n).filter(|&j| val[j] && sats[j] == sats[i]).collect();
-            let mut row = vec![0.0f32; b * n];
-            for j in &members {
-                row[s * n + j] = 1.0 / members.len() as f32;
-            }
-            weights.extend(row);
-            groups += 1;
+            let g = match seen.iter().find(|(sat, _)| *sat == sats[i]) {
+                Some((_, g)) => *g,
+                None => {
+                    sizes.push(0.0);
+                    seen.push((sats[i], sizes.len() - 1));
+                    sizes.len() - 1
+                }
+            };
+            sizes[g] += 1.0;
+            rows.push(s * n + i);
+            group_of.push(g as i64);
         }
     }
-    let w = Tensor::<2>::from_data(TensorData::new(weights, [groups, b * n]), &z.device());
-    w.matmul(z.reshape([b * n, d]))
+    let device = z.device();
+    let groups = sizes.len();
+    let members = gather_rows(z, &rows);
+    let index = Tensor::<1, Int>::from_data(TensorData::new(group_of.clone(), [group_of.len()]), &device);
+    let sums = Tensor::<2>::zeros([groups, d], &device).select_assign(0, index, members, IndexingUpdateOp::Add);
+    sums / Tensor::<2>::from_data(TensorData::new(sizes, [groups, 1]), &device)
 }
 
 /// Boolean `[b, WINDOW]` tensor from host masks.
