@@ -45,6 +45,17 @@ pub enum Category {
     HeavyOod,
 }
 
+impl Category {
+    /// The manifest spelling (`category = "..."`), the inverse of its deserialization.
+    pub fn manifest_name(self) -> &'static str {
+        match self {
+            Category::InDistribution => "in_distribution",
+            Category::SlightOod => "slight_ood",
+            Category::HeavyOod => "heavy_ood",
+        }
+    }
+}
+
 impl fmt::Display for Category {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
@@ -196,6 +207,14 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, IngestError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn category_names_round_trip() {
+        for c in [Category::InDistribution, Category::SlightOod, Category::HeavyOod] {
+            let back: Category = toml::from_str::<toml::Value>(&format!("c = \"{}\"", c.manifest_name())).unwrap()["c"].clone().try_into().unwrap();
+            assert_eq!(back, c);
+        }
+    }
 
     #[test]
     fn manifest_errors_name_the_line() {

@@ -9,14 +9,6 @@ use std::fmt::Write as _;
 use std::io;
 use std::path::{Path, PathBuf};
 
-fn category_name(c: Category) -> &'static str {
-    match c {
-        Category::InDistribution => "in_distribution",
-        Category::SlightOod => "slight_ood",
-        Category::HeavyOod => "heavy_ood",
-    }
-}
-
 /// Writes the scenario `name` into `dir` (created if needed); returns the manifest's path.
 /// With `undifferenced`, the manifest asks for UD processing (the base files are still written).
 pub fn write_scenario(dir: &Path, name: &str, category: Category, description: &str, sim: &Simulated, nav_files: &[PathBuf], undifferenced: bool) -> io::Result<PathBuf> {
@@ -64,7 +56,7 @@ pub fn write_scenario(dir: &Path, name: &str, category: Category, description: &
     let p = sim.base_position;
     let manifest = format!(
         "name = \"{name}\"\ncategory = \"{}\"\ndescription = \"{description}\"\nundifferenced = {undifferenced}\nrover = \"rover.obs\"\nnavigation = [{nav_list}]\n\n[base]\nobservations = \"base.obs\"\nposition_ecef = [{:.4}, {:.4}, {:.4}]\n\n[truth]\nformat = \"csv\"\npath = \"truth.csv\"\n",
-        category_name(category),
+        category.manifest_name(),
         p.x,
         p.y,
         p.z
