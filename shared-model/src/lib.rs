@@ -26,6 +26,7 @@ pub mod clock_jump;
 pub mod crc32;
 pub mod ephemeris;
 pub mod geometry;
+pub mod inference;
 pub mod observables;
 pub mod satellite;
 pub mod selftest;

@@ -3,6 +3,7 @@
 
 pub mod batch;
 pub mod config;
+pub mod export;
 pub mod loss;
 pub mod network;
 pub mod train;

@@ -1,0 +1,154 @@
+//! The integer forward pass: every linear of the attention, feed-forward and head layers in
+//! int8 × int8 → int32 with per-channel requantization ([`super::requant`]); attention
+//! scores from int8 queries and keys, probabilities quantized to `round(p · 255)` and
+//! multiplied with int8 values. The token embedding, residual sums, softmax and LayerNorm
+//! stay in f32, computed in a fixed order with `libm`, hence deterministic across machines.
+//! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
+
+use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax};
+use super::reference::embed;
+use super::requant::requantize;
+use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM, HEAD_HIDDEN, OUTPUTS};
+use crate::window::{WindowTensors, WINDOW};
+
+/// Quantized probability of weight 1.
+const PROBABILITY_ONE: f32 = 255.0;
+
+/// One int8 row.
+type RowI8 = [i8; D_MODEL];
+
+/// Working memory of the integer forward pass.
+#[derive(Clone, Debug)]
+pub struct IntScratch {
+    embedded: Activations,
+    x: Activations,
+    k: [RowI8; WINDOW],
+    v: [RowI8; WINDOW],
+}
+
+impl Default for IntScratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl IntScratch {
+    /// Zeroed scratch (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        IntScratch { embedded: [[0.0; D_MODEL]; WINDOW], x: [[0.0; D_MODEL]; WINDOW], k: [[0; D_MODEL]; WINDOW], v: [[0; D_MODEL]; WINDOW] }
+    }
+}
+
+/// The blob's two sections, read in compute order.
+struct Readers<'a, 'b> {
+    blob: &'b Blob<'a>,
+    floats: Cursor<'a>,
+    ints: Cursor<'a>,
+    linear: usize,
+    attention: usize,
+}
+
+impl<'a> Readers<'a, '_> {
+    fn next_linear(&mut self) -> Result<super::blob::LinearI8<'a>, BlobError> {
+        let (out, inputs) = INT8_LINEARS.get(self.linear).ok_or(BlobError::Truncated { found: 0 })?.shape();
+        self.linear += 1;
+        // The float copy of the same layer is not used here.
+        self.floats.linear(out, inputs)?;
+        self.ints.linear_i8(out, inputs)
+    }
+}
+
+fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, k: &mut [RowI8; WINDOW], v: &mut [RowI8; WINDOW]) -> Result<(), BlobError> {
+    let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
+    let norm = r.floats.norm()?;
+    let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);
+    r.attention += 1;
+    {
+        let memory: &Activations = memory.unwrap_or(x);
+        let mut q8: RowI8 = [0; D_MODEL];
+        for ((m, kr), vr) in memory.iter().zip(k.iter_mut()).zip(v.iter_mut()).take(len) {
+            quantize_row(m, wk.in_scale, &mut q8);
+            linear_i8_requantized(&wk, &q8, kr, false);
+            quantize_row(m, wv.in_scale, &mut q8);
+            linear_i8_requantized(&wv, &q8, vr, false);
+        }
+    }
+    let score_factor = wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32);
+    let mut scores = [0.0f32; WINDOW];
+    for row in x.iter_mut().take(len) {
+        let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
+        quantize_row(row, wq.in_scale, &mut x8);
+        linear_i8_requantized(&wq, &x8, &mut q, false);
+        let mut attended: RowI8 = [0; D_MODEL];
+        for h in 0..HEADS {
+            let dims = h * HEAD_DIM..(h + 1) * HEAD_DIM;
+            let (Some(qh), Some(scores)) = (q.get(dims.clone()), scores.get_mut(..len)) else { continue };
+            for (s, kr) in scores.iter_mut().zip(k.iter()) {
+                let acc = qh.iter().zip(kr.get(dims.clone()).unwrap_or(&[])).fold(0i32, |a, (&x, &y)| a + i32::from(x) * i32::from(y));
+                *s = acc as f32 * score_factor;
+            }
+            softmax(scores);
+            let mut probabilities = [0i32; WINDOW];
+            for (pq, p) in probabilities.iter_mut().zip(scores.iter()) {
+                *pq = libm::roundf(p * PROBABILITY_ONE) as i32;
+            }
+            for (c, a) in dims.zip(attended.get_mut(h * HEAD_DIM..).unwrap_or(&mut []).iter_mut()) {
+                let acc = probabilities.iter().zip(v.iter()).take(len).fold(0i32, |acc, (pq, vr)| acc + pq * i32::from(vr.get(c).copied().unwrap_or(0)));
+                *a = requantize(acc, av_multiplier, av_shift);
+            }
+        }
+        let mut projected: Row = [0.0; D_MODEL];
+        linear_i8_dequantized(&wo, &attended, &mut projected);
+        for (r, p) in row.iter_mut().zip(projected) {
+            *r += p;
+        }
+        layer_norm(&norm, row);
+    }
+    Ok(())
+}
+
+fn feed_forward_block(r: &mut Readers<'_, '_>, x: &mut Activations, len: usize) -> Result<(), BlobError> {
+    let (inner, outer) = (r.next_linear()?, r.next_linear()?);
+    let norm = r.floats.norm()?;
+    for row in x.iter_mut().take(len) {
+        let mut x8: RowI8 = [0; D_MODEL];
+        quantize_row(row, inner.in_scale, &mut x8);
+        let mut hidden = [0i8; D_FF];
+        linear_i8_requantized(&inner, &x8, &mut hidden, true);
+        let mut f: Row = [0.0; D_MODEL];
+        linear_i8_dequantized(&outer, &hidden, &mut f);
+        for (r, v) in row.iter_mut().zip(f) {
+            *r += v;
+        }
+        layer_norm(&norm, row);
+    }
+    Ok(())
+}
+
+/// Head outputs for every position of `t` (zeros on padding), integer path.
+pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
+    let len = t.len.min(WINDOW);
+    embed(&mut r.floats, t, &mut s.embedded)?;
+    s.x = s.embedded;
+    for _ in 0..ENCODER_BLOCKS {
+        attention_block(&mut r, &mut s.x, None, len, &mut s.k, &mut s.v)?;
+        feed_forward_block(&mut r, &mut s.x, len)?;
+    }
+    for _ in 0..DECODER_BLOCKS {
+        attention_block(&mut r, &mut s.embedded, None, len, &mut s.k, &mut s.v)?;
+        attention_block(&mut r, &mut s.embedded, Some(&s.x), len, &mut s.k, &mut s.v)?;
+        feed_forward_block(&mut r, &mut s.embedded, len)?;
+    }
+    let (hidden_layer, output_layer) = (r.next_linear()?, r.next_linear()?);
+    *out = [[0.0; OUTPUTS]; WINDOW];
+    for (row, o) in s.embedded.iter().zip(out.iter_mut()).take(len) {
+        let mut x8: RowI8 = [0; D_MODEL];
+        quantize_row(row, hidden_layer.in_scale, &mut x8);
+        let mut hidden = [0i8; HEAD_HIDDEN];
+        linear_i8_requantized(&hidden_layer, &x8, &mut hidden, true);
+        linear_i8_dequantized(&output_layer, &hidden, o);
+    }
+    Ok(())
+}

@@ -1,0 +1,119 @@
+//! The weights blob and the `shared-model` forward passes against the trainer's burn model,
+//! on real windows of the shipped data.
+
+use burn::prelude::Device;
+use host_trainer::baseline_run::BaselineOptions;
+use host_trainer::labels::ClockGraphConfig;
+use host_trainer::model::batch::{Batch, Sequence, SequenceSet};
+use host_trainer::model::config::ModelConfig;
+use host_trainer::model::export::export_blob;
+use host_trainer::model::network::DleModel;
+use host_trainer::prepare::{prepare, Stats};
+use host_trainer::scenario::load_scenario;
+use host_trainer::split::{Split, SplitName};
+use shared_model::inference::blob::{Blob, BlobError, BLOB_BYTES};
+use shared_model::inference::integer::{self, IntScratch};
+use shared_model::inference::reference::{self, Scratch};
+use shared_model::inference::{HeadOutputs, OUTPUTS};
+use shared_model::window::{MeanStd, WINDOW};
+use system_tests::shipped_manifest;
+
+/// Windows of the shipped Berlin excerpt (urban, real multipath) and its statistics.
+fn windows() -> (Vec<Sequence>, Stats) {
+    let name = "smartloc_berlin_excerpt";
+    let scenario = load_scenario(&shipped_manifest(name)).unwrap();
+    let split = Split { train: vec![name.into()], ..Split::default() };
+    let (datasets, stats, _) = prepare(&[scenario], &split, &BaselineOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let correction: MeanStd = stats.correction.into();
+    let set = SequenceSet::build(&datasets, &split, SplitName::Train, &stats.feature_stats(), &correction, false);
+    assert!(set.sequences.len() > 100, "{} windows", set.sequences.len());
+    (set.sequences, stats)
+}
+
+fn model() -> DleModel {
+    let device = Device::flex();
+    device.seed(11);
+    DleModel::supervised(&ModelConfig::default(), &device)
+}
+
+fn burn_outputs(model: &DleModel, seqs: &[Sequence]) -> Vec<f32> {
+    let refs: Vec<&Sequence> = seqs.iter().collect();
+    let batch = Batch::new(&refs, &Device::flex());
+    model.forward(&batch.inputs, None).output.into_data().try_to_vec::<f32>().unwrap()
+}
+
+#[test]
+fn f32_and_integer_passes_follow_the_burn_model_on_real_windows() {
+    let (seqs, stats) = windows();
+    let model = model();
+    let calibration: Vec<_> = seqs.iter().step_by(3).map(|s| &s.tensors).collect();
+    let bytes = export_blob(&model, &stats, &calibration).unwrap();
+    assert_eq!(bytes.len(), BLOB_BYTES);
+    let blob = Blob::parse(&bytes).unwrap();
+    assert_eq!(blob.correction(), stats.correction.into());
+    assert_eq!(blob.feature_stats(), stats.feature_stats());
+    let probe: Vec<Sequence> = seqs.iter().skip(1).step_by(7).cloned().collect();
+    let expected = burn_outputs(&model, &probe);
+    let (mut scratch, mut int_scratch) = (Box::new(Scratch::new()), Box::new(IntScratch::new()));
+    let (mut out, mut int_out): (Box<HeadOutputs>, Box<HeadOutputs>) = (Box::new([[0.0; OUTPUTS]; WINDOW]), Box::new([[0.0; OUTPUTS]; WINDOW]));
+    let (mut worst, mut compared) = (0.0f32, 0usize);
+    let (mut int_err, mut spread) = (0.0f64, 0.0f64);
+    for (s, seq) in probe.iter().enumerate() {
+        reference::forward(&blob, &seq.tensors, &mut scratch, &mut out).unwrap();
+        integer::forward(&blob, &seq.tensors, &mut int_scratch, &mut int_out).unwrap();
+        for i in 0..seq.tensors.len {
+            for k in 0..OUTPUTS {
+                let (ours, theirs) = (out[i][k], expected[(s * WINDOW + i) * OUTPUTS + k]);
+                worst = worst.max((ours - theirs).abs() / theirs.abs().max(1.0));
+                int_err += f64::from((int_out[i][k] - ours).abs());
+                spread += f64::from(ours.abs());
+                compared += 1;
+            }
+        }
+        for i in seq.tensors.len..WINDOW {
+            assert_eq!(out[i], [0.0; OUTPUTS]);
+        }
+    }
+    eprintln!("{compared} outputs: worst relative f32 difference {worst:e}; integer mean |error| {:.4} vs mean |output| {:.4}", int_err / compared as f64, spread / compared as f64);
+    assert!(compared > 1000);
+    assert!(worst <= 1e-5, "f32 pass differs from burn by {worst:e} (relative)");
+    assert!(int_err < 0.1 * spread, "integer pass error {int_err} vs output magnitude {spread}");
+}
+
+#[test]
+fn every_damaged_or_foreign_blob_is_refused() {
+    let (seqs, stats) = windows();
+    let calibration: Vec<_> = seqs.iter().take(20).map(|s| &s.tensors).collect();
+    let good = export_blob(&model(), &stats, &calibration).unwrap();
+    assert!(Blob::parse(&good).is_ok());
+    let with = |edit: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = good.clone();
+        edit(&mut b);
+        Blob::parse(&b).err()
+    };
+    let reseal = |b: &mut Vec<u8>| {
+        let n = b.len() - 4;
+        let crc = shared_model::crc32::crc32(&b[..n]);
+        b[n..].copy_from_slice(&crc.to_le_bytes());
+    };
+    assert_eq!(with(&|b| b.truncate(10)), Some(BlobError::Truncated { found: 10 }));
+    assert_eq!(with(&|b| b[0] = b'X'), Some(BlobError::BadMagic));
+    assert_eq!(with(&|b| b[8] = 2), Some(BlobError::Version { found: 2 }));
+    assert!(matches!(with(&|b| b[16] = 76), Some(BlobError::Dimensions { found }) if found[0] == 76));
+    assert_eq!(with(&|b| b.truncate(BLOB_BYTES - 1)), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES - 1 }));
+    assert_eq!(with(&|b| b[12] ^= 1), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES ^ 1 }));
+    assert!(matches!(with(&|b| b[5000] ^= 0x10), Some(BlobError::Checksum { .. })));
+    // A negative input scale in the first integer record, correctly sealed.
+    let int8_start = BLOB_BYTES - 4 - shared_model::inference::blob::INT8_BYTES;
+    assert_eq!(
+        with(&|b| {
+            b[int8_start..int8_start + 4].copy_from_slice(&(-1.0f32).to_le_bytes());
+            reseal(b)
+        }),
+        Some(BlobError::Quantization { record: 0 })
+    );
+    // Every error explains itself.
+    for e in [BlobError::BadMagic, BlobError::Version { found: 2 }, BlobError::Checksum { stored: 1, computed: 2 }] {
+        assert!(e.to_string().contains("blob"));
+    }
+}
