@@ -243,8 +243,8 @@ fn integer_record(blob: &mut Vec<u8>, l: &LinearParams, s_in: f32, s_out: f32) {
         .map(|o| (l.weight[o * l.inputs..(o + 1) * l.inputs].iter().fold(0.0f32, |m, w| m.max(w.abs())) / QMAX as f32).max(1e-12))
         .collect();
     put_f32s(blob, [s_in, s_out]);
-    for o in 0..l.out {
-        blob.extend(l.weight[o * l.inputs..(o + 1) * l.inputs].iter().map(|&w| quantize(w, weight_scales[o]) as u8));
+    for (row, &scale) in l.weight.chunks(l.inputs).zip(&weight_scales) {
+        blob.extend(row.iter().map(|&w| quantize(w, scale) as u8));
     }
     let accumulator_scale: Vec<f64> = weight_scales.iter().map(|&w| f64::from(s_in) * f64::from(w)).collect();
     put_i32s(blob, l.bias.iter().zip(&accumulator_scale).map(|(b, a)| (f64::from(*b) / a).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32));
