@@ -128,45 +128,87 @@ fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
     PositionError { d3: (pos - truth).norm(), horizontal: (enu.x * enu.x + enu.y * enu.y).sqrt() }
 }
 
+/// A scenario's receivers ready for epoch-by-epoch processing: clock jumps repaired, base
+/// epochs sorted (SD mode) and the broadcast ionosphere.
+pub struct ReceiverStreams {
+    /// Rover epochs after clock-jump repair.
+    pub rover: Vec<ObsEpoch>,
+    /// Base epochs (sorted), surveyed position, in SD mode.
+    pub base: Option<(Vec<ObsEpoch>, Vec3)>,
+    /// Rover clock jumps repaired.
+    pub rover_clock_jumps: u32,
+    /// Base clock jumps repaired.
+    pub base_clock_jumps: u32,
+    /// Broadcast ionosphere (default coefficients when the navigation data has none).
+    pub klobuchar: Klobuchar,
+    /// Largest rover−base epoch time difference (s).
+    pub max_base_age_s: f64,
+}
+
+impl ReceiverStreams {
+    /// The streams of `scenario`; SD when it has a base and neither the options nor the
+    /// manifest ask for UD.
+    pub fn new(scenario: &Scenario, opts: &BaselineOptions) -> Self {
+        let mut rover = scenario.rover.epochs.clone();
+        let rover_clock_jumps = repair_clock_jumps(&mut rover);
+        let mut base_clock_jumps = 0;
+        let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
+            let mut epochs = b.obs.epochs.clone();
+            base_clock_jumps = repair_clock_jumps(&mut epochs);
+            epochs.sort_by(|x, y| x.time.diff(y.time).total_cmp(&0.0));
+            (epochs, b.position)
+        });
+        let klobuchar = scenario.nav.klobuchar.unwrap_or(Klobuchar::DEFAULT);
+        ReceiverStreams { rover, base, rover_clock_jumps, base_clock_jumps, klobuchar, max_base_age_s: opts.max_base_age_s }
+    }
+
+    /// SD or UD.
+    pub fn mode(&self) -> Mode {
+        if self.base.is_some() {
+            Mode::SingleDifferenced
+        } else {
+            Mode::Undifferenced
+        }
+    }
+
+    /// The base epoch for a rover epoch at `t`: `Ok(None)` in UD mode, an error when SD
+    /// mode has no base epoch close enough.
+    pub fn base_for(&self, t: GpsTime) -> Result<Option<Base<'_>>, EpochFailure> {
+        match &self.base {
+            None => Ok(None),
+            Some((epochs, pos)) => nearest_epoch(epochs, t, self.max_base_age_s).map(|e| Some(Base { epoch: e, position: *pos })).ok_or(EpochFailure::NoBaseEpoch),
+        }
+    }
+}
+
+/// Error of `pos` at time `t` against the scenario's truth, when it has one there.
+pub fn error_at(scenario: &Scenario, t: GpsTime, pos: &Vec3) -> Option<PositionError> {
+    let truth = scenario.truth.as_ref()?.at(t)?;
+    Some(error_against(pos, &truth))
+}
+
 /// Runs the baseline on every rover epoch; `progress` is called once per epoch.
 pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> BaselineRun {
-    let mut rover = scenario.rover.epochs.clone();
-    let rover_clock_jumps = repair_clock_jumps(&mut rover);
-    let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
-        let mut epochs = b.obs.epochs.clone();
-        let jumps = repair_clock_jumps(&mut epochs);
-        epochs.sort_by(|x, y| x.time.diff(y.time).total_cmp(&0.0));
-        (epochs, b.position, jumps)
-    });
-    let klobuchar = scenario.nav.klobuchar.unwrap_or(Klobuchar::DEFAULT);
-    let mode = if base.is_some() { Mode::SingleDifferenced } else { Mode::Undifferenced };
+    let streams = ReceiverStreams::new(scenario, opts);
     let mut run = BaselineRun {
-        mode,
-        epochs: Vec::with_capacity(rover.len()),
-        rover_clock_jumps,
-        base_clock_jumps: base.as_ref().map_or(0, |b| b.2),
+        mode: streams.mode(),
+        epochs: Vec::with_capacity(streams.rover.len()),
+        rover_clock_jumps: streams.rover_clock_jumps,
+        base_clock_jumps: streams.base_clock_jumps,
         rejections: Rejections::default(),
     };
     let mut previous: Option<Vec3> = None;
-    for epoch in &rover {
-        let base_epoch = base.as_ref().and_then(|(epochs, pos, _)| {
-            nearest_epoch(epochs, epoch.time, opts.max_base_age_s).map(|e| Base { epoch: e, position: *pos })
+    for epoch in &streams.rover {
+        let result = streams.base_for(epoch.time).and_then(|b| {
+            solve_epoch(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar, &opts.solver, previous).map_err(EpochFailure::Baseline)
         });
-        let result = match (&base, base_epoch) {
-            (Some(_), None) => Err(EpochFailure::NoBaseEpoch),
-            (_, b) => solve_epoch(epoch, b.as_ref(), &scenario.nav.ephemerides, &klobuchar, &opts.solver, previous)
-                .map_err(EpochFailure::Baseline),
-        };
         match &result {
             Ok(fix) => run.rejections.add(&fix.epoch.rejections),
             Err(EpochFailure::Baseline(e)) => run.rejections.add(&e.rejections),
             Err(EpochFailure::NoBaseEpoch) => {}
         }
         previous = result.as_ref().ok().map(|f| f.pvt.pos);
-        let error = result.as_ref().ok().and_then(|fix| {
-            let truth = scenario.truth.as_ref()?.at(fix.time)?;
-            Some(error_against(&fix.pvt.pos, &truth))
-        });
+        let error = result.as_ref().ok().and_then(|fix| error_at(scenario, fix.time, &fix.pvt.pos));
         run.epochs.push(EpochOutcome { tag: epoch.time, result, error });
         progress();
     }

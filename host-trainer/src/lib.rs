@@ -4,6 +4,7 @@
 
 pub mod baseline_run;
 pub mod dataset;
+pub mod dle_run;
 pub mod error;
 pub mod evaluation;
 pub mod labels;

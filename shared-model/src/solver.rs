@@ -72,6 +72,8 @@ pub struct SolverConfig {
     pub robust: Robust,
     /// Gauss-Newton iteration limit.
     pub max_iterations: u8,
+    /// Damp the position fit's steps (Levenberg-Marquardt) instead of plain Gauss-Newton.
+    pub levenberg_marquardt: bool,
 }
 
 impl Default for SolverConfig {
@@ -84,6 +86,7 @@ impl Default for SolverConfig {
             elevation_mask: 15f64.to_radians(),
             robust: Robust::Huber { k: 2.0 },
             max_iterations: 20,
+            levenberg_marquardt: false,
         }
     }
 }
@@ -243,6 +246,62 @@ fn update_huber(k: f64, normalized: &[f64], used: &[bool], weights: &mut [f64]) 
 }
 
 /// Gauss-Newton from `state` with fixed robust weights; returns the state and iterations.
+/// The normal equations of the code fit at one state.
+struct Linearization {
+    normal: PosMat,
+    rhs: PosVec,
+    /// Weighted sum of squared residuals.
+    cost: f64,
+}
+
+fn linearize(meas: &[Measurement], robust_weights: &[f64], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, state: &PosVec) -> Result<Linearization, SolveError> {
+    let mut lin = Linearization { normal: PosMat::zeros(), rhs: PosVec::zeros(), cost: 0.0 };
+    let mut present = [false; CONSTELLATIONS];
+    let mut used: u8 = 0;
+    for (m, w) in meas.iter().zip(robust_weights) {
+        let g = geometry(m, state, atmosphere);
+        if g.el < cfg.elevation_mask || *w <= 0.0 {
+            continue;
+        }
+        let sigma = cfg.modelled_code_sigma(m, g.el);
+        let weight = w / (sigma * sigma);
+        let k = m.sat.constellation.index();
+        let mut h = PosVec::zeros();
+        h.fixed_rows_mut::<3>(0).copy_from(&(-g.los));
+        if let Some(c) = h.get_mut(3 + k) {
+            *c = 1.0;
+        }
+        if let Some(p) = present.get_mut(k) {
+            *p = true;
+        }
+        let residual = m.code - g.predicted;
+        lin.normal += h * h.transpose() * weight;
+        lin.rhs += h * (weight * residual);
+        lin.cost += weight * residual * residual;
+        used = used.saturating_add(1);
+    }
+    let clocks = present.iter().filter(|p| **p).count() as u8;
+    if used < 3 + clocks || clocks == 0 {
+        return Err(SolveError::TooFewSatellites { used, needed: 3 + clocks.max(1) });
+    }
+    for (k, p) in present.iter().enumerate() {
+        if !p {
+            if let Some(d) = lin.normal.get_mut((3 + k, 3 + k)) {
+                *d = 1.0;
+            }
+        }
+    }
+    Ok(lin)
+}
+
+/// Initial Levenberg-Marquardt damping, and its bounds.
+const LM_INITIAL_DAMPING: f64 = 1e-3;
+const LM_MIN_DAMPING: f64 = 1e-12;
+const LM_MAX_DAMPING: f64 = 1e12;
+
+/// Iterates the code fit from `state`: Gauss-Newton, or Levenberg-Marquardt (diagonal
+/// damping `(1 + λ)·diag(N)`, λ ÷10 on a cost decrease, ×10 and retry on an increase) when
+/// configured. Returns the state, the iterations and the normal matrix at the state.
 fn gauss_newton(
     meas: &[Measurement],
     robust_weights: &[f64],
@@ -250,47 +309,42 @@ fn gauss_newton(
     cfg: &SolverConfig,
     mut state: PosVec,
 ) -> Result<(PosVec, u8, PosMat), SolveError> {
+    let mut damping = cfg.levenberg_marquardt.then_some(LM_INITIAL_DAMPING);
+    let mut lin = linearize(meas, robust_weights, atmosphere, cfg, &state)?;
     for iteration in 1..=cfg.max_iterations {
-        let mut normal = PosMat::zeros();
-        let mut rhs = PosVec::zeros();
-        let mut present = [false; CONSTELLATIONS];
-        let mut used: u8 = 0;
-        for (m, w) in meas.iter().zip(robust_weights) {
-            let g = geometry(m, &state, atmosphere);
-            if g.el < cfg.elevation_mask || *w <= 0.0 {
-                continue;
-            }
-            let sigma = cfg.modelled_code_sigma(m, g.el);
-            let weight = w / (sigma * sigma);
-            let k = m.sat.constellation.index();
-            let mut h = PosVec::zeros();
-            h.fixed_rows_mut::<3>(0).copy_from(&(-g.los));
-            if let Some(c) = h.get_mut(3 + k) {
-                *c = 1.0;
-            }
-            if let Some(p) = present.get_mut(k) {
-                *p = true;
-            }
-            normal += h * h.transpose() * weight;
-            rhs += h * (weight * (m.code - g.predicted));
-            used = used.saturating_add(1);
-        }
-        let clocks = present.iter().filter(|p| **p).count() as u8;
-        if used < 3 + clocks || clocks == 0 {
-            return Err(SolveError::TooFewSatellites { used, needed: 3 + clocks.max(1) });
-        }
-        for (k, p) in present.iter().enumerate() {
-            if !p {
-                // Absent constellation: pin its clock so the system stays regular.
-                if let Some(d) = normal.get_mut((3 + k, 3 + k)) {
-                    *d = 1.0;
+        let mut normal = lin.normal;
+        if let Some(l) = damping {
+            for i in 0..POSITION_STATES {
+                if let Some(d) = normal.get_mut((i, i)) {
+                    *d *= 1.0 + l;
                 }
             }
         }
-        let step = solve_normal(&normal, &rhs)?;
-        state += step;
-        if step.norm() < CONVERGED_STEP_M {
-            return Ok((state, iteration, normal));
+        let step = solve_normal(&normal, &lin.rhs)?;
+        let candidate = state + step;
+        let converged = step.norm() < CONVERGED_STEP_M;
+        if !converged && iteration == cfg.max_iterations {
+            break;
+        }
+        let next = linearize(meas, robust_weights, atmosphere, cfg, &candidate);
+        let next = match damping.as_mut() {
+            None => next?,
+            Some(l) => match next {
+                // A step that raises the cost or loses the geometry is retried, more damped.
+                Ok(n) if n.cost <= lin.cost || converged => {
+                    *l = (*l / 10.0).max(LM_MIN_DAMPING);
+                    n
+                }
+                _ => {
+                    *l = (*l * 10.0).min(LM_MAX_DAMPING);
+                    continue;
+                }
+            },
+        };
+        state = candidate;
+        lin = next;
+        if converged {
+            return Ok((state, iteration, lin.normal));
         }
     }
     Err(SolveError::NoConvergence)
@@ -464,8 +518,8 @@ mod tests {
         let v = Vec3::new(10.0, -5.0, 1.0);
         let clk = [1.2e5, 1.2e5 + 30.0, 1.2e5 - 12.0, 0.0];
         let meas = synthetic(&rx, clk, &v, 77.0, 12);
-        for robust in [Robust::Plain, Robust::Huber { k: 2.0 }] {
-            let cfg = SolverConfig { robust, ..SolverConfig::default() };
+        for (robust, levenberg_marquardt) in [(Robust::Plain, false), (Robust::Huber { k: 2.0 }, false), (Robust::Plain, true), (Robust::Huber { k: 2.0 }, true)] {
+            let cfg = SolverConfig { robust, levenberg_marquardt, ..SolverConfig::default() };
             let pvt = solve(&meas, None, &cfg, None).unwrap();
             assert!((pvt.pos - rx).norm() < 1e-3, "{}", (pvt.pos - rx).norm());
             assert!((pvt.clocks[1].unwrap() - clk[1]).abs() < 1e-3);

@@ -1,10 +1,14 @@
 //! `dlepvt`: the DLE-PVT command line.
 
+mod audit_cmd;
 mod baseline_cmd;
 mod bench_cmd;
 mod curves_cmd;
+mod eval_cmd;
+mod export_cmd;
 mod orbit_check_cmd;
 mod prepare_cmd;
+mod prepared;
 mod realism_cmd;
 mod simulate_cmd;
 mod train_cmd;
@@ -35,6 +39,12 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Training curves of runs (their curve.csv) as one SVG figure.
     Curves(curves_cmd::CurvesArgs),
+    /// Export a trained run as the weights blob of shared-model and the firmware (f32 + int8).
+    Export(export_cmd::ExportArgs),
+    /// DLE-PVT against the baseline per scenario category (the paper's Table 5).
+    Eval(eval_cmd::EvalArgs),
+    /// Integer network against f32: per-token differences and score change per category.
+    Audit(audit_cmd::AuditArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -49,5 +59,8 @@ fn main() -> anyhow::Result<()> {
         Command::Realism(args) => realism_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
         Command::Curves(args) => curves_cmd::run(&args),
+        Command::Export(args) => export_cmd::run(&args),
+        Command::Eval(args) => eval_cmd::run(&args),
+        Command::Audit(args) => audit_cmd::run(&args),
     }
 }

@@ -2,12 +2,11 @@
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use host_trainer::dataset::read_dataset;
+use crate::prepared::{read_prepared, Prepared};
 use host_trainer::model::batch::SequenceSet;
 use host_trainer::model::config::TrainConfig;
 use host_trainer::model::network::DleModel;
 use host_trainer::model::train::{train, Route, TrainData};
-use host_trainer::prepare::Stats;
 use host_trainer::split::{read_split, SplitName};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -104,18 +103,8 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     }
     cfg.samples_per_epoch = args.samples_per_epoch.or(cfg.samples_per_epoch);
     cfg.seed = args.seed.unwrap_or(cfg.seed);
-    let stats_path = args.data.join("stats.json");
-    let stats_text = std::fs::read_to_string(&stats_path).with_context(|| format!("cannot read {}", stats_path.display()))?;
-    let stats: Stats = serde_json::from_str(&stats_text).with_context(|| format!("{}", stats_path.display()))?;
+    let Prepared { stats, stats_text, datasets } = read_prepared(&args.data)?;
     let split = read_split(&args.split)?;
-    let mut datasets = Vec::new();
-    for entry in std::fs::read_dir(&args.data).with_context(|| format!("cannot list {}", args.data.display()))? {
-        let path = entry?.path();
-        if path.extension().is_some_and(|e| e == "dleds") {
-            datasets.push(read_dataset(&path)?);
-        }
-    }
-    datasets.sort_by(|a, b| a.scenario.cmp(&b.scenario));
     let features = stats.feature_stats();
     let correction = stats.correction.into();
     let need_labels = route != Route::Ssl;

@@ -1,0 +1,78 @@
+//! DLE-PVT over a whole scenario: the `shared-model` engine fed epoch by epoch, only on the
+//! epochs of one split (the engine restarts at every block boundary, as training windows
+//! do), with the 3D errors of the reference baseline and of DLE-PVT against truth.
+
+use crate::baseline_run::{error_at, BaselineOptions, ReceiverStreams};
+use crate::scenario::{Category, Scenario};
+use crate::split::{Split, SplitName};
+use shared_model::baseline::Mode;
+use shared_model::engine::{Engine, Network};
+use shared_model::inference::Prediction;
+use shared_model::satellite::SatId;
+use shared_model::time::GpsTime;
+
+/// The network's output for one token of an epoch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TokenOutput {
+    /// Satellite.
+    pub sat: SatId,
+    /// Correction and σ, for tokens the network saw.
+    pub prediction: Option<Prediction>,
+}
+
+/// One evaluated epoch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DleEpoch {
+    /// Rover time tag.
+    pub tag: GpsTime,
+    /// 3D error (m) of the reference baseline, when it has a fix and truth exists.
+    pub baseline: Option<f64>,
+    /// 3D error (m) of DLE-PVT.
+    pub dle: Option<f64>,
+    /// Per measurement of the initial fix.
+    pub tokens: Vec<TokenOutput>,
+}
+
+/// A scenario's evaluation.
+#[derive(Debug, Clone)]
+pub struct ScenarioEval {
+    /// Scenario name.
+    pub name: String,
+    /// Category.
+    pub category: Category,
+    /// SD or UD.
+    pub mode: Mode,
+    /// Epochs of the split (with or without a fix).
+    pub epochs: Vec<DleEpoch>,
+}
+
+/// Runs a fresh `engine` over the epochs of `scenario` that `split` puts in `which`
+/// (`opts`: UD forcing and base epoch matching).
+pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName, mut engine: Engine<'_, N>, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> ScenarioEval {
+    let streams = ReceiverStreams::new(scenario, opts);
+    let name = &scenario.manifest.name;
+    let start = streams.rover.first().map_or(GpsTime::new(0, 0.0), |e| e.time);
+    let mut eval = ScenarioEval { name: name.clone(), category: scenario.manifest.category, mode: streams.mode(), epochs: Vec::new() };
+    let mut inside = false;
+    for epoch in &streams.rover {
+        progress();
+        if split.of(name, epoch.time.diff(start)) != Some(which) {
+            if inside {
+                engine.reset();
+            }
+            inside = false;
+            continue;
+        }
+        inside = true;
+        let mut out = DleEpoch { tag: epoch.time, baseline: None, dle: None, tokens: Vec::new() };
+        let base = streams.base_for(epoch.time);
+        if let Ok(Ok(r)) = base.map(|b| engine.step(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar)) {
+            let t = r.initial.time;
+            out.baseline = r.baseline.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
+            out.dle = r.dle.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
+            out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { sat: t.sat, prediction: *p }).collect();
+        }
+        eval.epochs.push(out);
+    }
+    eval
+}

@@ -1,0 +1,167 @@
+//! The DLE-PVT engine, fed epoch by epoch: initial WLS ([`crate::baseline`]) → tokens →
+//! window → network → MAPA.
+//!
+//! MAPA (the paper's section 6): each code observable whose token went through the network
+//! gets its correction subtracted and the predicted σ as its noise; every other observable
+//! stays in the fit with σ = [`EXCLUDED_SIGMA_M`]. The fit is single-epoch
+//! Levenberg-Marquardt from the initial WLS position. The same fit without the network's
+//! outputs (network tokens with the C/N0-elevation model, the others at 500 m) is the
+//! *reference baseline* the evaluation compares against, as in the paper.
+
+use crate::atmosphere::Klobuchar;
+use crate::baseline::{solve_epoch, Base, BaselineError, BaselineFix, Mode};
+use crate::ephemeris::Ephemeris;
+use crate::inference::blob::{Blob, BlobError};
+use crate::inference::integer::{self, IntScratch};
+use crate::inference::reference::{self, Scratch};
+use crate::inference::{HeadOutputs, Prediction, OUTPUTS};
+use crate::observables::{Measurement, ObsEpoch};
+use crate::solver::{solve, Atmosphere, Pvt, Robust, SolveError, SolverConfig};
+use crate::tokens::{Token, Tokenizer, EXCLUDED_SIGMA_M};
+use crate::window::{Window, WINDOW};
+use crate::MAX_SATS;
+
+/// A forward pass with its working memory.
+pub trait Network {
+    /// Head outputs of one window.
+    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError>;
+}
+
+/// The f32 reference network.
+#[derive(Clone, Debug, Default)]
+pub struct F32Network(pub Scratch);
+
+impl Network for F32Network {
+    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError> {
+        reference::forward(blob, window, &mut self.0, out)
+    }
+}
+
+/// The integer network (what the MCU runs).
+#[derive(Clone, Debug, Default)]
+pub struct IntegerNetwork(pub IntScratch);
+
+impl Network for IntegerNetwork {
+    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError> {
+        integer::forward(blob, window, &mut self.0, out)
+    }
+}
+
+/// Solver settings of the two fits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EngineConfig {
+    /// The initial WLS whose residuals become the tokens.
+    pub initial: SolverConfig,
+    /// MAPA and the reference baseline.
+    pub mapa: SolverConfig,
+}
+
+impl Default for EngineConfig {
+    fn default() -> Self {
+        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { robust: Robust::Plain, levenberg_marquardt: true, ..SolverConfig::default() } }
+    }
+}
+
+/// What one epoch gives.
+#[derive(Clone, Debug)]
+pub struct EpochResult {
+    /// The initial WLS fix.
+    pub initial: BaselineFix,
+    /// One token per measurement of `initial`.
+    pub tokens: heapless::Vec<Token, MAX_SATS>,
+    /// The network's output per measurement; `None` for tokens it did not see.
+    pub predictions: heapless::Vec<Option<Prediction>, MAX_SATS>,
+    /// The reference baseline: MAPA's fit without the network's outputs.
+    pub baseline: Result<Pvt, SolveError>,
+    /// DLE-PVT: MAPA with corrections and predicted σ.
+    pub dle: Result<Pvt, SolveError>,
+}
+
+/// Why an epoch gave nothing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EngineError {
+    /// The initial WLS failed.
+    Initial(BaselineError),
+    /// The weights blob could not be read (cannot happen with a blob that passed
+    /// [`Blob::parse`]).
+    Blob(BlobError),
+}
+
+/// The engine: tokenizer and window state across epochs, the network and its blob.
+pub struct Engine<'a, N: Network> {
+    blob: Blob<'a>,
+    network: N,
+    config: EngineConfig,
+    tokenizer: Tokenizer,
+    window: Window,
+    previous: Option<crate::Vec3>,
+    head: HeadOutputs,
+}
+
+impl<'a, N: Network> Engine<'a, N> {
+    /// A fresh engine (empty window).
+    pub fn new(blob: Blob<'a>, network: N, config: EngineConfig) -> Self {
+        Engine { blob, network, config, tokenizer: Tokenizer::new(), window: Window::new(), previous: None, head: [[0.0; OUTPUTS]; WINDOW] }
+    }
+
+    /// Forgets every earlier epoch (window, tokenizer, solver seed).
+    pub fn reset(&mut self) {
+        self.tokenizer.reset();
+        self.window = Window::new();
+        self.previous = None;
+    }
+
+    /// Tokens produced so far, by inclusion rule.
+    pub fn rule_counts(&self) -> &crate::tokens::RuleCounts {
+        self.tokenizer.counts()
+    }
+
+    /// Runs one rover epoch (SD against `base` when given, UD otherwise).
+    pub fn step(&mut self, rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<EpochResult, EngineError> {
+        let initial = match solve_epoch(rover, base, ephemerides, klobuchar, &self.config.initial, self.previous) {
+            Ok(f) => f,
+            Err(e) => {
+                self.previous = None;
+                return Err(EngineError::Initial(e));
+            }
+        };
+        self.previous = Some(initial.pvt.pos);
+        let tokens = self.tokenizer.tokens(&initial, &self.blob.cn0_template());
+        let taken = tokens.iter().filter(|t| self.window.push(**t)).count();
+        let mut predictions: heapless::Vec<Option<Prediction>, MAX_SATS> = heapless::Vec::new();
+        if taken > 0 {
+            self.network.forward(&self.blob, &self.window.tensors(&self.blob.feature_stats()), &mut self.head).map_err(EngineError::Blob)?;
+        }
+        // The epoch's network tokens are the last `taken` positions of the window, in order.
+        let mut position = self.window.len() - taken;
+        let correction = self.blob.correction();
+        for t in &tokens {
+            let p = t.exclusion.included().then(|| {
+                let out = self.head.get(position).copied().unwrap_or([0.0; OUTPUTS]);
+                position += 1;
+                Prediction::from_head(out, &correction)
+            });
+            // One per measurement (≤ MAX_SATS): cannot fail.
+            let _ = predictions.push(p);
+        }
+        let atmosphere = Atmosphere { klobuchar: *klobuchar, tow: rover.time.tow() };
+        let atmosphere = (initial.epoch.mode == Mode::Undifferenced).then_some(&atmosphere);
+        let start = Some(initial.pvt.pos);
+        let fit = |use_network: bool| {
+            let mut meas: heapless::Vec<Measurement, MAX_SATS> = initial.epoch.measurements.clone();
+            for (m, p) in meas.iter_mut().zip(&predictions) {
+                match p {
+                    Some(p) if use_network => {
+                        m.code -= f64::from(p.correction_m);
+                        m.code_sigma = Some(f64::from(p.sigma_m));
+                    }
+                    Some(_) => m.code_sigma = None,
+                    None => m.code_sigma = Some(EXCLUDED_SIGMA_M),
+                }
+            }
+            solve(&meas, atmosphere, &self.config.mapa, start)
+        };
+        let (baseline, dle) = (fit(false), fit(true));
+        Ok(EpochResult { initial, tokens, predictions, baseline, dle })
+    }
+}

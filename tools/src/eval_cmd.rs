@@ -1,0 +1,184 @@
+//! `dlepvt eval`: the paper's Table 5 for our data. Every run's engine over the epochs of
+//! the chosen split of each scenario; per method and category, seeds and scenarios pooled
+//! before the percentiles; the reference baseline over the same epochs.
+
+use crate::prepared::RunDir;
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use host_trainer::baseline_run::BaselineOptions;
+use host_trainer::dle_run::{run_dle, ScenarioEval};
+use host_trainer::evaluation::{error_stats, ErrorStats};
+use host_trainer::scenario::{load_scenario, Category, Scenario};
+use host_trainer::split::{read_split, Split, SplitName};
+use indicatif::{ProgressBar, ProgressStyle};
+use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork};
+use shared_model::inference::blob::Blob;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Which forward pass the engine runs.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Debug)]
+pub enum Precision {
+    /// The f32 reference kernels.
+    F32,
+    /// The integer kernels (what the firmware runs).
+    Integer,
+}
+
+/// Which split's epochs are evaluated.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum SplitArg {
+    /// Validation (for choices).
+    Validation,
+    /// Test (for reporting only).
+    Test,
+}
+
+/// Arguments of `dlepvt eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Finished SPRVO / FNT runs with an exported model.dleb (several seeds per method pool).
+    #[arg(long, num_args = 1.., required = true)]
+    models: Vec<PathBuf>,
+    /// Scenario manifests; only the epochs the split puts in --on are evaluated.
+    #[arg(required = true)]
+    scenarios: Vec<PathBuf>,
+    /// Scenario-level split (TOML).
+    #[arg(long, default_value = "config/split.toml")]
+    split: PathBuf,
+    /// Split to evaluate.
+    #[arg(long, value_enum, default_value = "test")]
+    on: SplitArg,
+    /// Network precision.
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
+    /// Write the table and every number behind it as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// The engine's evaluation of every scenario for one run.
+pub struct RunEvaluation {
+    /// Method name (SPRVO, SSL+FNT).
+    pub method: &'static str,
+    /// Per scenario.
+    pub scenarios: Vec<ScenarioEval>,
+}
+
+/// Loads the manifests (with a clear error per file).
+pub fn load_scenarios(paths: &[PathBuf]) -> anyhow::Result<Vec<Scenario>> {
+    paths.iter().map(|p| load_scenario(p).with_context(|| format!("cannot load scenario {}", p.display()))).collect()
+}
+
+/// Runs the engine of `run` (its blob, `precision`) over `scenarios`, with a progress bar.
+pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision) -> anyhow::Result<RunEvaluation> {
+    let bytes = run.read_blob()?;
+    let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", run.blob_path().display()))?;
+    let total: usize = scenarios.iter().map(|s| s.rover.epochs.len()).sum();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    bar.set_message(format!("{} {:?}", run.dir.display(), precision));
+    let opts = BaselineOptions::default();
+    let config = EngineConfig::default();
+    let mut out = Vec::new();
+    for s in scenarios {
+        let mut tick = || bar.inc(1);
+        out.push(match precision {
+            Precision::F32 => run_dle(s, split, which, Engine::new(blob, F32Network::default(), config), &opts, &mut tick),
+            Precision::Integer => run_dle(s, split, which, Engine::new(blob, IntegerNetwork::default(), config), &opts, &mut tick),
+        });
+    }
+    bar.finish_and_clear();
+    Ok(RunEvaluation { method: run.method(), scenarios: out })
+}
+
+/// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)
+/// of one scenario evaluation.
+pub fn paired(s: &ScenarioEval) -> impl Iterator<Item = (f64, f64)> + '_ {
+    s.epochs.iter().filter_map(|e| Some((e.baseline?, e.dle?)))
+}
+
+/// One row of the table: a method in a category.
+#[derive(serde::Serialize)]
+struct Row {
+    method: String,
+    category: String,
+    runs: usize,
+    epochs: usize,
+    tokens: usize,
+    p50: f64,
+    p95: f64,
+    score: f64,
+}
+
+fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: ErrorStats) -> Row {
+    Row { method: method.into(), category: category.manifest_name().into(), runs, epochs: stats.count, tokens, p50: stats.p50, p95: stats.p95, score: stats.score }
+}
+
+/// Runs the subcommand.
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let split = read_split(&args.split)?;
+    let which = match args.on {
+        SplitArg::Validation => SplitName::Validation,
+        SplitArg::Test => SplitName::Test,
+    };
+    let scenarios = load_scenarios(&args.scenarios)?;
+    let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
+    let mut evaluations = Vec::new();
+    for r in &runs {
+        evaluations.push(evaluate_run(r, &scenarios, &split, which, args.precision)?);
+    }
+    // Per (category, method): pooled errors, runs, network tokens.
+    let mut pooled: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
+    let mut baseline: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
+    for (k, e) in evaluations.iter().enumerate() {
+        for s in &e.scenarios {
+            let entry = pooled.entry((s.category, e.method)).or_default();
+            entry.0.extend(paired(s).map(|(_, d)| d));
+            entry.2 += s.epochs.iter().flat_map(|x| &x.tokens).filter(|t| t.prediction.is_some()).count();
+            if k == 0 {
+                baseline.entry(s.category).or_default().extend(paired(s).map(|(b, _)| b));
+            }
+        }
+    }
+    for ((_, method), entry) in pooled.iter_mut() {
+        entry.1 = evaluations.iter().filter(|e| e.method == *method).count();
+    }
+    let mut rows = Vec::new();
+    for (category, errors) in &baseline {
+        if let Some(s) = error_stats(errors) {
+            rows.push(row("baseline", *category, 1, 0, s));
+        }
+    }
+    for ((category, method), (errors, n_runs, tokens)) in &pooled {
+        if let Some(s) = error_stats(errors) {
+            rows.push(row(method, *category, *n_runs, *tokens, s));
+        }
+    }
+    rows.sort_by(|a, b| (a.category.clone(), a.method != "baseline", a.method.clone()).cmp(&(b.category.clone(), b.method != "baseline", b.method.clone())));
+    println!("| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        let base = rows.iter().find(|b| b.method == "baseline" && b.category == r.category).map_or(f64::NAN, |b| b.score);
+        let change = if r.method == "baseline" { "-".to_string() } else { format!("{:+.1} %", 100.0 * (r.score - base) / base) };
+        println!("| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |", r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change);
+    }
+    println!("\nScenarios ({:?} epochs):", which);
+    for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
+        println!("- {} ({}, {:?}): {} epochs in the split, {} with both fixes and truth", s.name, s.category, s.mode, s.epochs.len(), paired(s).count());
+    }
+    if let Some(path) = &args.json {
+        let scenario_list: Vec<serde_json::Value> = evaluations.first().map_or(vec![], |e| {
+            e.scenarios.iter().map(|s| serde_json::json!({"name": s.name, "category": s.category.manifest_name(), "epochs": s.epochs.len(), "paired": paired(s).count()})).collect()
+        });
+        let json = serde_json::json!({
+            "split": format!("{which:?}"),
+            "precision": format!("{:?}", args.precision),
+            "models": args.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
+            "scenarios": scenario_list,
+            "rows": rows,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
