@@ -1,7 +1,7 @@
 //! `dlepvt audit`: the integer network against the f32 reference on the same epochs:
 //! per-token correction and σ differences, and the score change per category.
 
-use crate::eval_cmd::{evaluate_run, load_scenarios, paired, Precision, RunEvaluation};
+use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, paired, Precision, RunEvaluation};
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::Args;
@@ -23,6 +23,9 @@ pub struct AuditArgs {
     /// Scenario-level split (TOML).
     #[arg(long, default_value = "config/split.toml")]
     split: PathBuf,
+    /// MAPA with a Huber M-estimator of this threshold (as in `dlepvt eval --huber`).
+    #[arg(long)]
+    huber: Option<f64>,
     /// Write the audit as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -51,8 +54,8 @@ pub fn run(args: &AuditArgs) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|");
     for path in &args.models {
         let run = RunDir::open(path)?;
-        let reference = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::F32)?;
-        let integer = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::Integer)?;
+        let reference = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(args.huber))?;
+        let integer = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::Integer, engine_config(args.huber))?;
         let mut diffs: BTreeMap<Category, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
         for (a, b) in reference.scenarios.iter().zip(&integer.scenarios) {
             let d = diffs.entry(a.category).or_default();

@@ -13,6 +13,7 @@ use host_trainer::split::{read_split, Split, SplitName};
 use indicatif::{ProgressBar, ProgressStyle};
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork};
 use shared_model::inference::blob::Blob;
+use shared_model::solver::Robust;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -52,9 +53,22 @@ pub struct EvalArgs {
     /// Network precision.
     #[arg(long, value_enum, default_value = "f32")]
     precision: Precision,
+    /// MAPA and reference baseline with a Huber M-estimator of this threshold (robust
+    /// standard deviations) instead of the paper's plain fit.
+    #[arg(long)]
+    huber: Option<f64>,
     /// Write the table and every number behind it as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+/// The engine configuration for a MAPA robust mode.
+pub fn engine_config(huber: Option<f64>) -> EngineConfig {
+    let mut config = EngineConfig::default();
+    if let Some(k) = huber {
+        config.mapa.robust = Robust::Huber { k };
+    }
+    config
 }
 
 /// The engine's evaluation of every scenario for one run.
@@ -71,7 +85,7 @@ pub fn load_scenarios(paths: &[PathBuf]) -> anyhow::Result<Vec<Scenario>> {
 }
 
 /// Runs the engine of `run` (its blob, `precision`) over `scenarios`, with a progress bar.
-pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision) -> anyhow::Result<RunEvaluation> {
+pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig) -> anyhow::Result<RunEvaluation> {
     let bytes = run.read_blob()?;
     let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", run.blob_path().display()))?;
     let total: usize = scenarios.iter().map(|s| s.rover.epochs.len()).sum();
@@ -79,7 +93,6 @@ pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: 
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{} {:?}", run.dir.display(), precision));
     let opts = BaselineOptions::default();
-    let config = EngineConfig::default();
     let mut out = Vec::new();
     for s in scenarios {
         let mut tick = || bar.inc(1);
@@ -126,7 +139,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
     let mut evaluations = Vec::new();
     for r in &runs {
-        evaluations.push(evaluate_run(r, &scenarios, &split, which, args.precision)?);
+        evaluations.push(evaluate_run(r, &scenarios, &split, which, args.precision, engine_config(args.huber))?);
     }
     // Per (category, method): pooled errors, runs, network tokens.
     let mut pooled: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
@@ -155,7 +168,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             rows.push(row(method, *category, *n_runs, *tokens, s));
         }
     }
-    rows.sort_by(|a, b| (a.category.clone(), a.method != "baseline", a.method.clone()).cmp(&(b.category.clone(), b.method != "baseline", b.method.clone())));
+    rows.sort_by_key(|r| (r.category.clone(), r.method != "baseline", r.method.clone()));
     println!("| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
@@ -174,6 +187,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let json = serde_json::json!({
             "split": format!("{which:?}"),
             "precision": format!("{:?}", args.precision),
+            "mapa_huber": args.huber,
             "models": args.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
             "scenarios": scenario_list,
             "rows": rows,
