@@ -4,7 +4,8 @@
 //! MAPA (the paper's section 6): each code observable whose token went through the network
 //! gets its correction subtracted and the predicted σ as its noise; every other observable
 //! stays in the fit with σ = [`EXCLUDED_SIGMA_M`]. The fit is single-epoch
-//! Levenberg-Marquardt from the initial WLS position. The same fit without the network's
+//! Levenberg-Marquardt from the initial WLS position, Huber-robust like the initial WLS
+//! (plain as in the paper when configured). The same fit without the network's
 //! outputs (network tokens with the C/N0-elevation model, the others at 500 m) is the
 //! *reference baseline* the evaluation compares against, as in the paper.
 
@@ -16,7 +17,7 @@ use crate::inference::integer::{self, IntScratch};
 use crate::inference::reference::{self, Scratch};
 use crate::inference::{HeadOutputs, Prediction, OUTPUTS};
 use crate::observables::{Measurement, ObsEpoch};
-use crate::solver::{solve, Atmosphere, Pvt, Robust, SolveError, SolverConfig};
+use crate::solver::{solve, Atmosphere, Pvt, SolveError, SolverConfig};
 use crate::tokens::{Token, Tokenizer, EXCLUDED_SIGMA_M};
 use crate::window::{Window, WINDOW};
 use crate::MAX_SATS;
@@ -58,7 +59,9 @@ pub struct EngineConfig {
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { robust: Robust::Plain, levenberg_marquardt: true, ..SolverConfig::default() } }
+        // MAPA's Huber threshold is the initial WLS's: on the validation split it gave a lower
+        // score than the paper's plain fit in every category (docs/RESULTS.md).
+        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { levenberg_marquardt: true, ..SolverConfig::default() } }
     }
 }
 

@@ -23,9 +23,9 @@ pub struct AuditArgs {
     /// Scenario-level split (TOML).
     #[arg(long, default_value = "config/split.toml")]
     split: PathBuf,
-    /// MAPA with a Huber M-estimator of this threshold (as in `dlepvt eval --huber`).
+    /// MAPA as the paper's plain fit (as in `dlepvt eval --plain`).
     #[arg(long)]
-    huber: Option<f64>,
+    plain: bool,
     /// Write the audit as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -54,8 +54,8 @@ pub fn run(args: &AuditArgs) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|");
     for path in &args.models {
         let run = RunDir::open(path)?;
-        let reference = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(args.huber))?;
-        let integer = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::Integer, engine_config(args.huber))?;
+        let reference = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(args.plain))?;
+        let integer = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::Integer, engine_config(args.plain))?;
         let mut diffs: BTreeMap<Category, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
         for (a, b) in reference.scenarios.iter().zip(&integer.scenarios) {
             let d = diffs.entry(a.category).or_default();

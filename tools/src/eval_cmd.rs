@@ -53,20 +53,20 @@ pub struct EvalArgs {
     /// Network precision.
     #[arg(long, value_enum, default_value = "f32")]
     precision: Precision,
-    /// MAPA and reference baseline with a Huber M-estimator of this threshold (robust
-    /// standard deviations) instead of the paper's plain fit.
+    /// MAPA and reference baseline as the paper's plain fit, without the Huber M-estimator
+    /// (k = 2) chosen on the validation split.
     #[arg(long)]
-    huber: Option<f64>,
+    plain: bool,
     /// Write the table and every number behind it as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
 }
 
-/// The engine configuration for a MAPA robust mode.
-pub fn engine_config(huber: Option<f64>) -> EngineConfig {
+/// The engine configuration: the default, or MAPA without the robust estimator.
+pub fn engine_config(plain: bool) -> EngineConfig {
     let mut config = EngineConfig::default();
-    if let Some(k) = huber {
-        config.mapa.robust = Robust::Huber { k };
+    if plain {
+        config.mapa.robust = Robust::Plain;
     }
     config
 }
@@ -139,7 +139,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
     let mut evaluations = Vec::new();
     for r in &runs {
-        evaluations.push(evaluate_run(r, &scenarios, &split, which, args.precision, engine_config(args.huber))?);
+        evaluations.push(evaluate_run(r, &scenarios, &split, which, args.precision, engine_config(args.plain))?);
     }
     // Per (category, method): pooled errors, runs, network tokens.
     let mut pooled: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
@@ -187,7 +187,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let json = serde_json::json!({
             "split": format!("{which:?}"),
             "precision": format!("{:?}", args.precision),
-            "mapa_huber": args.huber,
+            "mapa_plain": args.plain,
             "models": args.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
             "scenarios": scenario_list,
             "rows": rows,

@@ -207,6 +207,10 @@ impl core::fmt::Display for BlobError {
 pub struct F32s<'a>(&'a [u8]);
 
 impl<'a> F32s<'a> {
+    /// Values stored in `bytes` (a trailing partial value is ignored).
+    pub fn new(bytes: &'a [u8]) -> Self {
+        F32s(bytes)
+    }
     /// Number of values.
     pub fn len(&self) -> usize {
         self.0.len() / 4
@@ -234,6 +238,10 @@ impl<'a> F32s<'a> {
 pub struct I32s<'a>(&'a [u8]);
 
 impl<'a> I32s<'a> {
+    /// Values stored in `bytes` (a trailing partial value is ignored).
+    pub fn new(bytes: &'a [u8]) -> Self {
+        I32s(bytes)
+    }
     /// Value `i` (0 past the end).
     pub fn get(&self, i: usize) -> i32 {
         word(self.0, i).map_or(0, i32::from_le_bytes)

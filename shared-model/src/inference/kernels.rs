@@ -81,6 +81,61 @@ pub fn linear_i8_dequantized(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::inference::blob::{F32s, I32s};
+    use crate::inference::requant::{multiplier_and_shift, quantize};
+    use proptest::prelude::*;
+
+    fn bytes_f32(v: &[f32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+    fn bytes_i32(v: &[i32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    proptest! {
+        /// The integer linear against the f32 reference kernel: within the bound that the
+        /// rounding of weights, inputs and bias allows, for both output kinds.
+        #[test]
+        fn integer_linear_follows_the_reference(
+            (inputs, outputs, w, b, x) in (1usize..40, 1usize..8).prop_flat_map(|(i, o)| (
+                Just(i), Just(o),
+                proptest::collection::vec(-2.0f32..2.0, i * o),
+                proptest::collection::vec(-1.0f32..1.0, o),
+                proptest::collection::vec(-4.0f32..4.0, i),
+            ))
+        ) {
+            let (wb, bb) = (bytes_f32(&w), bytes_f32(&b));
+            let reference_layer = LinearF32 { weight: F32s::new(&wb), bias: F32s::new(&bb), inputs };
+            let mut expected = vec![0.0f32; outputs];
+            linear(&reference_layer, &x, &mut expected);
+            let s_x = x.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3) / 127.0;
+            let s_w: Vec<f32> = w.chunks(inputs).map(|r| r.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3) / 127.0).collect();
+            let qw: Vec<u8> = w.chunks(inputs).zip(&s_w).flat_map(|(r, s)| r.iter().map(move |v| quantize(*v, *s) as u8)).collect();
+            let acc_scale: Vec<f32> = s_w.iter().map(|s| s * s_x).collect();
+            let qb: Vec<i32> = b.iter().zip(&acc_scale).map(|(v, a)| libm::roundf(v / a) as i32).collect();
+            let s_out = 8.0 / 127.0;
+            let requant: Vec<(i32, i32)> = acc_scale.iter().map(|a| multiplier_and_shift(f64::from(*a) / f64::from(s_out)).unwrap()).collect();
+            let (mb, sb) = (bytes_i32(&requant.iter().map(|r| r.0).collect::<Vec<_>>()), bytes_i32(&requant.iter().map(|r| r.1).collect::<Vec<_>>()));
+            let (qbb, db) = (bytes_i32(&qb), bytes_f32(&acc_scale));
+            let layer = LinearI8 { in_scale: s_x, out_scale: s_out, weight: &qw, bias: I32s::new(&qbb), multiplier: I32s::new(&mb), shift: I32s::new(&sb), dequant: F32s::new(&db), inputs };
+            let mut xq = vec![0i8; inputs];
+            quantize_row(&x, s_x, &mut xq);
+            let mut deq = vec![0.0f32; outputs];
+            linear_i8_dequantized(&layer, &xq, &mut deq);
+            let mut req = vec![0i8; outputs];
+            linear_i8_requantized(&layer, &xq, &mut req, false);
+            let mut relu_q = vec![0i8; outputs];
+            linear_i8_requantized(&layer, &xq, &mut relu_q, true);
+            for o in 0..outputs {
+                let row = &w[o * inputs..(o + 1) * inputs];
+                let bound: f32 = row.iter().zip(&x).map(|(wi, xi)| wi.abs() * s_x / 2.0 + xi.abs() * s_w[o] / 2.0 + s_w[o] * s_x / 4.0).sum::<f32>() + acc_scale[o] / 2.0 + 1e-4;
+                prop_assert!((deq[o] - expected[o]).abs() <= bound, "output {o}: {} vs {} (bound {bound})", deq[o], expected[o]);
+                let clipped = expected[o].clamp(-127.0 * s_out, 127.0 * s_out);
+                prop_assert!((f32::from(req[o]) * s_out - clipped).abs() <= bound + s_out / 2.0 + 1e-4);
+                prop_assert_eq!(relu_q[o], req[o].max(0));
+            }
+        }
+    }
 
     #[test]
     fn softmax_and_layer_norm_are_normalized() {

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# DLE-PVT evaluation (docs/RESULTS.md, evaluation section): export every run's weights blob,
+# then `dlepvt eval` on the test split (the paper's Table 5) and `dlepvt audit` (integer
+# against f32). Needs out/prepared-all (scripts/make_training_data.sh) for the integer
+# calibration and the simulated test scenarios. Run from the repository root.
+# RUNS: run folders (default: every finished SPRVO/FNT run under runs/ with a metrics.json).
+set -euo pipefail
+DLEPVT="cargo run --release -q -p tools --bin dlepvt --"
+DATA=${DATA:-out/prepared-all}
+SIM=${SIM:-out/sim-training}
+OUT=${OUT:-docs}
+if [ -z "${RUNS:-}" ]; then
+  RUNS=""
+  for m in runs/*/metrics.json; do
+    grep -q '"route": "ssl"' "$m" || RUNS="$RUNS $(dirname "$m")"
+  done
+fi
+for r in $RUNS; do $DLEPVT export --run "$r" --data "$DATA"; done
+# Test scenarios: the real sets of the test split that are present (the Berlin excerpt only
+# when the full drive is absent: it is a part of it) and the simulated test seeds.
+scenarios=(scenarios/shared/ucr_riverside_dgnss_20200712.toml scenarios/shared/urbannav_hk_tst_static_20200603.toml scenarios/shared/smartloc_berlin_potsdamer_platz.toml)
+present=()
+for m in "${scenarios[@]}"; do
+  [ -f "../shared/data/$(basename "$m" .toml)/SOURCE.md" ] && present+=("$m")
+done
+[ -f ../shared/data/smartloc_berlin_potsdamer_platz/SOURCE.md ] || present+=(data/smartloc_berlin_excerpt/scenario.toml)
+present+=("$SIM"/simtest_*/scenario.toml)
+$DLEPVT eval --models $RUNS --json "$OUT/eval.json" "${present[@]}" | tee "$OUT/eval.md"
+$DLEPVT audit --models $RUNS --json "$OUT/audit.json" "${present[@]}" | tee "$OUT/audit.md"
