@@ -89,6 +89,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--steps", type=int, default=30)
+    ap.add_argument("--inference", action="store_true",
+                    help="time inference instead: eval mode, no grad, one full window at a time, --steps x 16 windows")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -98,6 +100,20 @@ def main():
     c, s = torch.randint(0, 4, (b, n)), torch.randint(0, 100, (b, n))
     t, v, a, mp = torch.randn(b, n, 1), torch.randn(b, n, 3), torch.randn(b, n, 4), torch.randn(b, n, 5)
     valid, target = torch.ones(b, n, dtype=torch.bool), torch.randn(b, n)
+
+    if args.inference:
+        model.eval()
+        one = [x[:1] for x in (c, s, t, v, a, mp, valid)]
+        with torch.no_grad():
+            for _ in range(10):
+                model(*one)
+            n = args.steps * 16
+            start = time.perf_counter()
+            for _ in range(n):
+                model(*one)
+            elapsed = time.perf_counter() - start
+        print(f"pytorch {torch.__version__} eager inference, {args.threads} threads, full 100-token windows: {n / elapsed:.1f} windows/s")
+        return
 
     def step():
         out = model(c, s, t, v, a, mp, valid)

@@ -155,6 +155,14 @@ impl GpsTime {
         f64::from(self.week - other.week) * SECONDS_PER_WEEK + (self.tow - other.tow)
     }
 
+    /// `self` moved by whole weeks to within half a week of `reference` (resolves a time of
+    /// week whose week is ambiguous).
+    pub fn nearest_to(self, reference: GpsTime) -> GpsTime {
+        let d = self.diff(reference);
+        let weeks = libm::round(d / SECONDS_PER_WEEK);
+        self.add_seconds(-weeks * SECONDS_PER_WEEK)
+    }
+
     /// A GPS-time instant from a calendar date written in GPS time (RINEX observation epochs).
     pub fn from_calendar(cal: Calendar) -> Result<GpsTime, TimeError> {
         cal.validate()?;

@@ -2,11 +2,11 @@
 //! link and the host's stream replay.
 //!
 //! Frame: `0xB5 0x62`, class, id, little-endian payload length, payload, and the 8-bit
-//! Fletcher checksum (CK_A, CK_B) over class, id, length and payload. [`FrameDecoder`] takes
-//! bytes as they arrive, yields checksum-verified frames, and resynchronizes after garbage,
-//! corrupt or truncated frames by dropping one byte and searching the next sync pair. It never
-//! panics and holds at most `N` bytes.
+//! Fletcher checksum (CK_A, CK_B) over class, id, length and payload; decoded by the streaming
+//! [`crate::framing::FrameDecoder`] (resynchronization after garbage, corrupt or truncated
+//! frames; never panics).
 
+use crate::framing::{self, Protocol};
 use crate::observables::{ObsEpoch, Observation};
 use crate::satellite::{Constellation, SatId};
 use crate::time::GpsTime;
@@ -29,7 +29,27 @@ pub fn checksum(bytes: &[u8]) -> [u8; 2] {
     [a, b]
 }
 
-/// A verified frame: class, id and payload (borrowed from the decoder).
+/// The UBX framing for [`FrameDecoder`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Ubx;
+
+impl Protocol for Ubx {
+    const SYNC: &'static [u8] = &SYNC;
+    const HEADER: usize = 6;
+    fn frame_len(header: &[u8]) -> usize {
+        let length = header.get(4..6).and_then(|b| <[u8; 2]>::try_from(b).ok()).map_or(0, |b| usize::from(u16::from_le_bytes(b)));
+        6 + length + 2
+    }
+    fn verify(frame: &[u8]) -> bool {
+        let n = frame.len();
+        n >= 8 && frame.get(n - 2..) == Some(&checksum(frame.get(2..n - 2).unwrap_or(&[]))[..])
+    }
+}
+
+/// Streaming UBX frame decoder with an `N`-byte buffer.
+pub type FrameDecoder<const N: usize> = framing::FrameDecoder<Ubx, N>;
+
+/// A verified frame: class, id and payload.
 #[derive(Debug, PartialEq, Eq)]
 pub struct Frame<'a> {
     /// Message class.
@@ -40,111 +60,11 @@ pub struct Frame<'a> {
     pub payload: &'a [u8],
 }
 
-/// Counters of what the decoder dropped.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub struct DecoderStats {
-    /// Frames that passed the checksum.
-    pub frames: u32,
-    /// Frames whose checksum failed.
-    pub bad_checksum: u32,
-    /// Frames announcing more payload than the decoder holds.
-    pub oversize: u32,
-    /// Bytes skipped while searching for a frame start.
-    pub skipped_bytes: u32,
-}
-
-/// Streaming UBX frame decoder with an `N`-byte buffer.
-#[derive(Debug)]
-pub struct FrameDecoder<const N: usize> {
-    buf: [u8; N],
-    len: usize,
-    /// Bytes of a frame already handed out, dropped at the next call.
-    consumed: usize,
-    stats: DecoderStats,
-}
-
-impl<const N: usize> Default for FrameDecoder<N> {
-    fn default() -> Self {
-        FrameDecoder { buf: [0; N], len: 0, consumed: 0, stats: DecoderStats::default() }
-    }
-}
-
-impl<const N: usize> FrameDecoder<N> {
-    /// An empty decoder.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// What was decoded and dropped so far.
-    pub fn stats(&self) -> DecoderStats {
-        self.stats
-    }
-
-    fn drop_front(&mut self, n: usize) {
-        let n = n.min(self.len);
-        self.buf.copy_within(n..self.len, 0);
-        self.len -= n;
-    }
-
-    /// Appends as many of `bytes` as fit; returns how many were taken (call [`Self::next_frame`]
-    /// until it returns `None`, then push the rest).
-    pub fn push(&mut self, bytes: &[u8]) -> usize {
-        let done = core::mem::take(&mut self.consumed);
-        self.drop_front(done);
-        let room = N - self.len;
-        let n = bytes.len().min(room);
-        if let (Some(dst), Some(src)) = (self.buf.get_mut(self.len..self.len + n), bytes.get(..n)) {
-            dst.copy_from_slice(src);
-            self.len += n;
-        }
-        n
-    }
-
-    /// The next verified frame in the buffer, if a whole one is there.
-    pub fn next_frame(&mut self) -> Option<Frame<'_>> {
-        let done = core::mem::take(&mut self.consumed);
-        self.drop_front(done);
-        loop {
-            // Find the sync pair.
-            let start = (0..self.len.saturating_sub(1)).find(|&i| self.buf.get(i..i + 2) == Some(&SYNC[..]));
-            match start {
-                Some(s) => {
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(s as u32);
-                    self.drop_front(s);
-                }
-                None => {
-                    // Keep a trailing 0xB5: it may start the next frame.
-                    let keep = usize::from(self.len > 0 && self.buf.get(self.len - 1) == Some(&SYNC[0]));
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add((self.len - keep) as u32);
-                    self.drop_front(self.len - keep);
-                    return None;
-                }
-            }
-            if self.len < 6 {
-                return None;
-            }
-            let byte = |i: usize| self.buf.get(i).copied().unwrap_or(0);
-            let length = usize::from(u16::from_le_bytes([byte(4), byte(5)]));
-            let total = 6 + length + 2;
-            if total > N {
-                self.stats.oversize = self.stats.oversize.saturating_add(1);
-                self.drop_front(1);
-                continue;
-            }
-            if self.len < total {
-                return None;
-            }
-            let ck = checksum(self.buf.get(2..6 + length).unwrap_or(&[]));
-            if self.buf.get(6 + length..total) != Some(&ck[..]) {
-                self.stats.bad_checksum = self.stats.bad_checksum.saturating_add(1);
-                self.drop_front(1);
-                continue;
-            }
-            self.stats.frames = self.stats.frames.saturating_add(1);
-            self.consumed = total;
-            let (class, id) = (byte(2), byte(3));
-            return Some(Frame { class, id, payload: self.buf.get(6..6 + length).unwrap_or(&[]) });
-        }
+impl<'a> Frame<'a> {
+    /// The fields of a whole verified frame (as [`FrameDecoder::next_frame`] returns it).
+    pub fn of(frame: &'a [u8]) -> Frame<'a> {
+        let at = |i: usize| frame.get(i).copied().unwrap_or(0);
+        Frame { class: at(2), id: at(3), payload: frame.get(6..frame.len().saturating_sub(2)).unwrap_or(&[]) }
     }
 }
 
@@ -285,7 +205,7 @@ mod tests {
         let bytes = frame_of(&e);
         let mut d = FrameDecoder::<1024>::new();
         assert_eq!(d.push(&bytes), bytes.len());
-        let f = d.next_frame().unwrap();
+        let f = Frame::of(d.next_frame().unwrap());
         assert_eq!((f.class, f.id), RXM_RAWX);
         let back = parse_rawx(f.payload).unwrap();
         assert_eq!(back.time, e.time);
@@ -315,7 +235,7 @@ mod tests {
             let n = d.push(&rest[..rest.len().min(37)]);
             rest = &rest[n..];
             while let Some(f) = d.next_frame() {
-                assert_eq!(parse_rawx(f.payload).unwrap().observations.len(), 4);
+                assert_eq!(parse_rawx(Frame::of(f).payload).unwrap().observations.len(), 4);
                 found += 1;
             }
         }
@@ -333,7 +253,7 @@ mod tests {
                 let n = d.push(rest);
                 rest = &rest[n..];
                 while let Some(f) = d.next_frame() {
-                    let _ = parse_rawx(f.payload);
+                    let _ = parse_rawx(Frame::of(f).payload);
                 }
                 if n == 0 && d.next_frame().is_none() {
                     break;

@@ -25,6 +25,10 @@ pub struct BenchArgs {
     /// Timed training steps for `--train`.
     #[arg(long, default_value_t = 30)]
     steps: usize,
+    /// Also time inference of this weights blob (`dlepvt export`): f32 and integer passes,
+    /// `--steps` × 16 full windows.
+    #[arg(long)]
+    inference: Option<PathBuf>,
     /// Navigation file for `--simulate`.
     #[arg(long, default_value = "data/matrtklib_static_nagoya/base.nav")]
     nav: PathBuf,
@@ -68,36 +72,68 @@ fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A full window of deterministic pseudo-random standardized features (seed `k`).
+fn random_window(k: usize) -> shared_model::window::WindowTensors {
+    use shared_model::window::{WindowTensors, WINDOW};
+    let mut rng = host_trainer::rng::Rng::new(k as u64 + 1);
+    let mut r = || rng.gauss() as f32;
+    WindowTensors {
+        len: WINDOW,
+        valid: [true; WINDOW],
+        constellation: std::array::from_fn(|i| ((i + k) % 4) as u8),
+        satellite: std::array::from_fn(|i| ((i * 7 + k) % WINDOW) as u8),
+        time: std::array::from_fn(|_| r()),
+        angles: std::array::from_fn(|_| [r(), r(), r(), r()]),
+        velocity: std::array::from_fn(|_| [r(), r(), r()]),
+        mp: std::array::from_fn(|_| [r(), r(), r(), r(), r()]),
+    }
+}
+
+/// Windows per second of the f32 and integer passes of `shared-model` on full windows, one core.
+fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<()> {
+    use shared_model::inference::blob::Blob;
+    use shared_model::inference::{integer, reference, HeadOutputs, OUTPUTS};
+    let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let windows: Vec<_> = (0..16).map(random_window).collect();
+    let mut out: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; shared_model::window::WINDOW]);
+    let (mut f32_scratch, mut int_scratch) = (Box::new(reference::Scratch::new()), Box::new(integer::IntScratch::new()));
+    let n = args.steps.max(1) * windows.len();
+    let mut time = |f: &mut dyn FnMut(&shared_model::window::WindowTensors, &mut HeadOutputs)| {
+        let mut best = f64::INFINITY;
+        for _ in 0..args.repeat.max(1) {
+            let t0 = Instant::now();
+            for w in windows.iter().cycle().take(n) {
+                f(w, &mut out);
+            }
+            best = best.min(t0.elapsed().as_secs_f64());
+        }
+        n as f64 / best
+    };
+    let f32_rate = time(&mut |w, o| {
+        let _ = reference::forward(&blob, w, &mut f32_scratch, o);
+    });
+    let int_rate = time(&mut |w, o| {
+        let _ = integer::forward(&blob, w, &mut int_scratch, o);
+    });
+    println!("shared-model f32 reference, full {}-token windows, one core: {f32_rate:.1} windows/s", shared_model::window::WINDOW);
+    println!("shared-model integer, full {}-token windows, one core: {int_rate:.1} windows/s", shared_model::window::WINDOW);
+    Ok(())
+}
+
 /// Training tokens per second of the default model (Laplace loss, AdamW) on random full windows.
 fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     use host_trainer::model::batch::{Batch, Sequence};
     use host_trainer::model::config::TrainConfig;
     use host_trainer::model::loss::laplace_nll;
     use host_trainer::model::network::DleModel;
-    use host_trainer::rng::Rng;
-    use shared_model::window::{WindowTensors, WINDOW};
+    use shared_model::window::WINDOW;
     let device = burn::prelude::Device::flex().autodiff();
     let cfg = TrainConfig::paper();
     let mut model = DleModel::supervised(&cfg.model, &device);
     let mut optim = burn::optim::AdamWConfig::new().with_weight_decay(0.01).init();
-    let mut rng = Rng::new(1);
-    let mut r = || rng.gauss() as f32;
     let sequences: Vec<Sequence> = (0..args.batch)
-        .map(|k| Sequence {
-            tensors: WindowTensors {
-                len: WINDOW,
-                valid: [true; WINDOW],
-                constellation: std::array::from_fn(|i| ((i + k) % 4) as u8),
-                satellite: std::array::from_fn(|i| ((i * 7 + k) % WINDOW) as u8),
-                time: std::array::from_fn(|_| r()),
-                angles: std::array::from_fn(|_| [r(), r(), r(), r()]),
-                velocity: std::array::from_fn(|_| [r(), r(), r()]),
-                mp: std::array::from_fn(|_| [r(), r(), r(), r(), r()]),
-            },
-            target: std::array::from_fn(|_| r()),
-            labelled: [true; WINDOW],
-            az_el: [(0.0, 0.0); WINDOW],
-        })
+        .map(|k| Sequence { tensors: random_window(k), target: std::array::from_fn(|i| random_window(k + 1).time[i]), labelled: [true; WINDOW], az_el: [(0.0, 0.0); WINDOW] })
         .collect();
     let refs: Vec<&Sequence> = sequences.iter().collect();
     let mut step = |model: DleModel| {
@@ -133,6 +169,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     if args.train {
         bench_training(args)?;
+    }
+    if let Some(blob) = &args.inference {
+        bench_inference(args, blob)?;
     }
     if args.manifests.is_empty() {
         return Ok(());

@@ -176,9 +176,19 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let change = if r.method == "baseline" { "-".to_string() } else { format!("{:+.1} %", 100.0 * (r.score - base) / base) };
         println!("| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |", r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change);
     }
-    println!("\nScenarios ({:?} epochs):", which);
-    for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
-        println!("- {} ({}, {:?}): {} epochs in the split, {} with both fixes and truth", s.name, s.category, s.mode, s.epochs.len(), paired(s).count());
+    println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
+    let methods: Vec<&str> = evaluations.iter().map(|e| e.method).fold(Vec::new(), |mut v, m| {
+        if !v.contains(&m) {
+            v.push(m);
+        }
+        v
+    });
+    println!("| scenario | category | mode | epochs in split | paired | baseline | {} |", methods.join(" | "));
+    println!("|---|---|---|---|---|---|{}", "---|".repeat(methods.len()));
+    for (k, s) in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]).iter().enumerate() {
+        let score = |v: Vec<f64>| error_stats(&v).map_or("-".to_string(), |x| format!("{:.2}", x.score));
+        let per_method: Vec<String> = methods.iter().map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect())).collect();
+        println!("| {} | {} | {:?} | {} | {} | {} | {} |", s.name, s.category, s.mode, s.epochs.len(), paired(s).count(), score(paired(s).map(|(b, _)| b).collect()), per_method.join(" | "));
     }
     if let Some(path) = &args.json {
         let scenario_list: Vec<serde_json::Value> = evaluations.first().map_or(vec![], |e| {

@@ -10,7 +10,7 @@ use crate::text::{column, parse_real, read_text};
 use shared_model::atmosphere::Klobuchar;
 use shared_model::ephemeris::{Ephemeris, GlonassEphemeris, KeplerEphemeris};
 use shared_model::satellite::{Constellation, SatId};
-use shared_model::time::{GpsTime, SECONDS_PER_WEEK};
+use shared_model::time::GpsTime;
 use shared_model::Vec3;
 use std::path::Path;
 
@@ -142,18 +142,6 @@ fn record_values(record: &[&str], layout: &Layout) -> Result<(Option<SatId>, Str
     Ok((sat, epoch, values))
 }
 
-/// A time of week moved into the week that puts it within half a week of `reference`.
-fn near(t: GpsTime, reference: GpsTime) -> GpsTime {
-    let d = t.diff(reference);
-    if d > SECONDS_PER_WEEK / 2.0 {
-        t.add_seconds(-SECONDS_PER_WEEK)
-    } else if d < -SECONDS_PER_WEEK / 2.0 {
-        t.add_seconds(SECONDS_PER_WEEK)
-    } else {
-        t
-    }
-}
-
 fn parse_record(record: &[&str], layout: &Layout) -> Result<Option<Ephemeris>, String> {
     let (sat, epoch, v) = record_values(record, layout)?;
     let Some(sat) = sat else { return Ok(None) };
@@ -202,7 +190,7 @@ fn parse_record(record: &[&str], layout: &Layout) -> Result<Option<Ephemeris>, S
     Ok(Some(Ephemeris::Kepler(KeplerEphemeris {
         sat,
         toc,
-        toe: near(toe, toc),
+        toe: toe.nearest_to(toc),
         toe_sow,
         af: [g(0), g(1), g(2)],
         iode: g(3).clamp(0.0, 65_535.0) as u16,
