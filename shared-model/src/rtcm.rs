@@ -55,7 +55,10 @@ impl Protocol for Rtcm3 {
     }
     fn verify(frame: &[u8]) -> bool {
         let n = frame.len();
-        n >= 6 && frame.get(n - 3..).is_some_and(|c| crc24q(frame.get(..n - 3).unwrap_or(&[])) == (u32::from(c[0]) << 16 | u32::from(c[1]) << 8 | u32::from(c[2])))
+        match (frame.get(..n.saturating_sub(3)), frame.get(n.saturating_sub(3)..)) {
+            (Some(body), Some(&[a, b, c])) if n >= 6 => crc24q(body) == (u32::from(a) << 16 | u32::from(b) << 8 | u32::from(c)),
+            _ => false,
+        }
     }
 }
 
@@ -78,6 +81,8 @@ pub struct MsmObservations {
 }
 
 /// What a base frame carries.
+// No heap to box into: the observation variant is also the common one.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum BaseMessage {
     /// MSM observations.
@@ -337,9 +342,9 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
                 xn_first_deriv_km_s: (g.vel.x / 1e3) as _,
                 yn_first_deriv_km_s: (g.vel.y / 1e3) as _,
                 zn_first_deriv_km_s: (g.vel.z / 1e3) as _,
-                xn_second_deriv_km_s2: ((g.acc.x / 1e3)) as _,
-                yn_second_deriv_km_s2: ((g.acc.y / 1e3)) as _,
-                zn_second_deriv_km_s2: ((g.acc.z / 1e3)) as _,
+                xn_second_deriv_km_s2: (g.acc.x / 1e3) as _,
+                yn_second_deriv_km_s2: (g.acc.y / 1e3) as _,
+                zn_second_deriv_km_s2: (g.acc.z / 1e3) as _,
                 gamma_n: (g.relative_frequency_bias) as _,
                 tau_n_s: (-g.clock_bias) as _,
                 ..Default::default()
