@@ -14,6 +14,7 @@ pub mod output;
 pub mod prepare;
 pub mod realism;
 pub mod rng;
+pub mod replay;
 pub mod rinex;
 pub mod scenario;
 pub mod split;

@@ -88,6 +88,8 @@ pub enum EngineError {
     /// The weights blob could not be read (cannot happen with a blob that passed
     /// [`Blob::parse`]).
     Blob(BlobError),
+    /// Single-differenced receiver without a base epoch close enough in time.
+    NoBase,
 }
 
 /// The engine: tokenizer and window state across epochs, the network and its blob.

@@ -34,6 +34,7 @@ pub mod rtcm;
 pub mod satellite;
 pub mod selftest;
 pub mod solver;
+pub mod stream;
 pub mod time;
 pub mod tokens;
 pub mod ubx;

@@ -347,6 +347,8 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
                 zn_second_deriv_km_s2: (g.acc.z / 1e3) as _,
                 gamma_n: (g.relative_frequency_bias) as _,
                 tau_n_s: (-g.clock_bias) as _,
+                // Four-year interval of the reference time (coded as 1992 + 4·N4).
+                glo_m_n4_year: (1996 + 4 * (g.toe.to_calendar().year - 1996).div_euclid(4)).clamp(1996, 2116) as u16,
                 ..Default::default()
             })
         }
@@ -458,6 +460,11 @@ pub fn encode_observations(epoch: &ObsEpoch, station: u16, glonass_channel: &dyn
         written += build(&message, out.get_mut(written..)?)?;
     }
     Some(written)
+}
+
+/// An MSM7 (GPS) without observations at `t`: marks the time in a stream without a base.
+pub fn encode_time_marker(t: GpsTime, station: u16, out: &mut [u8]) -> Option<usize> {
+    build(&msm::encode(Constellation::Gps, &ObsEpoch::new(t), station, false, &|_| 0)?, out)
 }
 
 /// MSM7 field mapping, one set of functions per constellation (the rtcm-rs types differ).

@@ -1,0 +1,304 @@
+//! The co-processor's job on byte streams: the rover's UBX (RXM-RAWX) and the base's RTCM 3
+//! (MSM7 observations, station position, ephemerides) in, one result frame and NMEA GGA/RMC
+//! per rover epoch out. The host and the firmware run this same code, so their outputs can
+//! be compared byte for byte.
+//!
+//! Order rule (deterministic): before a rover epoch at `t` is solved, the base stream is read
+//! until it has delivered a complete epoch at `t` or later (or ended); the base epoch used is
+//! the complete one nearest `t` within [`MAX_BASE_AGE_S`]. SD when the station position is
+//! known, else UD with the default Klobuchar coefficients (RTCM does not carry them).
+//! Ephemerides: the latest received per satellite. Both receivers' millisecond clock jumps
+//! are repaired as in the host's baseline run.
+//!
+//! Result frame (UBX framing, class [`RESULT_CLASS`], id [`RESULT_ID`]), little-endian:
+//! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference baseline fix,
+//! 2 DLE fix, 3 single-differenced), tokens `u8`, then three ECEF positions (initial,
+//! baseline, DLE) as 3 × `f64` raw bits (NaN when absent), then per token: constellation
+//! index `u8`, PRN `u8`, network flag `u8`, 0 `u8`, correction `f32`, sigma `f32` (NaN when the
+//! network did not see the token).
+
+use crate::atmosphere::Klobuchar;
+use crate::baseline::Base;
+use crate::clock_jump::ClockJumpRepair;
+use crate::engine::{Engine, EngineError, EpochResult, Network};
+use crate::ephemeris::Ephemeris;
+use crate::geometry::ecef_to_geodetic;
+use crate::observables::ObsEpoch;
+use crate::rtcm::{self, BaseMessage};
+use crate::time::GpsTime;
+use crate::ubx::{self, Frame};
+use crate::{Vec3, MAX_SATS};
+use core::fmt::Write as _;
+use embedded_io::{Read, Write};
+
+/// Rover decoder buffer (a RAWX frame of 64 measurements is 2 072 bytes).
+pub const ROVER_BUFFER: usize = 4096;
+/// Base decoder buffer (one RTCM frame is at most 1 029 bytes).
+pub const BASE_BUFFER: usize = 2 * rtcm::MAX_FRAME;
+/// Ephemerides held (one per satellite).
+pub const MAX_EPHEMERIDES: usize = 96;
+/// Largest rover−base epoch difference for single differencing (s).
+pub const MAX_BASE_AGE_S: f64 = 1.5;
+/// UBX class and id of the result frame.
+pub const RESULT_CLASS: u8 = 0x7E;
+/// UBX id of the result frame.
+pub const RESULT_ID: u8 = 0x01;
+/// Bytes per token in the result frame.
+const TOKEN_BYTES: usize = 12;
+/// Largest result frame.
+pub const MAX_RESULT_FRAME: usize = 6 + 12 + 72 + MAX_SATS * TOKEN_BYTES + 2;
+
+/// What the base stream delivered so far.
+#[derive(Debug, Default)]
+struct BaseState {
+    ephemerides: heapless::Vec<Ephemeris, MAX_EPHEMERIDES>,
+    station: Option<Vec3>,
+    building: Option<ObsEpoch>,
+    latest: Option<ObsEpoch>,
+    previous: Option<ObsEpoch>,
+    ended: bool,
+    clock: ClockJumpRepair,
+}
+
+impl BaseState {
+    fn store_ephemeris(&mut self, e: Ephemeris) {
+        if let Some(slot) = self.ephemerides.iter_mut().find(|x| x.sat() == e.sat()) {
+            *slot = e;
+        } else if self.ephemerides.push(e).is_err() {
+            // Full: the oldest entry gives way.
+            if !self.ephemerides.is_empty() {
+                self.ephemerides.remove(0);
+            }
+            let _ = self.ephemerides.push(e);
+        }
+    }
+
+    fn complete(&mut self, mut epoch: ObsEpoch) {
+        self.clock.repair(&mut epoch);
+        self.previous = self.latest.take();
+        self.latest = Some(epoch);
+    }
+
+    fn add_observations(&mut self, m: rtcm::MsmObservations) {
+        let epoch = match self.building.take() {
+            Some(e) if e.time == m.time => e,
+            // A new epoch before the old one said "last message": the old one is complete.
+            Some(e) => {
+                self.complete(e);
+                ObsEpoch::new(m.time)
+            }
+            None => ObsEpoch::new(m.time),
+        };
+        let mut epoch = epoch;
+        for o in &m.observations {
+            let _ = epoch.push(*o);
+        }
+        if m.more {
+            self.building = Some(epoch);
+        } else {
+            self.complete(epoch);
+        }
+    }
+
+    fn latest_time(&self) -> Option<GpsTime> {
+        self.latest.as_ref().map(|e| e.time)
+    }
+
+    /// The complete base epoch nearest `t` within [`MAX_BASE_AGE_S`].
+    fn nearest(&self, t: GpsTime) -> Option<&ObsEpoch> {
+        [self.latest.as_ref(), self.previous.as_ref()]
+            .into_iter()
+            .flatten()
+            .filter(|e| libm::fabs(e.time.diff(t)) <= MAX_BASE_AGE_S)
+            .min_by(|a, b| libm::fabs(a.time.diff(t)).total_cmp(&libm::fabs(b.time.diff(t))))
+    }
+}
+
+/// Counters of a run.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct StreamSummary {
+    /// Rover epochs solved or attempted.
+    pub epochs: u32,
+    /// Epochs with a DLE fix.
+    pub dle_fixes: u32,
+    /// Rover frames that passed the checksum / failed it.
+    pub rover: crate::framing::DecoderStats,
+    /// Base frames that passed / failed.
+    pub base: crate::framing::DecoderStats,
+    /// Verified frames whose content was refused (RAWX or RTCM).
+    pub refused: u32,
+}
+
+/// Why a run stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StreamError {
+    /// Reading an input failed.
+    Read,
+    /// Writing the output failed.
+    Write,
+}
+
+fn put(out: &mut heapless::Vec<u8, MAX_RESULT_FRAME>, bytes: &[u8]) {
+    let _ = out.extend_from_slice(bytes);
+}
+
+/// The result frame of one epoch.
+pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heapless::Vec<u8, MAX_RESULT_FRAME> {
+    let mut f: heapless::Vec<u8, MAX_RESULT_FRAME> = heapless::Vec::new();
+    put(&mut f, &ubx::SYNC);
+    put(&mut f, &[RESULT_CLASS, RESULT_ID, 0, 0]);
+    put(&mut f, &(tag.week().clamp(0, i32::from(u16::MAX)) as u16).to_le_bytes());
+    put(&mut f, &tag.tow().to_le_bytes());
+    let nan = Vec3::new(f64::NAN, f64::NAN, f64::NAN);
+    let (flags, n, positions) = match r {
+        Ok(e) => {
+            let sd = e.initial.epoch.mode == crate::baseline::Mode::SingleDifferenced;
+            let flags = 1 | u8::from(e.baseline.is_ok()) << 1 | u8::from(e.dle.is_ok()) << 2 | u8::from(sd) << 3;
+            (flags, e.tokens.len(), [e.initial.pvt.pos, e.baseline.as_ref().map_or(nan, |p| p.pos), e.dle.as_ref().map_or(nan, |p| p.pos)])
+        }
+        Err(_) => (0, 0, [nan; 3]),
+    };
+    put(&mut f, &[flags, n as u8]);
+    for p in positions {
+        for v in [p.x, p.y, p.z] {
+            put(&mut f, &v.to_le_bytes());
+        }
+    }
+    if let Ok(e) = r {
+        for (t, p) in e.tokens.iter().zip(&e.predictions) {
+            put(&mut f, &[t.sat.constellation as u8, t.sat.prn, u8::from(p.is_some()), 0]);
+            put(&mut f, &p.map_or(f32::NAN, |p| p.correction_m).to_le_bytes());
+            put(&mut f, &p.map_or(f32::NAN, |p| p.sigma_m).to_le_bytes());
+        }
+    }
+    let length = (f.len() - 6) as u16;
+    if let Some(len) = f.get_mut(4..6) {
+        len.copy_from_slice(&length.to_le_bytes());
+    }
+    let ck = ubx::checksum(f.get(2..).unwrap_or(&[]));
+    put(&mut f, &ck);
+    f
+}
+
+/// NMEA `$GPGGA` and `$GPRMC` sentences of a position at `tag` (UTC from GPS time).
+pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize) -> heapless::String<256> {
+    let mut s: heapless::String<256> = heapless::String::new();
+    let utc = tag.add_seconds(-f64::from(tag.leap_seconds())).to_calendar();
+    let g = ecef_to_geodetic(pos);
+    let (lat, lon) = (g.lat.to_degrees(), g.lon.to_degrees());
+    let angle = |v: f64, width: usize| {
+        let a = libm::fabs(v);
+        let deg = libm::floor(a);
+        (deg as u32, (a - deg) * 60.0, width)
+    };
+    let (ld, lm, _) = angle(lat, 2);
+    let (od, om, _) = angle(lon, 3);
+    let (ns, ew) = (if lat >= 0.0 { 'N' } else { 'S' }, if lon >= 0.0 { 'E' } else { 'W' });
+    let time = (utc.hour, utc.minute, utc.second);
+    let mut sentence = |body: &dyn Fn(&mut heapless::String<128>) -> core::fmt::Result| {
+        let mut b: heapless::String<128> = heapless::String::new();
+        if body(&mut b).is_ok() {
+            let ck = b.bytes().fold(0u8, |c, x| c ^ x);
+            let _ = write!(s, "${b}*{ck:02X}\r\n");
+        }
+    };
+    sentence(&|b| write!(b, "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},1.0,{:.2},M,0.0,M,,", time.0, time.1, time.2, g.height));
+    sentence(&|b| write!(b, "GPRMC,{:02}{:02}{:05.2},A,{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},0.0,0.0,{:02}{:02}{:02},,,A", time.0, time.1, time.2, utc.day, utc.month, utc.year.rem_euclid(100)));
+    s
+}
+
+fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
+    out.write_all(bytes).map_err(|_| StreamError::Write)
+}
+
+/// Runs the engine over a rover stream and an optional base stream; writes one result frame
+/// and (for epochs with a fix) the NMEA sentences per rover epoch. Returns the counters.
+pub fn run<R: Read, B: Read, W: Write, N: Network>(rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
+    let mut rover = ubx::FrameDecoder::<ROVER_BUFFER>::new();
+    let mut base = rtcm::FrameDecoder::<BASE_BUFFER>::new();
+    let mut state = BaseState { ended: base_in.is_none(), ..BaseState::default() };
+    let mut summary = StreamSummary::default();
+    let mut rover_clock = ClockJumpRepair::new();
+    let mut chunk = [0u8; 256];
+    let mut rover_buf = [0u8; 256];
+    let (mut rover_len, mut rover_offset) = (0usize, 0usize);
+    let mut rover_ended = false;
+    let mut base_pending_len = 0usize;
+    let mut base_offset = 0usize;
+    loop {
+        // The next rover epoch.
+        let epoch = loop {
+            if let Some(frame) = rover.next_frame() {
+                let f = Frame::of(frame);
+                if (f.class, f.id) == ubx::RXM_RAWX {
+                    match ubx::parse_rawx(f.payload) {
+                        Ok(e) => break Some(e),
+                        Err(_) => summary.refused += 1,
+                    }
+                }
+                continue;
+            }
+            if rover_offset >= rover_len {
+                if rover_ended {
+                    break None;
+                }
+                rover_len = rover_in.read(&mut rover_buf).map_err(|_| StreamError::Read)?;
+                rover_offset = 0;
+                if rover_len == 0 {
+                    rover_ended = true;
+                    continue;
+                }
+            }
+            rover_offset += rover.push(rover_buf.get(rover_offset..rover_len).unwrap_or(&[]));
+        };
+        let Some(mut epoch) = epoch else { break };
+        rover_clock.repair(&mut epoch);
+        // The base stream up to this epoch.
+        while !state.ended && state.latest_time().is_none_or(|t| t.diff(epoch.time) < 0.0) {
+            if let Some(frame) = base.next_frame() {
+                match rtcm::decode(frame, epoch.time) {
+                    Ok(BaseMessage::Observations(m)) => state.add_observations(m),
+                    Ok(BaseMessage::StationPosition(p)) => state.station = Some(p),
+                    Ok(BaseMessage::Ephemeris(e)) => state.store_ephemeris(e),
+                    Err(_) => summary.refused += 1,
+                }
+                continue;
+            }
+            if base_offset >= base_pending_len {
+                let Some(input) = base_in.as_deref_mut() else { break };
+                base_pending_len = input.read(&mut chunk).map_err(|_| StreamError::Read)?;
+                base_offset = 0;
+                if base_pending_len == 0 {
+                    state.ended = true;
+                    if let Some(e) = state.building.take() {
+                        state.complete(e);
+                    }
+                    break;
+                }
+            }
+            base_offset += base.push(chunk.get(base_offset..base_pending_len).unwrap_or(&[]));
+        }
+        let base_epoch = state.station.and_then(|position| state.nearest(epoch.time).map(|e| Base { epoch: e, position }));
+        let result = if state.station.is_some() && base_epoch.is_none() {
+            // SD receiver without a base epoch: no fix (as the baseline run does).
+            None
+        } else {
+            Some(engine.step(&epoch, base_epoch.as_ref(), &state.ephemerides, &Klobuchar::DEFAULT))
+        };
+        summary.epochs += 1;
+        let frame = match &result {
+            Some(Ok(r)) => result_frame(epoch.time, Ok(r)),
+            Some(Err(e)) => result_frame(epoch.time, Err(e)),
+            None => result_frame(epoch.time, Err(&EngineError::NoBase)),
+        };
+        write_all(out, &frame)?;
+        if let Some(Ok(r)) = &result {
+            let pos = r.dle.as_ref().map_or(r.initial.pvt.pos, |p| p.pos);
+            summary.dle_fixes += u32::from(r.dle.is_ok());
+            write_all(out, nmea(epoch.time, &pos, r.tokens.len()).as_bytes())?;
+        }
+    }
+    summary.rover = rover.stats();
+    summary.base = base.stats();
+    Ok(summary)
+}

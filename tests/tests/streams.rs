@@ -1,0 +1,207 @@
+//! The byte streams of the co-processor: RTCM 3 and UBX encode/decode on real data, stream
+//! replay of a real scenario through the `shared-model` stream engine (against the RINEX
+//! pipeline), and faults (flipped bits, truncation, garbage) survived without panics.
+
+use host_trainer::replay::replay;
+use host_trainer::scenario::load_scenario;
+use shared_model::engine::{Engine, EngineConfig, IntegerNetwork};
+use shared_model::ephemeris::Ephemeris;
+use shared_model::inference::blob::Blob;
+use shared_model::rtcm::{self, decode, encode_ephemeris, encode_observations, BaseMessage, MAX_FRAME};
+use shared_model::stream::{run, StreamSummary, RESULT_CLASS};
+use shared_model::ubx::{self, Frame};
+use system_tests::{repo_root, shipped_manifest};
+
+/// embedded-io writer into a Vec.
+struct Sink(Vec<u8>);
+impl embedded_io::ErrorType for Sink {
+    type Error = core::convert::Infallible;
+}
+impl embedded_io::Write for Sink {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
+        self.0.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
+    let mut d = rtcm::FrameDecoder::<{ 2 * MAX_FRAME }>::new();
+    let mut out = Vec::new();
+    let mut rest = bytes;
+    while !rest.is_empty() {
+        let n = d.push(rest);
+        rest = &rest[n..];
+        while let Some(f) = d.next_frame() {
+            out.push(f.to_vec());
+        }
+    }
+    out
+}
+
+#[test]
+fn ephemerides_and_observations_survive_rtcm() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let mut buf = vec![0u8; 8 * MAX_FRAME];
+    let mut checked = [0usize; 4];
+    for e in &s.nav.ephemerides {
+        let Some(n) = encode_ephemeris(e, &mut buf) else { continue };
+        let f = &frames(&buf[..n])[0];
+        let t = e.toe().add_seconds(300.0);
+        let BaseMessage::Ephemeris(back) = decode(f, e.toe().add_seconds(3600.0)).unwrap() else { panic!("not an ephemeris") };
+        assert_eq!(back.sat(), e.sat());
+        let (a, b) = (e.state_at(t).unwrap(), back.state_at(t).unwrap());
+        let limit = if matches!(e, Ephemeris::Glonass(_)) { 2.0 } else { 0.05 };
+        assert!((a.pos - b.pos).norm() < limit, "{:?}: {} m", e.sat(), (a.pos - b.pos).norm());
+        assert!((a.clock_bias - b.clock_bias).abs() * 3e8 < 0.05);
+        checked[e.sat().constellation.index()] += 1;
+    }
+    assert!(checked.iter().all(|&n| n > 0), "every constellation: {checked:?}");
+    let base = s.base.as_ref().unwrap();
+    let channel = |sat: shared_model::satellite::SatId| {
+        s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel())
+    };
+    for epoch in base.obs.epochs.iter().take(20) {
+        let n = encode_observations(epoch, 1, &channel, &mut buf).unwrap();
+        let mut back = Vec::new();
+        for f in frames(&buf[..n]) {
+            let BaseMessage::Observations(m) = decode(&f, epoch.time).unwrap() else { panic!() };
+            assert_eq!(m.time, epoch.time);
+            back.extend(m.observations);
+        }
+        assert_eq!(back.len(), epoch.observations.len());
+        for o in &epoch.observations {
+            let b = back.iter().find(|b| b.sat == o.sat).unwrap();
+            assert!((b.code - o.code).abs() < 1e-3, "{:?} code {} vs {}", o.sat, b.code, o.code);
+            if let (Some(x), Some(y)) = (o.doppler, b.doppler) {
+                assert!((x - y).abs() < 0.01, "{:?} doppler {x} vs {y}", o.sat);
+            }
+            assert!((o.cn0.unwrap() - b.cn0.unwrap()).abs() <= 1.0 / 32.0);
+        }
+    }
+}
+
+/// The shipped firmware model.
+fn blob_bytes() -> Vec<u8> {
+    std::fs::read(repo_root().join("firmware/model.dleb")).unwrap()
+}
+
+/// Runs the stream engine (integer network) over `rover` and `base` bytes.
+fn run_streams(rover: &[u8], base: &[u8]) -> (Vec<u8>, StreamSummary) {
+    let bytes = blob_bytes();
+    let blob = Blob::parse(&bytes).unwrap();
+    let mut engine = Engine::new(blob, IntegerNetwork::default(), EngineConfig::default());
+    let mut out = Sink(Vec::new());
+    let (mut r, mut b) = (rover, base);
+    let summary = run(&mut r, Some(&mut b), &mut engine, &mut out).unwrap();
+    (out.0, summary)
+}
+
+/// The result frames of an output stream (NMEA lines skipped).
+fn results(out: &[u8]) -> Vec<Vec<u8>> {
+    let mut d = ubx::FrameDecoder::<4096>::new();
+    let mut v = Vec::new();
+    let mut rest = out;
+    while !rest.is_empty() {
+        let n = d.push(rest);
+        rest = &rest[n..];
+        while let Some(f) = d.next_frame() {
+            if Frame::of(f).class == RESULT_CLASS {
+                v.push(f.to_vec());
+            }
+        }
+    }
+    v
+}
+
+fn dle_position(frame: &[u8]) -> Option<[f64; 3]> {
+    let p = Frame::of(frame).payload;
+    let at = |k: usize| f64::from_le_bytes(p[12 + 8 * k..20 + 8 * k].try_into().unwrap());
+    (p[10] & 4 != 0).then(|| [at(6), at(7), at(8)])
+}
+
+#[test]
+fn a_replayed_real_scenario_runs_through_the_stream_engine() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let streams = replay(&s, false).unwrap();
+    let (out, summary) = run_streams(&streams.rover, &streams.base);
+    assert_eq!(summary.epochs as usize, s.rover.epochs.len());
+    assert_eq!(summary.refused, 0, "{summary:?}");
+    let frames = results(&out);
+    assert_eq!(frames.len(), s.rover.epochs.len());
+    // SD fixes near the surveyed rover (static, 1 m baseline).
+    let truth = s.truth.as_ref().unwrap().at(s.rover.epochs[10].time).unwrap();
+    let errors: Vec<f64> = frames.iter().filter_map(|f| dle_position(f)).map(|p| ((p[0] - truth.x).powi(2) + (p[1] - truth.y).powi(2) + (p[2] - truth.z).powi(2)).sqrt()).collect();
+    assert!(errors.len() as f64 > 0.95 * frames.len() as f64, "{} DLE fixes", errors.len());
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    eprintln!("stream DLE median 3D error {:.3} m over {} epochs", sorted[sorted.len() / 2], sorted.len());
+    assert!(sorted[sorted.len() / 2] < 2.0);
+    assert!(String::from_utf8_lossy(&out).contains("$GPGGA,"));
+    // Same again: deterministic to the bit.
+    assert_eq!(run_streams(&streams.rover, &streams.base).0, out);
+}
+
+#[test]
+fn damaged_streams_cost_only_the_damaged_frames() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let streams = replay(&s, false).unwrap();
+    let (clean, _) = run_streams(&streams.rover, &streams.base);
+    let clean = results(&clean);
+    // Rover: flip a bit in every 10th RAWX frame, truncate every 25th, garbage between frames.
+    let mut rover = Vec::new();
+    let mut rest: &[u8] = &streams.rover;
+    let mut k = 0;
+    let (mut flipped, mut cut) = (Vec::new(), Vec::new());
+    while rest.len() > 8 {
+        let len = 6 + u16::from_le_bytes([rest[4], rest[5]]) as usize + 2;
+        let mut f = rest[..len].to_vec();
+        if k % 10 == 3 {
+            f[40] ^= 0x10;
+            flipped.push(k);
+        }
+        if k % 25 == 7 {
+            f.truncate(len / 2);
+            cut.push(k);
+        }
+        rover.extend_from_slice(&f);
+        rover.extend_from_slice(&[0xB5, 0x00, 0x62, 0xFF, 0xB5]);
+        rest = &rest[len..];
+        k += 1;
+    }
+    // Base: garbage between the first frames, one flipped byte in a late frame.
+    let mut base = vec![0xD3, 0x00, 0x13, 0x00];
+    base.extend_from_slice(&streams.base);
+    let late = base.len() * 9 / 10;
+    base[late] ^= 0x01;
+    let (out, summary) = run_streams(&rover, &base);
+    let damaged = results(&out);
+    assert_eq!(damaged.len(), clean.len() - flipped.len() - cut.iter().filter(|c| !flipped.contains(c)).count());
+    assert!(summary.rover.bad_checksum as usize >= flipped.len());
+    // Epochs before the first damaged frame are identical to the bit; later surviving epochs
+    // differ only through the history the lost epochs took out of the window, so their
+    // initial WLS fixes (no history but the seed) agree to the millimetre.
+    let tag = |f: &[u8]| Frame::of(f).payload[..10].to_vec();
+    let first_damage = flipped[0].min(cut[0]);
+    for (d, c) in damaged.iter().zip(&clean).take(first_damage) {
+        assert_eq!(d, c);
+    }
+    let initial = |f: &[u8]| {
+        let p = Frame::of(f).payload;
+        [0, 1, 2].map(|k| f64::from_le_bytes(p[12 + 8 * k..20 + 8 * k].try_into().unwrap()))
+    };
+    // (The damaged base frame, at 90 % of the base stream, changes base epochs after it.)
+    for d in &damaged[..damaged.len() * 8 / 10] {
+        let c = clean.iter().find(|c| tag(c) == tag(d)).unwrap();
+        if Frame::of(d).payload[10] & 1 != 0 {
+            let (a, b) = (initial(c), initial(d));
+            assert!((0..3).all(|k| (a[k] - b[k]).abs() < 1e-3), "{a:?} vs {b:?}");
+        }
+    }
+    // Random bytes: no panic, no output.
+    let noise: Vec<u8> = (0..20_000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let (out, _) = run_streams(&noise, &noise);
+    assert!(results(&out).is_empty());
+}
