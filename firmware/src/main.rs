@@ -1,29 +1,84 @@
 //! DLE-PVT co-processor firmware (Cortex-M4F, thumbv7em-none-eabihf).
 //!
-//! For now the boot self-test of the `shared-model` core ([`shared_model::selftest`]): it
-//! evaluates a known broadcast ephemeris and prints the raw f64 bits of the result over
-//! semihosting, so the host system test can compare them bit for bit. The UBX/RTCM ingest and
-//! the engine follow (see the firmware issue).
+//! Boot: the `shared-model` self-test (a known broadcast ephemeris, raw f64 bits printed over
+//! semihosting for the host to compare). Then, when the host provides `rover.ubx` (and
+//! optionally `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
+//! ([`shared_model::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
+//! prints its counters and the stack high-water mark. Static memory only; malformed bytes are
+//! counted and skipped, never a panic.
 #![no_std]
 #![no_main]
 
+mod host_io;
+mod stack;
+
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
+use host_io::HostFile;
+use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
+use shared_model::inference::blob::Blob;
+use shared_model::stream::StreamState;
 
-#[entry]
-fn main() -> ! {
+/// The weights the firmware flies with (`dlepvt export`).
+static BLOB: &[u8] = include_bytes!("../model.dleb");
+/// The engine's working memory and the stream decoders, built at compile time (no stack copy).
+static mut WORKSPACE: Workspace<IntegerNetwork> = Workspace::new(IntegerNetwork::new());
+static mut STREAMS: StreamState = StreamState::new();
+
+fn self_test() -> bool {
     match shared_model::selftest::reference_state() {
         Ok(s) => {
             hprintln!("sat_pos_bits {:016x} {:016x} {:016x}", s.pos.x.to_bits(), s.pos.y.to_bits(), s.pos.z.to_bits());
             hprintln!("sat_vel_bits {:016x} {:016x} {:016x}", s.vel.x.to_bits(), s.vel.y.to_bits(), s.vel.z.to_bits());
             hprintln!("sat_clock_bits {:016x}", s.clock_bias.to_bits());
-            debug::exit(debug::EXIT_SUCCESS);
+            true
         }
         Err(_) => {
             hprintln!("self-test failed: ephemeris evaluation error");
-            debug::exit(debug::EXIT_FAILURE);
+            false
         }
     }
+}
+
+/// Runs the engine over the host's streams; `false` on a failure worth a non-zero exit.
+fn run_streams() -> bool {
+    let Ok(mut rover) = HostFile::read_only(b"rover.ubx\0") else {
+        hprintln!("no rover.ubx: self-test only");
+        return true;
+    };
+    let mut base = HostFile::read_only(b"base.rtcm\0").ok();
+    let Ok(mut out) = HostFile::create(b"out.bin\0") else {
+        hprintln!("cannot create out.bin");
+        return false;
+    };
+    let blob = match Blob::parse(BLOB) {
+        Ok(b) => b,
+        Err(e) => {
+            hprintln!("weights refused: {}", e);
+            return false;
+        }
+    };
+    // SAFETY: called once, from `main` only: these are the only references to the statics.
+    let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
+    let mut engine = Engine::new(blob, work, EngineConfig::default());
+    match shared_model::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {
+        Ok(s) => {
+            hprintln!("epochs {} dle_fixes {} rover_frames {} rover_bad {} base_frames {} base_bad {} refused {}", s.epochs, s.dle_fixes, s.rover.frames, s.rover.bad_checksum, s.base.frames, s.base.bad_checksum, s.refused);
+            hprintln!("stack_high_water_bytes {}", stack::high_water_bytes());
+            true
+        }
+        Err(e) => {
+            hprintln!("stream error {:?}", e);
+            false
+        }
+    }
+}
+
+#[entry]
+fn main() -> ! {
+    stack::paint();
+    let ok = self_test() && run_streams();
+    debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
     loop {
         cortex_m::asm::wfi();
     }
@@ -31,6 +86,7 @@ fn main() -> ! {
 
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
+    hprintln!("panic");
     debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::wfi();

@@ -32,9 +32,9 @@ pub struct ClockJumpRepair {
 }
 
 impl ClockJumpRepair {
-    /// A repairer that has seen no epoch.
-    pub fn new() -> Self {
-        Self::default()
+    /// A repairer that has seen no epoch (`const`).
+    pub const fn new() -> Self {
+        ClockJumpRepair { previous: None, offset: 0.0, jumps: 0 }
     }
 
     /// Accumulated offset (m) currently removed from pseudoranges.

@@ -32,6 +32,13 @@ pub trait Network {
 #[derive(Clone, Debug, Default)]
 pub struct F32Network(pub Scratch);
 
+impl F32Network {
+    /// With zeroed scratch (`const`: firmware can place it in a `static`).
+    pub const fn new() -> Self {
+        F32Network(Scratch::new())
+    }
+}
+
 impl Network for F32Network {
     fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError> {
         reference::forward(blob, window, &mut self.0, out)
@@ -41,6 +48,13 @@ impl Network for F32Network {
 /// The integer network (what the MCU runs).
 #[derive(Clone, Debug, Default)]
 pub struct IntegerNetwork(pub IntScratch);
+
+impl IntegerNetwork {
+    /// With zeroed scratch (`const`: firmware can place it in a `static`).
+    pub const fn new() -> Self {
+        IntegerNetwork(IntScratch::new())
+    }
+}
 
 impl Network for IntegerNetwork {
     fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError> {
@@ -92,21 +106,37 @@ pub enum EngineError {
     NoBase,
 }
 
+/// The engine's large working memory (network scratch, head outputs, the last result;
+/// 61 KiB with the integer network), kept outside the engine so that firmware can place it
+/// in a `static` built at compile time.
+#[derive(Debug)]
+pub struct Workspace<N> {
+    network: N,
+    head: HeadOutputs,
+    result: Option<EpochResult>,
+}
+
+impl<N> Workspace<N> {
+    /// A workspace for `network`.
+    pub const fn new(network: N) -> Self {
+        Workspace { network, head: [[0.0; OUTPUTS]; WINDOW], result: None }
+    }
+}
+
 /// The engine: tokenizer and window state across epochs, the network and its blob.
 pub struct Engine<'a, N: Network> {
     blob: Blob<'a>,
-    network: N,
+    work: &'a mut Workspace<N>,
     config: EngineConfig,
     tokenizer: Tokenizer,
     window: Window,
     previous: Option<crate::Vec3>,
-    head: HeadOutputs,
 }
 
 impl<'a, N: Network> Engine<'a, N> {
-    /// A fresh engine (empty window).
-    pub fn new(blob: Blob<'a>, network: N, config: EngineConfig) -> Self {
-        Engine { blob, network, config, tokenizer: Tokenizer::new(), window: Window::new(), previous: None, head: [[0.0; OUTPUTS]; WINDOW] }
+    /// A fresh engine (empty window) working in `work`.
+    pub fn new(blob: Blob<'a>, work: &'a mut Workspace<N>, config: EngineConfig) -> Self {
+        Engine { blob, work, config, tokenizer: Tokenizer::new(), window: Window::new(), previous: None }
     }
 
     /// Forgets every earlier epoch (window, tokenizer, solver seed).
@@ -121,8 +151,12 @@ impl<'a, N: Network> Engine<'a, N> {
         self.tokenizer.counts()
     }
 
-    /// Runs one rover epoch (SD against `base` when given, UD otherwise).
-    pub fn step(&mut self, rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<EpochResult, EngineError> {
+    /// Runs one rover epoch (SD against `base` when given, UD otherwise); the result stays
+    /// borrowed from the engine until the next step.
+    // Kept out of line: callers' stack frames stay small on the MCU.
+    #[inline(never)]
+    pub fn step(&mut self, rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<&EpochResult, EngineError> {
+        self.work.result = None;
         let initial = match solve_epoch(rover, base, ephemerides, klobuchar, &self.config.initial, self.previous) {
             Ok(f) => f,
             Err(e) => {
@@ -135,14 +169,14 @@ impl<'a, N: Network> Engine<'a, N> {
         let taken = tokens.iter().filter(|t| self.window.push(**t)).count();
         let mut predictions: heapless::Vec<Option<Prediction>, MAX_SATS> = heapless::Vec::new();
         if taken > 0 {
-            self.network.forward(&self.blob, &self.window.tensors(&self.blob.feature_stats()), &mut self.head).map_err(EngineError::Blob)?;
+            self.work.network.forward(&self.blob, &self.window.tensors(&self.blob.feature_stats()), &mut self.work.head).map_err(EngineError::Blob)?;
         }
         // The epoch's network tokens are the last `taken` positions of the window, in order.
         let mut position = self.window.len() - taken;
         let correction = self.blob.correction();
         for t in &tokens {
             let p = t.exclusion.included().then(|| {
-                let out = self.head.get(position).copied().unwrap_or([0.0; OUTPUTS]);
+                let out = self.work.head.get(position).copied().unwrap_or([0.0; OUTPUTS]);
                 position += 1;
                 Prediction::from_head(out, &correction)
             });
@@ -167,6 +201,6 @@ impl<'a, N: Network> Engine<'a, N> {
             solve(&meas, atmosphere, &self.config.mapa, start)
         };
         let (baseline, dle) = (fit(false), fit(true));
-        Ok(EpochResult { initial, tokens, predictions, baseline, dle })
+        Ok(self.work.result.insert(EpochResult { initial, tokens, predictions, baseline, dle }))
     }
 }

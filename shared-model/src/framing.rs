@@ -44,14 +44,21 @@ pub struct FrameDecoder<P: Protocol, const N: usize> {
 
 impl<P: Protocol, const N: usize> Default for FrameDecoder<P, N> {
     fn default() -> Self {
-        FrameDecoder { buf: [0; N], len: 0, consumed: 0, stats: DecoderStats::default(), protocol: PhantomData }
+        Self::new()
     }
 }
 
 impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
-    /// An empty decoder.
-    pub fn new() -> Self {
-        Self::default()
+    /// An empty decoder (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        FrameDecoder { buf: [0; N], len: 0, consumed: 0, stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, skipped_bytes: 0 }, protocol: PhantomData }
+    }
+
+    /// Forgets every byte and counter (in place).
+    pub fn reset(&mut self) {
+        self.len = 0;
+        self.consumed = 0;
+        self.stats = DecoderStats::default();
     }
 
     /// What was decoded and dropped so far.

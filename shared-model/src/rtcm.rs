@@ -142,6 +142,8 @@ fn msm_cells_fit(frame: &[u8], constellation: Constellation) -> bool {
 
 /// Decodes a verified frame; `reference` resolves week numbers and GLONASS days (the
 /// current time, to within a few days).
+// Kept out of line: callers' stack frames stay small on the MCU.
+#[inline(never)]
 pub fn decode(frame: &[u8], reference: GpsTime) -> Result<BaseMessage, RtcmError> {
     let number = message_number(frame).ok_or(RtcmError::Malformed)?;
     let msm = Constellation::ALL.iter().copied().find(|c| msm7_number(*c) == number);

@@ -36,7 +36,7 @@ pub const ROVER_BUFFER: usize = 4096;
 /// Base decoder buffer (one RTCM frame is at most 1 029 bytes).
 pub const BASE_BUFFER: usize = 2 * rtcm::MAX_FRAME;
 /// Ephemerides held (one per satellite).
-pub const MAX_EPHEMERIDES: usize = 96;
+pub const MAX_EPHEMERIDES: usize = 64;
 /// Largest rover−base epoch difference for single differencing (s).
 pub const MAX_BASE_AGE_S: f64 = 1.5;
 /// UBX class and id of the result frame.
@@ -49,7 +49,7 @@ const TOKEN_BYTES: usize = 12;
 pub const MAX_RESULT_FRAME: usize = 6 + 12 + 72 + MAX_SATS * TOKEN_BYTES + 2;
 
 /// What the base stream delivered so far.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct BaseState {
     ephemerides: heapless::Vec<Ephemeris, MAX_EPHEMERIDES>,
     station: Option<Vec3>,
@@ -61,6 +61,10 @@ struct BaseState {
 }
 
 impl BaseState {
+    const fn new() -> Self {
+        BaseState { ephemerides: heapless::Vec::new(), station: None, building: None, latest: None, previous: None, ended: false, clock: ClockJumpRepair::new() }
+    }
+
     fn store_ephemeris(&mut self, e: Ephemeris) {
         if let Some(slot) = self.ephemerides.iter_mut().find(|x| x.sat() == e.sat()) {
             *slot = e;
@@ -79,6 +83,8 @@ impl BaseState {
         self.latest = Some(epoch);
     }
 
+    // Kept out of line: callers' stack frames stay small on the MCU.
+    #[inline(never)]
     fn add_observations(&mut self, m: rtcm::MsmObservations) {
         let epoch = match self.building.take() {
             Some(e) if e.time == m.time => e,
@@ -114,6 +120,37 @@ impl BaseState {
     }
 }
 
+/// The decoders and the base state of a run (about 25 KiB: firmware keeps it in a static).
+#[derive(Debug)]
+pub struct StreamState {
+    rover: ubx::FrameDecoder<ROVER_BUFFER>,
+    base: rtcm::FrameDecoder<BASE_BUFFER>,
+    state: BaseState,
+}
+
+impl Default for StreamState {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl StreamState {
+    /// Empty (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        StreamState { rover: ubx::FrameDecoder::new(), base: rtcm::FrameDecoder::new(), state: BaseState::new() }
+    }
+
+    /// Back to empty, in place.
+    fn reset(&mut self) {
+        self.rover.reset();
+        self.base.reset();
+        let s = &mut self.state;
+        s.ephemerides.clear();
+        (s.station, s.building, s.latest, s.previous, s.ended) = (None, None, None, None, false);
+        s.clock = ClockJumpRepair::new();
+    }
+}
+
 /// Counters of a run.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct StreamSummary {
@@ -143,6 +180,8 @@ fn put(out: &mut heapless::Vec<u8, MAX_RESULT_FRAME>, bytes: &[u8]) {
 }
 
 /// The result frame of one epoch.
+// Kept out of line: callers' stack frames stay small on the MCU.
+#[inline(never)]
 pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heapless::Vec<u8, MAX_RESULT_FRAME> {
     let mut f: heapless::Vec<u8, MAX_RESULT_FRAME> = heapless::Vec::new();
     put(&mut f, &ubx::SYNC);
@@ -181,6 +220,8 @@ pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heap
 }
 
 /// NMEA `$GPGGA` and `$GPRMC` sentences of a position at `tag` (UTC from GPS time).
+// Kept out of line: callers' stack frames stay small on the MCU.
+#[inline(never)]
 pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize) -> heapless::String<256> {
     let mut s: heapless::String<256> = heapless::String::new();
     let utc = tag.add_seconds(-f64::from(tag.leap_seconds())).to_calendar();
@@ -213,10 +254,11 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 
 /// Runs the engine over a rover stream and an optional base stream; writes one result frame
 /// and (for epochs with a fix) the NMEA sentences per rover epoch. Returns the counters.
-pub fn run<R: Read, B: Read, W: Write, N: Network>(rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
-    let mut rover = ubx::FrameDecoder::<ROVER_BUFFER>::new();
-    let mut base = rtcm::FrameDecoder::<BASE_BUFFER>::new();
-    let mut state = BaseState { ended: base_in.is_none(), ..BaseState::default() };
+/// `streams` is reset first (a fresh run).
+pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
+    streams.reset();
+    let StreamState { rover, base, state } = streams;
+    state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
     let mut rover_clock = ClockJumpRepair::new();
     let mut chunk = [0u8; 256];

@@ -23,3 +23,40 @@ pub fn shared_manifest(name: &str) -> Option<PathBuf> {
     }
     Some(repo_root().join("scenarios/shared").join(format!("{name}.toml")))
 }
+
+/// embedded-io writer into a Vec (the host side of a stream run).
+pub struct Sink(pub Vec<u8>);
+
+impl embedded_io::ErrorType for Sink {
+    type Error = core::convert::Infallible;
+}
+
+impl embedded_io::Write for Sink {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
+        self.0.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// The firmware's weights blob.
+pub fn firmware_blob() -> Vec<u8> {
+    std::fs::read(repo_root().join("firmware/model.dleb")).expect("firmware/model.dleb")
+}
+
+/// Runs the host's stream engine with the firmware's blob and integer network over `rover`
+/// and `base` bytes: what the firmware writes to out.bin, and the counters.
+pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::stream::StreamSummary) {
+    use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
+    let bytes = firmware_blob();
+    let blob = shared_model::inference::blob::Blob::parse(&bytes).expect("firmware blob");
+    let mut work = Box::new(Workspace::new(IntegerNetwork::new()));
+    let mut engine = Engine::new(blob, &mut work, EngineConfig::default());
+    let mut out = Sink(Vec::new());
+    let (mut r, mut b) = (rover, base);
+    let mut streams = Box::<shared_model::stream::StreamState>::default();
+    let summary = shared_model::stream::run(&mut streams, &mut r, Some(&mut b), &mut engine, &mut out).expect("host stream run");
+    (out.0, summary)
+}

@@ -1,10 +1,60 @@
-//! The firmware under QEMU (netduinoplus2, Cortex-M4F) against the host: the boot self-test's
-//! raw f64 bits must be identical. Needs the firmware built for thumbv7em-none-eabihf and
-//! qemu-system-arm (`cargo xtask test` provides both and then requires this test to run).
+//! The firmware under QEMU (Cortex-M4F) against the host: the boot self-test's raw f64 bits
+//! (netduinoplus2, the STM32F405 layout), and the whole output (result frames with the raw
+//! bits of corrections, sigmas and positions, and the NMEA) of replayed scenarios, a real one
+//! and a simulated four-constellation one (mps2-an386, same core and FPU, 4 MiB RAM: the
+//! stream engine's stack does not fit the STM32F405 yet). Needs the firmware ELFs from
+//! `cargo xtask test` and qemu-system-arm; under the xtask these tests must run.
 
-use std::process::{Command, Stdio};
+use host_trainer::replay::replay;
+use host_trainer::scenario::{load_scenario, Scenario};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
-use system_tests::repo_root;
+use system_tests::{host_stream_run, repo_root, shipped_manifest};
+
+/// The firmware ELF for `board`, or `None` (test skipped) when it or QEMU is missing.
+fn firmware(board: &str) -> Option<PathBuf> {
+    let required = std::env::var_os("DLEPVT_REQUIRE_QEMU").is_some();
+    let target_dir = std::env::var_os("CARGO_TARGET_DIR").map(Into::into).unwrap_or_else(|| repo_root().join("target"));
+    let elf = target_dir.join(format!("thumbv7em-none-eabihf/release/firmware-{board}"));
+    let qemu = Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !(elf.exists() && qemu) {
+        assert!(!required, "firmware ELF {} or qemu-system-arm missing", elf.display());
+        eprintln!("skipping: firmware not built or qemu-system-arm missing (run `cargo xtask test`)");
+        return None;
+    }
+    Some(elf)
+}
+
+/// Runs `elf` on QEMU `machine` in `dir` (the semihosting files' folder).
+fn qemu(machine: &str, elf: &Path, dir: &Path, limit: Duration) -> Output {
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-machine", machine, "-nographic", "-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(elf)
+        .current_dir(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            child.kill().unwrap();
+            panic!("firmware did not exit within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "firmware exit {:?}: {}{}", out.status, String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dlepvt-qemu-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
 
 fn host_lines() -> Vec<String> {
     let s = shared_model::selftest::reference_state().unwrap();
@@ -17,33 +67,48 @@ fn host_lines() -> Vec<String> {
 
 #[test]
 fn firmware_self_test_is_bit_identical_to_the_host() {
-    let required = std::env::var_os("DLEPVT_REQUIRE_QEMU").is_some();
-    let target_dir = std::env::var_os("CARGO_TARGET_DIR").map(Into::into).unwrap_or_else(|| repo_root().join("target"));
-    let elf = target_dir.join("thumbv7em-none-eabihf/release/firmware");
-    let qemu = Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !(elf.exists() && qemu) {
-        assert!(!required, "firmware ELF {} or qemu-system-arm missing", elf.display());
-        eprintln!("skipping: firmware not built or qemu-system-arm missing (run `cargo xtask test`)");
-        return;
-    }
-    let mut child = Command::new("qemu-system-arm")
-        .args(["-machine", "netduinoplus2", "-nographic", "-semihosting-config", "enable=on,target=native", "-kernel"])
-        .arg(&elf)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > Duration::from_secs(60) {
-            child.kill().unwrap();
-            panic!("firmware did not exit within 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "firmware exit {:?}: {}", out.status, String::from_utf8_lossy(&out.stderr));
+    let Some(elf) = firmware("netduinoplus2") else { return };
+    let out = qemu("netduinoplus2", &elf, &temp_dir("selftest"), Duration::from_secs(60));
     let text = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<String> = text.lines().map(|l| l.trim().to_string()).filter(|l| l.contains("_bits")).collect();
     assert_eq!(lines, host_lines());
+}
+
+/// Replays `scenario`, runs it on the host and on the firmware, and compares every byte.
+fn bit_identical(scenario: &Scenario, name: &str) {
+    let Some(elf) = firmware("mps2") else { return };
+    let streams = replay(scenario, false).unwrap();
+    let dir = temp_dir(name);
+    std::fs::write(dir.join("rover.ubx"), &streams.rover).unwrap();
+    std::fs::write(dir.join("base.rtcm"), &streams.base).unwrap();
+    let (host, summary) = host_stream_run(&streams.rover, &streams.base);
+    let out = qemu("mps2-an386", &elf, &dir, Duration::from_secs(900));
+    let firmware_out = std::fs::read(dir.join("out.bin")).unwrap();
+    let log = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{name}: {} epochs, {} DLE fixes, {} output bytes; firmware: {}", summary.epochs, summary.dle_fixes, host.len(), log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; "));
+    assert!(summary.epochs as usize == streams.epochs && summary.dle_fixes as f64 > 0.9 * summary.epochs as f64, "{summary:?}");
+    let first_difference = host.iter().zip(&firmware_out).position(|(a, b)| a != b);
+    assert_eq!((first_difference, firmware_out.len()), (None, host.len()), "firmware output differs from the host's");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_real_scenario_is_bit_identical_on_the_firmware() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    bit_identical(&s, "nagoya");
+}
+
+#[test]
+fn a_simulated_four_constellation_scenario_is_bit_identical_on_the_firmware() {
+    use simulator::generate::{default_start, simulate, Preset, SimConfig};
+    let nav_file = repo_root().join("data/matrtklib_static_nagoya/base.nav");
+    let nav = host_trainer::rinex::nav::read_nav(&nav_file).unwrap();
+    let cfg = SimConfig { duration_s: 120.0, ..SimConfig::preset(Preset::Deep) };
+    let sim = simulate(&cfg, &nav, default_start(&nav).unwrap(), 5);
+    let dir = temp_dir("sim-scenario");
+    let manifest = simulator::output::write_scenario(&dir, "sim_deep_4c", Preset::Deep.category(), "QEMU test", &sim, &[nav_file], false).unwrap();
+    let s = load_scenario(&manifest).unwrap();
+    let constellations: std::collections::BTreeSet<_> = s.rover.epochs.iter().flat_map(|e| e.observations.iter().map(|o| o.sat.constellation)).collect();
+    assert_eq!(constellations.len(), 4);
+    bit_identical(&s, "sim");
 }

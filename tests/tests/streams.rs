@@ -4,28 +4,11 @@
 
 use host_trainer::replay::replay;
 use host_trainer::scenario::load_scenario;
-use shared_model::engine::{Engine, EngineConfig, IntegerNetwork};
 use shared_model::ephemeris::Ephemeris;
-use shared_model::inference::blob::Blob;
 use shared_model::rtcm::{self, decode, encode_ephemeris, encode_observations, BaseMessage, MAX_FRAME};
-use shared_model::stream::{run, StreamSummary, RESULT_CLASS};
+use shared_model::stream::{StreamSummary, RESULT_CLASS};
 use shared_model::ubx::{self, Frame};
-use system_tests::{repo_root, shipped_manifest};
-
-/// embedded-io writer into a Vec.
-struct Sink(Vec<u8>);
-impl embedded_io::ErrorType for Sink {
-    type Error = core::convert::Infallible;
-}
-impl embedded_io::Write for Sink {
-    fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
-        self.0.extend_from_slice(buf);
-        Ok(buf.len())
-    }
-    fn flush(&mut self) -> Result<(), Self::Error> {
-        Ok(())
-    }
-}
+use system_tests::{host_stream_run, shipped_manifest};
 
 fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
     let mut d = rtcm::FrameDecoder::<{ 2 * MAX_FRAME }>::new();
@@ -83,20 +66,9 @@ fn ephemerides_and_observations_survive_rtcm() {
     }
 }
 
-/// The shipped firmware model.
-fn blob_bytes() -> Vec<u8> {
-    std::fs::read(repo_root().join("firmware/model.dleb")).unwrap()
-}
-
 /// Runs the stream engine (integer network) over `rover` and `base` bytes.
 fn run_streams(rover: &[u8], base: &[u8]) -> (Vec<u8>, StreamSummary) {
-    let bytes = blob_bytes();
-    let blob = Blob::parse(&bytes).unwrap();
-    let mut engine = Engine::new(blob, IntegerNetwork::default(), EngineConfig::default());
-    let mut out = Sink(Vec::new());
-    let (mut r, mut b) = (rover, base);
-    let summary = run(&mut r, Some(&mut b), &mut engine, &mut out).unwrap();
-    (out.0, summary)
+    host_stream_run(rover, base)
 }
 
 /// The result frames of an output stream (NMEA lines skipped).

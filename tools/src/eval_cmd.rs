@@ -11,7 +11,7 @@ use host_trainer::evaluation::{error_stats, ErrorStats};
 use host_trainer::scenario::{load_scenario, Category, Scenario};
 use host_trainer::split::{read_split, Split, SplitName};
 use indicatif::{ProgressBar, ProgressStyle};
-use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork};
+use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Workspace};
 use shared_model::inference::blob::Blob;
 use shared_model::solver::Robust;
 use std::collections::BTreeMap;
@@ -94,11 +94,12 @@ pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: 
     bar.set_message(format!("{} {:?}", run.dir.display(), precision));
     let opts = BaselineOptions::default();
     let mut out = Vec::new();
+    let (mut f32_work, mut integer_work) = (Box::new(Workspace::new(F32Network::new())), Box::new(Workspace::new(IntegerNetwork::new())));
     for s in scenarios {
         let mut tick = || bar.inc(1);
         out.push(match precision {
-            Precision::F32 => run_dle(s, split, which, Engine::new(blob, F32Network::default(), config), &opts, &mut tick),
-            Precision::Integer => run_dle(s, split, which, Engine::new(blob, IntegerNetwork::default(), config), &opts, &mut tick),
+            Precision::F32 => run_dle(s, split, which, Engine::new(blob, &mut f32_work, config), &opts, &mut tick),
+            Precision::Integer => run_dle(s, split, which, Engine::new(blob, &mut integer_work, config), &opts, &mut tick),
         });
     }
     bar.finish_and_clear();

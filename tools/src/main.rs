@@ -10,6 +10,7 @@ mod orbit_check_cmd;
 mod prepare_cmd;
 mod prepared;
 mod realism_cmd;
+mod replay_cmd;
 mod simulate_cmd;
 mod train_cmd;
 
@@ -45,6 +46,8 @@ enum Command {
     Eval(eval_cmd::EvalArgs),
     /// Integer network against f32: per-token differences and score change per category.
     Audit(audit_cmd::AuditArgs),
+    /// A scenario's RINEX as the rover UBX and base RTCM 3 byte streams the firmware reads.
+    Replay(replay_cmd::ReplayArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -62,5 +65,6 @@ fn main() -> anyhow::Result<()> {
         Command::Export(args) => export_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Audit(args) => audit_cmd::run(&args),
+        Command::Replay(args) => replay_cmd::run(&args),
     }
 }

@@ -27,6 +27,11 @@ fn output(cmd: &mut Command) -> Option<String> {
     cmd.output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
 }
 
+/// The cargo target directory (CARGO_TARGET_DIR, else `target` in the workspace).
+fn target_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map(Into::into).unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target"))
+}
+
 fn ensure_target() -> Result<(), String> {
     let installed = output(Command::new("rustup").args(["target", "list", "--installed"])).unwrap_or_default();
     if installed.lines().any(|l| l.trim() == TARGET) {
@@ -51,7 +56,18 @@ fn ensure_qemu() -> bool {
 fn test() -> Result<(), String> {
     ensure_target()?;
     run(cargo().args(["clippy", "-p", "shared-model", "--target", TARGET, "--", "-D", "warnings"]))?;
-    run(cargo().args(["build", "-p", "firmware", "--release", "--target", TARGET]))?;
+    // Two links of the same firmware: the STM32F405 layout (netduinoplus2) and QEMU's
+    // mps2-an386 (board-mps2), copied to firmware-<board> for the system tests.
+    for (features, board) in [(None, "netduinoplus2"), (Some("board-mps2"), "mps2")] {
+        let mut build = cargo();
+        build.args(["build", "-p", "firmware", "--release", "--target", TARGET]);
+        if let Some(f) = features {
+            build.args(["--features", f]);
+        }
+        run(&mut build)?;
+        let dir = target_dir().join(TARGET).join("release");
+        std::fs::copy(dir.join("firmware"), dir.join(format!("firmware-{board}"))).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
+    }
     run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--", "-D", "warnings"]))?;
     run(cargo().args(["clippy", "--workspace", "--exclude", "firmware", "--all-targets", "--", "-D", "warnings"]))?;
     if ensure_qemu() {
