@@ -4,11 +4,12 @@
 //! semihosting for the host to compare). Then, when the host provides `rover.ubx` (and
 //! optionally `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
 //! ([`shared_model::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
-//! prints its counters and the stack high-water mark. Static memory only; malformed bytes are
+//! prints its counters, the SysTick ticks spent per engine stage and the stack high-water mark. Static memory only; malformed bytes are
 //! counted and skipped, never a panic.
 #![no_std]
 #![no_main]
 
+mod clock;
 mod host_io;
 mod stack;
 
@@ -61,9 +62,12 @@ fn run_streams() -> bool {
     // SAFETY: called once, from `main` only: these are the only references to the statics.
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::default());
+    engine.set_clock(clock::now);
     match shared_model::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {
         Ok(s) => {
             hprintln!("epochs {} dle_fixes {} rover_frames {} rover_bad {} base_frames {} base_bad {} refused {}", s.epochs, s.dle_fixes, s.rover.frames, s.rover.bad_checksum, s.base.frames, s.base.bad_checksum, s.refused);
+            let t = engine.stage_ticks();
+            hprintln!("stage_ticks io {} baseline {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
             hprintln!("stack_high_water_bytes {}", stack::high_water_bytes());
             true
         }
@@ -77,6 +81,9 @@ fn run_streams() -> bool {
 #[entry]
 fn main() -> ! {
     stack::paint();
+    if let Some(p) = cortex_m::Peripherals::take() {
+        clock::start(p.SYST);
+    }
     let ok = self_test() && run_streams();
     debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
     loop {

@@ -123,6 +123,24 @@ impl<N> Workspace<N> {
     }
 }
 
+/// Where an epoch's time goes (profiling with [`Engine::set_clock`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Stream decoding and output formatting (charged by the caller, see [`Engine::charge`]).
+    Io = 0,
+    /// Measurements and the initial WLS.
+    Baseline = 1,
+    /// Tokens, window and its tensors.
+    Tokens = 2,
+    /// The network.
+    Model = 3,
+    /// The reference baseline fit and MAPA.
+    Mapa = 4,
+}
+
+/// Number of [`Stage`]s.
+pub const STAGES: usize = 5;
+
 /// The engine: tokenizer and window state across epochs, the network and its blob.
 pub struct Engine<'a, N: Network> {
     blob: Blob<'a>,
@@ -131,12 +149,37 @@ pub struct Engine<'a, N: Network> {
     tokenizer: Tokenizer,
     window: Window,
     previous: Option<crate::Vec3>,
+    clock: Option<fn() -> u64>,
+    last_mark: u64,
+    ticks: [u64; STAGES],
 }
 
 impl<'a, N: Network> Engine<'a, N> {
     /// A fresh engine (empty window) working in `work`.
     pub fn new(blob: Blob<'a>, work: &'a mut Workspace<N>, config: EngineConfig) -> Self {
-        Engine { blob, work, config, tokenizer: Tokenizer::new(), window: Window::new(), previous: None }
+        Engine { blob, work, config, tokenizer: Tokenizer::new(), window: Window::new(), previous: None, clock: None, last_mark: 0, ticks: [0; STAGES] }
+    }
+
+    /// Profiles every step with `clock` (a monotonic counter, e.g. the MCU's SysTick).
+    pub fn set_clock(&mut self, clock: fn() -> u64) {
+        self.last_mark = clock();
+        self.clock = Some(clock);
+    }
+
+    /// Charges the clock ticks since the previous mark to `stage` (no-op without a clock).
+    pub fn charge(&mut self, stage: Stage) {
+        if let Some(clock) = self.clock {
+            let now = clock();
+            if let Some(t) = self.ticks.get_mut(stage as usize) {
+                *t += now.wrapping_sub(self.last_mark);
+            }
+            self.last_mark = now;
+        }
+    }
+
+    /// Clock ticks per [`Stage`] so far.
+    pub fn stage_ticks(&self) -> [u64; STAGES] {
+        self.ticks
     }
 
     /// Forgets every earlier epoch (window, tokenizer, solver seed).
@@ -165,11 +208,15 @@ impl<'a, N: Network> Engine<'a, N> {
             }
         };
         self.previous = Some(initial.pvt.pos);
+        self.charge(Stage::Baseline);
         let tokens = self.tokenizer.tokens(&initial, &self.blob.cn0_template());
         let taken = tokens.iter().filter(|t| self.window.push(**t)).count();
         let mut predictions: heapless::Vec<Option<Prediction>, MAX_SATS> = heapless::Vec::new();
         if taken > 0 {
-            self.work.network.forward(&self.blob, &self.window.tensors(&self.blob.feature_stats()), &mut self.work.head).map_err(EngineError::Blob)?;
+            let tensors = self.window.tensors(&self.blob.feature_stats());
+            self.charge(Stage::Tokens);
+            self.work.network.forward(&self.blob, &tensors, &mut self.work.head).map_err(EngineError::Blob)?;
+            self.charge(Stage::Model);
         }
         // The epoch's network tokens are the last `taken` positions of the window, in order.
         let mut position = self.window.len() - taken;
@@ -201,6 +248,7 @@ impl<'a, N: Network> Engine<'a, N> {
             solve(&meas, atmosphere, &self.config.mapa, start)
         };
         let (baseline, dle) = (fit(false), fit(true));
+        self.charge(Stage::Mapa);
         Ok(self.work.result.insert(EpochResult { initial, tokens, predictions, baseline, dle }))
     }
 }

@@ -321,6 +321,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             base_offset += base.push(chunk.get(base_offset..base_pending_len).unwrap_or(&[]));
         }
         let base_epoch = state.station.and_then(|position| state.nearest(epoch.time).map(|e| Base { epoch: e, position }));
+        engine.charge(crate::engine::Stage::Io);
         let result = if state.station.is_some() && base_epoch.is_none() {
             // SD receiver without a base epoch: no fix (as the baseline run does).
             None

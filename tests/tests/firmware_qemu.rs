@@ -87,6 +87,10 @@ fn bit_identical(scenario: &Scenario, name: &str) {
     let log = String::from_utf8_lossy(&out.stdout);
     eprintln!("{name}: {} epochs, {} DLE fixes, {} output bytes; firmware: {}", summary.epochs, summary.dle_fixes, host.len(), log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; "));
     assert!(summary.epochs as usize == streams.epochs && summary.dle_fixes as f64 > 0.9 * summary.epochs as f64, "{summary:?}");
+    let stack: u64 = log.lines().find_map(|l| l.strip_prefix("stack_high_water_bytes ")).and_then(|v| v.trim().parse().ok()).expect("stack high-water line");
+    let snapshot = std::fs::read_to_string(repo_root().join("firmware/size-snapshot.txt")).unwrap();
+    let limit: u64 = snapshot.lines().find_map(|l| l.strip_prefix("stack_high_water ")).and_then(|v| v.trim().parse().ok()).expect("stack_high_water in the snapshot");
+    assert!(stack <= limit, "stack high-water {stack} bytes grew past the snapshot's {limit}: explain it and update firmware/size-snapshot.txt");
     let first_difference = host.iter().zip(&firmware_out).position(|(a, b)| a != b);
     assert_eq!((first_difference, firmware_out.len()), (None, host.len()), "firmware output differs from the host's");
     let _ = std::fs::remove_dir_all(&dir);

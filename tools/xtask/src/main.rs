@@ -2,8 +2,11 @@
 //!
 //! `test`: installs what is missing (the thumbv7em target, qemu-system-arm when apt-get is
 //! available), builds and clippy-checks `shared-model` and the firmware for the Cortex-M4F,
-//! runs the firmware under QEMU and compares its output with the host's, and runs every
+//! checks the firmware's size snapshot, runs the firmware under QEMU and compares its output
+//! with the host's (the system tests), and runs every
 //! workspace test. Exits non-zero on the first failure.
+
+mod sizes;
 
 use std::process::{Command, ExitCode};
 
@@ -68,6 +71,8 @@ fn test() -> Result<(), String> {
         let dir = target_dir().join(TARGET).join("release");
         std::fs::copy(dir.join("firmware"), dir.join(format!("firmware-{board}"))).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
     }
+    let release = target_dir().join(TARGET).join("release");
+    sizes::check(&release.join("firmware-netduinoplus2"), &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../firmware/size-snapshot.txt"))?;
     run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--", "-D", "warnings"]))?;
     run(cargo().args(["clippy", "--workspace", "--exclude", "firmware", "--all-targets", "--", "-D", "warnings"]))?;
     if ensure_qemu() {
