@@ -11,7 +11,7 @@ use host_trainer::model::network::DleModel;
 use host_trainer::prepare::{prepare, Stats};
 use host_trainer::scenario::load_scenario;
 use host_trainer::split::{Split, SplitName};
-use shared_model::inference::blob::{Blob, BlobError, BLOB_BYTES};
+use shared_model::inference::blob::{Blob, BlobError, BLOB_BYTES, VERSION};
 use shared_model::inference::integer::{self, IntScratch};
 use shared_model::inference::reference::{self, Scratch};
 use shared_model::inference::{HeadOutputs, OUTPUTS};
@@ -98,7 +98,7 @@ fn every_damaged_or_foreign_blob_is_refused() {
     };
     assert_eq!(with(&|b| b.truncate(10)), Some(BlobError::Truncated { found: 10 }));
     assert_eq!(with(&|b| b[0] = b'X'), Some(BlobError::BadMagic));
-    assert_eq!(with(&|b| b[8] = 2), Some(BlobError::Version { found: 2 }));
+    assert_eq!(with(&|b| b[8] = VERSION as u8 + 1), Some(BlobError::Version { found: VERSION + 1 }));
     assert!(matches!(with(&|b| b[16] = 76), Some(BlobError::Dimensions { found }) if found[0] == 76));
     assert_eq!(with(&|b| b.truncate(BLOB_BYTES - 1)), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES - 1 }));
     assert_eq!(with(&|b| b[12] ^= 1), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES ^ 1 }));

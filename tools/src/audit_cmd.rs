@@ -1,13 +1,13 @@
 //! `dlepvt audit`: the integer network against the f32 reference on the same epochs:
 //! per-token correction and σ differences, and the score change per category.
 
-use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, paired, Precision, RunEvaluation};
+use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, paired, Precision, RunEvaluation, SplitArg};
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::Args;
 use host_trainer::evaluation::{error_stats, percentile};
 use host_trainer::scenario::Category;
-use host_trainer::split::{read_split, SplitName};
+use host_trainer::split::read_split;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -17,12 +17,15 @@ pub struct AuditArgs {
     /// Finished runs with an exported model.dleb.
     #[arg(long, num_args = 1.., required = true)]
     models: Vec<PathBuf>,
-    /// Scenario manifests (their test-split epochs).
+    /// Scenario manifests (the epochs of the split in --on).
     #[arg(required = true)]
     scenarios: Vec<PathBuf>,
     /// Scenario-level split (TOML).
     #[arg(long, default_value = "config/split.toml")]
     split: PathBuf,
+    /// Split to audit (validation for choices about the integer path, test for reporting).
+    #[arg(long, value_enum, default_value = "test")]
+    on: SplitArg,
     /// MAPA as the paper's plain fit (as in `dlepvt eval --plain`).
     #[arg(long)]
     plain: bool,
@@ -49,13 +52,14 @@ fn scores(e: &RunEvaluation) -> BTreeMap<Category, f64> {
 pub fn run(args: &AuditArgs) -> anyhow::Result<()> {
     let split = read_split(&args.split)?;
     let scenarios = load_scenarios(&args.scenarios)?;
+    let which = args.on.split();
     let mut report = Vec::new();
     println!("| run | category | tokens | correction |Δ| mean / p99 / max (m) | σ |Δ| mean / p99 / max (m) | score f32 (m) | score integer (m) | change |");
     println!("|---|---|---|---|---|---|---|---|");
     for path in &args.models {
         let run = RunDir::open(path)?;
-        let reference = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(args.plain))?;
-        let integer = evaluate_run(&run, &scenarios, &split, SplitName::Test, Precision::Integer, engine_config(args.plain))?;
+        let reference = evaluate_run(&run, &scenarios, &split, which, Precision::F32, engine_config(args.plain))?;
+        let integer = evaluate_run(&run, &scenarios, &split, which, Precision::Integer, engine_config(args.plain))?;
         let mut diffs: BTreeMap<Category, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
         for (a, b) in reference.scenarios.iter().zip(&integer.scenarios) {
             let d = diffs.entry(a.category).or_default();

@@ -35,6 +35,16 @@ pub enum SplitArg {
     Test,
 }
 
+impl SplitArg {
+    /// The split it names.
+    pub fn split(self) -> SplitName {
+        match self {
+            SplitArg::Validation => SplitName::Validation,
+            SplitArg::Test => SplitName::Test,
+        }
+    }
+}
+
 /// Arguments of `dlepvt eval`.
 #[derive(Args)]
 pub struct EvalArgs {
@@ -132,10 +142,7 @@ fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: Erro
 /// Runs the subcommand.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let split = read_split(&args.split)?;
-    let which = match args.on {
-        SplitArg::Validation => SplitName::Validation,
-        SplitArg::Test => SplitName::Test,
-    };
+    let which = args.on.split();
     let scenarios = load_scenarios(&args.scenarios)?;
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
     let mut evaluations = Vec::new();

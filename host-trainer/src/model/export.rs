@@ -8,6 +8,7 @@ use crate::prepare::Stats;
 use burn::module::{Module, ModuleVisitor, Param};
 use shared_model::crc32::crc32;
 use shared_model::inference::blob::{Blob, Role, ATTENTIONS, BLOB_BYTES, DIMENSIONS, INT8_LINEARS, MAGIC, VERSION};
+use shared_model::inference::integer::PROBABILITY_ONE;
 use shared_model::inference::reference::{forward_observed, Observer, Scratch};
 use shared_model::inference::requant::{multiplier_and_shift, quantize, QMAX};
 use shared_model::inference::{DECODER_BLOCKS, ENCODER_BLOCKS, HeadOutputs, OUTPUTS};
@@ -125,7 +126,7 @@ fn float_part(model: &DleModel, stats: &Stats) -> Result<(Vec<u8>, Vec<LinearPar
             Layer::Linear(name) => {
                 let l = linear_params(&p, &name)?;
                 put_f32s(&mut blob, l.weight.iter().chain(&l.bias).copied());
-                if !name.starts_with("encoder.embedding") {
+                if !name.starts_with("encoder.embedding") && !name.starts_with("decoder.head") {
                     integer.push(l);
                 }
             }
@@ -214,8 +215,8 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
     let mut in_scales: Vec<f32> = cal.inputs.iter().map(scale).collect();
     let out_scales: Vec<f32> = INT8_LINEARS.iter().zip(&cal.outputs).map(|(role, h)| if role.requantized() { scale(h) } else { 0.0 }).collect();
     for (k, role) in INT8_LINEARS.iter().enumerate().skip(1) {
-        // These take the int8 output of the layer before them as it is.
-        if matches!(role, Role::Outer | Role::HeadOutput) {
+        // The outer layer takes the int8 output of the inner one as it is.
+        if *role == Role::Outer {
             in_scales[k] = out_scales[k - 1];
         }
     }
@@ -223,10 +224,11 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
     for (k, l) in linears.iter().enumerate() {
         integer_record(&mut blob, l, in_scales[k], out_scales[k]);
     }
-    // The weighted values of an attention (scale of its Value layer / 255) feed its Output layer.
+    // The weighted values of an attention (scale of its Value layer / PROBABILITY_ONE) feed its
+    // Output layer.
     for (k, role) in INT8_LINEARS.iter().enumerate() {
         if *role == Role::Output {
-            let real = f64::from(out_scales[k - 1]) / (255.0 * f64::from(in_scales[k]));
+            let real = f64::from(out_scales[k - 1]) / (f64::from(PROBABILITY_ONE) * f64::from(in_scales[k]));
             let (m, s) = multiplier_and_shift(real).ok_or_else(|| format!("attention scale {real} cannot be requantized"))?;
             put_i32s(&mut blob, [m, s]);
         }

@@ -11,7 +11,7 @@
 //!   per decoder block self-attention, LayerNorm, cross-attention, LayerNorm, feed-forward,
 //!   LayerNorm; the head's hidden and output linears. A linear is its weight `[out][in]`
 //!   followed by its bias `[out]`.
-//! - int8 section: one record per linear of the attention, feed-forward and head layers in
+//! - int8 section: one record per linear of the attention and feed-forward layers in
 //!   compute order ([`INT8_LINEARS`]): input scale `f32`, output scale `f32` (0 when the
 //!   [`Role`] dequantizes its output to f32), weights `i8 [out][in]`, bias `i32 [out]` (in units of
 //!   input scale × weight scale), requantization multiplier `i32 [out]` and shift `i32 [out]`,
@@ -28,7 +28,7 @@ use crate::window::{FeatureStats, MeanStd, WINDOW};
 /// First eight bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"DLEPVTWB";
 /// The blob version this crate reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// The dimensions this crate is built for, in header order.
 pub const DIMENSIONS: [u32; 7] = [D_MODEL as u32, HEADS as u32, D_FF as u32, ENCODER_BLOCKS as u32, DECODER_BLOCKS as u32, HEAD_HIDDEN as u32, WINDOW as u32];
 
@@ -53,8 +53,9 @@ pub const F32_PARAMETERS: usize = EMBEDDING + ENCODER_BLOCKS * ENCODER_BLOCK + D
 const ENCODER_LINEARS: usize = 6;
 /// Integer linears per decoder block (self q, k, v, o, cross q, k, v, o, inner, outer).
 const DECODER_LINEARS: usize = 10;
-/// Number of integer linears.
-pub const INT8_LINEAR_COUNT: usize = ENCODER_BLOCKS * ENCODER_LINEARS + DECODER_BLOCKS * DECODER_LINEARS + 2;
+/// Number of integer linears (the head stays in f32: 2 k multiply-accumulates per token, and
+/// its log-sigma output is exponentiated, so its rounding would show in every σ).
+pub const INT8_LINEAR_COUNT: usize = ENCODER_BLOCKS * ENCODER_LINEARS + DECODER_BLOCKS * DECODER_LINEARS;
 /// Number of attentions (each with a requantization of its weighted values).
 pub const ATTENTIONS: usize = ENCODER_BLOCKS + 2 * DECODER_BLOCKS;
 
@@ -73,10 +74,6 @@ pub enum Role {
     Inner,
     /// Feed-forward outer layer (f32 output; input = the inner layer's output).
     Outer,
-    /// Head hidden layer, ReLU (int8 output).
-    HeadHidden,
-    /// Head output layer (f32 output; input = the hidden layer's output).
-    HeadOutput,
 }
 
 impl Role {
@@ -86,13 +83,11 @@ impl Role {
             Role::Query | Role::Key | Role::Value | Role::Output => (D_MODEL, D_MODEL),
             Role::Inner => (D_FF, D_MODEL),
             Role::Outer => (D_MODEL, D_FF),
-            Role::HeadHidden => (HEAD_HIDDEN, D_MODEL),
-            Role::HeadOutput => (OUTPUTS, HEAD_HIDDEN),
         }
     }
     /// Whether the output is requantized to int8 (else dequantized to f32).
     pub const fn requantized(self) -> bool {
-        matches!(self, Role::Query | Role::Key | Role::Value | Role::Inner | Role::HeadHidden)
+        matches!(self, Role::Query | Role::Key | Role::Value | Role::Inner)
     }
 }
 
@@ -119,8 +114,6 @@ const fn int8_linears() -> [Role; INT8_LINEAR_COUNT] {
         k += 2;
         block += 1;
     }
-    list[k] = Role::HeadHidden;
-    list[k + 1] = Role::HeadOutput;
     list
 }
 

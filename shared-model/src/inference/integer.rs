@@ -1,19 +1,20 @@
 //! The integer forward pass: every linear of the attention, feed-forward and head layers in
-//! int8 × int8 → int32 with per-channel requantization ([`super::requant`]); attention
-//! scores from int8 queries and keys, probabilities quantized to `round(p · 255)` and
-//! multiplied with int8 values. The token embedding, residual sums, softmax and LayerNorm
+//! int8 × int8 → int32 (the small MLP head stays f32) with per-channel requantization ([`super::requant`]); attention
+//! scores from int8 queries and keys, probabilities quantized to `round(p · 32767)` (15 bits:
+//! with a hundred tokens most weights are near 1 %, too fine for 8 bits) and multiplied with
+//! int8 values in int32 (at most 32767 · 127 · 100 < 2³¹). The token embedding, residual sums, softmax and LayerNorm
 //! stay in f32, computed in a fixed order with `libm`, hence deterministic across machines.
 //! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax};
-use super::reference::embed;
+use super::reference::{embed, head};
 use super::requant::requantize;
-use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM, HEAD_HIDDEN, OUTPUTS};
+use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
 use crate::window::{WindowTensors, WINDOW};
 
 /// Quantized probability of weight 1.
-const PROBABILITY_ONE: f32 = 255.0;
+pub const PROBABILITY_ONE: f32 = 32767.0;
 
 /// One int8 row.
 type RowI8 = [i8; D_MODEL];
@@ -141,14 +142,5 @@ pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut IntScratch, out: &mut
         attention_block(&mut r, &mut s.embedded, Some(&s.x), len, &mut s.k, &mut s.v)?;
         feed_forward_block(&mut r, &mut s.embedded, len)?;
     }
-    let (hidden_layer, output_layer) = (r.next_linear()?, r.next_linear()?);
-    *out = [[0.0; OUTPUTS]; WINDOW];
-    for (row, o) in s.embedded.iter().zip(out.iter_mut()).take(len) {
-        let mut x8: RowI8 = [0; D_MODEL];
-        quantize_row(row, hidden_layer.in_scale, &mut x8);
-        let mut hidden = [0i8; HEAD_HIDDEN];
-        linear_i8_requantized(&hidden_layer, &x8, &mut hidden, true);
-        linear_i8_dequantized(&output_layer, &hidden, o);
-    }
-    Ok(())
+    head(&mut r.floats, &s.embedded, len, out)
 }

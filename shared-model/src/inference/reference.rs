@@ -184,16 +184,18 @@ pub fn forward_observed<O: Observer>(blob: &Blob<'_>, t: &WindowTensors, s: &mut
         attention_block(&mut p, &mut s.embedded, Some(&s.x), len, &mut s.k, &mut s.v)?;
         feed_forward_block(&mut p, &mut s.embedded, len)?;
     }
-    let ((i_hidden, hidden_layer), (i_output, output_layer)) = (p.linear(HEAD_HIDDEN, D_MODEL)?, p.linear(OUTPUTS, HEAD_HIDDEN)?);
+    head(&mut p.c, &s.embedded, len, out)
+}
+
+/// The MLP head (f32 in both passes) on the first `len` rows of the decoder stream.
+pub(super) fn head(c: &mut Cursor<'_>, x: &Activations, len: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    let (hidden_layer, output_layer) = (c.linear(HEAD_HIDDEN, D_MODEL)?, c.linear(OUTPUTS, HEAD_HIDDEN)?);
     *out = [[0.0; OUTPUTS]; WINDOW];
-    for (row, o) in s.embedded.iter().zip(out.iter_mut()).take(len) {
+    for (row, o) in x.iter().zip(out.iter_mut()).take(len) {
         let mut hidden = [0.0f32; HEAD_HIDDEN];
         linear(&hidden_layer, row, &mut hidden);
         relu(&mut hidden);
         linear(&output_layer, &hidden, o);
-        p.observer.input(i_hidden, row);
-        p.observer.output(i_hidden, &hidden);
-        p.observer.input(i_output, &hidden);
     }
     Ok(())
 }
