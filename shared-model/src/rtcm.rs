@@ -200,36 +200,73 @@ fn full_week(truncated: u16, modulus: i32, reference_week: i32) -> i32 {
     crate::time::resolve_week_rollover(truncated, modulus as u16, reference_week)
 }
 
+/// A [`KeplerEphemeris`] from an RTCM ephemeris message `$m` (1019, 1042 and 1046 name
+/// their orbital fields alike; angles in semicircles) and the message-specific `$field`s.
+macro_rules! kepler_from {
+    ($m:expr, { $($field:ident $(: $value:expr)?),* $(,)? }) => {
+        KeplerEphemeris {
+            sqrt_a: d($m.sqrt_a_sqrt_m),
+            e: d($m.eccentricity),
+            i0: d($m.i0_sc) * PI,
+            idot: d($m.idot_sc_s) * PI,
+            omega0: d($m.omega0_sc) * PI,
+            omega_dot: d($m.omegadot_sc_s) * PI,
+            omega: d($m.omega_sc) * PI,
+            m0: d($m.m0_sc) * PI,
+            delta_n: d($m.delta_n_sc_s) * PI,
+            cuc: d($m.cuc_rad),
+            cus: d($m.cus_rad),
+            crc: d($m.crc_m),
+            crs: d($m.crs_m),
+            cic: d($m.cic_rad),
+            cis: d($m.cis_rad),
+            $($field $(: $value)?),*
+        }
+    };
+}
+
+/// An RTCM ephemeris message `$t` (1019, 1042, 1046) from the orbit of `$k` and the
+/// message-specific `$field`s.
+macro_rules! kepler_message {
+    ($t:ident, $k:expr, { $($field:ident: $value:expr),* $(,)? }) => {
+        $t {
+            idot_sc_s: ($k.idot / PI) as _,
+            crs_m: $k.crs as _,
+            delta_n_sc_s: ($k.delta_n / PI) as _,
+            m0_sc: ($k.m0 / PI) as _,
+            cuc_rad: $k.cuc as _,
+            eccentricity: $k.e as _,
+            cus_rad: $k.cus as _,
+            sqrt_a_sqrt_m: $k.sqrt_a as _,
+            toe_s: $k.toe_sow as _,
+            cic_rad: $k.cic as _,
+            omega0_sc: ($k.omega0 / PI) as _,
+            cis_rad: $k.cis as _,
+            i0_sc: ($k.i0 / PI) as _,
+            crc_m: $k.crc as _,
+            omega_sc: ($k.omega / PI) as _,
+            omegadot_sc_s: ($k.omega_dot / PI) as _,
+            $($field: $value,)*
+            ..Default::default()
+        }
+    };
+}
+
 fn gps_ephemeris(m: &Msg1019T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
     let sat = SatId::new(Constellation::Gps, m.gps_satellite_id).ok_or(RtcmError::Malformed)?;
     let week = full_week(m.gps_week_number, 1024, reference.week());
     let toe = GpsTime::new(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::new(week, d(m.toc_s)).nearest_to(toe);
-    Ok(Ephemeris::Kepler(KeplerEphemeris {
+    Ok(Ephemeris::Kepler(kepler_from!(m, {
         sat,
         toc,
         toe,
         toe_sow: d(m.toe_s),
         af: [d(m.af0_s), d(m.af1_s_s), d(m.af2_s_s2)],
         iode: u16::from(m.iode),
-        sqrt_a: d(m.sqrt_a_sqrt_m),
-        e: d(m.eccentricity),
-        i0: d(m.i0_sc) * PI,
-        idot: d(m.idot_sc_s) * PI,
-        omega0: d(m.omega0_sc) * PI,
-        omega_dot: d(m.omegadot_sc_s) * PI,
-        omega: d(m.omega_sc) * PI,
-        m0: d(m.m0_sc) * PI,
-        delta_n: d(m.delta_n_sc_s) * PI,
-        cuc: d(m.cuc_rad),
-        cus: d(m.cus_rad),
-        crc: d(m.crc_m),
-        crs: d(m.crs_m),
-        cic: d(m.cic_rad),
-        cis: d(m.cis_rad),
         group_delay: d(m.tgd_s),
         healthy: m.sv_health_ind == 0,
-    }))
+    })))
 }
 
 fn beidou_ephemeris(m: &Msg1042T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
@@ -238,31 +275,16 @@ fn beidou_ephemeris(m: &Msg1042T, reference: GpsTime) -> Result<Ephemeris, RtcmE
     let week = full_week(m.bds_week_number, 8192, bdt_week);
     let toe = GpsTime::from_bdt(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::from_bdt(week, d(m.toc_s)).nearest_to(toe);
-    Ok(Ephemeris::Kepler(KeplerEphemeris {
+    Ok(Ephemeris::Kepler(kepler_from!(m, {
         sat,
         toc,
         toe,
         toe_sow: d(m.toe_s),
         af: [d(m.a0_s), d(m.a1_s_s), d(m.a2_s_s2)],
         iode: u16::from(m.aode),
-        sqrt_a: d(m.sqrt_a_sqrt_m),
-        e: d(m.eccentricity),
-        i0: d(m.i0_sc) * PI,
-        idot: d(m.idot_sc_s) * PI,
-        omega0: d(m.omega0_sc) * PI,
-        omega_dot: d(m.omegadot_sc_s) * PI,
-        omega: d(m.omega_sc) * PI,
-        m0: d(m.m0_sc) * PI,
-        delta_n: d(m.delta_n_sc_s) * PI,
-        cuc: d(m.cuc_rad),
-        cus: d(m.cus_rad),
-        crc: d(m.crc_m),
-        crs: d(m.crs_m),
-        cic: d(m.cic_rad),
-        cis: d(m.cis_rad),
         group_delay: d(m.tgd1_s),
         healthy: m.sv_health_flag == 0,
-    }))
+    })))
 }
 
 fn galileo_ephemeris(m: &Msg1046T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
@@ -270,31 +292,16 @@ fn galileo_ephemeris(m: &Msg1046T, reference: GpsTime) -> Result<Ephemeris, Rtcm
     let week = full_week(m.gal_week_number, 4096, reference.week() - 1024);
     let toe = GpsTime::from_gst(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::from_gst(week, d(m.toc_s)).nearest_to(toe);
-    Ok(Ephemeris::Kepler(KeplerEphemeris {
+    Ok(Ephemeris::Kepler(kepler_from!(m, {
         sat,
         toc,
         toe,
         toe_sow: d(m.toe_s),
         af: [d(m.af0_s), d(m.af1_s_s), d(m.af2_s_s2)],
         iode: m.iodnav,
-        sqrt_a: d(m.sqrt_a_sqrt_m),
-        e: d(m.eccentricity),
-        i0: d(m.i0_sc) * PI,
-        idot: d(m.idot_sc_s) * PI,
-        omega0: d(m.omega0_sc) * PI,
-        omega_dot: d(m.omegadot_sc_s) * PI,
-        omega: d(m.omega_sc) * PI,
-        m0: d(m.m0_sc) * PI,
-        delta_n: d(m.delta_n_sc_s) * PI,
-        cuc: d(m.cuc_rad),
-        cus: d(m.cus_rad),
-        crc: d(m.crc_m),
-        crs: d(m.crs_m),
-        cic: d(m.cic_rad),
-        cis: d(m.cis_rad),
         group_delay: d(m.bgd_e1_e5b_s),
         healthy: m.e1_b_sig_health_ind == 0 && m.e1_b_data_validity_flag == 0,
-    }))
+    })))
 }
 
 /// Seconds of the GLONASS day (Moscow time, UTC + 3 h) of `t`.
@@ -329,7 +336,6 @@ fn glonass_ephemeris(m: &Msg1020T, reference: GpsTime) -> Result<Ephemeris, Rtcm
 
 /// The ephemeris message of `eph` into `out`; returns the frame length.
 pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
-    let sc = |x: f64| x / PI;
     let message = match eph {
         Ephemeris::Glonass(g) => {
             let tb = g.toe.diff(glonass_day_start(g.toe));
@@ -355,95 +361,44 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
             })
         }
         Ephemeris::Kepler(k) => match k.sat.constellation {
-            Constellation::Gps => Message::Msg1019(Msg1019T {
+            Constellation::Gps => Message::Msg1019(kepler_message!(Msg1019T, k, {
                 gps_satellite_id: k.sat.prn,
                 gps_week_number: (k.toe.week().rem_euclid(1024)) as u16,
-                idot_sc_s: (sc(k.idot)) as _,
                 iode: k.iode.min(255) as u8,
                 toc_s: (k.toc.nearest_to(k.toe).diff(GpsTime::new(k.toe.week(), 0.0))) as _,
                 af2_s_s2: (k.af[2]) as _,
                 af1_s_s: (k.af[1]) as _,
                 af0_s: (k.af[0]) as _,
                 iodc: k.iode,
-                crs_m: (k.crs) as _,
-                delta_n_sc_s: (sc(k.delta_n)) as _,
-                m0_sc: (sc(k.m0)) as _,
-                cuc_rad: (k.cuc) as _,
-                eccentricity: (k.e) as _,
-                cus_rad: (k.cus) as _,
-                sqrt_a_sqrt_m: (k.sqrt_a) as _,
-                toe_s: (k.toe_sow) as _,
-                cic_rad: (k.cic) as _,
-                omega0_sc: (sc(k.omega0)) as _,
-                cis_rad: (k.cis) as _,
-                i0_sc: (sc(k.i0)) as _,
-                crc_m: (k.crc) as _,
-                omega_sc: (sc(k.omega)) as _,
-                omegadot_sc_s: (sc(k.omega_dot)) as _,
                 tgd_s: (k.group_delay) as _,
                 sv_health_ind: u8::from(!k.healthy),
-                ..Default::default()
-            }),
+            })),
             Constellation::BeiDou => {
                 let (week, _) = k.toe.to_bdt();
                 let toc_sow = k.toc.diff(GpsTime::from_bdt(week, 0.0));
-                Message::Msg1042(Msg1042T {
+                Message::Msg1042(kepler_message!(Msg1042T, k, {
                     bds_satellite_id: k.sat.prn,
                     bds_week_number: week.rem_euclid(8192) as u16,
-                    idot_sc_s: (sc(k.idot)) as _,
                     aode: k.iode.min(31) as u8,
                     toc_s: (toc_sow - SECONDS_PER_WEEK * libm::floor(toc_sow / SECONDS_PER_WEEK)) as _,
                     a2_s_s2: (k.af[2]) as _,
                     a1_s_s: (k.af[1]) as _,
                     a0_s: (k.af[0]) as _,
-                    crs_m: (k.crs) as _,
-                    delta_n_sc_s: (sc(k.delta_n)) as _,
-                    m0_sc: (sc(k.m0)) as _,
-                    cuc_rad: (k.cuc) as _,
-                    eccentricity: (k.e) as _,
-                    cus_rad: (k.cus) as _,
-                    sqrt_a_sqrt_m: (k.sqrt_a) as _,
-                    toe_s: (k.toe_sow) as _,
-                    cic_rad: (k.cic) as _,
-                    omega0_sc: (sc(k.omega0)) as _,
-                    cis_rad: (k.cis) as _,
-                    i0_sc: (sc(k.i0)) as _,
-                    crc_m: (k.crc) as _,
-                    omega_sc: (sc(k.omega)) as _,
-                    omegadot_sc_s: (sc(k.omega_dot)) as _,
                     tgd1_s: (k.group_delay) as _,
                     sv_health_flag: u8::from(!k.healthy),
-                    ..Default::default()
-                })
+                }))
             }
-            Constellation::Galileo => Message::Msg1046(Msg1046T {
+            Constellation::Galileo => Message::Msg1046(kepler_message!(Msg1046T, k, {
                 gal_satellite_id: k.sat.prn,
                 gal_week_number: (k.toe.week() - 1024).rem_euclid(4096) as u16,
                 iodnav: k.iode.min(1023),
-                idot_sc_s: (sc(k.idot)) as _,
                 toc_s: (k.toc.nearest_to(k.toe).diff(GpsTime::new(k.toe.week(), 0.0))) as _,
                 af2_s_s2: (k.af[2]) as _,
                 af1_s_s: (k.af[1]) as _,
                 af0_s: (k.af[0]) as _,
-                crs_m: (k.crs) as _,
-                delta_n_sc_s: (sc(k.delta_n)) as _,
-                m0_sc: (sc(k.m0)) as _,
-                cuc_rad: (k.cuc) as _,
-                eccentricity: (k.e) as _,
-                cus_rad: (k.cus) as _,
-                sqrt_a_sqrt_m: (k.sqrt_a) as _,
-                toe_s: (k.toe_sow) as _,
-                cic_rad: (k.cic) as _,
-                omega0_sc: (sc(k.omega0)) as _,
-                cis_rad: (k.cis) as _,
-                i0_sc: (sc(k.i0)) as _,
-                crc_m: (k.crc) as _,
-                omega_sc: (sc(k.omega)) as _,
-                omegadot_sc_s: (sc(k.omega_dot)) as _,
                 bgd_e1_e5b_s: (k.group_delay) as _,
                 e1_b_sig_health_ind: u8::from(!k.healthy),
-                ..Default::default()
-            }),
+            })),
             Constellation::Glonass => return None,
         },
     };

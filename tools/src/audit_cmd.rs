@@ -1,7 +1,7 @@
 //! `dlepvt audit`: the integer network against the f32 reference on the same epochs:
 //! per-token correction and σ differences, and the score change per category.
 
-use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, paired, Precision, RunEvaluation, SplitArg};
+use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, paired, Precision, RunEvaluation, Selection};
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::Args;
@@ -9,29 +9,12 @@ use host_trainer::evaluation::{error_stats, percentile};
 use host_trainer::scenario::Category;
 use host_trainer::split::read_split;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 
 /// Arguments of `dlepvt audit`.
 #[derive(Args)]
 pub struct AuditArgs {
-    /// Finished runs with an exported model.dleb.
-    #[arg(long, num_args = 1.., required = true)]
-    models: Vec<PathBuf>,
-    /// Scenario manifests (the epochs of the split in --on).
-    #[arg(required = true)]
-    scenarios: Vec<PathBuf>,
-    /// Scenario-level split (TOML).
-    #[arg(long, default_value = "config/split.toml")]
-    split: PathBuf,
-    /// Split to audit (validation for choices about the integer path, test for reporting).
-    #[arg(long, value_enum, default_value = "test")]
-    on: SplitArg,
-    /// MAPA as the paper's plain fit (as in `dlepvt eval --plain`).
-    #[arg(long)]
-    plain: bool,
-    /// Write the audit as JSON.
-    #[arg(long)]
-    json: Option<PathBuf>,
+    #[command(flatten)]
+    selection: Selection,
 }
 
 /// mean, p99 and max of absolute differences.
@@ -49,7 +32,8 @@ fn scores(e: &RunEvaluation) -> BTreeMap<Category, f64> {
 }
 
 /// Runs the subcommand.
-pub fn run(args: &AuditArgs) -> anyhow::Result<()> {
+pub fn run(audit: &AuditArgs) -> anyhow::Result<()> {
+    let args = &audit.selection;
     let split = read_split(&args.split)?;
     let scenarios = load_scenarios(&args.scenarios)?;
     let which = args.on.split();

@@ -45,31 +45,38 @@ impl SplitArg {
     }
 }
 
-/// Arguments of `dlepvt eval`.
+/// What `dlepvt eval` and `dlepvt audit` run: models, scenarios, split and MAPA mode.
 #[derive(Args)]
-pub struct EvalArgs {
+pub struct Selection {
     /// Finished SPRVO / FNT runs with an exported model.dleb (several seeds per method pool).
     #[arg(long, num_args = 1.., required = true)]
-    models: Vec<PathBuf>,
-    /// Scenario manifests; only the epochs the split puts in --on are evaluated.
+    pub models: Vec<PathBuf>,
+    /// Scenario manifests; only the epochs the split puts in --on are used.
     #[arg(required = true)]
-    scenarios: Vec<PathBuf>,
+    pub scenarios: Vec<PathBuf>,
     /// Scenario-level split (TOML).
     #[arg(long, default_value = "config/split.toml")]
-    split: PathBuf,
-    /// Split to evaluate.
+    pub split: PathBuf,
+    /// Split to use (validation for choices, test for reporting).
     #[arg(long, value_enum, default_value = "test")]
-    on: SplitArg,
-    /// Network precision.
-    #[arg(long, value_enum, default_value = "f32")]
-    precision: Precision,
+    pub on: SplitArg,
     /// MAPA and reference baseline as the paper's plain fit, without the Huber M-estimator
     /// (k = 2) chosen on the validation split.
     #[arg(long)]
-    plain: bool,
+    pub plain: bool,
     /// Write the table and every number behind it as JSON.
     #[arg(long)]
-    json: Option<PathBuf>,
+    pub json: Option<PathBuf>,
+}
+
+/// Arguments of `dlepvt eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    selection: Selection,
+    /// Network precision.
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
 }
 
 /// The engine configuration: the default, or MAPA without the robust estimator.
@@ -140,14 +147,15 @@ fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: Erro
 }
 
 /// Runs the subcommand.
-pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
+    let args = &eval.selection;
     let split = read_split(&args.split)?;
     let which = args.on.split();
     let scenarios = load_scenarios(&args.scenarios)?;
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
     let mut evaluations = Vec::new();
     for r in &runs {
-        evaluations.push(evaluate_run(r, &scenarios, &split, which, args.precision, engine_config(args.plain))?);
+        evaluations.push(evaluate_run(r, &scenarios, &split, which, eval.precision, engine_config(args.plain))?);
     }
     // Per (category, method): pooled errors, runs, network tokens.
     let mut pooled: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
@@ -204,7 +212,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         });
         let json = serde_json::json!({
             "split": format!("{which:?}"),
-            "precision": format!("{:?}", args.precision),
+            "precision": format!("{:?}", eval.precision),
             "mapa_plain": args.plain,
             "models": args.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
             "scenarios": scenario_list,
