@@ -3,16 +3,18 @@
 //!
 //! Base stream: the 1005 station position first (SD scenarios), then before each rover
 //! epoch the ephemerides it newly needs (the ones `shared_model::ephemeris::select` picks for
-//! its satellites, each sent once), and the base epochs up to and including the first at or
-//! after the rover epoch, as MSM7 (one message per constellation). A UD scenario has no
+//! its satellites, each sent once) — GPS as LNAV subframes in the rover stream (RXM-SFRBX,
+//! before the epoch's RXM-RAWX), the others as RTCM messages — and the base epochs up to and
+//! including the first at or after the rover epoch, as MSM7 (one message per constellation). A UD scenario has no
 //! observations: an empty GPS MSM7 at the rover epoch's time then marks the time instead.
 
 use crate::scenario::Scenario;
 use shared_model::ephemeris::{select, Ephemeris};
 use shared_model::observables::ObsEpoch;
 use shared_model::rtcm::{encode_ephemeris, encode_observations, encode_station, encode_time_marker, MAX_FRAME};
-use shared_model::satellite::SatId;
-use shared_model::ubx::encode_rawx;
+use shared_model::lnav;
+use shared_model::satellite::{Constellation, SatId};
+use shared_model::ubx::{encode_gps_sfrbx, encode_rawx};
 use std::collections::HashMap;
 
 /// Station id written in the RTCM messages.
@@ -56,7 +58,15 @@ pub fn replay(scenario: &Scenario, ud: bool) -> Result<Streams, String> {
         for o in &epoch.observations {
             let Ok(e) = select(nav, o.sat, epoch.time) else { continue };
             if sent.get(&o.sat) != Some(e) {
-                append(&mut out.base, |s| encode_ephemeris(e, s), &mut scratch)?;
+                match e {
+                    // GPS: LNAV subframes 1-3 from the rover itself (RXM-SFRBX).
+                    Ephemeris::Kepler(k) if o.sat.constellation == Constellation::Gps => {
+                        for subframe in lnav::encode(k) {
+                            append(&mut out.rover, |s| encode_gps_sfrbx(o.sat.prn, &subframe, s), &mut scratch)?;
+                        }
+                    }
+                    _ => append(&mut out.base, |s| encode_ephemeris(e, s), &mut scratch)?,
+                }
                 sent.insert(o.sat, *e);
                 out.ephemerides += 1;
             }

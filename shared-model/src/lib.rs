@@ -29,6 +29,7 @@ pub mod ephemeris;
 pub mod framing;
 pub mod geometry;
 pub mod inference;
+pub mod lnav;
 pub mod observables;
 pub mod rtcm;
 pub mod satellite;

@@ -1,4 +1,5 @@
-//! The co-processor's job on byte streams: the rover's UBX (RXM-RAWX) and the base's RTCM 3
+//! The co-processor's job on byte streams: the rover's UBX (RXM-RAWX measurements, RXM-SFRBX
+//! GPS LNAV ephemerides) and the base's RTCM 3
 //! (MSM7 observations, station position, ephemerides) in, one result frame and NMEA GGA/RMC
 //! per rover epoch out. The host and the firmware run this same code, so their outputs can
 //! be compared byte for byte.
@@ -23,6 +24,7 @@ use crate::clock_jump::ClockJumpRepair;
 use crate::engine::{Engine, EngineError, EpochResult, Network};
 use crate::ephemeris::Ephemeris;
 use crate::geometry::ecef_to_geodetic;
+use crate::lnav::LnavAssembler;
 use crate::observables::ObsEpoch;
 use crate::rtcm::{self, BaseMessage};
 use crate::time::GpsTime;
@@ -126,6 +128,7 @@ pub struct StreamState {
     rover: ubx::FrameDecoder<ROVER_BUFFER>,
     base: rtcm::FrameDecoder<BASE_BUFFER>,
     state: BaseState,
+    lnav: LnavAssembler,
 }
 
 impl Default for StreamState {
@@ -137,13 +140,14 @@ impl Default for StreamState {
 impl StreamState {
     /// Empty (`const`, for a firmware `static`).
     pub const fn new() -> Self {
-        StreamState { rover: ubx::FrameDecoder::new(), base: rtcm::FrameDecoder::new(), state: BaseState::new() }
+        StreamState { rover: ubx::FrameDecoder::new(), base: rtcm::FrameDecoder::new(), state: BaseState::new(), lnav: LnavAssembler::new() }
     }
 
     /// Back to empty, in place.
     fn reset(&mut self) {
         self.rover.reset();
         self.base.reset();
+        self.lnav = LnavAssembler::new();
         let s = &mut self.state;
         s.ephemerides.clear();
         (s.station, s.building, s.latest, s.previous, s.ended) = (None, None, None, None, false);
@@ -257,7 +261,7 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 /// `streams` is reset first (a fresh run).
 pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
     streams.reset();
-    let StreamState { rover, base, state } = streams;
+    let StreamState { rover, base, state, lnav } = streams;
     state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
     let mut rover_clock = ClockJumpRepair::new();
@@ -277,6 +281,12 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
                         Ok(e) => break Some(e),
                         Err(_) => summary.refused += 1,
                     }
+                } else if (f.class, f.id) == ubx::RXM_SFRBX {
+                    // GPS LNAV ephemerides from the rover itself (no correction stream needed),
+                    // decoded once the next epoch gives the week.
+                    if let Some((prn, words)) = ubx::parse_gps_sfrbx(f.payload) {
+                        lnav.push(prn, &words);
+                    }
                 }
                 continue;
             }
@@ -294,6 +304,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             rover_offset += rover.push(rover_buf.get(rover_offset..rover_len).unwrap_or(&[]));
         };
         let Some(mut epoch) = epoch else { break };
+        lnav.take_complete(epoch.time, |e| state.store_ephemeris(Ephemeris::Kepler(e)));
         rover_clock.repair(&mut epoch);
         // The base stream up to this epoch.
         while !state.ended && state.latest_time().is_none_or(|t| t.diff(epoch.time) < 0.0) {

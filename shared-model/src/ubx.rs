@@ -15,6 +15,8 @@ use crate::time::GpsTime;
 pub const SYNC: [u8; 2] = [0xB5, 0x62];
 /// RXM class and RAWX id.
 pub const RXM_RAWX: (u8, u8) = (0x02, 0x15);
+/// RXM class and SFRBX id (broadcast navigation subframes).
+pub const RXM_SFRBX: (u8, u8) = (0x02, 0x13);
 /// Bytes of the RAWX header and of each measurement block.
 const RAWX_HEADER: usize = 16;
 const RAWX_MEAS: usize = 32;
@@ -171,6 +173,37 @@ pub fn encode_rawx(epoch: &ObsEpoch, glonass_channel: &dyn Fn(SatId) -> i8, out:
     let ck = checksum(frame.get(2..6 + length)?);
     put(frame, 6 + length, &ck)?;
     Some(total)
+}
+
+/// A GPS L1 C/A subframe from an RXM-SFRBX payload: PRN and the ten words; `None` for other
+/// signals or a payload of another length.
+pub fn parse_gps_sfrbx(p: &[u8]) -> Option<(u8, crate::lnav::Subframe)> {
+    let (gnss, sv, words) = (*p.first()?, *p.get(1)?, *p.get(4)?);
+    if gnss != 0 || words != 10 || p.len() != 8 + 40 {
+        return None;
+    }
+    let mut s = [0u32; 10];
+    for (k, w) in s.iter_mut().enumerate() {
+        *w = u32::from_le_bytes(p.get(8 + 4 * k..12 + 4 * k)?.try_into().ok()?);
+    }
+    Some((sv, s))
+}
+
+/// The RXM-SFRBX frame of a GPS subframe into `out`; returns its length.
+pub fn encode_gps_sfrbx(prn: u8, s: &crate::lnav::Subframe, out: &mut [u8]) -> Option<usize> {
+    let length = 8 + 40;
+    let frame = out.get_mut(..6 + length + 2)?;
+    frame.fill(0);
+    put(frame, 0, &SYNC)?;
+    put(frame, 2, &[RXM_SFRBX.0, RXM_SFRBX.1])?;
+    put(frame, 4, &(length as u16).to_le_bytes())?;
+    put(frame, 6, &[0, prn, 0, 0, 10, 0, 0x02, 0])?;
+    for (k, w) in s.iter().enumerate() {
+        put(frame, 14 + 4 * k, &w.to_le_bytes())?;
+    }
+    let ck = checksum(frame.get(2..6 + length)?);
+    put(frame, 6 + length, &ck)?;
+    Some(6 + length + 2)
 }
 
 #[cfg(test)]

@@ -122,7 +122,7 @@ fn damaged_streams_cost_only_the_damaged_frames() {
     let streams = replay(&s, false).unwrap();
     let (clean, _) = run_streams(&streams.rover, &streams.base);
     let clean = results(&clean);
-    // Rover: flip a bit in every 10th RAWX frame, truncate every 25th, garbage between frames.
+    // Rover: flip a bit in every 10th RAWX frame, truncate every 25th, garbage after each.
     let mut rover = Vec::new();
     let mut rest: &[u8] = &streams.rover;
     let mut k = 0;
@@ -130,6 +130,12 @@ fn damaged_streams_cost_only_the_damaged_frames() {
     while rest.len() > 8 {
         let len = 6 + u16::from_le_bytes([rest[4], rest[5]]) as usize + 2;
         let mut f = rest[..len].to_vec();
+        if (f[2], f[3]) != ubx::RXM_RAWX {
+            // Navigation subframes pass untouched; the epochs are counted by their RAWX.
+            rover.extend_from_slice(&f);
+            rest = &rest[len..];
+            continue;
+        }
         if k % 10 == 3 {
             f[40] ^= 0x10;
             flipped.push(k);
@@ -176,4 +182,48 @@ fn damaged_streams_cost_only_the_damaged_frames() {
     let noise: Vec<u8> = (0..20_000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
     let (out, _) = run_streams(&noise, &noise);
     assert!(results(&out).is_empty());
+}
+
+#[test]
+fn gps_lnav_subframes_carry_the_ephemeris() {
+    use shared_model::lnav::{encode, LnavAssembler};
+    let mut checked = 0;
+    for name in ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"] {
+        let s = load_scenario(&shipped_manifest(name)).unwrap();
+        for e in &s.nav.ephemerides {
+            let Ephemeris::Kepler(k) = e else { continue };
+            if k.sat.constellation != shared_model::satellite::Constellation::Gps {
+                continue;
+            }
+            // Through UBX framing, subframes in reverse order, then decoded a day later.
+            let mut assembler = LnavAssembler::new();
+            let mut buf = [0u8; 64];
+            for subframe in encode(k).iter().rev() {
+                let n = ubx::encode_gps_sfrbx(k.sat.prn, subframe, &mut buf).unwrap();
+                let mut d = ubx::FrameDecoder::<128>::new();
+                d.push(&buf[..n]);
+                let (prn, words) = ubx::parse_gps_sfrbx(Frame::of(d.next_frame().unwrap()).payload).unwrap();
+                assembler.push(prn, &words);
+            }
+            let mut back = Vec::new();
+            assembler.take_complete(k.toe.add_seconds(86_400.0), |e| back.push(e));
+            assert_eq!(back.len(), 1, "{:?}", k.sat);
+            let b = Ephemeris::Kepler(back[0]);
+            let t = k.toe.add_seconds(600.0);
+            let (x, y) = (e.state_at(t).unwrap(), b.state_at(t).unwrap());
+            assert!((x.pos - y.pos).norm() < 0.05, "{:?}: {} m", k.sat, (x.pos - y.pos).norm());
+            assert!((x.clock_bias - y.clock_bias).abs() * 3e8 < 0.05);
+            assert_eq!((back[0].toe, back[0].iode, back[0].healthy), (k.toe, k.iode, k.healthy));
+            checked += 1;
+        }
+    }
+    assert!(checked >= 10, "{checked} GPS ephemerides");
+    // A corrupted preamble is ignored.
+    let mut a = LnavAssembler::new();
+    let mut bad = [0u32; 10];
+    bad[0] = 0x12 << 22;
+    a.push(1, &bad);
+    let mut n = 0;
+    a.take_complete(shared_model::time::GpsTime::new(2300, 0.0), |_| n += 1);
+    assert_eq!(n, 0);
 }
