@@ -61,7 +61,7 @@ fn run_streams() -> bool {
     };
     // SAFETY: called once, from `main` only: these are the only references to the statics.
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
-    let mut engine = Engine::new(blob, work, EngineConfig::default());
+    let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
     match shared_model::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {
         Ok(s) => {

@@ -68,7 +68,7 @@ pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName,
         let base = streams.base_for(epoch.time);
         if let Ok(Ok(r)) = base.map(|b| engine.step(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar)) {
             let t = r.initial.time;
-            out.baseline = r.baseline.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
+            out.baseline = r.baseline.as_ref().and_then(|b| b.as_ref().ok()).and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
             out.dle = r.dle.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
             out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { sat: t.sat, prediction: *p }).collect();
         }

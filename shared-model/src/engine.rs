@@ -24,8 +24,8 @@ use crate::MAX_SATS;
 
 /// A forward pass with its working memory.
 pub trait Network {
-    /// Head outputs of one window.
-    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError>;
+    /// Head outputs of positions `first..` of one window (those of the newest epoch).
+    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError>;
 }
 
 /// The f32 reference network.
@@ -40,8 +40,8 @@ impl F32Network {
 }
 
 impl Network for F32Network {
-    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError> {
-        reference::forward(blob, window, &mut self.0, out)
+    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
+        reference::forward_from(blob, window, first, &mut self.0, out)
     }
 }
 
@@ -57,8 +57,8 @@ impl IntegerNetwork {
 }
 
 impl Network for IntegerNetwork {
-    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, out: &mut HeadOutputs) -> Result<(), BlobError> {
-        integer::forward(blob, window, &mut self.0, out)
+    fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
+        integer::forward_from(blob, window, first, &mut self.0, out)
     }
 }
 
@@ -69,13 +69,22 @@ pub struct EngineConfig {
     pub initial: SolverConfig,
     /// MAPA and the reference baseline.
     pub mapa: SolverConfig,
+    /// Also fit the reference baseline (for evaluation; the co-processor does not need it).
+    pub reference_baseline: bool,
 }
 
 impl Default for EngineConfig {
     fn default() -> Self {
         // MAPA's Huber threshold is the initial WLS's: on the validation split it gave a lower
         // score than the paper's plain fit in every category (docs/RESULTS.md).
-        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { levenberg_marquardt: true, ..SolverConfig::default() } }
+        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { levenberg_marquardt: true, ..SolverConfig::default() }, reference_baseline: true }
+    }
+}
+
+impl EngineConfig {
+    /// What the co-processor runs: the default without the reference baseline fit.
+    pub fn device() -> Self {
+        EngineConfig { reference_baseline: false, ..EngineConfig::default() }
     }
 }
 
@@ -88,8 +97,9 @@ pub struct EpochResult {
     pub tokens: heapless::Vec<Token, MAX_SATS>,
     /// The network's output per measurement; `None` for tokens it did not see.
     pub predictions: heapless::Vec<Option<Prediction>, MAX_SATS>,
-    /// The reference baseline: MAPA's fit without the network's outputs.
-    pub baseline: Result<Pvt, SolveError>,
+    /// The reference baseline: MAPA's fit without the network's outputs (`None` when the
+    /// configuration leaves it out).
+    pub baseline: Option<Result<Pvt, SolveError>>,
     /// DLE-PVT: MAPA with corrections and predicted σ.
     pub dle: Result<Pvt, SolveError>,
 }
@@ -215,7 +225,8 @@ impl<'a, N: Network> Engine<'a, N> {
         if taken > 0 {
             let tensors = self.window.tensors(&self.blob.feature_stats());
             self.charge(Stage::Tokens);
-            self.work.network.forward(&self.blob, &tensors, &mut self.work.head).map_err(EngineError::Blob)?;
+            let newest = self.window.len() - taken;
+            self.work.network.forward(&self.blob, &tensors, newest, &mut self.work.head).map_err(EngineError::Blob)?;
             self.charge(Stage::Model);
         }
         // The epoch's network tokens are the last `taken` positions of the window, in order.
@@ -247,7 +258,8 @@ impl<'a, N: Network> Engine<'a, N> {
             }
             solve(&meas, atmosphere, &self.config.mapa, start)
         };
-        let (baseline, dle) = (fit(false), fit(true));
+        let baseline = self.config.reference_baseline.then(|| fit(false));
+        let dle = fit(true);
         self.charge(Stage::Mapa);
         Ok(self.work.result.insert(EpochResult { initial, tokens, predictions, baseline, dle }))
     }

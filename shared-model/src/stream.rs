@@ -12,7 +12,8 @@
 //! are repaired as in the host's baseline run.
 //!
 //! Result frame (UBX framing, class [`RESULT_CLASS`], id [`RESULT_ID`]), little-endian:
-//! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference baseline fix,
+//! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference baseline fix (when
+//! configured),
 //! 2 DLE fix, 3 single-differenced), tokens `u8`, then three ECEF positions (initial,
 //! baseline, DLE) as 3 × `f64` raw bits (NaN when absent), then per token: constellation
 //! index `u8`, PRN `u8`, network flag `u8`, 0 `u8`, correction `f32`, sigma `f32` (NaN when the
@@ -196,8 +197,9 @@ pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heap
     let (flags, n, positions) = match r {
         Ok(e) => {
             let sd = e.initial.epoch.mode == crate::baseline::Mode::SingleDifferenced;
-            let flags = 1 | u8::from(e.baseline.is_ok()) << 1 | u8::from(e.dle.is_ok()) << 2 | u8::from(sd) << 3;
-            (flags, e.tokens.len(), [e.initial.pvt.pos, e.baseline.as_ref().map_or(nan, |p| p.pos), e.dle.as_ref().map_or(nan, |p| p.pos)])
+            let baseline = e.baseline.as_ref().and_then(|b| b.as_ref().ok());
+            let flags = 1 | u8::from(baseline.is_some()) << 1 | u8::from(e.dle.is_ok()) << 2 | u8::from(sd) << 3;
+            (flags, e.tokens.len(), [e.initial.pvt.pos, baseline.map_or(nan, |p| p.pos), e.dle.as_ref().map_or(nan, |p| p.pos)])
         }
         Err(_) => (0, 0, [nan; 3]),
     };

@@ -53,7 +53,7 @@ pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::str
     let bytes = firmware_blob();
     let blob = shared_model::inference::blob::Blob::parse(&bytes).expect("firmware blob");
     let mut work = Box::new(Workspace::new(IntegerNetwork::new()));
-    let mut engine = Engine::new(blob, &mut work, EngineConfig::default());
+    let mut engine = Engine::new(blob, &mut work, EngineConfig::device());
     let mut out = Sink(Vec::new());
     let (mut r, mut b) = (rover, base);
     let mut streams = Box::<shared_model::stream::StreamState>::default();

@@ -117,3 +117,27 @@ fn every_damaged_or_foreign_blob_is_refused() {
         assert!(e.to_string().contains("blob"));
     }
 }
+
+#[test]
+fn the_newest_rows_alone_are_computed_bit_for_bit() {
+    let (seqs, stats) = windows();
+    let calibration: Vec<_> = seqs.iter().step_by(5).map(|s| &s.tensors).collect();
+    let bytes = export_blob(&model(), &stats, &calibration).unwrap();
+    let blob = Blob::parse(&bytes).unwrap();
+    let (mut f, mut i) = (Box::new(Scratch::new()), Box::new(IntScratch::new()));
+    let mut all: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; WINDOW]);
+    let mut part: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; WINDOW]);
+    let mut compared = 0;
+    for seq in seqs.iter().step_by(11).filter(|s| s.tensors.len > 20) {
+        let first = seq.tensors.len - 9;
+        reference::forward(&blob, &seq.tensors, &mut f, &mut all).unwrap();
+        reference::forward_from(&blob, &seq.tensors, first, &mut f, &mut part).unwrap();
+        assert_eq!(all[first..], part[first..]);
+        assert!(part[..first].iter().all(|o| *o == [0.0; OUTPUTS]));
+        integer::forward(&blob, &seq.tensors, &mut i, &mut all).unwrap();
+        integer::forward_from(&blob, &seq.tensors, first, &mut i, &mut part).unwrap();
+        assert_eq!(all[first..], part[first..]);
+        compared += 1;
+    }
+    assert!(compared > 5);
+}

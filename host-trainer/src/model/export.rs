@@ -209,7 +209,7 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
     let mut scratch = Box::new(Scratch::new());
     let mut out: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; shared_model::window::WINDOW]);
     for t in calibration {
-        forward_observed(&blob, t, &mut scratch, &mut out, &mut cal).map_err(|e| e.to_string())?;
+        forward_observed(&blob, t, 0, &mut scratch, &mut out, &mut cal).map_err(|e| e.to_string())?;
     }
     let scale = |h: &Histogram| (h.quantile(CALIBRATION_QUANTILE) / f64::from(QMAX)) as f32;
     let mut in_scales: Vec<f32> = cal.inputs.iter().map(scale).collect();

@@ -7,6 +7,7 @@
 //! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
+use core::ops::Range;
 use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax};
 use super::reference::{embed, head};
 use super::requant::requantize;
@@ -60,7 +61,7 @@ impl<'a> Readers<'a, '_> {
     }
 }
 
-fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, k: &mut [RowI8; WINDOW], v: &mut [RowI8; WINDOW]) -> Result<(), BlobError> {
+fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut [RowI8; WINDOW], v: &mut [RowI8; WINDOW]) -> Result<(), BlobError> {
     let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);
@@ -77,7 +78,7 @@ fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<
     }
     let score_factor = wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32);
     let mut scores = [0.0f32; WINDOW];
-    for row in x.iter_mut().take(len) {
+    for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
         quantize_row(row, wq.in_scale, &mut x8);
         linear_i8_requantized(&wq, &x8, &mut q, false);
@@ -109,10 +110,10 @@ fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<
     Ok(())
 }
 
-fn feed_forward_block(r: &mut Readers<'_, '_>, x: &mut Activations, len: usize) -> Result<(), BlobError> {
+fn feed_forward_block(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
     let (inner, outer) = (r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
-    for row in x.iter_mut().take(len) {
+    for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let mut x8: RowI8 = [0; D_MODEL];
         quantize_row(row, inner.in_scale, &mut x8);
         let mut hidden = [0i8; D_FF];
@@ -129,18 +130,24 @@ fn feed_forward_block(r: &mut Readers<'_, '_>, x: &mut Activations, len: usize) 
 
 /// Head outputs for every position of `t` (zeros on padding), integer path.
 pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    forward_from(blob, t, 0, s, out)
+}
+
+/// Head outputs for positions `first..` only (as [`super::reference::forward_from`]).
+pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
     let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut r.floats, t, &mut s.embedded)?;
     s.x = s.embedded;
     for _ in 0..ENCODER_BLOCKS {
-        attention_block(&mut r, &mut s.x, None, len, &mut s.k, &mut s.v)?;
-        feed_forward_block(&mut r, &mut s.x, len)?;
+        attention_block(&mut r, &mut s.x, None, len, 0..len, &mut s.k, &mut s.v)?;
+        feed_forward_block(&mut r, &mut s.x, 0..len)?;
     }
-    for _ in 0..DECODER_BLOCKS {
-        attention_block(&mut r, &mut s.embedded, None, len, &mut s.k, &mut s.v)?;
-        attention_block(&mut r, &mut s.embedded, Some(&s.x), len, &mut s.k, &mut s.v)?;
-        feed_forward_block(&mut r, &mut s.embedded, len)?;
+    for block in 0..DECODER_BLOCKS {
+        let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
+        attention_block(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.k, &mut s.v)?;
+        attention_block(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.k, &mut s.v)?;
+        feed_forward_block(&mut r, &mut s.embedded, rows)?;
     }
-    head(&mut r.floats, &s.embedded, len, out)
+    head(&mut r.floats, &s.embedded, first.min(len)..len, out)
 }

@@ -3,6 +3,7 @@
 //! `window × window × heads` tensor), and keys/values of padding are never computed.
 
 use super::blob::{Blob, BlobError, Cursor, LinearF32};
+use core::ops::Range;
 use super::kernels::{layer_norm, linear, relu, softmax};
 use super::{Activations, HeadOutputs, Row, CONSTELLATIONS, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM, HEAD_HIDDEN, OUTPUTS};
 use crate::tokens::MP_INDICATORS;
@@ -96,8 +97,9 @@ impl<'a, O: Observer> Pass<'a, '_, O> {
     }
 }
 
-/// `x[i] = LN(x[i] + Attention(x[i], memory))` for the first `len` rows; `k`, `v` scratch.
-fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, memory: Option<&Activations>, len: usize, k: &mut Activations, v: &mut Activations) -> Result<(), BlobError> {
+/// `x[i] = LN(x[i] + Attention(x[i], memory))` for the query `rows`, keys and values from the
+/// first `len` rows of `memory` (or `x`); `k`, `v` scratch.
+fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut Activations, v: &mut Activations) -> Result<(), BlobError> {
     let ((iq, wq), (ik, wk), (iv, wv), (io, wo)) = (p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?);
     let norm = p.c.norm()?;
     {
@@ -113,7 +115,7 @@ fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, me
     }
     let scale = libm::sqrtf(HEAD_DIM as f32);
     let mut scores = [0.0f32; WINDOW];
-    for row in x.iter_mut().take(len) {
+    for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let mut q: Row = [0.0; D_MODEL];
         linear(&wq, row, &mut q);
         p.observer.input(iq, row);
@@ -143,11 +145,11 @@ fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, me
     Ok(())
 }
 
-/// `x[i] = LN(x[i] + FF(x[i]))` for the first `len` rows.
-fn feed_forward_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, len: usize) -> Result<(), BlobError> {
+/// `x[i] = LN(x[i] + FF(x[i]))` for `rows`.
+fn feed_forward_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
     let ((i_inner, inner), (i_outer, outer)) = (p.linear(D_FF, D_MODEL)?, p.linear(D_MODEL, D_FF)?);
     let norm = p.c.norm()?;
-    for row in x.iter_mut().take(len) {
+    for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let mut hidden = [0.0f32; D_FF];
         linear(&inner, row, &mut hidden);
         relu(&mut hidden);
@@ -166,32 +168,40 @@ fn feed_forward_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations,
 
 /// Head outputs for every position of `t` (zeros on padding).
 pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut Scratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
-    forward_observed(blob, t, s, out, &mut ())
+    forward_observed(blob, t, 0, s, out, &mut ())
 }
 
-/// [`forward`], showing `observer` the values at the integer path's quantization points.
-pub fn forward_observed<O: Observer>(blob: &Blob<'_>, t: &WindowTensors, s: &mut Scratch, out: &mut HeadOutputs, observer: &mut O) -> Result<(), BlobError> {
+/// Head outputs for positions `first..` of `t` only (the rest zero): the last decoder block
+/// and the head skip the other query rows, which nothing downstream reads; the outputs
+/// computed are those of [`forward`], bit for bit.
+pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut Scratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    forward_observed(blob, t, first, s, out, &mut ())
+}
+
+/// [`forward_from`], showing `observer` the values at the integer path's quantization points.
+pub fn forward_observed<O: Observer>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut Scratch, out: &mut HeadOutputs, observer: &mut O) -> Result<(), BlobError> {
     let mut p = Pass { c: blob.f32_cursor(), observer, linear: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut p.c, t, &mut s.embedded)?;
     s.x = s.embedded;
     for _ in 0..ENCODER_BLOCKS {
-        attention_block(&mut p, &mut s.x, None, len, &mut s.k, &mut s.v)?;
-        feed_forward_block(&mut p, &mut s.x, len)?;
+        attention_block(&mut p, &mut s.x, None, len, 0..len, &mut s.k, &mut s.v)?;
+        feed_forward_block(&mut p, &mut s.x, 0..len)?;
     }
-    for _ in 0..DECODER_BLOCKS {
-        attention_block(&mut p, &mut s.embedded, None, len, &mut s.k, &mut s.v)?;
-        attention_block(&mut p, &mut s.embedded, Some(&s.x), len, &mut s.k, &mut s.v)?;
-        feed_forward_block(&mut p, &mut s.embedded, len)?;
+    for block in 0..DECODER_BLOCKS {
+        let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
+        attention_block(&mut p, &mut s.embedded, None, len, rows.clone(), &mut s.k, &mut s.v)?;
+        attention_block(&mut p, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.k, &mut s.v)?;
+        feed_forward_block(&mut p, &mut s.embedded, rows)?;
     }
-    head(&mut p.c, &s.embedded, len, out)
+    head(&mut p.c, &s.embedded, first.min(len)..len, out)
 }
 
-/// The MLP head (f32 in both passes) on the first `len` rows of the decoder stream.
-pub(super) fn head(c: &mut Cursor<'_>, x: &Activations, len: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
+/// The MLP head (f32 in both passes) on `rows` of the decoder stream.
+pub(super) fn head(c: &mut Cursor<'_>, x: &Activations, rows: Range<usize>, out: &mut HeadOutputs) -> Result<(), BlobError> {
     let (hidden_layer, output_layer) = (c.linear(HEAD_HIDDEN, D_MODEL)?, c.linear(OUTPUTS, HEAD_HIDDEN)?);
     *out = [[0.0; OUTPUTS]; WINDOW];
-    for (row, o) in x.iter().zip(out.iter_mut()).take(len) {
+    for (row, o) in x.iter().zip(out.iter_mut()).take(rows.end).skip(rows.start) {
         let mut hidden = [0.0f32; HEAD_HIDDEN];
         linear(&hidden_layer, row, &mut hidden);
         relu(&mut hidden);
