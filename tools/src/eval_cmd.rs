@@ -48,7 +48,8 @@ impl SplitArg {
 /// What `dlepvt eval` and `dlepvt audit` run: models, scenarios, split and MAPA mode.
 #[derive(Args)]
 pub struct Selection {
-    /// Finished SPRVO / FNT runs with an exported model.dleb (several seeds per method pool).
+    /// Finished SPRVO / FNT runs with an exported model.dleb (several seeds per method pool);
+    /// put another option or `--` between this list and the scenarios.
     #[arg(long, num_args = 1.., required = true)]
     pub models: Vec<PathBuf>,
     /// Scenario manifests; only the epochs the split puts in --on are used.
