@@ -8,14 +8,14 @@ use crate::split::{Split, SplitName};
 use shared_model::baseline::Mode;
 use shared_model::engine::{Engine, Network};
 use shared_model::inference::Prediction;
-use shared_model::satellite::SatId;
+use shared_model::tokens::Token;
 use shared_model::time::GpsTime;
 
 /// The network's output for one token of an epoch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TokenOutput {
-    /// Satellite.
-    pub sat: SatId,
+    /// The token (satellite, angles, velocity, multipath indicators).
+    pub token: Token,
     /// Correction and σ, for tokens the network saw.
     pub prediction: Option<Prediction>,
 }
@@ -70,7 +70,7 @@ pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName,
             let t = r.initial.time;
             out.baseline = r.baseline.as_ref().and_then(|b| b.as_ref().ok()).and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
             out.dle = r.dle.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
-            out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { sat: t.sat, prediction: *p }).collect();
+            out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { token: *t, prediction: *p }).collect();
         }
         eval.epochs.push(out);
     }

@@ -2,6 +2,7 @@
 //! `shared-model` types, running the baseline over whole scenarios, and the error statistics
 //! and output files of the evaluation.
 
+pub mod analysis;
 pub mod baseline_run;
 pub mod dataset;
 pub mod dle_run;

@@ -1,5 +1,6 @@
 //! `dlepvt`: the DLE-PVT command line.
 
+mod analyze_cmd;
 mod audit_cmd;
 mod baseline_cmd;
 mod bench_cmd;
@@ -44,6 +45,8 @@ enum Command {
     Export(export_cmd::ExportArgs),
     /// DLE-PVT against the baseline per scenario category (the paper's Table 5).
     Eval(eval_cmd::EvalArgs),
+    /// What the network's outputs follow: correlation of corrections and log σ with each feature.
+    Analyze(analyze_cmd::AnalyzeArgs),
     /// Integer network against f32: per-token differences and score change per category.
     Audit(audit_cmd::AuditArgs),
     /// A scenario's RINEX as the rover UBX and base RTCM 3 byte streams the firmware reads.
@@ -65,6 +68,7 @@ fn main() -> anyhow::Result<()> {
         Command::Export(args) => export_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Audit(args) => audit_cmd::run(&args),
+        Command::Analyze(args) => analyze_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
     }
 }

@@ -1,0 +1,94 @@
+//! The paper's analyses of the network's outputs. So far: the correlation of the predicted
+//! correction and log-sigma with each input feature (analysis (b) of the analyses issue).
+
+use shared_model::inference::Prediction;
+use shared_model::tokens::Token;
+
+/// Pearson correlation of paired samples; `None` with fewer than 3 pairs or a constant side.
+pub fn pearson(pairs: &[(f64, f64)]) -> Option<f64> {
+    let n = pairs.len() as f64;
+    if pairs.len() < 3 {
+        return None;
+    }
+    let (mx, my) = (pairs.iter().map(|p| p.0).sum::<f64>() / n, pairs.iter().map(|p| p.1).sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in pairs {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// The token features the correlations are taken with, by name.
+pub const FEATURES: [&str; 11] = ["elevation", "sin azimuth", "cos azimuth", "velocity east", "velocity north", "velocity up", "C/N0", "C/N0 ratio", "range-rate consistency", "Doppler residual", "code residual"];
+
+fn features(t: &Token) -> [f64; 11] {
+    let az = f64::from(t.azimuth).to_radians();
+    let [ve, vn, vu] = t.velocity_enu.map(f64::from);
+    let [cn0, ratio, consistency, doppler, code] = t.mp.map(f64::from);
+    [f64::from(t.elevation), az.sin(), az.cos(), ve, vn, vu, cn0, ratio, consistency, doppler, code]
+}
+
+/// Per feature: correlation with the predicted correction and with log σ.
+pub fn feature_correlations(samples: &[(Token, Prediction)]) -> Vec<(&'static str, Option<f64>, Option<f64>)> {
+    let rows: Vec<([f64; 11], f64, f64)> = samples
+        .iter()
+        .filter(|(_, p)| p.sigma_m > 0.0)
+        .map(|(t, p)| (features(t), f64::from(p.correction_m), f64::from(p.sigma_m).ln()))
+        .collect();
+    FEATURES
+        .iter()
+        .enumerate()
+        .map(|(k, name)| {
+            let with = |pick: fn(&([f64; 11], f64, f64)) -> f64| pearson(&rows.iter().filter(|r| r.0[k].is_finite()).map(|r| (r.0[k], pick(r))).collect::<Vec<_>>());
+            (*name, with(|r| r.1), with(|r| r.2))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_model::satellite::{Constellation, SatId};
+    use shared_model::time::GpsTime;
+    use shared_model::tokens::Exclusion;
+
+    #[test]
+    fn pearson_of_known_relations() {
+        let line: Vec<(f64, f64)> = (0..20).map(|i| (f64::from(i), 2.0 * f64::from(i) + 1.0)).collect();
+        assert!((pearson(&line).unwrap() - 1.0).abs() < 1e-12);
+        let anti: Vec<(f64, f64)> = (0..20).map(|i| (f64::from(i), -f64::from(i))).collect();
+        assert!((pearson(&anti).unwrap() + 1.0).abs() < 1e-12);
+        // x and x² over a symmetric range: uncorrelated.
+        let parabola: Vec<(f64, f64)> = (-10..=10).map(|i| (f64::from(i), f64::from(i * i))).collect();
+        assert!(pearson(&parabola).unwrap().abs() < 1e-12);
+        assert_eq!(pearson(&[(1.0, 2.0), (1.0, 3.0), (1.0, 4.0)]), None);
+    }
+
+    #[test]
+    fn correlations_find_the_feature_the_outputs_follow() {
+        // Corrections made from the code residual, sigmas from the elevation: each shows up.
+        let samples: Vec<(Token, Prediction)> = (0..50)
+            .map(|i| {
+                let x = f32::from(i as u8);
+                let t = Token {
+                    sat: SatId { constellation: Constellation::Gps, prn: 1 },
+                    time: GpsTime::new(2000, f64::from(i)),
+                    azimuth: 10.0 + 7.0 * x % 300.0,
+                    elevation: 5.0 + x,
+                    velocity_enu: [1.0, (x * 0.37).sin(), 0.0],
+                    mp: [40.0 + (x * 1.7) % 5.0, 0.0, (x * 0.91).cos(), 0.1, 3.0 * x - 20.0],
+                    exclusion: Exclusion::default(),
+                };
+                (t, Prediction { correction_m: 0.5 * (3.0 * x - 20.0), sigma_m: (-0.05 * (5.0 + x)).exp() })
+            })
+            .collect();
+        let c = feature_correlations(&samples);
+        let get = |name: &str| c.iter().find(|r| r.0 == name).unwrap();
+        assert!((get("code residual").1.unwrap() - 1.0).abs() < 1e-9);
+        assert!((get("elevation").2.unwrap() + 1.0).abs() < 1e-6);
+        assert_eq!(get("velocity east").1, None, "a constant feature has no correlation");
+        assert!(get("C/N0").1.unwrap().abs() < 0.5);
+    }
+}
