@@ -1,5 +1,6 @@
-//! The paper's analyses of the network's outputs. So far: the correlation of the predicted
-//! correction and log-sigma with each input feature (analysis (b) of the analyses issue).
+//! The paper's analyses of the network's outputs: the weighted range residual error per bin of
+//! reference multipath (analysis (a) of the analyses issue) and the correlation of the
+//! predicted correction and log-sigma with each input feature (analysis (b)).
 
 use shared_model::inference::Prediction;
 use shared_model::tokens::Token;
@@ -47,12 +48,66 @@ pub fn feature_correlations(samples: &[(Token, Prediction)]) -> Vec<(&'static st
         .collect()
 }
 
+/// Upper edges (m) of the reference-multipath bins of [`weighted_residuals`] (|label|); the
+/// last bin is everything above the last edge.
+pub const MULTIPATH_BINS_M: [f64; 5] = [1.0, 3.0, 10.0, 30.0, 100.0];
+
+/// The 5th, 25th, 50th, 75th and 95th percentiles of the weighted residual error
+/// `(label − correction) / σ` of one multipath bin, with its token count.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResidualBin {
+    /// Upper edge of |label| (m); infinite for the last bin.
+    pub up_to_m: f64,
+    /// Tokens in the bin.
+    pub tokens: usize,
+    /// p5, p25, p50, p75, p95.
+    pub percentiles: [f64; 5],
+}
+
+/// Distribution of the weighted residual error per bin of |reference multipath| (the label):
+/// what is left of the multipath after the correction, in units of the predicted σ (a
+/// calibrated Laplace σ puts 63 % of it inside ±1).
+pub fn weighted_residuals(samples: &[(f32, Prediction)]) -> Vec<ResidualBin> {
+    let mut edges: Vec<f64> = MULTIPATH_BINS_M.to_vec();
+    edges.push(f64::INFINITY);
+    let mut low = 0.0;
+    edges
+        .into_iter()
+        .map(|up| {
+            let v: Vec<f64> = samples
+                .iter()
+                .filter(|(label, p)| (low..up).contains(&f64::from(label.abs())) && p.sigma_m > 0.0)
+                .map(|(label, p)| f64::from(label - p.correction_m) / f64::from(p.sigma_m))
+                .collect();
+            low = up;
+            let q = |x: f64| crate::evaluation::percentile(&v, x).unwrap_or(f64::NAN);
+            ResidualBin { up_to_m: up, tokens: v.len(), percentiles: [q(5.0), q(25.0), q(50.0), q(75.0), q(95.0)] }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use shared_model::satellite::{Constellation, SatId};
     use shared_model::time::GpsTime;
     use shared_model::tokens::Exclusion;
+
+    #[test]
+    fn weighted_residuals_are_binned_by_reference_multipath() {
+        let p = |c: f32, s: f32| Prediction { correction_m: c, sigma_m: s };
+        // Small multipath corrected exactly; large multipath half corrected with σ = 10 m.
+        let mut samples = vec![(0.5, p(0.5, 1.0)), (-0.8, p(-0.8, 2.0)), (0.2, p(0.2, 1.0))];
+        samples.extend((0..10).map(|i| (40.0 + i as f32, p(20.0 + i as f32 / 2.0, 10.0))));
+        let bins = weighted_residuals(&samples);
+        assert_eq!(bins.len(), MULTIPATH_BINS_M.len() + 1);
+        assert_eq!((bins[0].tokens, bins[0].percentiles[2]), (3, 0.0));
+        let big = bins.iter().find(|b| b.up_to_m == 100.0).unwrap();
+        assert_eq!(big.tokens, 10);
+        // (40 + i − 20 − i/2) / 10 = 2 + i/20, i = 0..9: median 2.225.
+        assert!((big.percentiles[2] - 2.225).abs() < 1e-6);
+        assert_eq!(bins.iter().map(|b| b.tokens).sum::<usize>(), 13);
+    }
 
     #[test]
     fn pearson_of_known_relations() {

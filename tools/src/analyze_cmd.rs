@@ -1,34 +1,56 @@
-//! `dlepvt analyze`: what the network's outputs follow. For now the correlation of the
-//! predicted correction and log σ with every input feature, per method (the analyses issue's
-//! part (b)), over the epochs of the chosen split.
+//! `dlepvt analyze`: what the network's outputs follow, per method, over the epochs of the
+//! chosen split: the correlation of the predicted correction and log σ with every input
+//! feature, and, with `--data` (prepared datasets, whose labels are the reference multipath),
+//! the weighted range residual error per multipath bin.
 
 use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, Precision, Selection};
-use crate::prepared::RunDir;
+use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use clap::Args;
-use host_trainer::analysis::feature_correlations;
+use host_trainer::analysis::{feature_correlations, weighted_residuals};
 use host_trainer::split::read_split;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// Arguments of `dlepvt analyze`.
 #[derive(Args)]
 pub struct AnalyzeArgs {
     #[command(flatten)]
     selection: Selection,
+    /// Prepared data (`dlepvt prepare`) of the scenarios: adds the weighted residual error per
+    /// reference-multipath bin.
+    #[arg(long)]
+    data: Option<std::path::PathBuf>,
 }
+
+/// Key of a token: scenario, rover time tag (raw bits), satellite.
+type TokenKey = (String, i32, u64, shared_model::satellite::SatId);
 
 /// Runs the subcommand.
 pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
     let args = &analyze.selection;
     let split = read_split(&args.split)?;
     let scenarios = load_scenarios(&args.scenarios)?;
+    let labels: HashMap<TokenKey, f32> = match &analyze.data {
+        None => HashMap::new(),
+        Some(dir) => read_prepared(dir)?
+            .datasets
+            .iter()
+            .flat_map(|d| d.tokens.iter().filter_map(|r| Some(((d.scenario.clone(), r.token.time.week(), r.token.time.tow().to_bits(), r.token.sat), r.label?))))
+            .collect(),
+    };
     let mut samples: BTreeMap<&'static str, Vec<_>> = BTreeMap::new();
+    let mut labelled: BTreeMap<&'static str, Vec<_>> = BTreeMap::new();
     for path in &args.models {
         let run = RunDir::open(path)?;
         let e = evaluate_run(&run, &scenarios, &split, args.on.split(), Precision::F32, engine_config(args.plain))?;
-        let pooled = samples.entry(e.method).or_default();
         for s in &e.scenarios {
-            pooled.extend(s.epochs.iter().flat_map(|x| &x.tokens).filter_map(|t| Some((t.token, t.prediction?))));
+            let outputs = s.epochs.iter().flat_map(|x| &x.tokens).filter_map(|t| Some((t.token, t.prediction?)));
+            for (token, p) in outputs {
+                samples.entry(e.method).or_default().push((token, p));
+                if let Some(label) = labels.get(&(s.name.clone(), token.time.week(), token.time.tow().to_bits(), token.sat)) {
+                    labelled.entry(e.method).or_default().push((*label, p));
+                }
+            }
         }
     }
     let mut json = serde_json::Map::new();
@@ -42,6 +64,20 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
             println!("| {name} | {} | {} |", f(*c), f(*s));
         }
         json.insert((*method).into(), serde_json::json!({"tokens": pooled.len(), "rows": rows.iter().map(|(n, c, s)| serde_json::json!({"feature": n, "correction": c, "log_sigma": s})).collect::<Vec<_>>()}));
+    }
+    for (method, pooled) in &labelled {
+        println!("\n{method}: weighted residual error (label − correction) / σ over {} labelled network tokens\n", pooled.len());
+        println!("| |reference multipath| (m) | tokens | p5 | p25 | p50 | p75 | p95 |");
+        println!("|---|---:|---:|---:|---:|---:|---:|");
+        let mut low = 0.0;
+        let mut bins = Vec::new();
+        for b in weighted_residuals(pooled) {
+            let [a, q1, m, q3, z] = b.percentiles;
+            println!("| {low}–{} | {} | {a:+.2} | {q1:+.2} | {m:+.2} | {q3:+.2} | {z:+.2} |", if b.up_to_m.is_finite() { b.up_to_m.to_string() } else { "∞".into() }, b.tokens);
+            bins.push(serde_json::json!({"from_m": low, "to_m": b.up_to_m.is_finite().then_some(b.up_to_m), "tokens": b.tokens, "p5_p25_p50_p75_p95": b.percentiles}));
+            low = b.up_to_m;
+        }
+        json.insert(format!("{method} weighted residuals"), serde_json::Value::Array(bins));
     }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
