@@ -67,7 +67,7 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
     }
     for (method, pooled) in &labelled {
         println!("\n{method}: weighted residual error (label − correction) / σ over {} labelled network tokens\n", pooled.len());
-        println!("| |reference multipath| (m) | tokens | p5 | p25 | p50 | p75 | p95 |");
+        println!("| reference multipath, absolute (m) | tokens | p5 | p25 | p50 | p75 | p95 |");
         println!("|---|---:|---:|---:|---:|---:|---:|");
         let mut low = 0.0;
         let mut bins = Vec::new();

@@ -38,7 +38,7 @@ pub fn run(audit: &AuditArgs) -> anyhow::Result<()> {
     let scenarios = load_scenarios(&args.scenarios)?;
     let which = args.on.split();
     let mut report = Vec::new();
-    println!("| run | category | tokens | correction |Δ| mean / p99 / max (m) | σ |Δ| mean / p99 / max (m) | score f32 (m) | score integer (m) | change |");
+    println!("| run | category | tokens | correction difference, mean / p99 / max (m) | σ difference, mean / p99 / max (m) | score f32 (m) | score integer (m) | change |");
     println!("|---|---|---|---|---|---|---|---|");
     for path in &args.models {
         let run = RunDir::open(path)?;
