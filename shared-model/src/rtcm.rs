@@ -11,7 +11,7 @@ use crate::ephemeris::{Ephemeris, GlonassEphemeris, KeplerEphemeris};
 use crate::framing::{self, Protocol};
 use crate::observables::{ObsEpoch, Observation};
 use crate::satellite::{carrier_frequency, Constellation, SatId};
-use crate::time::{GpsTime, SECONDS_PER_WEEK};
+use crate::time::{resolve_week_rollover, GpsTime, SECONDS_PER_WEEK};
 use crate::{Vec3, MAX_SATS, SPEED_OF_LIGHT};
 use core::f64::consts::PI;
 use rtcm_rs::msg::{Msg1005T, Msg1019T, Msg1020T, Msg1042T, Msg1046T};
@@ -76,8 +76,6 @@ pub struct MsmObservations {
     pub more: bool,
     /// Main-signal observations (Doppler from the phase-range rate).
     pub observations: heapless::Vec<Observation, MAX_SATS>,
-    /// GLONASS frequency channel per observation (0 for the other constellations).
-    pub channels: heapless::Vec<i8, MAX_SATS>,
 }
 
 /// What a base frame carries.
@@ -129,10 +127,9 @@ fn bits(data: &[u8], start: usize, len: usize) -> Option<u64> {
 }
 
 /// MSM cell masks must describe at most 64 cells (rtcm-rs relies on it).
-fn msm_cells_fit(frame: &[u8], constellation: Constellation) -> bool {
+fn msm_cells_fit(frame: &[u8]) -> bool {
     // Header bits after the 24-bit frame header: number 12, station 12, epoch 30, flags
     // 1 + 3 + 7 + 2 + 2 + 1 + 3 = 19, then the satellite mask (64) and signal mask (32).
-    let _ = constellation;
     let at = 24 + 12 + 12 + 30 + 19;
     match (bits(frame, at, 64), bits(frame, at + 64, 32)) {
         (Some(sat), Some(sig)) => sat.count_ones() * sig.count_ones() <= 64,
@@ -146,8 +143,8 @@ fn msm_cells_fit(frame: &[u8], constellation: Constellation) -> bool {
 #[inline(never)]
 pub fn decode(frame: &[u8], reference: GpsTime) -> Result<BaseMessage, RtcmError> {
     let number = message_number(frame).ok_or(RtcmError::Malformed)?;
-    let msm = Constellation::ALL.iter().copied().find(|c| msm7_number(*c) == number);
-    if msm.is_some_and(|c| !msm_cells_fit(frame, c)) {
+    let msm = Constellation::ALL.iter().any(|c| msm7_number(*c) == number);
+    if msm && !msm_cells_fit(frame) {
         return Err(RtcmError::Malformed);
     }
     let message = MessageFrame::new(frame).map_err(|_| RtcmError::Malformed)?.get_message();
@@ -193,11 +190,6 @@ pub fn encode_station(position: &Vec3, station: u16, out: &mut [u8]) -> Option<u
 /// Any rtcm-rs numeric field as f64.
 fn d<T: Into<f64>>(x: T) -> f64 {
     x.into()
-}
-
-/// Whole weeks of a constellation week number truncated to `modulus` nearest `reference_week`.
-fn full_week(truncated: u16, modulus: i32, reference_week: i32) -> i32 {
-    crate::time::resolve_week_rollover(truncated, modulus as u16, reference_week)
 }
 
 /// A [`KeplerEphemeris`] from an RTCM ephemeris message `$m` (1019, 1042 and 1046 name
@@ -254,7 +246,7 @@ macro_rules! kepler_message {
 
 fn gps_ephemeris(m: &Msg1019T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
     let sat = SatId::new(Constellation::Gps, m.gps_satellite_id).ok_or(RtcmError::Malformed)?;
-    let week = full_week(m.gps_week_number, 1024, reference.week());
+    let week = resolve_week_rollover(m.gps_week_number, 1024, reference.week());
     let toe = GpsTime::new(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::new(week, d(m.toc_s)).nearest_to(toe);
     Ok(Ephemeris::Kepler(kepler_from!(m, {
@@ -272,7 +264,7 @@ fn gps_ephemeris(m: &Msg1019T, reference: GpsTime) -> Result<Ephemeris, RtcmErro
 fn beidou_ephemeris(m: &Msg1042T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
     let sat = SatId::new(Constellation::BeiDou, m.bds_satellite_id).ok_or(RtcmError::Malformed)?;
     let (bdt_week, _) = reference.to_bdt();
-    let week = full_week(m.bds_week_number, 8192, bdt_week);
+    let week = resolve_week_rollover(m.bds_week_number, 8192, bdt_week);
     let toe = GpsTime::from_bdt(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::from_bdt(week, d(m.toc_s)).nearest_to(toe);
     Ok(Ephemeris::Kepler(kepler_from!(m, {
@@ -289,7 +281,7 @@ fn beidou_ephemeris(m: &Msg1042T, reference: GpsTime) -> Result<Ephemeris, RtcmE
 
 fn galileo_ephemeris(m: &Msg1046T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
     let sat = SatId::new(Constellation::Galileo, m.gal_satellite_id).ok_or(RtcmError::Malformed)?;
-    let week = full_week(m.gal_week_number, 4096, reference.week() - 1024);
+    let week = resolve_week_rollover(m.gal_week_number, 4096, reference.week() - 1024);
     let toe = GpsTime::from_gst(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::from_gst(week, d(m.toc_s)).nearest_to(toe);
     Ok(Ephemeris::Kepler(kepler_from!(m, {
@@ -311,15 +303,21 @@ fn glonass_day_start(t: GpsTime) -> GpsTime {
     t.add_seconds(-tod)
 }
 
+/// The instant `tod_s` seconds into a GLONASS day: of the day before, of, or after the day of
+/// `reference`, whichever is nearest to it.
+fn glonass_time_of_day(tod_s: f64, reference: GpsTime) -> GpsTime {
+    let day = glonass_day_start(reference);
+    [-86_400.0, 0.0, 86_400.0]
+        .iter()
+        .map(|offset| day.add_seconds(offset + tod_s))
+        .min_by(|a, b| libm::fabs(a.diff(reference)).total_cmp(&libm::fabs(b.diff(reference))))
+        .unwrap_or(reference)
+}
+
 fn glonass_ephemeris(m: &Msg1020T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
     let sat = SatId::new(Constellation::Glonass, m.glo_satellite_id).ok_or(RtcmError::Malformed)?;
-    // tb: minutes of the Moscow day; the day is the one that puts toe nearest the reference.
-    let day = glonass_day_start(reference);
-    let toe = [-86_400.0, 0.0, 86_400.0]
-        .iter()
-        .map(|offset| day.add_seconds(offset + 60.0 * d(m.tb_min)))
-        .min_by(|a, b| libm::fabs(a.diff(reference)).total_cmp(&libm::fabs(b.diff(reference))))
-        .ok_or(RtcmError::Malformed)?;
+    // tb: minutes of the Moscow day.
+    let toe = glonass_time_of_day(60.0 * d(m.tb_min), reference);
     let km = |x: f64| x * 1e3;
     Ok(Ephemeris::Glonass(GlonassEphemeris {
         sat,
@@ -456,7 +454,7 @@ mod msm {
             pub fn $decode(m: &rtcm_rs::msg::$t, reference: GpsTime) -> Result<MsmObservations, RtcmError> {
                 let c: Constellation = $c;
                 let time = ($time)(m, reference);
-                let mut out = MsmObservations { constellation: c, time, more: m.msm_multiple_message_flag != 0, observations: heapless::Vec::new(), channels: heapless::Vec::new() };
+                let mut out = MsmObservations { constellation: c, time, more: m.msm_multiple_message_flag != 0, observations: heapless::Vec::new() };
                 for s in m.data_segment.signal_data.iter() {
                     if s.signal_id != $sig_id {
                         continue;
@@ -467,7 +465,7 @@ mod msm {
                     let channel: i8 = ($channel)(sat_data);
                     let rate = sat_data.gnss_satellite_rough_phaserange_rates_m_s.zip(s.gnss_signal_fine_phaserange_rate_m_s).map(|(r, f)| f64::from(r) + f);
                     let obs = Observation { sat, code, doppler: rate.map(|r| doppler(r, c, channel)), cn0: s.gnss_signal_cnr_ext_dbhz };
-                    if out.observations.push(obs).is_err() || out.channels.push(channel).is_err() {
+                    if out.observations.push(obs).is_err() {
                         break;
                     }
                 }
@@ -481,11 +479,7 @@ mod msm {
     msm7!(decode_1077, Msg1077T, GpsSigId::new(1, 'C'), Constellation::Gps, NO_CHANNEL, |m: &Msg1077T, r| tow_time(m.gps_epoch_time_ms, 0.0, r));
     msm7!(decode_1097, Msg1097T, GalSigId::new(1, 'C'), Constellation::Galileo, NO_CHANNEL, |m: &Msg1097T, r| tow_time(m.gal_epoch_time_ms, 0.0, r));
     msm7!(decode_1127, Msg1127T, BdsSigId::new(2, 'I'), Constellation::BeiDou, NO_CHANNEL, |m: &Msg1127T, r| tow_time(m.bds_epoch_time_ms, 14.0, r));
-    msm7!(decode_1087, Msg1087T, GloSigId::new(1, 'C'), Constellation::Glonass, |d: &Msm57GloSat| d.glonass_satellite_frequency_channel_number.unwrap_or(0), |m: &Msg1087T, r: GpsTime| {
-        let day = glonass_day_start(r);
-        let tod = f64::from(m.glo_epoch_time_ms) / 1000.0;
-        [-86_400.0, 0.0, 86_400.0].iter().map(|d| day.add_seconds(d + tod)).min_by(|a, b| libm::fabs(a.diff(r)).total_cmp(&libm::fabs(b.diff(r)))).unwrap_or(r)
-    });
+    msm7!(decode_1087, Msg1087T, GloSigId::new(1, 'C'), Constellation::Glonass, |d: &Msm57GloSat| d.glonass_satellite_frequency_channel_number.unwrap_or(0), |m: &Msg1087T, r| glonass_time_of_day(f64::from(m.glo_epoch_time_ms) / 1000.0, r));
 
     /// The MSM7 message of `epoch`'s observations of constellation `c`.
     pub fn encode(c: Constellation, epoch: &ObsEpoch, station: u16, more: bool, glonass_channel: &dyn Fn(SatId) -> i8) -> Option<Message> {

@@ -89,7 +89,7 @@ impl BaseState {
     // Kept out of line: callers' stack frames stay small on the MCU.
     #[inline(never)]
     fn add_observations(&mut self, m: rtcm::MsmObservations) {
-        let epoch = match self.building.take() {
+        let mut epoch = match self.building.take() {
             Some(e) if e.time == m.time => e,
             // A new epoch before the old one said "last message": the old one is complete.
             Some(e) => {
@@ -98,7 +98,6 @@ impl BaseState {
             }
             None => ObsEpoch::new(m.time),
         };
-        let mut epoch = epoch;
         for o in &m.observations {
             let _ = epoch.push(*o);
         }
