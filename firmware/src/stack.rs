@@ -1,7 +1,7 @@
 //! Stack high-water mark: the free RAM between the end of the statics and the stack is
 //! painted at boot; the lowest overwritten word later tells how deep the stack went.
 //! (QEMU 7.2's netduinoplus2 does not model the core-coupled RAM, so the stack shares the
-//! 128 KiB SRAM with the statics.)
+//! 128 KiB SRAM with the statics; a stack that outgrew the gap would silently run into them.)
 
 const PAINT: u32 = 0x5AA5_5AA5;
 /// Words just below the current stack pointer left unpainted at boot (the painter's frame).

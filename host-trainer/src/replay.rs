@@ -5,13 +5,13 @@
 //! epoch the ephemerides it newly needs (the ones `shared_model::ephemeris::select` picks for
 //! its satellites, each sent once) — GPS as LNAV subframes in the rover stream (RXM-SFRBX,
 //! before the epoch's RXM-RAWX), the others as RTCM messages — and the base epochs up to and
-//! including the first at or after the rover epoch, as MSM7 (one message per constellation). A UD scenario has no
-//! observations: an empty GPS MSM7 at the rover epoch's time then marks the time instead.
+//! including the first at or after the rover epoch, as MSM4 or MSM7 (one message per
+//! constellation). A UD scenario has no observations: an empty GPS MSM7 at the rover epoch's time then marks the time instead.
 
 use crate::scenario::Scenario;
 use shared_model::ephemeris::{select, Ephemeris};
 use shared_model::observables::ObsEpoch;
-use shared_model::rtcm::{encode_ephemeris, encode_observations, encode_station, encode_time_marker, MAX_FRAME};
+use shared_model::rtcm::{encode_ephemeris, encode_observations, encode_station, encode_time_marker, MsmKind, MAX_FRAME};
 use shared_model::lnav;
 use shared_model::satellite::{Constellation, SatId};
 use shared_model::ubx::{encode_gps_sfrbx, encode_rawx};
@@ -39,8 +39,9 @@ fn append(out: &mut Vec<u8>, encode: impl FnOnce(&mut [u8]) -> Option<usize>, sc
     Ok(())
 }
 
-/// The streams of `scenario`; `ud` leaves the base observations out even when it has some.
-pub fn replay(scenario: &Scenario, ud: bool) -> Result<Streams, String> {
+/// The streams of `scenario` with the base observations as `msm`; `ud` leaves the base
+/// observations out even when it has some.
+pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, String> {
     let nav = &scenario.nav.ephemerides;
     let channels: HashMap<SatId, i8> = nav.iter().filter_map(|e| if let Ephemeris::Glonass(g) = e { Some((g.sat, g.channel)) } else { None }).collect();
     let channel = |s: SatId| channels.get(&s).copied().unwrap_or(0);
@@ -73,7 +74,7 @@ pub fn replay(scenario: &Scenario, ud: bool) -> Result<Streams, String> {
         }
         if base.is_some() {
             while let Some(b) = base_epochs.get(next_base) {
-                append(&mut out.base, |s| encode_observations(b, STATION_ID, &channel, s), &mut scratch)?;
+                append(&mut out.base, |s| encode_observations(b, msm, STATION_ID, &channel, s), &mut scratch)?;
                 next_base += 1;
                 if b.time.diff(epoch.time) >= 0.0 {
                     break;

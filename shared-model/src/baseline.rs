@@ -6,7 +6,7 @@ use crate::atmosphere::Klobuchar;
 use crate::ephemeris::{select, Ephemeris, EphemerisError};
 use crate::observables::{single_differenced, undifferenced, Measurement, MeasurementError, ObsEpoch};
 use crate::satellite::CONSTELLATIONS;
-use crate::solver::{solve, Atmosphere, Pvt, SolveError, SolverConfig};
+use crate::solver::{solve_into, Atmosphere, Pvt, SolveError, SolverConfig};
 use crate::time::GpsTime;
 use crate::{Vec3, MAX_SATS, SPEED_OF_LIGHT};
 
@@ -80,13 +80,27 @@ pub struct EpochMeasurements {
     pub rejections: Rejections,
 }
 
+impl EpochMeasurements {
+    /// No measurements (`const`, for a firmware `static`).
+    pub const EMPTY: EpochMeasurements = EpochMeasurements {
+        mode: Mode::Undifferenced,
+        measurements: heapless::Vec::new(),
+        rejections: Rejections { missing_ephemeris: 0, stale_ephemeris: 0, unhealthy: 0, invalid_ephemeris: 0, implausible_code: 0, no_base_observation: 0 },
+    };
+}
+
 /// Forms the epoch's measurements: SD against `base` when given, UD otherwise.
 pub fn measurements(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris]) -> EpochMeasurements {
-    let mut out = EpochMeasurements {
-        mode: if base.is_some() { Mode::SingleDifferenced } else { Mode::Undifferenced },
-        measurements: heapless::Vec::new(),
-        rejections: Rejections::default(),
-    };
+    let mut out = EpochMeasurements::EMPTY;
+    measurements_into(rover, base, ephemerides, &mut out);
+    out
+}
+
+/// [`measurements`] written into `out` (no stack copy on the MCU).
+pub fn measurements_into(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], out: &mut EpochMeasurements) {
+    out.mode = if base.is_some() { Mode::SingleDifferenced } else { Mode::Undifferenced };
+    out.measurements.clear();
+    out.rejections = Rejections::default();
     for obs in &rover.observations {
         let result = select(ephemerides, obs.sat, rover.time)
             .map_err(MeasurementError::from)
@@ -105,7 +119,6 @@ pub fn measurements(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ep
             Err(e) => out.rejections.count(e),
         }
     }
-    out
 }
 
 /// The baseline solution of one epoch.
@@ -119,6 +132,11 @@ pub struct BaselineFix {
     pub time: GpsTime,
     /// The rover epoch's time tag.
     pub rover_tag: GpsTime,
+}
+
+impl BaselineFix {
+    /// No fix (`const`, for a firmware `static`).
+    pub const EMPTY: BaselineFix = BaselineFix { epoch: EpochMeasurements::EMPTY, pvt: Pvt::EMPTY, time: GpsTime::ORIGIN, rover_tag: GpsTime::ORIGIN };
 }
 
 /// Why an epoch has no baseline.
@@ -141,13 +159,29 @@ pub fn solve_epoch(
     cfg: &SolverConfig,
     initial: Option<Vec3>,
 ) -> Result<BaselineFix, BaselineError> {
-    let epoch = measurements(rover, base, ephemerides);
+    let mut fix = BaselineFix::EMPTY;
+    solve_epoch_into(rover, base, ephemerides, klobuchar, cfg, initial, &mut fix).map(|()| fix)
+}
+
+/// [`solve_epoch`] written into `out` (no stack copy on the MCU); after an error `out` holds
+/// the measurements but no meaningful solution.
+pub fn solve_epoch_into(
+    rover: &ObsEpoch,
+    base: Option<&Base<'_>>,
+    ephemerides: &[Ephemeris],
+    klobuchar: &Klobuchar,
+    cfg: &SolverConfig,
+    initial: Option<Vec3>,
+    out: &mut BaselineFix,
+) -> Result<(), BaselineError> {
+    measurements_into(rover, base, ephemerides, &mut out.epoch);
+    let epoch = &out.epoch;
     let atmosphere = Atmosphere { klobuchar: *klobuchar, tow: rover.time.tow() };
     let atmosphere = (epoch.mode == Mode::Undifferenced).then_some(&atmosphere);
-    let pvt = solve(&epoch.measurements, atmosphere, cfg, initial)
-        .map_err(|solve| BaselineError { solve, rejections: epoch.rejections })?;
-    let clock = receiver_clock(&epoch.measurements, &pvt);
-    Ok(BaselineFix { time: rover.time.add_seconds(-clock / SPEED_OF_LIGHT), rover_tag: rover.time, epoch, pvt })
+    solve_into(&epoch.measurements, atmosphere, cfg, initial, &mut out.pvt).map_err(|solve| BaselineError { solve, rejections: epoch.rejections })?;
+    let clock = receiver_clock(&epoch.measurements, &out.pvt);
+    (out.time, out.rover_tag) = (rover.time.add_seconds(-clock / SPEED_OF_LIGHT), rover.time);
+    Ok(())
 }
 
 /// The rover's absolute clock (m) for time-tagging: the first constellation's clock, plus in

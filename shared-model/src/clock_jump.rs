@@ -26,7 +26,9 @@ type RawEpoch = heapless::Vec<(SatId, f64, Option<f64>), MAX_SATS>;
 /// Stateful detector / repairer; feed it every epoch of one receiver in time order.
 #[derive(Clone, Debug, Default)]
 pub struct ClockJumpRepair {
-    previous: Option<(GpsTime, RawEpoch)>,
+    /// Time of the previous epoch, `None` before the first.
+    previous_time: Option<GpsTime>,
+    previous: RawEpoch,
     offset: f64,
     jumps: u32,
 }
@@ -34,7 +36,7 @@ pub struct ClockJumpRepair {
 impl ClockJumpRepair {
     /// A repairer that has seen no epoch (`const`).
     pub const fn new() -> Self {
-        ClockJumpRepair { previous: None, offset: 0.0, jumps: 0 }
+        ClockJumpRepair { previous_time: None, previous: heapless::Vec::new(), offset: 0.0, jumps: 0 }
     }
 
     /// Accumulated offset (m) currently removed from pseudoranges.
@@ -51,25 +53,24 @@ impl ClockJumpRepair {
     /// repair to `epoch` in place. Returns the jump (m, a multiple of c·1 ms) found at this
     /// epoch, if any.
     pub fn repair(&mut self, epoch: &mut ObsEpoch) -> Option<f64> {
-        let raw: RawEpoch =
-            epoch.observations.iter().map(|o| (o.sat, o.code, o.doppler)).collect();
-        let jump = self.previous.as_ref().and_then(|(t, prev)| {
-            let dt = epoch.time.diff(*t);
+        let prev = &self.previous;
+        let jump = self.previous_time.and_then(|t| {
+            let dt = epoch.time.diff(t);
             if !(dt > 0.0 && dt <= MAX_GAP_S) {
                 return None;
             }
             let mut changes = [0.0; MAX_SATS];
             let mut n = 0;
-            for (sat, code, doppler) in &raw {
-                let Some((_, p_code, p_doppler)) = prev.iter().find(|(s, _, _)| s == sat) else {
+            for o in &epoch.observations {
+                let Some((_, p_code, p_doppler)) = prev.iter().find(|(s, _, _)| *s == o.sat) else {
                     continue;
                 };
-                let predicted = match (doppler, p_doppler) {
+                let predicted = match (o.doppler, p_doppler) {
                     (Some(d), Some(pd)) => -(d + pd) / 2.0 * SPEED_OF_LIGHT / FREQ_L1 * dt,
                     _ => 0.0,
                 };
                 if let Some(slot) = changes.get_mut(n) {
-                    *slot = code - p_code - predicted;
+                    *slot = o.code - p_code - predicted;
                     n += 1;
                 }
             }
@@ -86,7 +87,12 @@ impl ClockJumpRepair {
             self.offset += j;
             self.jumps = self.jumps.saturating_add(1);
         }
-        self.previous = Some((epoch.time, raw));
+        self.previous.clear();
+        for o in &epoch.observations {
+            // Same capacity as the epoch: cannot fail.
+            let _ = self.previous.push((o.sat, o.code, o.doppler));
+        }
+        self.previous_time = Some(epoch.time);
         if self.offset != 0.0 {
             for o in epoch.observations.iter_mut() {
                 o.code -= self.offset;

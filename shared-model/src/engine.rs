@@ -10,16 +10,16 @@
 //! *reference baseline* the evaluation compares against, as in the paper.
 
 use crate::atmosphere::Klobuchar;
-use crate::baseline::{solve_epoch, Base, BaselineError, BaselineFix, Mode};
+use crate::baseline::{solve_epoch_into, Base, BaselineError, BaselineFix, Mode};
 use crate::ephemeris::Ephemeris;
 use crate::inference::blob::{Blob, BlobError};
 use crate::inference::integer::{self, IntScratch};
 use crate::inference::reference::{self, Scratch};
 use crate::inference::{HeadOutputs, Prediction, OUTPUTS};
 use crate::observables::{Measurement, ObsEpoch};
-use crate::solver::{solve, Atmosphere, Pvt, SolveError, SolverConfig};
+use crate::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
 use crate::tokens::{Token, Tokenizer, EXCLUDED_SIGMA_M};
-use crate::window::{Window, WINDOW};
+use crate::window::{Window, WindowTensors, WINDOW};
 use crate::MAX_SATS;
 
 /// A forward pass with its working memory.
@@ -99,9 +99,9 @@ pub struct EpochResult {
     pub predictions: heapless::Vec<Option<Prediction>, MAX_SATS>,
     /// The reference baseline: MAPA's fit without the network's outputs (`None` when the
     /// configuration leaves it out).
-    pub baseline: Option<Result<Pvt, SolveError>>,
+    pub baseline: Option<Result<Solution, SolveError>>,
     /// DLE-PVT: MAPA with corrections and predicted σ.
-    pub dle: Result<Pvt, SolveError>,
+    pub dle: Result<Solution, SolveError>,
 }
 
 /// Why an epoch gave nothing.
@@ -116,20 +116,59 @@ pub enum EngineError {
     NoBase,
 }
 
-/// The engine's large working memory (network scratch, head outputs, the last result;
-/// 61 KiB with the integer network), kept outside the engine so that firmware can place it
-/// in a `static` built at compile time.
+impl EpochResult {
+    /// Nothing yet (`const`, for a firmware `static`).
+    const EMPTY: EpochResult = EpochResult { initial: BaselineFix::EMPTY, tokens: heapless::Vec::new(), predictions: heapless::Vec::new(), baseline: None, dle: Err(SolveError::NoConvergence) };
+}
+
+/// Everything large the engine keeps and works in: tokenizer and window state, the network
+/// and its tensors, and the last result (about 75 KiB with the integer
+/// network). Kept outside the engine so that firmware can place it in a
+/// `static` built at compile time; every epoch is computed in place, so the stack holds
+/// no copy of it.
 #[derive(Debug)]
 pub struct Workspace<N> {
     network: N,
     head: HeadOutputs,
-    result: Option<EpochResult>,
+    tokenizer: Tokenizer,
+    window: Window,
+    tensors: WindowTensors,
+    /// The MAPA fits' full output (per-measurement details included).
+    mapa: Pvt,
+    result: EpochResult,
 }
 
 impl<N> Workspace<N> {
     /// A workspace for `network`.
     pub const fn new(network: N) -> Self {
-        Workspace { network, head: [[0.0; OUTPUTS]; WINDOW], result: None }
+        Workspace {
+            network,
+            head: [[0.0; OUTPUTS]; WINDOW],
+            tokenizer: Tokenizer::new(),
+            window: Window::new(),
+            tensors: WindowTensors::new(),
+            mapa: Pvt::EMPTY,
+            result: EpochResult::EMPTY,
+        }
+    }
+}
+
+/// Clock ticks charged to each [`Stage`].
+struct Profile {
+    clock: Option<fn() -> u64>,
+    last_mark: u64,
+    ticks: [u64; STAGES],
+}
+
+impl Profile {
+    fn charge(&mut self, stage: Stage) {
+        if let Some(clock) = self.clock {
+            let now = clock();
+            if let Some(t) = self.ticks.get_mut(stage as usize) {
+                *t += now.wrapping_sub(self.last_mark);
+            }
+            self.last_mark = now;
+        }
     }
 }
 
@@ -151,116 +190,121 @@ pub enum Stage {
 /// Number of [`Stage`]s.
 pub const STAGES: usize = 5;
 
-/// The engine: tokenizer and window state across epochs, the network and its blob.
+/// The engine: its blob, configuration and solver seed; the state across epochs lives in
+/// its [`Workspace`].
 pub struct Engine<'a, N: Network> {
     blob: Blob<'a>,
     work: &'a mut Workspace<N>,
     config: EngineConfig,
-    tokenizer: Tokenizer,
-    window: Window,
     previous: Option<crate::Vec3>,
-    clock: Option<fn() -> u64>,
-    last_mark: u64,
-    ticks: [u64; STAGES],
+    profile: Profile,
 }
 
 impl<'a, N: Network> Engine<'a, N> {
-    /// A fresh engine (empty window) working in `work`.
+    /// A fresh engine (empty window, rule counts zero) working in `work`.
     pub fn new(blob: Blob<'a>, work: &'a mut Workspace<N>, config: EngineConfig) -> Self {
-        Engine { blob, work, config, tokenizer: Tokenizer::new(), window: Window::new(), previous: None, clock: None, last_mark: 0, ticks: [0; STAGES] }
+        work.tokenizer = Tokenizer::new();
+        work.window = Window::new();
+        Engine { blob, work, config, previous: None, profile: Profile { clock: None, last_mark: 0, ticks: [0; STAGES] } }
     }
 
     /// Profiles every step with `clock` (a monotonic counter, e.g. the MCU's SysTick).
     pub fn set_clock(&mut self, clock: fn() -> u64) {
-        self.last_mark = clock();
-        self.clock = Some(clock);
+        self.profile.last_mark = clock();
+        self.profile.clock = Some(clock);
     }
 
     /// Charges the clock ticks since the previous mark to `stage` (no-op without a clock).
     pub fn charge(&mut self, stage: Stage) {
-        if let Some(clock) = self.clock {
-            let now = clock();
-            if let Some(t) = self.ticks.get_mut(stage as usize) {
-                *t += now.wrapping_sub(self.last_mark);
-            }
-            self.last_mark = now;
-        }
+        self.profile.charge(stage);
     }
 
     /// Clock ticks per [`Stage`] so far.
     pub fn stage_ticks(&self) -> [u64; STAGES] {
-        self.ticks
+        self.profile.ticks
     }
 
     /// Forgets every earlier epoch (window, tokenizer, solver seed).
     pub fn reset(&mut self) {
-        self.tokenizer.reset();
-        self.window = Window::new();
+        self.work.tokenizer.reset();
+        self.work.window = Window::new();
         self.previous = None;
     }
 
     /// Tokens produced so far, by inclusion rule.
     pub fn rule_counts(&self) -> &crate::tokens::RuleCounts {
-        self.tokenizer.counts()
+        self.work.tokenizer.counts()
     }
 
     /// Runs one rover epoch (SD against `base` when given, UD otherwise); the result stays
-    /// borrowed from the engine until the next step.
+    /// borrowed from the engine until the next step. Computed in place in the workspace.
     // Kept out of line: callers' stack frames stay small on the MCU.
     #[inline(never)]
     pub fn step(&mut self, rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<&EpochResult, EngineError> {
-        self.work.result = None;
-        let initial = match solve_epoch(rover, base, ephemerides, klobuchar, &self.config.initial, self.previous) {
-            Ok(f) => f,
-            Err(e) => {
-                self.previous = None;
-                return Err(EngineError::Initial(e));
-            }
-        };
+        let Workspace { network, head, tokenizer, window, tensors, mapa: fit_output, result } = &mut *self.work;
+        if let Err(e) = solve_epoch_into(rover, base, ephemerides, klobuchar, &self.config.initial, self.previous, &mut result.initial) {
+            self.previous = None;
+            return Err(EngineError::Initial(e));
+        }
+        let initial = &result.initial;
         self.previous = Some(initial.pvt.pos);
-        self.charge(Stage::Baseline);
-        let tokens = self.tokenizer.tokens(&initial, &self.blob.cn0_template());
-        let taken = tokens.iter().filter(|t| self.window.push(**t)).count();
-        let mut predictions: heapless::Vec<Option<Prediction>, MAX_SATS> = heapless::Vec::new();
+        self.profile.charge(Stage::Baseline);
+        tokenizer.tokens_into(initial, &self.blob.cn0_template(), &mut result.tokens);
+        let taken = result.tokens.iter().filter(|t| window.push(**t)).count();
         if taken > 0 {
-            let tensors = self.window.tensors(&self.blob.feature_stats());
-            self.charge(Stage::Tokens);
-            let newest = self.window.len() - taken;
-            self.work.network.forward(&self.blob, &tensors, newest, &mut self.work.head).map_err(EngineError::Blob)?;
-            self.charge(Stage::Model);
+            window.tensors_into(&self.blob.feature_stats(), tensors);
+            self.profile.charge(Stage::Tokens);
+            let newest = window.len() - taken;
+            network.forward(&self.blob, tensors, newest, head).map_err(EngineError::Blob)?;
+            self.profile.charge(Stage::Model);
         }
         // The epoch's network tokens are the last `taken` positions of the window, in order.
-        let mut position = self.window.len() - taken;
+        let mut position = window.len() - taken;
         let correction = self.blob.correction();
-        for t in &tokens {
+        result.predictions.clear();
+        for t in &result.tokens {
             let p = t.exclusion.included().then(|| {
-                let out = self.work.head.get(position).copied().unwrap_or([0.0; OUTPUTS]);
+                let out = head.get(position).copied().unwrap_or([0.0; OUTPUTS]);
                 position += 1;
                 Prediction::from_head(out, &correction)
             });
             // One per measurement (≤ MAX_SATS): cannot fail.
-            let _ = predictions.push(p);
+            let _ = result.predictions.push(p);
         }
         let atmosphere = Atmosphere { klobuchar: *klobuchar, tow: rover.time.tow() };
         let atmosphere = (initial.epoch.mode == Mode::Undifferenced).then_some(&atmosphere);
         let start = Some(initial.pvt.pos);
-        let fit = |use_network: bool| {
-            let mut meas: heapless::Vec<Measurement, MAX_SATS> = initial.epoch.measurements.clone();
-            for (m, p) in meas.iter_mut().zip(&predictions) {
+        let mapa = &self.config.mapa;
+        // MAPA works on the initial measurements in place (no copy of them on the MCU's
+        // stack) and restores their codes afterwards, bit for bit (their σ is the modelled one,
+        // `None`, as the observables give it).
+        let mut codes = [0.0; MAX_SATS];
+        for (c, m) in codes.iter_mut().zip(&initial.epoch.measurements) {
+            *c = m.code;
+        }
+        // With the network's corrections and σ, or (reference baseline) without them; tokens
+        // the network did not see at EXCLUDED_SIGMA_M.
+        let mut fit = |use_network: bool, meas: &mut heapless::Vec<Measurement, MAX_SATS>| {
+            for ((m, p), code) in meas.iter_mut().zip(&result.predictions).zip(&codes) {
+                m.code = *code;
                 match p {
                     Some(p) if use_network => {
-                        m.code -= f64::from(p.correction_m);
+                        m.code = code - f64::from(p.correction_m);
                         m.code_sigma = Some(f64::from(p.sigma_m));
                     }
                     Some(_) => m.code_sigma = None,
                     None => m.code_sigma = Some(EXCLUDED_SIGMA_M),
                 }
             }
-            solve(&meas, atmosphere, &self.config.mapa, start)
+            solve_into(meas, atmosphere, mapa, start, fit_output).map(|()| fit_output.solution())
         };
-        let baseline = self.config.reference_baseline.then(|| fit(false));
-        let dle = fit(true);
-        self.charge(Stage::Mapa);
-        Ok(self.work.result.insert(EpochResult { initial, tokens, predictions, baseline, dle }))
+        let meas = &mut result.initial.epoch.measurements;
+        result.baseline = if self.config.reference_baseline { Some(fit(false, meas)) } else { None };
+        result.dle = fit(true, meas);
+        for (m, code) in meas.iter_mut().zip(codes) {
+            (m.code, m.code_sigma) = (code, None);
+        }
+        self.profile.charge(Stage::Mapa);
+        Ok(result)
     }
 }

@@ -11,8 +11,9 @@ use core::f64::consts::PI;
 
 /// TLM preamble.
 const PREAMBLE: u32 = 0x8B;
-/// Satellites whose subframes are being collected at once.
-const SLOTS: usize = 32;
+/// Satellites whose subframes are being collected at once (more than the GPS satellites
+/// ever above the horizon together, about 14).
+const SLOTS: usize = 16;
 
 /// One subframe: ten words, data bits 29..6, parity 5..0.
 pub type Subframe = [u32; 10];

@@ -43,6 +43,9 @@ pub struct ObsEpoch {
 pub struct CapacityExceeded;
 
 impl ObsEpoch {
+    /// No observations at [`GpsTime::ORIGIN`] (`const`, for a firmware `static`).
+    pub const EMPTY: ObsEpoch = ObsEpoch { time: GpsTime::ORIGIN, observations: heapless::Vec::new() };
+
     /// An epoch without observations.
     pub fn new(time: GpsTime) -> ObsEpoch {
         ObsEpoch { time, observations: heapless::Vec::new() }

@@ -350,16 +350,50 @@ fn gauss_newton(
     Err(SolveError::NoConvergence)
 }
 
+/// A fit's solution without the per-measurement details (what MAPA reports).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solution {
+    /// ECEF position (m).
+    pub pos: Vec3,
+    /// Receiver clock (m) per constellation, `None` where no measurement of it was used.
+    pub clocks: [Option<f64>; CONSTELLATIONS],
+    /// ECEF velocity (m/s) and clock drift (m/s), when enough range rates exist.
+    pub velocity: Option<(Vec3, f64)>,
+    /// Gauss-Newton iterations of the last fit.
+    pub iterations: u8,
+    /// Formal ECEF position covariance (m²) of the weighted fit.
+    pub pos_covariance: nalgebra::Matrix3<f64>,
+}
+
+impl Pvt {
+    /// The solution without the per-measurement details.
+    pub fn solution(&self) -> Solution {
+        Solution { pos: self.pos, clocks: self.clocks, velocity: self.velocity, iterations: self.iterations, pos_covariance: self.pos_covariance }
+    }
+
+    /// No solution (origin, no clocks, no satellites; `const`, for a firmware `static`).
+    pub const EMPTY: Pvt = Pvt {
+        pos: Vec3::new(0.0, 0.0, 0.0),
+        clocks: [None; CONSTELLATIONS],
+        velocity: None,
+        iterations: 0,
+        pos_covariance: nalgebra::Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        sats: heapless::Vec::new(),
+    };
+}
+
 /// Solves position, clocks and (when range rates allow) velocity for one epoch.
 ///
 /// `initial` seeds Gauss-Newton (the previous epoch's position, or `None` for the Earth's
 /// centre). `atmosphere` is `Some` in UD mode. Measurements beyond [`MAX_SATS`] are ignored.
-pub fn solve(
-    meas: &[Measurement],
-    atmosphere: Option<&Atmosphere>,
-    cfg: &SolverConfig,
-    initial: Option<Vec3>,
-) -> Result<Pvt, SolveError> {
+pub fn solve(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, initial: Option<Vec3>) -> Result<Pvt, SolveError> {
+    let mut pvt = Pvt::EMPTY;
+    solve_into(meas, atmosphere, cfg, initial, &mut pvt).map(|()| pvt)
+}
+
+/// [`solve`] writing the solution into `out` (no stack copy on the MCU); `out` holds no
+/// meaningful solution after an error.
+pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, initial: Option<Vec3>, out: &mut Pvt) -> Result<(), SolveError> {
     let meas = meas.get(..meas.len().min(MAX_SATS)).unwrap_or(&[]);
     let n = meas.len();
     let mut weights = [1.0; MAX_SATS];
@@ -385,7 +419,8 @@ pub fn solve(
         }
     }
     let pos = position_of(&state);
-    let mut sats: heapless::Vec<SatFit, MAX_SATS> = heapless::Vec::new();
+    let sats = &mut out.sats;
+    sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
     for (m, w) in meas.iter().zip(weights.iter()) {
         let g = geometry(m, &state, atmosphere);
@@ -408,10 +443,11 @@ pub fn solve(
             robust_weight: *w,
         });
     }
-    let velocity = solve_velocity(meas, &pos, cfg, &mut sats);
+    out.velocity = solve_velocity(meas, &pos, cfg, sats);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
-    let pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
-    Ok(Pvt { pos, clocks, velocity, iterations, pos_covariance, sats })
+    out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
+    (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
+    Ok(())
 }
 
 /// Linear WLS for velocity and clock drift from the range rates of used measurements; fills

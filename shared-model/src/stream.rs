@@ -1,6 +1,6 @@
 //! The co-processor's job on byte streams: the rover's UBX (RXM-RAWX measurements, RXM-SFRBX
 //! GPS LNAV ephemerides) and the base's RTCM 3
-//! (MSM7 observations, station position, ephemerides) in, one result frame and NMEA GGA/RMC
+//! (MSM4-7 observations, station position, ephemerides) in, one result frame and NMEA GGA/RMC
 //! per rover epoch out. The host and the firmware run this same code, so their outputs can
 //! be compared byte for byte.
 //!
@@ -27,7 +27,7 @@ use crate::ephemeris::Ephemeris;
 use crate::geometry::ecef_to_geodetic;
 use crate::lnav::LnavAssembler;
 use crate::observables::ObsEpoch;
-use crate::rtcm::{self, BaseMessage};
+use crate::rtcm::{self, msm, BaseMessage, MsmHeader};
 use crate::time::GpsTime;
 use crate::ubx::{self, Frame};
 use crate::{Vec3, MAX_SATS};
@@ -51,21 +51,36 @@ const TOKEN_BYTES: usize = 12;
 /// Largest result frame.
 pub const MAX_RESULT_FRAME: usize = 6 + 12 + 72 + MAX_SATS * TOKEN_BYTES + 2;
 
-/// What the base stream delivered so far.
+/// Base epochs held: the one being built and the two latest complete ones.
+const BASE_SLOTS: usize = 3;
+
+/// What the base stream delivered so far. Base epochs live in fixed slots and are built in
+/// place (no epoch is copied on the MCU's stack).
 #[derive(Debug)]
 struct BaseState {
     ephemerides: heapless::Vec<Ephemeris, MAX_EPHEMERIDES>,
     station: Option<Vec3>,
-    building: Option<ObsEpoch>,
-    latest: Option<ObsEpoch>,
-    previous: Option<ObsEpoch>,
+    slots: [ObsEpoch; BASE_SLOTS],
+    /// Slot indices: the epoch being built, the latest and the previous complete epoch.
+    building: Option<usize>,
+    latest: Option<usize>,
+    previous: Option<usize>,
     ended: bool,
     clock: ClockJumpRepair,
 }
 
 impl BaseState {
     const fn new() -> Self {
-        BaseState { ephemerides: heapless::Vec::new(), station: None, building: None, latest: None, previous: None, ended: false, clock: ClockJumpRepair::new() }
+        BaseState {
+            ephemerides: heapless::Vec::new(),
+            station: None,
+            slots: [ObsEpoch::EMPTY, ObsEpoch::EMPTY, ObsEpoch::EMPTY],
+            building: None,
+            latest: None,
+            previous: None,
+            ended: false,
+            clock: ClockJumpRepair::new(),
+        }
     }
 
     fn store_ephemeris(&mut self, e: Ephemeris) {
@@ -80,41 +95,55 @@ impl BaseState {
         }
     }
 
-    fn complete(&mut self, mut epoch: ObsEpoch) {
-        self.clock.repair(&mut epoch);
-        self.previous = self.latest.take();
-        self.latest = Some(epoch);
+    /// The epoch being built becomes the latest complete one.
+    fn complete(&mut self) {
+        let Some(b) = self.building.take() else { return };
+        if let Some(epoch) = self.slots.get_mut(b) {
+            self.clock.repair(epoch);
+        }
+        self.previous = self.latest.replace(b);
     }
 
+    /// Places the observations of the MSM in `frame` (its `header` decoded) in the epoch of
+    /// its time; the epoch is complete when the message says it is the last one.
     // Kept out of line: callers' stack frames stay small on the MCU.
     #[inline(never)]
-    fn add_observations(&mut self, m: rtcm::MsmObservations) {
-        let mut epoch = match self.building.take() {
-            Some(e) if e.time == m.time => e,
-            // A new epoch before the old one said "last message": the old one is complete.
-            Some(e) => {
-                self.complete(e);
-                ObsEpoch::new(m.time)
+    fn add_observations(&mut self, header: &MsmHeader, frame: &[u8]) -> Result<(), rtcm::RtcmError> {
+        // A new epoch before the old one said "last message": the old one is complete.
+        if self.building.and_then(|b| self.slots.get(b)).is_some_and(|e| e.time != header.time) {
+            self.complete();
+        }
+        let b = match self.building {
+            Some(b) => b,
+            None => {
+                let free = (0..BASE_SLOTS).find(|k| Some(*k) != self.latest && Some(*k) != self.previous).unwrap_or(0);
+                if let Some(e) = self.slots.get_mut(free) {
+                    e.time = header.time;
+                    e.observations.clear();
+                }
+                self.building = Some(free);
+                free
             }
-            None => ObsEpoch::new(m.time),
         };
-        for o in &m.observations {
-            let _ = epoch.push(*o);
+        let epoch = self.slots.get_mut(b).ok_or(rtcm::RtcmError::Malformed)?;
+        msm::read_observations(frame, header, epoch)?;
+        if !header.more {
+            self.complete();
         }
-        if m.more {
-            self.building = Some(epoch);
-        } else {
-            self.complete(epoch);
-        }
+        Ok(())
+    }
+
+    fn epoch(&self, slot: Option<usize>) -> Option<&ObsEpoch> {
+        slot.and_then(|k| self.slots.get(k))
     }
 
     fn latest_time(&self) -> Option<GpsTime> {
-        self.latest.as_ref().map(|e| e.time)
+        self.epoch(self.latest).map(|e| e.time)
     }
 
     /// The complete base epoch nearest `t` within [`MAX_BASE_AGE_S`].
     fn nearest(&self, t: GpsTime) -> Option<&ObsEpoch> {
-        [self.latest.as_ref(), self.previous.as_ref()]
+        [self.epoch(self.latest), self.epoch(self.previous)]
             .into_iter()
             .flatten()
             .filter(|e| libm::fabs(e.time.diff(t)) <= MAX_BASE_AGE_S)
@@ -122,13 +151,16 @@ impl BaseState {
     }
 }
 
-/// The decoders and the base state of a run (about 25 KiB: firmware keeps it in a static).
+/// The decoders, the rover's current epoch and the base state of a run (about 40 KiB:
+/// firmware keeps it in a static).
 #[derive(Debug)]
 pub struct StreamState {
     rover: ubx::FrameDecoder<ROVER_BUFFER>,
     base: rtcm::FrameDecoder<BASE_BUFFER>,
     state: BaseState,
     lnav: LnavAssembler,
+    epoch: ObsEpoch,
+    rover_clock: ClockJumpRepair,
 }
 
 impl Default for StreamState {
@@ -140,7 +172,14 @@ impl Default for StreamState {
 impl StreamState {
     /// Empty (`const`, for a firmware `static`).
     pub const fn new() -> Self {
-        StreamState { rover: ubx::FrameDecoder::new(), base: rtcm::FrameDecoder::new(), state: BaseState::new(), lnav: LnavAssembler::new() }
+        StreamState {
+            rover: ubx::FrameDecoder::new(),
+            base: rtcm::FrameDecoder::new(),
+            state: BaseState::new(),
+            lnav: LnavAssembler::new(),
+            epoch: ObsEpoch::EMPTY,
+            rover_clock: ClockJumpRepair::new(),
+        }
     }
 
     /// Back to empty, in place.
@@ -152,6 +191,7 @@ impl StreamState {
         s.ephemerides.clear();
         (s.station, s.building, s.latest, s.previous, s.ended) = (None, None, None, None, false);
         s.clock = ClockJumpRepair::new();
+        self.rover_clock = ClockJumpRepair::new();
     }
 }
 
@@ -262,10 +302,9 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 /// `streams` is reset first (a fresh run).
 pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
     streams.reset();
-    let StreamState { rover, base, state, lnav } = streams;
+    let StreamState { rover, base, state, lnav, epoch, rover_clock } = streams;
     state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
-    let mut rover_clock = ClockJumpRepair::new();
     let mut chunk = [0u8; 256];
     let mut rover_buf = [0u8; 256];
     let (mut rover_len, mut rover_offset) = (0usize, 0usize);
@@ -274,12 +313,12 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
     let mut base_offset = 0usize;
     loop {
         // The next rover epoch.
-        let epoch = loop {
+        let found = loop {
             if let Some(frame) = rover.next_frame() {
                 let f = Frame::of(frame);
                 if (f.class, f.id) == ubx::RXM_RAWX {
-                    match ubx::parse_rawx(f.payload) {
-                        Ok(e) => break Some(e),
+                    match ubx::parse_rawx_into(f.payload, epoch) {
+                        Ok(()) => break true,
                         Err(_) => summary.refused += 1,
                     }
                 } else if (f.class, f.id) == ubx::RXM_SFRBX {
@@ -293,7 +332,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             }
             if rover_offset >= rover_len {
                 if rover_ended {
-                    break None;
+                    break false;
                 }
                 rover_len = rover_in.read(&mut rover_buf).map_err(|_| StreamError::Read)?;
                 rover_offset = 0;
@@ -304,18 +343,27 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             }
             rover_offset += rover.push(rover_buf.get(rover_offset..rover_len).unwrap_or(&[]));
         };
-        let Some(mut epoch) = epoch else { break };
+        if !found {
+            break;
+        }
         lnav.take_complete(epoch.time, |e| state.store_ephemeris(Ephemeris::Kepler(e)));
-        rover_clock.repair(&mut epoch);
+        rover_clock.repair(epoch);
         // The base stream up to this epoch.
         while !state.ended && state.latest_time().is_none_or(|t| t.diff(epoch.time) < 0.0) {
             if let Some(frame) = base.next_frame() {
-                match rtcm::decode(frame, epoch.time) {
-                    Ok(BaseMessage::Observations(m)) => state.add_observations(m),
-                    Ok(BaseMessage::StationPosition(p)) => state.station = Some(p),
-                    Ok(BaseMessage::Ephemeris(e)) => state.store_ephemeris(e),
-                    Err(_) => summary.refused += 1,
-                }
+                let used = match rtcm::decode(frame, epoch.time) {
+                    Ok(BaseMessage::Observations(h)) => state.add_observations(&h, frame),
+                    Ok(BaseMessage::StationPosition(p)) => {
+                        state.station = Some(p);
+                        Ok(())
+                    }
+                    Ok(BaseMessage::Ephemeris(e)) => {
+                        state.store_ephemeris(e);
+                        Ok(())
+                    }
+                    Err(e) => Err(e),
+                };
+                summary.refused += u32::from(used.is_err());
                 continue;
             }
             if base_offset >= base_pending_len {
@@ -324,9 +372,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
                 base_offset = 0;
                 if base_pending_len == 0 {
                     state.ended = true;
-                    if let Some(e) = state.building.take() {
-                        state.complete(e);
-                    }
+                    state.complete();
                     break;
                 }
             }
@@ -338,7 +384,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             // SD receiver without a base epoch: no fix (as the baseline run does).
             None
         } else {
-            Some(engine.step(&epoch, base_epoch.as_ref(), &state.ephemerides, &Klobuchar::DEFAULT))
+            Some(engine.step(epoch, base_epoch.as_ref(), &state.ephemerides, &Klobuchar::DEFAULT))
         };
         summary.epochs += 1;
         let frame = match &result {

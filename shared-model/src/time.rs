@@ -120,6 +120,9 @@ impl Calendar {
 }
 
 impl GpsTime {
+    /// The start of GPS time, 1980-01-06 00:00 (a placeholder for empty records).
+    pub const ORIGIN: GpsTime = GpsTime { week: 0, tow: 0.0 };
+
     /// A time from a week and seconds of week; `tow` outside `[0, 604800)` (or negative
     /// weeks) are normalised into the right week.
     pub fn new(week: i32, tow: f64) -> GpsTime {

@@ -174,14 +174,16 @@ type PreviousEpoch = heapless::Vec<(SatId, f64, Option<f64>), MAX_SATS>;
 /// range rate per satellite for the range-rate consistency. Deterministic.
 #[derive(Clone, Debug, Default)]
 pub struct Tokenizer {
-    previous: Option<(GpsTime, PreviousEpoch)>,
+    /// Time of the previous epoch (`None`: none, or forgotten).
+    previous_time: Option<GpsTime>,
+    previous: PreviousEpoch,
     counts: RuleCounts,
 }
 
 impl Tokenizer {
-    /// A tokenizer that has seen no epoch.
-    pub fn new() -> Self {
-        Self::default()
+    /// A tokenizer that has seen no epoch (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        Tokenizer { previous_time: None, previous: heapless::Vec::new(), counts: RuleCounts { tokens: 0, included: 0, failed: [0; Exclusion::RULES] } }
     }
 
     /// Counts of every token produced so far.
@@ -191,23 +193,30 @@ impl Tokenizer {
 
     /// Forgets the previous epoch (after an epoch without a fix).
     pub fn reset(&mut self) {
-        self.previous = None;
+        self.previous_time = None;
     }
 
     /// The tokens of one fix, one per measurement, in the fix's order. `template` is used in
     /// UD mode for the C/N0-ratio substitute.
     pub fn tokens(&mut self, fix: &BaselineFix, template: &Cn0Template) -> heapless::Vec<Token, MAX_SATS> {
+        let mut out = heapless::Vec::new();
+        self.tokens_into(fix, template, &mut out);
+        out
+    }
+
+    /// The same, written into `out` (cleared first; no stack copy on the MCU).
+    pub fn tokens_into(&mut self, fix: &BaselineFix, template: &Cn0Template, out: &mut heapless::Vec<Token, MAX_SATS>) {
+        out.clear();
         let t = fix.rover_tag;
         let velocity = fix.pvt.velocity.map(|(v, _)| {
             let enu = ecef_to_enu(&v, &ecef_to_geodetic(&fix.pvt.pos));
             [enu.x as f32, enu.y as f32, enu.z as f32]
         });
-        let previous = self.previous.as_ref().filter(|(pt, _)| {
+        let previous = self.previous_time.filter(|pt| {
             let dt = t.diff(*pt);
             dt > 0.0 && dt <= MAX_CONSISTENCY_GAP_S
         });
-        let mut out = heapless::Vec::new();
-        let mut current = heapless::Vec::new();
+        let previous = previous.map(|pt| (pt, &self.previous));
         for (m, s) in fix.epoch.measurements.iter().zip(fix.pvt.sats.iter()) {
             let el = s.el.to_degrees() as f32;
             let cn0 = m.cn0.map_or(f32::NAN, |c| c as f32);
@@ -219,7 +228,7 @@ impl Tokenizer {
                 .and_then(|(pt, prev)| {
                     let (_, p_code, p_rate) = prev.iter().find(|(sat, _, _)| *sat == m.sat)?;
                     let (rate, p_rate) = (m.range_rate?, (*p_rate)?);
-                    let dt = t.diff(*pt);
+                    let dt = t.diff(pt);
                     Some(((m.code - p_code) / dt - (rate + p_rate) / 2.0) as f32)
                 })
                 .unwrap_or(f32::NAN);
@@ -234,12 +243,14 @@ impl Tokenizer {
             };
             token.exclusion = exclusion_of(&token);
             self.counts.count(token.exclusion);
-            // Capacities equal the measurement capacity: these pushes cannot fail.
+            // Capacity equals the measurement capacity: this push cannot fail.
             let _ = out.push(token);
-            let _ = current.push((m.sat, m.code, m.range_rate));
         }
-        self.previous = Some((t, current));
-        out
+        self.previous.clear();
+        for m in &fix.epoch.measurements {
+            let _ = self.previous.push((m.sat, m.code, m.range_rate));
+        }
+        self.previous_time = Some(t);
     }
 }
 

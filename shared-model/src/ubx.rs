@@ -103,6 +103,13 @@ fn main_signal(gnss_id: u8, sig_id: u8) -> Option<Constellation> {
 /// Parses an RXM-RAWX payload into an epoch: main-frequency measurements with a valid
 /// pseudorange (trkStat bit 0); Doppler and C/N0 as reported. Other signals are left out.
 pub fn parse_rawx(p: &[u8]) -> Result<ObsEpoch, RawxError> {
+    let mut epoch = ObsEpoch::EMPTY;
+    parse_rawx_into(p, &mut epoch).map(|()| epoch)
+}
+
+/// [`parse_rawx`] written into `epoch` (no stack copy on the MCU); `epoch` holds nothing
+/// meaningful after an error.
+pub fn parse_rawx_into(p: &[u8], epoch: &mut ObsEpoch) -> Result<(), RawxError> {
     let tow = f64_at(p, 0).ok_or(RawxError::Truncated)?;
     let week = u16::from_le_bytes([*p.get(8).ok_or(RawxError::Truncated)?, *p.get(9).ok_or(RawxError::Truncated)?]);
     let n = usize::from(*p.get(11).ok_or(RawxError::Truncated)?);
@@ -112,7 +119,8 @@ pub fn parse_rawx(p: &[u8]) -> Result<ObsEpoch, RawxError> {
     if !(tow.is_finite() && (0.0..604_800.0).contains(&tow)) {
         return Err(RawxError::BadTime);
     }
-    let mut epoch = ObsEpoch::new(GpsTime::new(i32::from(week), tow));
+    epoch.time = GpsTime::new(i32::from(week), tow);
+    epoch.observations.clear();
     for k in 0..n {
         let m = p.get(RAWX_HEADER + k * RAWX_MEAS..RAWX_HEADER + (k + 1) * RAWX_MEAS).ok_or(RawxError::Truncated)?;
         let at = |i: usize| m.get(i).copied().unwrap_or(0);
@@ -128,7 +136,7 @@ pub fn parse_rawx(p: &[u8]) -> Result<ObsEpoch, RawxError> {
         // A full epoch is a receiver fault, not a reason to stop: keep what fits.
         let _ = epoch.push(Observation { sat, code, doppler, cn0 });
     }
-    Ok(epoch)
+    Ok(())
 }
 
 fn gnss_id(c: Constellation) -> u8 {

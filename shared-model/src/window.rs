@@ -66,6 +66,28 @@ pub struct WindowTensors {
     pub mp: [[f32; MP_INDICATORS]; WINDOW],
 }
 
+impl WindowTensors {
+    /// All padding (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        WindowTensors {
+            len: 0,
+            valid: [false; WINDOW],
+            constellation: [0; WINDOW],
+            satellite: [0; WINDOW],
+            time: [0.0; WINDOW],
+            angles: [[0.0; 4]; WINDOW],
+            velocity: [[0.0; 3]; WINDOW],
+            mp: [[0.0; MP_INDICATORS]; WINDOW],
+        }
+    }
+}
+
+impl Default for WindowTensors {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Ring buffer of the most recent tokens.
 #[derive(Clone, Debug, Default)]
 pub struct Window {
@@ -73,9 +95,9 @@ pub struct Window {
 }
 
 impl Window {
-    /// An empty window.
-    pub fn new() -> Self {
-        Self::default()
+    /// An empty window (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        Window { tokens: heapless::Deque::new() }
     }
 
     /// Appends a token, evicting the oldest when full. Tokens that failed an inclusion rule
@@ -108,16 +130,15 @@ impl Window {
 
     /// The model's input tensors.
     pub fn tensors(&self, stats: &FeatureStats) -> WindowTensors {
-        let mut t = WindowTensors {
-            len: self.tokens.len(),
-            valid: [false; WINDOW],
-            constellation: [0; WINDOW],
-            satellite: [0; WINDOW],
-            time: [0.0; WINDOW],
-            angles: [[0.0; 4]; WINDOW],
-            velocity: [[0.0; 3]; WINDOW],
-            mp: [[0.0; MP_INDICATORS]; WINDOW],
-        };
+        let mut t = WindowTensors::new();
+        self.tensors_into(stats, &mut t);
+        t
+    }
+
+    /// The model's input tensors, written into `t` (no stack copy on the MCU).
+    pub fn tensors_into(&self, stats: &FeatureStats, t: &mut WindowTensors) {
+        *t = WindowTensors::new();
+        t.len = self.tokens.len();
         let mut seen_sats: heapless::Vec<SatId, WINDOW> = heapless::Vec::new();
         let mut epochs_after = [0u8; WINDOW];
         // Epoch rank counted from the newest: walk backwards, counting time changes.
@@ -164,7 +185,6 @@ impl Window {
                 *out = st.standardize(*x);
             }
         }
-        t
     }
 }
 

@@ -1,12 +1,13 @@
-//! The firmware under QEMU (Cortex-M4F) against the host: the boot self-test's raw f64 bits
-//! (netduinoplus2, the STM32F405 layout), and the whole output (result frames with the raw
-//! bits of corrections, sigmas and positions, and the NMEA) of replayed scenarios, a real one
-//! and a simulated four-constellation one (mps2-an386, same core and FPU, 4 MiB RAM: the
-//! stream engine's stack does not fit the STM32F405 yet). Needs the firmware ELFs from
-//! `cargo xtask test` and qemu-system-arm; under the xtask these tests must run.
+//! The firmware under QEMU's netduinoplus2 (STM32F405, Cortex-M4F, 128 KiB SRAM for statics
+//! and stack) against the host: the boot self-test's raw f64 bits, and the whole output
+//! (result frames with the raw bits of corrections, sigmas and positions, and the NMEA) of
+//! replayed scenarios, a real one (MSM7 base) and a simulated four-constellation one (MSM5
+//! base). Needs the firmware ELF from `cargo xtask test` and qemu-system-arm; under the xtask
+//! these tests must run.
 
 use host_trainer::replay::replay;
 use host_trainer::scenario::{load_scenario, Scenario};
+use shared_model::rtcm::MsmKind;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -74,15 +75,16 @@ fn firmware_self_test_is_bit_identical_to_the_host() {
     assert_eq!(lines, host_lines());
 }
 
-/// Replays `scenario`, runs it on the host and on the firmware, and compares every byte.
-fn bit_identical(scenario: &Scenario, name: &str) {
-    let Some(elf) = firmware("mps2") else { return };
-    let streams = replay(scenario, false).unwrap();
+/// Replays `scenario` (base observations as `msm`), runs it on the host and on the firmware,
+/// and compares every byte.
+fn bit_identical(scenario: &Scenario, msm: MsmKind, name: &str) {
+    let Some(elf) = firmware("netduinoplus2") else { return };
+    let streams = replay(scenario, false, msm).unwrap();
     let dir = temp_dir(name);
     std::fs::write(dir.join("rover.ubx"), &streams.rover).unwrap();
     std::fs::write(dir.join("base.rtcm"), &streams.base).unwrap();
     let (host, summary) = host_stream_run(&streams.rover, &streams.base);
-    let out = qemu("mps2-an386", &elf, &dir, Duration::from_secs(900));
+    let out = qemu("netduinoplus2", &elf, &dir, Duration::from_secs(900));
     let firmware_out = std::fs::read(dir.join("out.bin")).unwrap();
     let log = String::from_utf8_lossy(&out.stdout);
     eprintln!("{name}: {} epochs, {} DLE fixes, {} output bytes; firmware: {}", summary.epochs, summary.dle_fixes, host.len(), log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; "));
@@ -99,7 +101,7 @@ fn bit_identical(scenario: &Scenario, name: &str) {
 #[test]
 fn a_real_scenario_is_bit_identical_on_the_firmware() {
     let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
-    bit_identical(&s, "nagoya");
+    bit_identical(&s, MsmKind::MSM7, "nagoya");
 }
 
 #[test]
@@ -114,5 +116,6 @@ fn a_simulated_four_constellation_scenario_is_bit_identical_on_the_firmware() {
     let s = load_scenario(&manifest).unwrap();
     let constellations: std::collections::BTreeSet<_> = s.rover.epochs.iter().flat_map(|e| e.observations.iter().map(|o| o.sat.constellation)).collect();
     assert_eq!(constellations.len(), 4);
-    bit_identical(&s, "sim");
+    // MSM5 base observations: standard resolution (as MSM4) with the Doppler the tokens need.
+    bit_identical(&s, MsmKind::new(5).unwrap(), "sim");
 }

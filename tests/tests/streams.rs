@@ -5,7 +5,8 @@
 use host_trainer::replay::replay;
 use host_trainer::scenario::load_scenario;
 use shared_model::ephemeris::Ephemeris;
-use shared_model::rtcm::{self, decode, encode_ephemeris, encode_observations, BaseMessage, MAX_FRAME};
+use shared_model::observables::ObsEpoch;
+use shared_model::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
 use shared_model::stream::{StreamSummary, RESULT_CLASS};
 use shared_model::ubx::{self, Frame};
 use system_tests::{host_stream_run, shipped_manifest};
@@ -46,24 +47,90 @@ fn ephemerides_and_observations_survive_rtcm() {
     let channel = |sat: shared_model::satellite::SatId| {
         s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel())
     };
-    for epoch in base.obs.epochs.iter().take(20) {
-        let n = encode_observations(epoch, 1, &channel, &mut buf).unwrap();
-        let mut back = Vec::new();
-        for f in frames(&buf[..n]) {
-            let BaseMessage::Observations(m) = decode(&f, epoch.time).unwrap() else { panic!() };
-            assert_eq!(m.time, epoch.time);
-            back.extend(m.observations);
-        }
-        assert_eq!(back.len(), epoch.observations.len());
-        for o in &epoch.observations {
-            let b = back.iter().find(|b| b.sat == o.sat).unwrap();
-            assert!((b.code - o.code).abs() < 1e-3, "{:?} code {} vs {}", o.sat, b.code, o.code);
-            if let (Some(x), Some(y)) = (o.doppler, b.doppler) {
-                assert!((x - y).abs() < 0.01, "{:?} doppler {x} vs {y}", o.sat);
+    // Every MSM kind: code to the field resolution, Doppler where the kind carries it.
+    for (k, code_step, cn0_step) in [(4, 2f64.powi(-24), 1.0), (5, 2f64.powi(-24), 1.0), (6, 2f64.powi(-29), 1.0 / 16.0), (7, 2f64.powi(-29), 1.0 / 16.0)] {
+        let kind = MsmKind::new(k).unwrap();
+        for epoch in base.obs.epochs.iter().take(20) {
+            let n = encode_observations(epoch, kind, 1, &channel, &mut buf).unwrap();
+            let mut back = Vec::new();
+            for f in frames(&buf[..n]) {
+                let BaseMessage::Observations(m) = decode(&f, epoch.time).unwrap() else { panic!() };
+                assert_eq!(m.time, epoch.time);
+                let mut e = ObsEpoch::EMPTY;
+                msm::read_observations(&f, &m, &mut e).unwrap();
+                back.extend(e.observations);
             }
-            assert!((o.cn0.unwrap() - b.cn0.unwrap()).abs() <= 1.0 / 32.0);
+            assert_eq!(back.len(), epoch.observations.len());
+            for o in &epoch.observations {
+                let b = back.iter().find(|b| b.sat == o.sat).unwrap();
+                assert!((b.code - o.code).abs() <= 0.51 * code_step * 299_792.458, "MSM{k} {:?} code {} vs {}", o.sat, b.code, o.code);
+                assert_eq!(b.doppler.is_some(), o.doppler.is_some() && k % 2 == 1, "MSM{k} {:?} Doppler", o.sat);
+                if let (Some(x), Some(y)) = (o.doppler, b.doppler) {
+                    assert!((x - y).abs() < 0.01, "{:?} doppler {x} vs {y}", o.sat);
+                }
+                assert!((o.cn0.unwrap() - b.cn0.unwrap()).abs() <= cn0_step / 2.0 + 1e-9);
+            }
         }
     }
+}
+
+/// Our MSM4/MSM7 frames read by an independent decoder (rtcm-rs) give the same fields.
+#[test]
+fn msm_frames_read_back_by_rtcm_rs() {
+    use rtcm_rs::{Message, MessageFrame};
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let c = 299_792.458;
+    let mut buf = vec![0u8; 8 * MAX_FRAME];
+    let channel = |sat: shared_model::satellite::SatId| s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel());
+    let mut checked = 0;
+    for epoch in s.base.as_ref().unwrap().obs.epochs.iter().take(5) {
+        for kind in [MsmKind::MSM4, MsmKind::MSM7] {
+            let n = encode_observations(epoch, kind, 7, &channel, &mut buf).unwrap();
+            for f in frames(&buf[..n]) {
+                let BaseMessage::Observations(header) = decode(&f, epoch.time).unwrap() else { panic!() };
+                let mut ours = ObsEpoch::EMPTY;
+                msm::read_observations(&f, &header, &mut ours).unwrap();
+                let find = |prn: u8| ours.observations.iter().find(|o| o.sat.prn == prn).unwrap();
+                match MessageFrame::new(&f).unwrap().get_message() {
+                    Message::Msg1077(m) => {
+                        assert_eq!(u64::from(m.gps_epoch_time_ms), (epoch.time.tow() * 1000.0).round() as u64);
+                        assert_eq!(m.reference_station_id, 7);
+                        for sig in m.data_segment.signal_data.iter() {
+                            let sat = m.data_segment.satellite_data.iter().find(|d| d.satellite_id == sig.satellite_id).unwrap();
+                            let code = (f64::from(sat.gnss_satellite_rough_range_integer_ms.unwrap()) + sat.gnss_satellite_rough_range_mod1ms_ms + sig.gnss_signal_fine_pseudorange_ext_ms.unwrap()) * c;
+                            let o = find(sig.satellite_id);
+                            assert!((code - o.code).abs() < 1e-6, "{code} vs {}", o.code);
+                            assert_eq!(sig.gnss_signal_cnr_ext_dbhz, o.cn0);
+                            let rate = f64::from(sat.gnss_satellite_rough_phaserange_rates_m_s.unwrap()) + sig.gnss_signal_fine_phaserange_rate_m_s.unwrap();
+                            let doppler = -rate * 1575.42e6 / (c * 1000.0);
+                            assert!((doppler - o.doppler.unwrap()).abs() < 1e-6);
+                            checked += 1;
+                        }
+                    }
+                    Message::Msg1074(m) => {
+                        for sig in m.data_segment.signal_data.iter() {
+                            let sat = m.data_segment.satellite_data.iter().find(|d| d.satellite_id == sig.satellite_id).unwrap();
+                            let code = (f64::from(sat.gnss_satellite_rough_range_integer_ms.unwrap()) + sat.gnss_satellite_rough_range_mod1ms_ms + sig.gnss_signal_fine_pseudorange_ms.unwrap()) * c;
+                            let o = find(sig.satellite_id);
+                            assert!((code - o.code).abs() < 1e-6, "{code} vs {}", o.code);
+                            assert_eq!(sig.gnss_signal_cnr_dbhz.map(f64::from), o.cn0);
+                            checked += 1;
+                        }
+                    }
+                    Message::Msg1087(m) => {
+                        for sat in m.data_segment.satellite_data.iter() {
+                            let o = find(sat.satellite_id);
+                            assert_eq!(sat.glonass_satellite_frequency_channel_number, Some(channel(o.sat)));
+                            checked += 1;
+                        }
+                    }
+                    Message::Msg1084(_) | Message::Msg1097(_) | Message::Msg1094(_) | Message::Msg1127(_) | Message::Msg1124(_) => {}
+                    other => panic!("unexpected {other:?}"),
+                }
+            }
+        }
+    }
+    assert!(checked > 50, "{checked} signals compared");
 }
 
 /// Runs the stream engine (integer network) over `rover` and `base` bytes.
@@ -97,7 +164,7 @@ fn dle_position(frame: &[u8]) -> Option<[f64; 3]> {
 #[test]
 fn a_replayed_real_scenario_runs_through_the_stream_engine() {
     let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
-    let streams = replay(&s, false).unwrap();
+    let streams = replay(&s, false, MsmKind::MSM7).unwrap();
     let (out, summary) = run_streams(&streams.rover, &streams.base);
     assert_eq!(summary.epochs as usize, s.rover.epochs.len());
     assert_eq!(summary.refused, 0, "{summary:?}");
@@ -119,7 +186,7 @@ fn a_replayed_real_scenario_runs_through_the_stream_engine() {
 #[test]
 fn damaged_streams_cost_only_the_damaged_frames() {
     let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
-    let streams = replay(&s, false).unwrap();
+    let streams = replay(&s, false, MsmKind::MSM7).unwrap();
     let (clean, _) = run_streams(&streams.rover, &streams.base);
     let clean = results(&clean);
     // Rover: flip a bit in every 10th RAWX frame, truncate every 25th, garbage after each.

@@ -5,6 +5,7 @@ use anyhow::Context;
 use clap::Args;
 use host_trainer::replay::replay;
 use host_trainer::scenario::load_scenario;
+use shared_model::rtcm::MsmKind;
 use std::path::PathBuf;
 
 /// Arguments of `dlepvt replay`.
@@ -18,12 +19,15 @@ pub struct ReplayArgs {
     /// Leave the base observations out (UD stream: ephemerides and time marks only).
     #[arg(long)]
     ud: bool,
+    /// Base observations as MSM4, 5, 6 or 7 (5 and 7 carry Doppler, 6 and 7 extended resolution).
+    #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u8).range(4..=7))]
+    msm: u8,
 }
 
 /// Runs the subcommand.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let scenario = load_scenario(&args.manifest).with_context(|| format!("cannot load {}", args.manifest.display()))?;
-    let streams = replay(&scenario, args.ud).map_err(anyhow::Error::msg)?;
+    let streams = replay(&scenario, args.ud, MsmKind::new(args.msm).context("MSM kind must be 4 to 7")?).map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     std::fs::write(args.out.join("rover.ubx"), &streams.rover)?;
     std::fs::write(args.out.join("base.rtcm"), &streams.base)?;

@@ -59,18 +59,11 @@ fn ensure_qemu() -> bool {
 fn test() -> Result<(), String> {
     ensure_target()?;
     run(cargo().args(["clippy", "-p", "shared-model", "--target", TARGET, "--", "-D", "warnings"]))?;
-    // Two links of the same firmware: the STM32F405 layout (netduinoplus2) and QEMU's
-    // mps2-an386 (board-mps2), copied to firmware-<board> for the system tests.
-    for (features, board) in [(None, "netduinoplus2"), (Some("board-mps2"), "mps2")] {
-        let mut build = cargo();
-        build.args(["build", "-p", "firmware", "--release", "--target", TARGET]);
-        if let Some(f) = features {
-            build.args(["--features", f]);
-        }
-        run(&mut build)?;
-        let dir = target_dir().join(TARGET).join("release");
-        std::fs::copy(dir.join("firmware"), dir.join(format!("firmware-{board}"))).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
-    }
+    // The STM32F405 link (QEMU netduinoplus2), copied to firmware-netduinoplus2 for the
+    // system tests (bench/firmware_instructions.sh links its own mps2-an386 build).
+    run(cargo().args(["build", "-p", "firmware", "--release", "--target", TARGET]))?;
+    let dir = target_dir().join(TARGET).join("release");
+    std::fs::copy(dir.join("firmware"), dir.join("firmware-netduinoplus2")).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
     let release = target_dir().join(TARGET).join("release");
     sizes::check(&release.join("firmware-netduinoplus2"), &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../firmware/size-snapshot.txt"))?;
     run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--", "-D", "warnings"]))?;

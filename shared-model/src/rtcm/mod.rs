@@ -1,21 +1,24 @@
 //! RTCM 3 for the base link: framing (`0xD3`, 10-bit length, CRC-24Q) for the streaming
 //! [`crate::framing::FrameDecoder`], and the messages DLE-PVT uses, decoded into and encoded
-//! from `shared-model` types: MSM7 observations (1077 GPS, 1087 GLONASS, 1097 Galileo,
-//! 1127 BeiDou; main signal only), 1005/1006 station position, and the broadcast ephemerides
-//! 1019 (GPS), 1020 (GLONASS), 1042 (BeiDou), 1046 (Galileo I/NAV). Field coding is the
-//! `rtcm-rs` crate's; this module maps it to our types, resolves the ambiguous times against a
-//! reference time, and checks what `rtcm-rs` would not (MSM cell counts) before handing a
-//! frame over, so that malformed bytes give errors, never panics.
+//! from `shared-model` types: MSM4 to MSM7 observations of the four constellations (main
+//! signal only, [`msm`]), 1005/1006 station position, and the broadcast ephemerides
+//! 1019 (GPS), 1020 (GLONASS), 1042 (BeiDou), 1046 (Galileo I/NAV). The MSMs are coded here
+//! (the common message: a bit reader with bounds checks and a small stack); the other
+//! messages' field coding is the `rtcm-rs` crate's, mapped to our types with the ambiguous
+//! times resolved against a reference time. Malformed bytes give errors, never panics.
 
 use crate::ephemeris::{Ephemeris, GlonassEphemeris, KeplerEphemeris};
 use crate::framing::{self, Protocol};
-use crate::observables::{ObsEpoch, Observation};
-use crate::satellite::{carrier_frequency, Constellation, SatId};
+use crate::observables::ObsEpoch;
+use crate::satellite::{Constellation, SatId};
 use crate::time::{resolve_week_rollover, GpsTime, SECONDS_PER_WEEK};
-use crate::{Vec3, MAX_SATS, SPEED_OF_LIGHT};
+use crate::{Vec3, SPEED_OF_LIGHT};
 use core::f64::consts::PI;
 use rtcm_rs::msg::{Msg1005T, Msg1019T, Msg1020T, Msg1042T, Msg1046T};
 use rtcm_rs::{Message, MessageBuilder, MessageFrame};
+
+pub mod msm;
+pub use msm::{MsmHeader, MsmKind};
 
 /// Preamble of every frame.
 pub const PREAMBLE: u8 = 0xD3;
@@ -65,26 +68,11 @@ impl Protocol for Rtcm3 {
 /// Streaming RTCM 3 frame decoder with an `N`-byte buffer (≥ [`MAX_FRAME`] for every frame).
 pub type FrameDecoder<const N: usize> = framing::FrameDecoder<Rtcm3, N>;
 
-/// One constellation's MSM observations of one epoch.
-#[derive(Clone, Debug, PartialEq)]
-pub struct MsmObservations {
-    /// Constellation of the message.
-    pub constellation: Constellation,
-    /// Epoch time (GPS), resolved against the reference time.
-    pub time: GpsTime,
-    /// More MSM messages of the same epoch follow.
-    pub more: bool,
-    /// Main-signal observations (Doppler from the phase-range rate).
-    pub observations: heapless::Vec<Observation, MAX_SATS>,
-}
-
 /// What a base frame carries.
-// No heap to box into: the observation variant is also the common one.
-#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum BaseMessage {
-    /// MSM observations.
-    Observations(MsmObservations),
+    /// MSM observations: the header; [`msm::read_observations`] places them.
+    Observations(MsmHeader),
     /// Antenna reference point, ECEF (m).
     StationPosition(Vec3),
     /// A broadcast ephemeris.
@@ -100,41 +88,20 @@ pub enum RtcmError {
     Malformed,
 }
 
-/// MSM message numbers (MSM7) per constellation.
-fn msm7_number(c: Constellation) -> u16 {
-    match c {
-        Constellation::Gps => 1077,
-        Constellation::Glonass => 1087,
-        Constellation::Galileo => 1097,
-        Constellation::BeiDou => 1127,
-    }
-}
-
 /// The message number of a frame (12 bits after the header).
 pub fn message_number(frame: &[u8]) -> Option<u16> {
     let (a, b) = (*frame.get(3)?, *frame.get(4)?);
     Some((u16::from(a) << 4) | (u16::from(b) >> 4))
 }
 
-/// Bits `[start, start + len)` of `data` (MSB first), `len ≤ 64`.
-fn bits(data: &[u8], start: usize, len: usize) -> Option<u64> {
-    let mut v = 0u64;
-    for k in start..start + len {
-        let byte = data.get(k / 8)?;
-        v = (v << 1) | u64::from((byte >> (7 - k % 8)) & 1);
-    }
-    Some(v)
-}
-
-/// MSM cell masks must describe at most 64 cells (rtcm-rs relies on it).
-fn msm_cells_fit(frame: &[u8]) -> bool {
-    // Header bits after the 24-bit frame header: number 12, station 12, epoch 30, flags
-    // 1 + 3 + 7 + 2 + 2 + 1 + 3 = 19, then the satellite mask (64) and signal mask (32).
-    let at = 24 + 12 + 12 + 30 + 19;
-    match (bits(frame, at, 64), bits(frame, at + 64, 32)) {
-        (Some(sat), Some(sig)) => sat.count_ones() * sig.count_ones() <= 64,
-        _ => false,
-    }
+/// Frames the `payload_len` payload bytes already at `out[3..]`: preamble, length, CRC-24Q.
+/// Returns the frame length.
+fn frame(payload_len: usize, out: &mut [u8]) -> Option<usize> {
+    let length = u16::try_from(payload_len).ok().filter(|n| *n <= 1023)?;
+    out.get_mut(..3)?.copy_from_slice(&[PREAMBLE, (length >> 8) as u8, length as u8]);
+    let crc = crc24q(out.get(..3 + payload_len)?);
+    out.get_mut(3 + payload_len..6 + payload_len)?.copy_from_slice(&crc.to_be_bytes()[1..]);
+    Some(6 + payload_len)
 }
 
 /// Decodes a verified frame; `reference` resolves week numbers and GLONASS days (the
@@ -143,9 +110,8 @@ fn msm_cells_fit(frame: &[u8]) -> bool {
 #[inline(never)]
 pub fn decode(frame: &[u8], reference: GpsTime) -> Result<BaseMessage, RtcmError> {
     let number = message_number(frame).ok_or(RtcmError::Malformed)?;
-    let msm = Constellation::ALL.iter().any(|c| msm7_number(*c) == number);
-    if msm && !msm_cells_fit(frame) {
-        return Err(RtcmError::Malformed);
+    if let Some((c, kind)) = msm::classify(number) {
+        return msm::decode_header(frame, c, kind, reference).map(BaseMessage::Observations);
     }
     let message = MessageFrame::new(frame).map_err(|_| RtcmError::Malformed)?.get_message();
     match message {
@@ -155,10 +121,6 @@ pub fn decode(frame: &[u8], reference: GpsTime) -> Result<BaseMessage, RtcmError
         Message::Msg1020(m) => glonass_ephemeris(&m, reference).map(BaseMessage::Ephemeris),
         Message::Msg1042(m) => beidou_ephemeris(&m, reference).map(BaseMessage::Ephemeris),
         Message::Msg1046(m) => galileo_ephemeris(&m, reference).map(BaseMessage::Ephemeris),
-        Message::Msg1077(m) => msm::decode_1077(&m, reference).map(BaseMessage::Observations),
-        Message::Msg1087(m) => msm::decode_1087(&m, reference).map(BaseMessage::Observations),
-        Message::Msg1097(m) => msm::decode_1097(&m, reference).map(BaseMessage::Observations),
-        Message::Msg1127(m) => msm::decode_1127(&m, reference).map(BaseMessage::Observations),
         Message::Corrupt | Message::Empty => Err(RtcmError::Malformed),
         _ => Err(RtcmError::Unsupported(number)),
     }
@@ -403,133 +365,20 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
     build(&message, out)
 }
 
-/// The MSM7 frames of `epoch` into `out`, one per constellation present, the last with the
-/// multiple-message flag clear; `glonass_channel` gives the GLONASS frequency channels.
-/// Returns the bytes written.
-pub fn encode_observations(epoch: &ObsEpoch, station: u16, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
+/// The MSM frames (`kind`) of `epoch` into `out`, one per constellation present, the last
+/// with the multiple-message flag clear; `glonass_channel` gives the GLONASS frequency
+/// channels. Returns the bytes written.
+pub fn encode_observations(epoch: &ObsEpoch, kind: MsmKind, station: u16, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
     let present: heapless::Vec<Constellation, 4> = Constellation::ALL.iter().copied().filter(|c| epoch.observations.iter().any(|o| o.sat.constellation == *c)).collect();
     let mut written = 0;
     for (k, c) in present.iter().enumerate() {
         let more = k + 1 < present.len();
-        let message = msm::encode(*c, epoch, station, more, glonass_channel)?;
-        written += build(&message, out.get_mut(written..)?)?;
+        written += msm::encode(*c, kind, epoch, station, more, glonass_channel, out.get_mut(written..)?)?;
     }
     Some(written)
 }
 
-/// An MSM7 (GPS) without observations at `t`: marks the time in a stream without a base.
+/// A GPS MSM7 without observations at `t`: marks the time in a stream without a base.
 pub fn encode_time_marker(t: GpsTime, station: u16, out: &mut [u8]) -> Option<usize> {
-    build(&msm::encode(Constellation::Gps, &ObsEpoch::new(t), station, false, &|_| 0)?, out)
-}
-
-/// MSM7 field mapping, one set of functions per constellation (the rtcm-rs types differ).
-mod msm {
-    use super::*;
-
-    /// Epoch time of a GPS-like MSM (tow in ms of the constellation's week) in GPS time.
-    fn tow_time(tow_ms: u32, offset_s: f64, reference: GpsTime) -> GpsTime {
-        GpsTime::new(reference.week(), f64::from(tow_ms) / 1000.0 + offset_s).nearest_to(reference)
-    }
-
-    /// Code (m) from rough integer ms, rough mod-1-ms and fine ms.
-    fn code(integer_ms: Option<u8>, mod1: f64, fine: Option<f64>) -> Option<f64> {
-        Some((f64::from(integer_ms?) + mod1 + fine?) * RANGE_MS)
-    }
-
-    /// Rough (integer ms, mod-1-ms) and fine (ms) parts of a code (m).
-    fn split_code(code_m: f64) -> (u8, f64, f64) {
-        let ms = code_m / RANGE_MS;
-        let rough = libm::round(ms * 1024.0) / 1024.0;
-        let integer = libm::floor(rough);
-        (integer.clamp(0.0, 254.0) as u8, rough - integer, ms - rough)
-    }
-
-    /// Range rate (m/s) ↔ Doppler (Hz) of the main signal.
-    fn doppler(rate: f64, c: Constellation, channel: i8) -> f64 {
-        -rate * carrier_frequency(c, channel) / SPEED_OF_LIGHT
-    }
-
-    macro_rules! msm7 {
-        ($decode:ident, $t:ident, $sig_id:expr, $c:expr, $channel:expr, $time:expr) => {
-            pub fn $decode(m: &rtcm_rs::msg::$t, reference: GpsTime) -> Result<MsmObservations, RtcmError> {
-                let c: Constellation = $c;
-                let time = ($time)(m, reference);
-                let mut out = MsmObservations { constellation: c, time, more: m.msm_multiple_message_flag != 0, observations: heapless::Vec::new() };
-                for s in m.data_segment.signal_data.iter() {
-                    if s.signal_id != $sig_id {
-                        continue;
-                    }
-                    let Some(sat_data) = m.data_segment.satellite_data.iter().find(|d| d.satellite_id == s.satellite_id) else { continue };
-                    let Some(sat) = SatId::new(c, s.satellite_id) else { continue };
-                    let Some(code) = code(sat_data.gnss_satellite_rough_range_integer_ms, sat_data.gnss_satellite_rough_range_mod1ms_ms, s.gnss_signal_fine_pseudorange_ext_ms) else { continue };
-                    let channel: i8 = ($channel)(sat_data);
-                    let rate = sat_data.gnss_satellite_rough_phaserange_rates_m_s.zip(s.gnss_signal_fine_phaserange_rate_m_s).map(|(r, f)| f64::from(r) + f);
-                    let obs = Observation { sat, code, doppler: rate.map(|r| doppler(r, c, channel)), cn0: s.gnss_signal_cnr_ext_dbhz };
-                    if out.observations.push(obs).is_err() {
-                        break;
-                    }
-                }
-                Ok(out)
-            }
-        };
-    }
-
-    use rtcm_rs::msg::{BdsSigId, GalSigId, GloSigId, GpsSigId, Msg1077T, Msg1087T, Msg1097T, Msg1127T, Msm57GloSat, Msm57Sat};
-    const NO_CHANNEL: fn(&Msm57Sat) -> i8 = |_| 0;
-    msm7!(decode_1077, Msg1077T, GpsSigId::new(1, 'C'), Constellation::Gps, NO_CHANNEL, |m: &Msg1077T, r| tow_time(m.gps_epoch_time_ms, 0.0, r));
-    msm7!(decode_1097, Msg1097T, GalSigId::new(1, 'C'), Constellation::Galileo, NO_CHANNEL, |m: &Msg1097T, r| tow_time(m.gal_epoch_time_ms, 0.0, r));
-    msm7!(decode_1127, Msg1127T, BdsSigId::new(2, 'I'), Constellation::BeiDou, NO_CHANNEL, |m: &Msg1127T, r| tow_time(m.bds_epoch_time_ms, 14.0, r));
-    msm7!(decode_1087, Msg1087T, GloSigId::new(1, 'C'), Constellation::Glonass, |d: &Msm57GloSat| d.glonass_satellite_frequency_channel_number.unwrap_or(0), |m: &Msg1087T, r| glonass_time_of_day(f64::from(m.glo_epoch_time_ms) / 1000.0, r));
-
-    /// The MSM7 message of `epoch`'s observations of constellation `c`.
-    pub fn encode(c: Constellation, epoch: &ObsEpoch, station: u16, more: bool, glonass_channel: &dyn Fn(SatId) -> i8) -> Option<Message> {
-        let obs = epoch.observations.iter().filter(|o| o.sat.constellation == c);
-        let t = epoch.time;
-        macro_rules! build_msm {
-            ($t:ident, $data:ident, $sigt:ident, $sig_id:expr, $variant:ident, $sat:expr, $time:expr) => {{
-                let mut data = rtcm_rs::msg::$data::default();
-                for o in obs {
-                    let (integer, mod1, fine) = split_code(o.code);
-                    let channel = glonass_channel(o.sat);
-                    let rate = o.doppler.map(|d| -d * SPEED_OF_LIGHT / carrier_frequency(c, channel));
-                    let rough_rate = rate.map(|r| libm::round(r).clamp(-8191.0, 8191.0));
-                    data.satellite_data.push(($sat)(o.sat.prn, integer, mod1, rough_rate.map(|r| r as i16), channel));
-                    data.signal_data.push(rtcm_rs::msg::$sigt {
-                        satellite_id: o.sat.prn,
-                        signal_id: $sig_id,
-                        gnss_signal_fine_pseudorange_ext_ms: Some(fine),
-                        gnss_signal_fine_phaserange_ext_ms: None,
-                        gnss_phaserange_lock_time_ext_ind: 0,
-                        half_cycle_ambiguity_ind: 0,
-                        gnss_signal_cnr_ext_dbhz: o.cn0,
-                        gnss_signal_fine_phaserange_rate_m_s: rate.zip(rough_rate).map(|(r, rr)| r - rr),
-                    });
-                }
-                let mut m = rtcm_rs::msg::$t { reference_station_id: station, msm_multiple_message_flag: u8::from(more), data_segment: data, ..Default::default() };
-                ($time)(&mut m);
-                Message::$variant(m)
-            }};
-        }
-        let sat = |id: u8, integer: u8, mod1: f64, rate: Option<i16>, _: i8| Msm57Sat {
-            satellite_id: id,
-            gnss_satellite_rough_range_integer_ms: Some(integer),
-            reserved_8_4: 0,
-            gnss_satellite_rough_range_mod1ms_ms: mod1,
-            gnss_satellite_rough_phaserange_rates_m_s: rate,
-        };
-        let glo_sat = |id: u8, integer: u8, mod1: f64, rate: Option<i16>, channel: i8| Msm57GloSat {
-            satellite_id: id,
-            gnss_satellite_rough_range_integer_ms: Some(integer),
-            glonass_satellite_frequency_channel_number: Some(channel),
-            gnss_satellite_rough_range_mod1ms_ms: mod1,
-            gnss_satellite_rough_phaserange_rates_m_s: rate,
-        };
-        let ms = |seconds: f64| libm::round(seconds * 1000.0) as u32;
-        Some(match c {
-            Constellation::Gps => build_msm!(Msg1077T, Msg1077Data, Msg1077Sig, GpsSigId::new(1, 'C'), Msg1077, sat, |m: &mut Msg1077T| m.gps_epoch_time_ms = ms(t.tow())),
-            Constellation::Galileo => build_msm!(Msg1097T, Msg1097Data, Msg1097Sig, GalSigId::new(1, 'C'), Msg1097, sat, |m: &mut Msg1097T| m.gal_epoch_time_ms = ms(t.tow())),
-            Constellation::BeiDou => build_msm!(Msg1127T, Msg1127Data, Msg1127Sig, BdsSigId::new(2, 'I'), Msg1127, sat, |m: &mut Msg1127T| m.bds_epoch_time_ms = ms(t.to_bdt().1)),
-            Constellation::Glonass => build_msm!(Msg1087T, Msg1087Data, Msg1087Sig, GloSigId::new(1, 'C'), Msg1087, glo_sat, |m: &mut Msg1087T| m.glo_epoch_time_ms = ms(t.diff(glonass_day_start(t)))),
-        })
-    }
+    msm::encode(Constellation::Gps, MsmKind::MSM7, &ObsEpoch::new(t), station, false, &|_| 0, out)
 }
