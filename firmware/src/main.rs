@@ -1,20 +1,23 @@
 //! DLE-PVT co-processor firmware (Cortex-M4F, thumbv7em-none-eabihf).
 //!
-//! Boot: the `shared-model` self-test (a known broadcast ephemeris, raw f64 bits printed over
-//! semihosting for the host to compare). Then, when the host provides `rover.ubx` (and
-//! optionally `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
+//! Boot: the `shared-model` self-test (a known broadcast ephemeris, raw f64 bits logged for
+//! the host to compare). Then, when the host provides `rover.ubx` (and optionally
+//! `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
 //! ([`shared_model::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
-//! prints its counters, the SysTick ticks spent per engine stage and the stack high-water mark. Static memory only; malformed bytes are
-//! counted and skipped, never a panic.
+//! logs its counters, the SysTick ticks spent per engine stage and the stack high-water mark.
+//! Logging is `defmt` ([`log`]: frames in the host file `defmt.bin`). Static memory only;
+//! malformed bytes are counted and skipped, never a panic.
 #![no_std]
 #![no_main]
 
 mod clock;
 mod host_io;
+mod log;
 mod stack;
 
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
+use cortex_m_semihosting::debug;
+use defmt::{error, println};
 use host_io::HostFile;
 use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
 use shared_model::inference::blob::Blob;
@@ -29,13 +32,13 @@ static mut STREAMS: StreamState = StreamState::new();
 fn self_test() -> bool {
     match shared_model::selftest::reference_state() {
         Ok(s) => {
-            hprintln!("sat_pos_bits {:016x} {:016x} {:016x}", s.pos.x.to_bits(), s.pos.y.to_bits(), s.pos.z.to_bits());
-            hprintln!("sat_vel_bits {:016x} {:016x} {:016x}", s.vel.x.to_bits(), s.vel.y.to_bits(), s.vel.z.to_bits());
-            hprintln!("sat_clock_bits {:016x}", s.clock_bias.to_bits());
+            println!("sat_pos_bits {=u64:016x} {=u64:016x} {=u64:016x}", s.pos.x.to_bits(), s.pos.y.to_bits(), s.pos.z.to_bits());
+            println!("sat_vel_bits {=u64:016x} {=u64:016x} {=u64:016x}", s.vel.x.to_bits(), s.vel.y.to_bits(), s.vel.z.to_bits());
+            println!("sat_clock_bits {=u64:016x}", s.clock_bias.to_bits());
             true
         }
         Err(_) => {
-            hprintln!("self-test failed: ephemeris evaluation error");
+            error!("self-test failed: ephemeris evaluation error");
             false
         }
     }
@@ -44,18 +47,18 @@ fn self_test() -> bool {
 /// Runs the engine over the host's streams; `false` on a failure worth a non-zero exit.
 fn run_streams() -> bool {
     let Ok(mut rover) = HostFile::read_only(b"rover.ubx\0") else {
-        hprintln!("no rover.ubx: self-test only");
+        println!("no rover.ubx: self-test only");
         return true;
     };
     let mut base = HostFile::read_only(b"base.rtcm\0").ok();
     let Ok(mut out) = HostFile::create(b"out.bin\0") else {
-        hprintln!("cannot create out.bin");
+        error!("cannot create out.bin");
         return false;
     };
     let blob = match Blob::parse(BLOB) {
         Ok(b) => b,
         Err(e) => {
-            hprintln!("weights refused: {}", e);
+            error!("weights refused: {}", defmt::Display2Format(&e));
             return false;
         }
     };
@@ -65,14 +68,14 @@ fn run_streams() -> bool {
     engine.set_clock(clock::now);
     match shared_model::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {
         Ok(s) => {
-            hprintln!("epochs {} dle_fixes {} rover_frames {} rover_bad {} base_frames {} base_bad {} refused {}", s.epochs, s.dle_fixes, s.rover.frames, s.rover.bad_checksum, s.base.frames, s.base.bad_checksum, s.refused);
+            println!("epochs {} dle_fixes {} rover_frames {} rover_bad {} base_frames {} base_bad {} refused {}", s.epochs, s.dle_fixes, s.rover.frames, s.rover.bad_checksum, s.base.frames, s.base.bad_checksum, s.refused);
             let t = engine.stage_ticks();
-            hprintln!("stage_ticks io {} baseline {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
-            hprintln!("stack_high_water_bytes {}", stack::high_water_bytes());
+            println!("stage_ticks io {} baseline {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
+            println!("stack_high_water_bytes {}", stack::high_water_bytes());
             true
         }
         Err(e) => {
-            hprintln!("stream error {:?}", e);
+            error!("stream error {}", defmt::Debug2Format(&e));
             false
         }
     }
@@ -81,6 +84,7 @@ fn run_streams() -> bool {
 #[entry]
 fn main() -> ! {
     stack::paint();
+    log::init();
     if let Some(p) = cortex_m::Peripherals::take() {
         clock::start(p.SYST);
     }
@@ -93,7 +97,7 @@ fn main() -> ! {
 
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
-    hprintln!("panic");
+    error!("panic");
     debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::wfi();

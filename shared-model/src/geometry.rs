@@ -75,10 +75,37 @@ pub fn ecef_to_enu(delta: &Vec3, at: &Geodetic) -> Vec3 {
     enu_rotation(at) * delta
 }
 
+/// A receiver position with what every satellite's geometry needs from it, computed once:
+/// geodetic coordinates and the ENU rotation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Site {
+    /// Geodetic coordinates of the position.
+    pub geodetic: Geodetic,
+    /// ECEF → ENU rotation there ([`enu_rotation`]).
+    pub enu: Mat3,
+}
+
+impl Site {
+    /// The site of ECEF position `pos`.
+    pub fn at(pos: &Vec3) -> Site {
+        let geodetic = ecef_to_geodetic(pos);
+        Site { geodetic, enu: enu_rotation(&geodetic) }
+    }
+
+    /// [`azimuth_elevation`] of `los` from this site (the same values, bit for bit).
+    pub fn azimuth_elevation(&self, los: &Vec3) -> (f64, f64) {
+        azimuth_elevation_of_enu(&(self.enu * los))
+    }
+}
+
 /// Azimuth in `[0, 2π)` (from north, clockwise) and elevation in `[−π/2, π/2]` (rad) of the
 /// direction `los` (ECEF) seen from `at`.
 pub fn azimuth_elevation(los: &Vec3, at: &Geodetic) -> (f64, f64) {
-    let enu = ecef_to_enu(los, at);
+    azimuth_elevation_of_enu(&ecef_to_enu(los, at))
+}
+
+/// Azimuth and elevation (rad) of a direction given in ENU.
+fn azimuth_elevation_of_enu(enu: &Vec3) -> (f64, f64) {
     let horizontal = libm::sqrt(enu.x * enu.x + enu.y * enu.y);
     let el = libm::atan2(enu.z, horizontal);
     let mut az = libm::atan2(enu.x, enu.y);

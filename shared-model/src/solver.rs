@@ -11,7 +11,7 @@
 //! paper's plain WLS.
 
 use crate::atmosphere::{saastamoinen, Klobuchar};
-use crate::geometry::{azimuth_elevation, ecef_to_geodetic, range_with_sagnac};
+use crate::geometry::{range_with_sagnac, Site};
 use crate::observables::Measurement;
 use crate::satellite::CONSTELLATIONS;
 use crate::{Vec3, MAX_SATS};
@@ -144,15 +144,16 @@ pub fn cn0_variance_factor(cn0: f64) -> f64 {
     const S0: f64 = 10.0;
     const A: f64 = 30.0;
     const SLOPE: f64 = 20.0;
+    /// 10^((S1 − S0) / SLOPE), exactly.
+    const AT_S0: f64 = 100.0;
     let s = cn0.clamp(0.0, S1);
-    let at_s0 = libm::pow(10.0, -(S0 - S1) / SLOPE);
-    libm::pow(10.0, -(s - S1) / SLOPE) * ((A / at_s0 - 1.0) / (S0 - S1) * (s - S1) + 1.0)
+    libm::pow(10.0, -(s - S1) / SLOPE) * ((A / AT_S0 - 1.0) / (S0 - S1) * (s - S1) + 1.0)
 }
 
 impl SolverConfig {
     /// The modelled code σ (m) of a measurement at elevation `el` (rad).
     pub fn modelled_code_sigma(&self, m: &Measurement, el: f64) -> f64 {
-        m.code_sigma.unwrap_or(self.code_sigma * libm::sqrt(self.variance_factor(m.cn0, el)))
+        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(m.cn0, el)))
     }
 
     fn variance_factor(&self, cn0: Option<f64>, el: f64) -> f64 {
@@ -184,18 +185,24 @@ fn clock_of(state: &PosVec, k: usize) -> f64 {
     state.get(3 + k).copied().unwrap_or(0.0)
 }
 
-fn geometry(m: &Measurement, state: &PosVec, atmosphere: Option<&Atmosphere>) -> Geometry {
+/// The receiver site of a state, `None` while the position is still unknown (near the
+/// Earth's centre).
+fn site_of(state: &PosVec) -> Option<Site> {
     let pos = position_of(state);
-    let (range, los) = range_with_sagnac(&m.sat_pos, &pos);
+    (pos.norm() >= KNOWN_POSITION_RADIUS).then(|| Site::at(&pos))
+}
+
+/// One measurement's geometry at `state`, whose site is `site` ([`site_of`], computed once
+/// per state for all measurements).
+fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<&Atmosphere>) -> Geometry {
+    let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
     let k = m.sat.constellation.index();
-    if pos.norm() < KNOWN_POSITION_RADIUS {
+    let Some(site) = site else {
         return Geometry { los, az: 0.0, el: core::f64::consts::FRAC_PI_2, atmosphere: 0.0, predicted: range + clock_of(state, k) };
-    }
-    let g = ecef_to_geodetic(&pos);
-    let (az, el) = azimuth_elevation(&los, &g);
-    let delay = atmosphere.map_or(0.0, |a| {
-        a.klobuchar.delay(a.tow, &g, az, el, m.frequency) + saastamoinen(&g, el)
-    });
+    };
+    let (az, el) = site.azimuth_elevation(&los);
+    let g = &site.geodetic;
+    let delay = atmosphere.map_or(0.0, |a| a.klobuchar.delay(a.tow, g, az, el, m.frequency) + saastamoinen(g, el));
     Geometry { los, az, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay }
 }
 
@@ -258,8 +265,9 @@ fn linearize(meas: &[Measurement], robust_weights: &[f64], atmosphere: Option<&A
     let mut lin = Linearization { normal: PosMat::zeros(), rhs: PosVec::zeros(), cost: 0.0 };
     let mut present = [false; CONSTELLATIONS];
     let mut used: u8 = 0;
+    let site = site_of(state);
     for (m, w) in meas.iter().zip(robust_weights) {
-        let g = geometry(m, state, atmosphere);
+        let g = geometry(m, state, site.as_ref(), atmosphere);
         if g.el < cfg.elevation_mask || *w <= 0.0 {
             continue;
         }
@@ -407,8 +415,9 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
         for _ in 0..10 {
             let mut normalized = [0.0; MAX_SATS];
             let mut used = [false; MAX_SATS];
+            let site = site_of(&state);
             for ((m, u), flag) in meas.iter().zip(normalized.iter_mut()).zip(used.iter_mut()) {
-                let g = geometry(m, &state, atmosphere);
+                let g = geometry(m, &state, site.as_ref(), atmosphere);
                 *u = (m.code - g.predicted) / cfg.modelled_code_sigma(m, g.el);
                 *flag = g.el >= cfg.elevation_mask;
             }
@@ -422,8 +431,9 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     let sats = &mut out.sats;
     sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
+    let site = site_of(&state);
     for (m, w) in meas.iter().zip(weights.iter()) {
-        let g = geometry(m, &state, atmosphere);
+        let g = geometry(m, &state, site.as_ref(), atmosphere);
         let used = g.el >= cfg.elevation_mask;
         let k = m.sat.constellation.index();
         if used {
@@ -505,7 +515,7 @@ fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &m
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{geodetic_to_ecef, Geodetic};
+    use crate::geometry::{ecef_to_geodetic, geodetic_to_ecef, Geodetic};
     use crate::satellite::{Constellation, SatId};
 
     /// Satellites on a sky grid around `rx`, with exact codes for clocks `clk` and velocity `v`.

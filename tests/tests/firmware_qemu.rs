@@ -9,26 +9,28 @@ use host_trainer::replay::replay;
 use host_trainer::scenario::{load_scenario, Scenario};
 use shared_model::rtcm::MsmKind;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::{host_stream_run, repo_root, shipped_manifest};
 
-/// The firmware ELF for `board`, or `None` (test skipped) when it or QEMU is missing.
+/// The firmware ELF for `board`, or `None` (test skipped) when it, QEMU or defmt-print is
+/// missing.
 fn firmware(board: &str) -> Option<PathBuf> {
     let required = std::env::var_os("DLEPVT_REQUIRE_QEMU").is_some();
     let target_dir = std::env::var_os("CARGO_TARGET_DIR").map(Into::into).unwrap_or_else(|| repo_root().join("target"));
     let elf = target_dir.join(format!("thumbv7em-none-eabihf/release/firmware-{board}"));
-    let qemu = Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !(elf.exists() && qemu) {
-        assert!(!required, "firmware ELF {} or qemu-system-arm missing", elf.display());
-        eprintln!("skipping: firmware not built or qemu-system-arm missing (run `cargo xtask test`)");
+    let works = |tool: &str| Command::new(tool).arg("--version").output().is_ok_and(|o| o.status.success());
+    if !(elf.exists() && works("qemu-system-arm") && works("defmt-print")) {
+        assert!(!required, "firmware ELF {}, qemu-system-arm or defmt-print missing", elf.display());
+        eprintln!("skipping: firmware not built or qemu-system-arm / defmt-print missing (run `cargo xtask test`)");
         return None;
     }
     Some(elf)
 }
 
-/// Runs `elf` on QEMU `machine` in `dir` (the semihosting files' folder).
-fn qemu(machine: &str, elf: &Path, dir: &Path, limit: Duration) -> Output {
+/// Runs `elf` on QEMU `machine` in `dir` (the semihosting files' folder); returns its defmt
+/// log (`defmt.bin`) decoded by defmt-print.
+fn qemu(machine: &str, elf: &Path, dir: &Path, limit: Duration) -> String {
     let mut child = Command::new("qemu-system-arm")
         .args(["-machine", machine, "-nographic", "-semihosting-config", "enable=on,target=native", "-kernel"])
         .arg(elf)
@@ -46,8 +48,17 @@ fn qemu(machine: &str, elf: &Path, dir: &Path, limit: Duration) -> Output {
         std::thread::sleep(Duration::from_millis(50));
     }
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "firmware exit {:?}: {}{}", out.status, String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    out
+    let log = decode_log(elf, dir);
+    assert!(out.status.success(), "firmware exit {:?}: {log}{}", out.status, String::from_utf8_lossy(&out.stderr));
+    log
+}
+
+/// The firmware's defmt frames in `dir/defmt.bin` as text.
+fn decode_log(elf: &Path, dir: &Path) -> String {
+    let frames = std::fs::File::open(dir.join("defmt.bin")).expect("the firmware wrote no defmt.bin");
+    let out = Command::new("defmt-print").arg("-e").arg(elf).stdin(frames).output().unwrap();
+    assert!(out.status.success(), "defmt-print: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
 }
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -69,8 +80,7 @@ fn host_lines() -> Vec<String> {
 #[test]
 fn firmware_self_test_is_bit_identical_to_the_host() {
     let Some(elf) = firmware("netduinoplus2") else { return };
-    let out = qemu("netduinoplus2", &elf, &temp_dir("selftest"), Duration::from_secs(60));
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = qemu("netduinoplus2", &elf, &temp_dir("selftest"), Duration::from_secs(60));
     let lines: Vec<String> = text.lines().map(|l| l.trim().to_string()).filter(|l| l.contains("_bits")).collect();
     assert_eq!(lines, host_lines());
 }
@@ -84,9 +94,8 @@ fn bit_identical(scenario: &Scenario, msm: MsmKind, name: &str) {
     std::fs::write(dir.join("rover.ubx"), &streams.rover).unwrap();
     std::fs::write(dir.join("base.rtcm"), &streams.base).unwrap();
     let (host, summary) = host_stream_run(&streams.rover, &streams.base);
-    let out = qemu("netduinoplus2", &elf, &dir, Duration::from_secs(900));
+    let log = qemu("netduinoplus2", &elf, &dir, Duration::from_secs(900));
     let firmware_out = std::fs::read(dir.join("out.bin")).unwrap();
-    let log = String::from_utf8_lossy(&out.stdout);
     eprintln!("{name}: {} epochs, {} DLE fixes, {} output bytes; firmware: {}", summary.epochs, summary.dle_fixes, host.len(), log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; "));
     assert!(summary.epochs as usize == streams.epochs && summary.dle_fixes as f64 > 0.9 * summary.epochs as f64, "{summary:?}");
     let stack: u64 = log.lines().find_map(|l| l.strip_prefix("stack_high_water_bytes ")).and_then(|v| v.trim().parse().ok()).expect("stack high-water line");

@@ -1,7 +1,7 @@
 //! `cargo xtask <task>`: project automation.
 //!
 //! `test`: installs what is missing (the thumbv7em target, qemu-system-arm when apt-get is
-//! available), builds and clippy-checks `shared-model` and the firmware for the Cortex-M4F,
+//! available, defmt-print with `cargo install`), builds and clippy-checks `shared-model` and the firmware for the Cortex-M4F,
 //! checks the firmware's size snapshot, runs the firmware under QEMU and compares its output
 //! with the host's (the system tests), and runs every
 //! workspace test. Exits non-zero on the first failure.
@@ -62,16 +62,15 @@ fn test() -> Result<(), String> {
     // The STM32F405 link (QEMU netduinoplus2), copied to firmware-netduinoplus2 for the
     // system tests (bench/firmware_instructions.sh links its own mps2-an386 build).
     run(cargo().args(["build", "-p", "firmware", "--release", "--target", TARGET]))?;
-    let dir = target_dir().join(TARGET).join("release");
-    std::fs::copy(dir.join("firmware"), dir.join("firmware-netduinoplus2")).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
     let release = target_dir().join(TARGET).join("release");
+    std::fs::copy(release.join("firmware"), release.join("firmware-netduinoplus2")).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
     sizes::check(&release.join("firmware-netduinoplus2"), &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../firmware/size-snapshot.txt"))?;
     run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--", "-D", "warnings"]))?;
     run(cargo().args(["clippy", "--workspace", "--exclude", "firmware", "--all-targets", "--", "-D", "warnings"]))?;
-    if ensure_qemu() {
+    if ensure_qemu() && ensure_defmt_print() {
         std::env::set_var("DLEPVT_REQUIRE_QEMU", "1");
     } else {
-        eprintln!("xtask: qemu-system-arm not available: the QEMU system test will report itself skipped");
+        eprintln!("xtask: qemu-system-arm or defmt-print not available: the QEMU system tests will report themselves skipped");
     }
     run_tests(cargo().args(["test", "--workspace", "--exclude", "firmware"]))
 }
@@ -102,6 +101,25 @@ fn run_tests(cmd: &mut Command) -> Result<(), String> {
     } else {
         Err(format!("{cmd:?} failed with {status}"))
     }
+}
+
+/// defmt-print (decodes the firmware's defmt log), installed with `cargo install` into
+/// cargo's bin folder (put on PATH) when missing; `false` when absent.
+fn ensure_defmt_print() -> bool {
+    let present = || output(Command::new("defmt-print").arg("--version")).is_some();
+    if present() {
+        return true;
+    }
+    let home = std::env::var_os("CARGO_HOME").map(std::path::PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".cargo")));
+    if let Some(bin) = home.map(|h| h.join("bin")) {
+        let path = std::env::var_os("PATH").unwrap_or_default();
+        let joined = std::env::join_paths(std::iter::once(bin).chain(std::env::split_paths(&path))).unwrap_or(path);
+        std::env::set_var("PATH", joined);
+    }
+    if !present() {
+        let _ = run(cargo().args(["install", "defmt-print", "--version", "1.2.0", "--locked"]));
+    }
+    present()
 }
 
 fn main() -> ExitCode {
