@@ -1,6 +1,9 @@
 //! Stream replay: a scenario's RINEX files turned into the byte streams the co-processor
 //! reads, the rover's UBX (one RXM-RAWX frame per epoch) and the base's RTCM 3.
 //!
+//! Rover stream: first the GPS ionosphere page (LNAV subframe 4 page 18) with the navigation
+//! file's Klobuchar coefficients, when it has them.
+//!
 //! Base stream: the 1005 station position first (SD scenarios), then before each rover
 //! epoch the ephemerides it newly needs (the ones `shared_model::ephemeris::select` picks for
 //! its satellites, each sent once) — GPS as LNAV subframes in the rover stream (RXM-SFRBX,
@@ -52,6 +55,11 @@ pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, St
     let mut scratch = vec![0u8; 16 * MAX_FRAME];
     if let Some(b) = base {
         append(&mut out.base, |s| encode_station(&b.position, STATION_ID, s), &mut scratch)?;
+    }
+    if let (Some(k), Some(first)) = (&scenario.nav.klobuchar, scenario.rover.epochs.first()) {
+        let page = lnav::encode_ionosphere(k, (first.time.tow() / 6.0) as u32);
+        let prn = first.observations.iter().find(|o| o.sat.constellation == Constellation::Gps).map_or(1, |o| o.sat.prn);
+        append(&mut out.rover, |s| encode_gps_sfrbx(prn, &page, s), &mut scratch)?;
     }
     let mut sent: HashMap<SatId, Ephemeris> = HashMap::new();
     let mut next_base = 0;

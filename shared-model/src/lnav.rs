@@ -1,9 +1,11 @@
-//! GPS LNAV subframes 1-3 (IS-GPS-200, 20.3.3) as u-blox RXM-SFRBX delivers them: ten 30-bit
+//! GPS LNAV subframes 1-3 and the ionosphere page (subframe 4 page 18: the Klobuchar
+//! coefficients; IS-GPS-200, 20.3.3) as u-blox RXM-SFRBX delivers them: ten 30-bit
 //! words per subframe, each right-aligned in a 32-bit word, the 24 data bits (already freed of
 //! the D30* inversion) above 6 parity bits. u-blox only forwards subframes that passed parity
 //! and the UBX checksum protects the link, so parity is not re-checked here; the TLM preamble,
 //! the subframe id and the issue-of-data match of the three subframes are.
 
+use crate::atmosphere::Klobuchar;
 use crate::ephemeris::KeplerEphemeris;
 use crate::satellite::{Constellation, SatId};
 use crate::time::GpsTime;
@@ -11,6 +13,12 @@ use core::f64::consts::PI;
 
 /// TLM preamble.
 const PREAMBLE: u32 = 0x8B;
+/// Satellite id of subframe 4 page 18 (ionosphere and UTC parameters).
+const IONOSPHERE_PAGE: u32 = 56;
+/// Bit positions (1-based) of α0..α3 and β0..β3 in subframe 4 page 18, 8 bits each, with
+/// the power of two of their scale.
+const KLOBUCHAR_FIELDS: [(usize, i32); 8] = [(69, -30), (77, -27), (91, -24), (99, -24), (107, 11), (121, 14), (129, 16), (137, 16)];
+
 /// Satellites whose subframes are being collected at once (more than the GPS satellites
 /// ever above the horizon together, about 14).
 const SLOTS: usize = 16;
@@ -163,6 +171,31 @@ pub fn decode(prn: u8, f1: &Subframe, f2: &Subframe, f3: &Subframe, reference: G
     })
 }
 
+/// The broadcast Klobuchar coefficients of a subframe 4 page 18; `None` for every other
+/// subframe.
+pub fn decode_ionosphere(s: &Subframe) -> Option<Klobuchar> {
+    if subframe_id(s) != Some(4) || field(s, 63, 6) != IONOSPHERE_PAGE {
+        return None;
+    }
+    let value = |k: usize| KLOBUCHAR_FIELDS.get(k).map_or(0.0, |&(start, exponent)| scaled(f64::from(signed(s, start, 8)), exponent));
+    Some(Klobuchar { alpha: [value(0), value(1), value(2), value(3)], beta: [value(4), value(5), value(6), value(7)] })
+}
+
+/// Subframe 4 page 18 carrying `k` (each coefficient rounded to its 8-bit field; the UTC
+/// parameters zero) with TOW count `tow_count` in its handover word.
+pub fn encode_ionosphere(k: &Klobuchar, tow_count: u32) -> Subframe {
+    let mut f = [0u32; 10];
+    put(&mut f, 1, 8, PREAMBLE);
+    put(&mut f, 31, 17, tow_count & 0x1FFFF);
+    put(&mut f, 50, 3, 4);
+    put(&mut f, 61, 2, 1);
+    put(&mut f, 63, 6, IONOSPHERE_PAGE);
+    for (&(start, exponent), value) in KLOBUCHAR_FIELDS.iter().zip(k.alpha.iter().chain(&k.beta)) {
+        put(&mut f, start, 8, q(*value, exponent).clamp(-128, 127) as u32);
+    }
+    f
+}
+
 /// `x / 2^exponent` rounded to an integer.
 fn q(x: f64, exponent: i32) -> i64 {
     libm::round(x * libm::pow(2.0, f64::from(-exponent))) as i64
@@ -208,4 +241,28 @@ pub fn encode(k: &KeplerEphemeris) -> [Subframe; 3] {
     put(f3, 271, 8, iode);
     put(f3, 279, 14, q(k.idot / PI, -43) as u32);
     frames
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ionosphere_page_round_trips_to_its_field_resolution() {
+        let k = Klobuchar::DEFAULT;
+        let page = encode_ionosphere(&k, 1234);
+        let back = decode_ionosphere(&page).unwrap();
+        for ((a, b), (_, exponent)) in k.alpha.iter().chain(&k.beta).zip(back.alpha.iter().chain(&back.beta)).zip(KLOBUCHAR_FIELDS) {
+            assert!((a - b).abs() <= 0.5 * 2f64.powi(exponent), "{a} vs {b}");
+        }
+        assert_eq!(decode_ionosphere(&encode_ionosphere(&back, 0)), Some(back), "coefficients on the grid are exact");
+        // Another page of subframe 4, or another subframe: not the ionosphere.
+        let mut other = page;
+        put(&mut other, 63, 6, 57);
+        assert_eq!(decode_ionosphere(&other), None);
+        let mut subframe5 = page;
+        put(&mut subframe5, 50, 3, 5);
+        assert_eq!(decode_ionosphere(&subframe5), None);
+        assert_eq!(decode_ionosphere(&[0; 10]), None);
+    }
 }

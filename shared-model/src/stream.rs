@@ -7,7 +7,8 @@
 //! Order rule (deterministic): before a rover epoch at `t` is solved, the base stream is read
 //! until it has delivered a complete epoch at `t` or later (or ended); the base epoch used is
 //! the complete one nearest `t` within [`MAX_BASE_AGE_S`]. SD when the station position is
-//! known, else UD with the default Klobuchar coefficients (RTCM does not carry them).
+//! known, else UD with the Klobuchar coefficients of the rover's latest GPS ionosphere page
+//! (LNAV subframe 4 page 18; RTCM does not carry them), the default set before one arrives.
 //! Ephemerides: the latest received per satellite. Both receivers' millisecond clock jumps
 //! are repaired as in the host's baseline run.
 //!
@@ -161,6 +162,8 @@ pub struct StreamState {
     lnav: LnavAssembler,
     epoch: ObsEpoch,
     rover_clock: ClockJumpRepair,
+    /// From the rover's latest ionosphere page.
+    klobuchar: Option<Klobuchar>,
 }
 
 impl Default for StreamState {
@@ -179,6 +182,7 @@ impl StreamState {
             lnav: LnavAssembler::new(),
             epoch: ObsEpoch::EMPTY,
             rover_clock: ClockJumpRepair::new(),
+            klobuchar: None,
         }
     }
 
@@ -192,6 +196,7 @@ impl StreamState {
         (s.station, s.building, s.latest, s.previous, s.ended) = (None, None, None, None, false);
         s.clock = ClockJumpRepair::new();
         self.rover_clock = ClockJumpRepair::new();
+        self.klobuchar = None;
     }
 }
 
@@ -302,7 +307,7 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 /// `streams` is reset first (a fresh run).
 pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
     streams.reset();
-    let StreamState { rover, base, state, lnav, epoch, rover_clock } = streams;
+    let StreamState { rover, base, state, lnav, epoch, rover_clock, klobuchar } = streams;
     state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
     let mut chunk = [0u8; 256];
@@ -325,7 +330,10 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
                     // GPS LNAV ephemerides from the rover itself (no correction stream needed),
                     // decoded once the next epoch gives the week.
                     if let Some((prn, words)) = ubx::parse_gps_sfrbx(f.payload) {
-                        lnav.push(prn, &words);
+                        match crate::lnav::decode_ionosphere(&words) {
+                            Some(k) => *klobuchar = Some(k),
+                            None => lnav.push(prn, &words),
+                        }
                     }
                 }
                 continue;
@@ -384,7 +392,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             // SD receiver without a base epoch: no fix (as the baseline run does).
             None
         } else {
-            Some(engine.step(epoch, base_epoch.as_ref(), &state.ephemerides, &Klobuchar::DEFAULT))
+            Some(engine.step(epoch, base_epoch.as_ref(), &state.ephemerides, &klobuchar.unwrap_or(Klobuchar::DEFAULT)))
         };
         summary.epochs += 1;
         let frame = match &result {

@@ -294,3 +294,37 @@ fn gps_lnav_subframes_carry_the_ephemeris() {
     a.take_complete(shared_model::time::GpsTime::new(2300, 0.0), |_| n += 1);
     assert_eq!(n, 0);
 }
+
+/// Without a base the rover's own ionosphere page (LNAV subframe 4 page 18) sets the
+/// Klobuchar model of the UD fixes: the replayed page changes them, and they stay close to
+/// the surveyed position.
+#[test]
+fn the_rovers_ionosphere_page_drives_ud_mode() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    assert!(s.nav.klobuchar.is_some(), "the navigation file carries Klobuchar coefficients");
+    let streams = replay(&s, true, MsmKind::MSM7).unwrap();
+    // The same rover stream without its first frame, the ionosphere page.
+    let mut d = ubx::FrameDecoder::<4096>::new();
+    d.push(&streams.rover[..64]);
+    let page = d.next_frame().unwrap();
+    assert_eq!((Frame::of(page).class, Frame::of(page).id), ubx::RXM_SFRBX);
+    let without_page = &streams.rover[page.len()..];
+    let (with, _) = run_streams(&streams.rover, &streams.base);
+    let (default, _) = run_streams(without_page, &streams.base);
+    let (a, b) = (results(&with), results(&default));
+    assert_eq!(a.len(), b.len());
+    let truth = s.truth.as_ref().unwrap().at(s.rover.epochs[10].time).unwrap();
+    let error = |p: [f64; 3]| ((p[0] - truth.x).powi(2) + (p[1] - truth.y).powi(2) + (p[2] - truth.z).powi(2)).sqrt();
+    let (mut moved, mut errors) = (0, Vec::new());
+    for (x, y) in a.iter().zip(&b) {
+        if let (Some(p), Some(q)) = (dle_position(x), dle_position(y)) {
+            moved += usize::from(error(p) - error(q) != 0.0);
+            errors.push(error(p));
+        }
+    }
+    assert!(errors.len() as f64 > 0.9 * a.len() as f64, "{} UD fixes of {}", errors.len(), a.len());
+    assert!(moved as f64 > 0.9 * errors.len() as f64, "the broadcast coefficients changed {moved} of {} fixes", errors.len());
+    errors.sort_by(f64::total_cmp);
+    eprintln!("UD stream DLE median 3D error {:.2} m", errors[errors.len() / 2]);
+    assert!(errors[errors.len() / 2] < 15.0);
+}
