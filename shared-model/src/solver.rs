@@ -153,13 +153,28 @@ pub fn cn0_variance_factor(cn0: f64) -> f64 {
 impl SolverConfig {
     /// The modelled code σ (m) of a measurement at elevation `el` (rad).
     pub fn modelled_code_sigma(&self, m: &Measurement, el: f64) -> f64 {
-        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(m.cn0, el)))
+        self.code_sigma_with(m, self.cn0_factor(m.cn0), el)
     }
 
-    fn variance_factor(&self, cn0: Option<f64>, el: f64) -> f64 {
+    /// The C/N0 part `q` of the variance factor (computed once per measurement and fit: it
+    /// does not change with the iterate).
+    fn cn0_factor(&self, cn0: Option<f64>) -> f64 {
+        if self.cn0_weighting {
+            cn0.map_or(cn0_variance_factor(30.0), cn0_variance_factor)
+        } else {
+            1.0
+        }
+    }
+
+    /// [`Self::modelled_code_sigma`] with the measurement's C/N0 factor `q` given.
+    fn code_sigma_with(&self, m: &Measurement, q: f64, el: f64) -> f64 {
+        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(q, el)))
+    }
+
+    fn variance_factor(&self, q: f64, el: f64) -> f64 {
         let mut f = 1.0;
         if self.cn0_weighting {
-            f *= cn0.map_or(cn0_variance_factor(30.0), cn0_variance_factor);
+            f *= q;
         }
         if self.elevation_weighting {
             let s = libm::sin(el).max(0.05);
@@ -261,17 +276,27 @@ struct Linearization {
     cost: f64,
 }
 
-fn linearize(meas: &[Measurement], robust_weights: &[f64], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, state: &PosVec) -> Result<Linearization, SolveError> {
+/// What every iterate of one fit shares: the measurements with their C/N0 factors, the
+/// atmosphere model and the configuration.
+struct Problem<'a> {
+    meas: &'a [Measurement],
+    cn0_factors: &'a [f64],
+    atmosphere: Option<&'a Atmosphere>,
+    cfg: &'a SolverConfig,
+}
+
+fn linearize(p: &Problem<'_>, robust_weights: &[f64], state: &PosVec) -> Result<Linearization, SolveError> {
+    let Problem { meas, cn0_factors, atmosphere, cfg } = *p;
     let mut lin = Linearization { normal: PosMat::zeros(), rhs: PosVec::zeros(), cost: 0.0 };
     let mut present = [false; CONSTELLATIONS];
     let mut used: u8 = 0;
     let site = site_of(state);
-    for (m, w) in meas.iter().zip(robust_weights) {
+    for ((m, w), q) in meas.iter().zip(robust_weights).zip(cn0_factors) {
         let g = geometry(m, state, site.as_ref(), atmosphere);
         if g.el < cfg.elevation_mask || *w <= 0.0 {
             continue;
         }
-        let sigma = cfg.modelled_code_sigma(m, g.el);
+        let sigma = cfg.code_sigma_with(m, *q, g.el);
         let weight = w / (sigma * sigma);
         let k = m.sat.constellation.index();
         let mut h = PosVec::zeros();
@@ -310,15 +335,10 @@ const LM_MAX_DAMPING: f64 = 1e12;
 /// Iterates the code fit from `state`: Gauss-Newton, or Levenberg-Marquardt (diagonal
 /// damping `(1 + λ)·diag(N)`, λ ÷10 on a cost decrease, ×10 and retry on an increase) when
 /// configured. Returns the state, the iterations and the normal matrix at the state.
-fn gauss_newton(
-    meas: &[Measurement],
-    robust_weights: &[f64],
-    atmosphere: Option<&Atmosphere>,
-    cfg: &SolverConfig,
-    mut state: PosVec,
-) -> Result<(PosVec, u8, PosMat), SolveError> {
+fn gauss_newton(p: &Problem<'_>, robust_weights: &[f64], mut state: PosVec) -> Result<(PosVec, u8, PosMat), SolveError> {
+    let cfg = p.cfg;
     let mut damping = cfg.levenberg_marquardt.then_some(LM_INITIAL_DAMPING);
-    let mut lin = linearize(meas, robust_weights, atmosphere, cfg, &state)?;
+    let mut lin = linearize(p, robust_weights, &state)?;
     for iteration in 1..=cfg.max_iterations {
         let mut normal = lin.normal;
         if let Some(l) = damping {
@@ -334,7 +354,7 @@ fn gauss_newton(
         if !converged && iteration == cfg.max_iterations {
             break;
         }
-        let next = linearize(meas, robust_weights, atmosphere, cfg, &candidate);
+        let next = linearize(p, robust_weights, &candidate);
         let next = match damping.as_mut() {
             None => next?,
             Some(l) => match next {
@@ -410,21 +430,27 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     if let Some(p) = initial {
         state.fixed_rows_mut::<3>(0).copy_from(&p);
     }
-    let (mut state, mut iterations, mut normal) = gauss_newton(meas, weights, atmosphere, cfg, state)?;
+    let mut cn0_factors = [1.0; MAX_SATS];
+    for (q, m) in cn0_factors.iter_mut().zip(meas) {
+        *q = cfg.cn0_factor(m.cn0);
+    }
+    let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
+    let problem = Problem { meas, cn0_factors, atmosphere, cfg };
+    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, weights, state)?;
     if let Robust::Huber { k } = cfg.robust {
         for _ in 0..10 {
             let mut normalized = [0.0; MAX_SATS];
             let mut used = [false; MAX_SATS];
             let site = site_of(&state);
-            for ((m, u), flag) in meas.iter().zip(normalized.iter_mut()).zip(used.iter_mut()) {
+            for (((m, q), u), flag) in meas.iter().zip(cn0_factors).zip(normalized.iter_mut()).zip(used.iter_mut()) {
                 let g = geometry(m, &state, site.as_ref(), atmosphere);
-                *u = (m.code - g.predicted) / cfg.modelled_code_sigma(m, g.el);
+                *u = (m.code - g.predicted) / cfg.code_sigma_with(m, *q, g.el);
                 *flag = g.el >= cfg.elevation_mask;
             }
             if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
                 break;
             }
-            (state, iterations, normal) = gauss_newton(meas, weights, atmosphere, cfg, state)?;
+            (state, iterations, normal) = gauss_newton(&problem, weights, state)?;
         }
     }
     let pos = position_of(&state);
@@ -432,7 +458,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
     let site = site_of(&state);
-    for (m, w) in meas.iter().zip(weights.iter()) {
+    for ((m, w), q) in meas.iter().zip(weights.iter()).zip(cn0_factors) {
         let g = geometry(m, &state, site.as_ref(), atmosphere);
         let used = g.el >= cfg.elevation_mask;
         let k = m.sat.constellation.index();
@@ -447,13 +473,13 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
             el: g.el,
             code_residual: m.code - g.predicted,
             rate_residual: None,
-            code_sigma: cfg.modelled_code_sigma(m, g.el),
+            code_sigma: cfg.code_sigma_with(m, *q, g.el),
             atmosphere: g.atmosphere,
             used,
             robust_weight: *w,
         });
     }
-    out.velocity = solve_velocity(meas, &pos, cfg, sats);
+    out.velocity = solve_velocity(&problem, &pos, sats);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
     (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
@@ -463,13 +489,14 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
 /// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
 /// the range-rate residuals of every measurement with a range rate (also those below the
 /// mask). `None` with fewer than 5 range rates (no redundancy).
-fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
+fn solve_velocity(p: &Problem<'_>, pos: &Vec3, sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
     type V4 = SVector<f64, 4>;
-    let rows = |m: &Measurement, s: &SatFit| -> Option<(V4, f64, f64)> {
+    let Problem { meas, cn0_factors, cfg, .. } = *p;
+    let rows = |m: &Measurement, q: f64, s: &SatFit| -> Option<(V4, f64, f64)> {
         let rr = m.range_rate?;
         let (_, los) = range_with_sagnac(&m.sat_pos, pos);
         let h = V4::new(-los.x, -los.y, -los.z, 1.0);
-        let sigma = cfg.rate_sigma * libm::sqrt(cfg.variance_factor(m.cn0, s.el));
+        let sigma = cfg.rate_sigma * libm::sqrt(cfg.variance_factor(q, s.el));
         Some((h, rr - los.dot(&m.sat_vel), sigma))
     };
     let mut weights = [1.0; MAX_SATS];
@@ -478,8 +505,8 @@ fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &m
         let mut normal = SMatrix::<f64, 4, 4>::zeros();
         let mut rhs = V4::zeros();
         let mut count = 0;
-        for ((m, s), w) in meas.iter().zip(sats.iter()).zip(weights.iter()) {
-            if let Some((h, y, sigma)) = rows(m, s).filter(|_| s.used) {
+        for (((m, q), s), w) in meas.iter().zip(cn0_factors).zip(sats.iter()).zip(weights.iter()) {
+            if let Some((h, y, sigma)) = rows(m, *q, s).filter(|_| s.used) {
                 let weight = w / (sigma * sigma);
                 normal += h * h.transpose() * weight;
                 rhs += h * (weight * y);
@@ -493,8 +520,8 @@ fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &m
         let Robust::Huber { k } = cfg.robust else { break };
         let mut normalized = [0.0; MAX_SATS];
         let mut has = [false; MAX_SATS];
-        for (((m, s), u), f) in meas.iter().zip(sats.iter()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
-            if let Some((h, y, sigma)) = rows(m, s).filter(|_| s.used) {
+        for ((((m, q), s), u), f) in meas.iter().zip(cn0_factors).zip(sats.iter()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+            if let Some((h, y, sigma)) = rows(m, *q, s).filter(|_| s.used) {
                 *u = (y - h.dot(&x)) / sigma;
                 *f = true;
             }
@@ -505,8 +532,8 @@ fn solve_velocity(meas: &[Measurement], pos: &Vec3, cfg: &SolverConfig, sats: &m
             break;
         }
     }
-    for (m, s) in meas.iter().zip(sats.iter_mut()) {
-        let residual = rows(m, s).map(|(h, y, _)| y - h.dot(&x));
+    for ((m, q), s) in meas.iter().zip(cn0_factors).zip(sats.iter_mut()) {
+        let residual = rows(m, *q, s).map(|(h, y, _)| y - h.dot(&x));
         s.rate_residual = residual;
     }
     Some((Vec3::new(x.x, x.y, x.z), x.w))
