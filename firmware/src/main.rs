@@ -1,7 +1,8 @@
 //! DLE-PVT co-processor firmware (Cortex-M4F, thumbv7em-none-eabihf).
 //!
 //! Boot: the `shared-model` self-test (a known broadcast ephemeris, raw f64 bits logged for
-//! the host to compare). Then, when the host provides `rover.ubx` (and optionally
+//! the host to compare) and the DSP dot-product kernel against the reference kernel
+//! ([`dsp::self_test`]). Then, when the host provides `rover.ubx` (and optionally
 //! `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
 //! ([`shared_model::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
 //! logs its counters, the SysTick ticks spent per engine stage and the stack high-water mark.
@@ -11,6 +12,7 @@
 #![no_main]
 
 mod clock;
+mod dsp;
 mod host_io;
 mod log;
 mod stack;
@@ -18,6 +20,7 @@ mod stack;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::debug;
 use defmt::{error, println};
+use dsp::DspDot;
 use host_io::HostFile;
 use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
 use shared_model::inference::blob::Blob;
@@ -26,7 +29,7 @@ use shared_model::stream::StreamState;
 /// The weights the firmware flies with (`dlepvt export`).
 static BLOB: &[u8] = include_bytes!("../model.dleb");
 /// The engine's working memory and the stream decoders, built at compile time (no stack copy).
-static mut WORKSPACE: Workspace<IntegerNetwork> = Workspace::new(IntegerNetwork::new());
+static mut WORKSPACE: Workspace<IntegerNetwork<DspDot>> = Workspace::new(IntegerNetwork::with_kernel());
 static mut STREAMS: StreamState = StreamState::new();
 
 fn self_test() -> bool {
@@ -35,7 +38,9 @@ fn self_test() -> bool {
             println!("sat_pos_bits {=u64:016x} {=u64:016x} {=u64:016x}", s.pos.x.to_bits(), s.pos.y.to_bits(), s.pos.z.to_bits());
             println!("sat_vel_bits {=u64:016x} {=u64:016x} {=u64:016x}", s.vel.x.to_bits(), s.vel.y.to_bits(), s.vel.z.to_bits());
             println!("sat_clock_bits {=u64:016x}", s.clock_bias.to_bits());
-            true
+            let (cases, mismatches) = dsp::self_test();
+            println!("dsp_dot_mismatches {} of {}", mismatches, cases);
+            mismatches == 0
         }
         Err(_) => {
             error!("self-test failed: ephemeris evaluation error");

@@ -14,6 +14,8 @@ use crate::baseline::{solve_epoch_into, Base, BaselineError, BaselineFix, Mode};
 use crate::ephemeris::Ephemeris;
 use crate::inference::blob::{Blob, BlobError};
 use crate::inference::integer::{self, IntScratch};
+use crate::inference::kernels::{DotI8, ReferenceDot};
+use core::marker::PhantomData;
 use crate::inference::reference::{self, Scratch};
 use crate::inference::{HeadOutputs, Prediction, OUTPUTS};
 use crate::observables::{Measurement, ObsEpoch};
@@ -45,20 +47,28 @@ impl Network for F32Network {
     }
 }
 
-/// The integer network (what the MCU runs).
+/// The integer network (what the MCU runs), its linears on dot-product kernel `K`.
 #[derive(Clone, Debug, Default)]
-pub struct IntegerNetwork(pub IntScratch);
+pub struct IntegerNetwork<K = ReferenceDot>(pub IntScratch, PhantomData<K>);
 
 impl IntegerNetwork {
-    /// With zeroed scratch (`const`: firmware can place it in a `static`).
+    /// With zeroed scratch and the reference kernel (`const`: firmware can place it in a
+    /// `static`).
     pub const fn new() -> Self {
-        IntegerNetwork(IntScratch::new())
+        Self::with_kernel()
     }
 }
 
-impl Network for IntegerNetwork {
+impl<K> IntegerNetwork<K> {
+    /// With zeroed scratch and kernel `K` (`const`).
+    pub const fn with_kernel() -> Self {
+        IntegerNetwork(IntScratch::new(), PhantomData)
+    }
+}
+
+impl<K: DotI8> Network for IntegerNetwork<K> {
     fn forward(&mut self, blob: &Blob<'_>, window: &crate::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
-        integer::forward_from(blob, window, first, &mut self.0, out)
+        integer::forward_from_with::<K>(blob, window, first, &mut self.0, out)
     }
 }
 

@@ -1,5 +1,6 @@
 //! The firmware under QEMU's netduinoplus2 (STM32F405, Cortex-M4F, 128 KiB SRAM for statics
-//! and stack) against the host: the boot self-test's raw f64 bits, and the whole output
+//! and stack) against the host: the boot self-test's raw f64 bits, the DSP kernel's on-target
+//! comparison with the reference kernel, and the whole output
 //! (result frames with the raw bits of corrections, sigmas and positions, and the NMEA) of
 //! replayed scenarios, a real one (MSM7 base) and a simulated four-constellation one (MSM5
 //! base). Needs the firmware ELF from `cargo xtask test` and qemu-system-arm; under the xtask
@@ -83,6 +84,11 @@ fn firmware_self_test_is_bit_identical_to_the_host() {
     let text = qemu("netduinoplus2", &elf, &temp_dir("selftest"), Duration::from_secs(60));
     let lines: Vec<String> = text.lines().map(|l| l.trim().to_string()).filter(|l| l.contains("_bits")).collect();
     assert_eq!(lines, host_lines());
+    // The DSP dot-product kernel against the reference kernel, on the MCU itself.
+    let dsp = text.lines().find_map(|l| l.trim().strip_prefix("dsp_dot_mismatches ")).expect("the DSP kernel test line");
+    let (mismatches, cases) = dsp.split_once(" of ").unwrap();
+    assert_eq!(mismatches, "0");
+    assert!(cases.parse::<u32>().unwrap() > 2000, "{cases} cases");
 }
 
 /// Replays `scenario` (base observations as `msm`), runs it on the host and on the firmware,

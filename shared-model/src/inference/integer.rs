@@ -8,7 +8,7 @@
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use core::ops::Range;
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax, DotI8, ReferenceDot};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
@@ -61,7 +61,7 @@ impl<'a> Readers<'a, '_> {
     }
 }
 
-fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut [RowI8; WINDOW], v: &mut [RowI8; WINDOW]) -> Result<(), BlobError> {
+fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut [RowI8; WINDOW], v: &mut [RowI8; WINDOW]) -> Result<(), BlobError> {
     let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);
@@ -71,9 +71,9 @@ fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<
         let mut q8: RowI8 = [0; D_MODEL];
         for ((m, kr), vr) in memory.iter().zip(k.iter_mut()).zip(v.iter_mut()).take(len) {
             quantize_row(m, wk.in_scale, &mut q8);
-            linear_i8_requantized(&wk, &q8, kr, false);
+            linear_i8_requantized::<K>(&wk, &q8, kr, false);
             quantize_row(m, wv.in_scale, &mut q8);
-            linear_i8_requantized(&wv, &q8, vr, false);
+            linear_i8_requantized::<K>(&wv, &q8, vr, false);
         }
     }
     let score_factor = wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32);
@@ -81,7 +81,7 @@ fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
         quantize_row(row, wq.in_scale, &mut x8);
-        linear_i8_requantized(&wq, &x8, &mut q, false);
+        linear_i8_requantized::<K>(&wq, &x8, &mut q, false);
         let mut attended: RowI8 = [0; D_MODEL];
         for h in 0..HEADS {
             let dims = h * HEAD_DIM..(h + 1) * HEAD_DIM;
@@ -101,7 +101,7 @@ fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<
             }
         }
         let mut projected: Row = [0.0; D_MODEL];
-        linear_i8_dequantized(&wo, &attended, &mut projected);
+        linear_i8_dequantized::<K>(&wo, &attended, &mut projected);
         for (r, p) in row.iter_mut().zip(projected) {
             *r += p;
         }
@@ -110,16 +110,16 @@ fn attention_block(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<
     Ok(())
 }
 
-fn feed_forward_block(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
+fn feed_forward_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
     let (inner, outer) = (r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let mut x8: RowI8 = [0; D_MODEL];
         quantize_row(row, inner.in_scale, &mut x8);
         let mut hidden = [0i8; D_FF];
-        linear_i8_requantized(&inner, &x8, &mut hidden, true);
+        linear_i8_requantized::<K>(&inner, &x8, &mut hidden, true);
         let mut f: Row = [0.0; D_MODEL];
-        linear_i8_dequantized(&outer, &hidden, &mut f);
+        linear_i8_dequantized::<K>(&outer, &hidden, &mut f);
         for (r, v) in row.iter_mut().zip(f) {
             *r += v;
         }
@@ -135,19 +135,25 @@ pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut IntScratch, out: &mut
 
 /// Head outputs for positions `first..` only (as [`super::reference::forward_from`]).
 pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    forward_from_with::<ReferenceDot>(blob, t, first, s, out)
+}
+
+/// [`forward_from`] with the integer linears on dot-product kernel `K` (the same outputs
+/// for any kernel that equals the reference).
+pub fn forward_from_with<K: DotI8>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
     let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut r.floats, t, &mut s.embedded)?;
     s.x = s.embedded;
     for _ in 0..ENCODER_BLOCKS {
-        attention_block(&mut r, &mut s.x, None, len, 0..len, &mut s.k, &mut s.v)?;
-        feed_forward_block(&mut r, &mut s.x, 0..len)?;
+        attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.k, &mut s.v)?;
+        feed_forward_block::<K>(&mut r, &mut s.x, 0..len)?;
     }
     for block in 0..DECODER_BLOCKS {
         let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
-        attention_block(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.k, &mut s.v)?;
-        attention_block(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.k, &mut s.v)?;
-        feed_forward_block(&mut r, &mut s.embedded, rows)?;
+        attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.k, &mut s.v)?;
+        attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.k, &mut s.v)?;
+        feed_forward_block::<K>(&mut r, &mut s.embedded, rows)?;
     }
     head(&mut r.floats, &s.embedded, first.min(len)..len, out)
 }

@@ -51,30 +51,50 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
     }
 }
 
-/// Integer dot product of int8 weights (stored as bytes) with int8 activations.
+/// Integer dot product of int8 weights (stored as bytes) with int8 activations, over the
+/// common length, wrapping on overflow.
 pub fn dot_i8(weights: &[u8], x: &[i8]) -> i32 {
     weights.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
 }
 
+/// The int8 dot product the integer linears run on: [`ReferenceDot`] here; a target may bring
+/// a faster one (the firmware's DSP kernel), which must return [`dot_i8`]'s value for every
+/// input — integer sums wrap the same in any order, so this is a testable equality, not an
+/// approximation.
+pub trait DotI8 {
+    /// [`dot_i8`] of `weights` and `x`.
+    fn dot(weights: &[u8], x: &[i8]) -> i32;
+}
+
+/// The reference kernel, [`dot_i8`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReferenceDot;
+
+impl DotI8 for ReferenceDot {
+    fn dot(weights: &[u8], x: &[i8]) -> i32 {
+        dot_i8(weights, x)
+    }
+}
+
 /// Accumulator of output `o`: bias plus the integer dot product.
-fn accumulate(l: &LinearI8<'_>, o: usize, x: &[i8]) -> i32 {
+fn accumulate<K: DotI8>(l: &LinearI8<'_>, o: usize, x: &[i8]) -> i32 {
     let row = l.weight.get(o * l.inputs..(o + 1) * l.inputs).unwrap_or(&[]);
-    l.bias.get(o).wrapping_add(dot_i8(row, x))
+    l.bias.get(o).wrapping_add(K::dot(row, x))
 }
 
 /// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
 /// (clamped at 0) when `relu` is set.
-pub fn linear_i8_requantized(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
+pub fn linear_i8_requantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
     for (o, out) in y.iter_mut().enumerate() {
-        let q = requantize(accumulate(l, o, x), l.multiplier.get(o), l.shift.get(o));
+        let q = requantize(accumulate::<K>(l, o, x), l.multiplier.get(o), l.shift.get(o));
         *out = if relu { q.max(0) } else { q };
     }
 }
 
 /// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
-pub fn linear_i8_dequantized(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
+pub fn linear_i8_dequantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
     for (o, out) in y.iter_mut().enumerate() {
-        *out = accumulate(l, o, x) as f32 * l.dequant.get(o);
+        *out = accumulate::<K>(l, o, x) as f32 * l.dequant.get(o);
     }
 }
 
@@ -121,11 +141,11 @@ mod tests {
             let mut xq = vec![0i8; inputs];
             quantize_row(&x, s_x, &mut xq);
             let mut deq = vec![0.0f32; outputs];
-            linear_i8_dequantized(&layer, &xq, &mut deq);
+            linear_i8_dequantized::<ReferenceDot>(&layer, &xq, &mut deq);
             let mut req = vec![0i8; outputs];
-            linear_i8_requantized(&layer, &xq, &mut req, false);
+            linear_i8_requantized::<ReferenceDot>(&layer, &xq, &mut req, false);
             let mut relu_q = vec![0i8; outputs];
-            linear_i8_requantized(&layer, &xq, &mut relu_q, true);
+            linear_i8_requantized::<ReferenceDot>(&layer, &xq, &mut relu_q, true);
             for o in 0..outputs {
                 let row = &w[o * inputs..(o + 1) * inputs];
                 let bound: f32 = row.iter().zip(&x).map(|(wi, xi)| wi.abs() * s_x / 2.0 + xi.abs() * s_w[o] / 2.0 + s_w[o] * s_x / 4.0).sum::<f32>() + acc_scale[o] / 2.0 + 1e-4;
