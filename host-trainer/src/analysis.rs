@@ -1,6 +1,7 @@
 //! The paper's analyses of the network's outputs: the weighted range residual error per bin of
-//! reference multipath (analysis (a) of the analyses issue) and the correlation of the
-//! predicted correction and log-sigma with each input feature (analysis (b)).
+//! reference multipath (analysis (a) of the analyses issue), the correlation of the
+//! predicted correction and log-sigma with each input feature (analysis (b)), and the mean
+//! attention per layer in a relative sky plot (analysis (c)).
 
 use shared_model::inference::Prediction;
 use shared_model::tokens::Token;
@@ -86,12 +87,113 @@ pub fn weighted_residuals(samples: &[(f32, Prediction)]) -> Vec<ResidualBin> {
         .collect()
 }
 
+/// Elevation bins (degrees, of the attending token) of the relative sky plot.
+pub const SKY_ELEVATION_BINS: usize = 6;
+/// Relative azimuth bins (degrees between attending and attended token, 0–180).
+pub const SKY_AZIMUTH_BINS: usize = 6;
+/// Attention layers of the network: 4 encoder self-attentions, then per decoder block its
+/// self- and cross-attention.
+pub const ATTENTION_LAYERS: usize = 8;
+
+/// Mean attention per layer (heads averaged) in a relative sky plot: elevation of the
+/// attending token (15° bins) against the azimuth between attending and attended token
+/// (30° bins, 0° = same direction, 180° = opposite), relative to uniform attention (a value
+/// of 1 is what attending every token of the window alike gives). A
+/// [`shared_model::inference::reference::Observer`] of the f32 forward pass: give it each
+/// window's tokens with [`AttentionSky::set_window`] before the pass.
+#[derive(Debug, Clone)]
+pub struct AttentionSky {
+    /// (elevation, azimuth) in degrees of the current window's tokens, in window order.
+    window: Vec<(f32, f32)>,
+    /// Per layer, elevation bin, azimuth bin: sum of p·len over heads and pairs, and pairs.
+    cells: Vec<[[(f64, u64); SKY_AZIMUTH_BINS]; SKY_ELEVATION_BINS]>,
+}
+
+impl Default for AttentionSky {
+    fn default() -> Self {
+        AttentionSky { window: Vec::new(), cells: vec![[[(0.0, 0); SKY_AZIMUTH_BINS]; SKY_ELEVATION_BINS]; ATTENTION_LAYERS] }
+    }
+}
+
+impl AttentionSky {
+    /// The tokens of the window the next forward pass runs on (window order).
+    pub fn set_window<'a>(&mut self, tokens: impl IntoIterator<Item = &'a Token>) {
+        self.window = tokens.into_iter().map(|t| (t.elevation, t.azimuth)).collect();
+    }
+
+    /// Mean attention relative to uniform per `[layer][elevation bin][azimuth bin]`; `None`
+    /// for a cell no pair fell into.
+    pub fn means(&self) -> Vec<[[Option<f64>; SKY_AZIMUTH_BINS]; SKY_ELEVATION_BINS]> {
+        self.cells.iter().map(|layer| layer.map(|row| row.map(|(sum, n)| (n > 0).then(|| sum / n as f64)))).collect()
+    }
+
+    fn bins(&self, row: usize, key: usize) -> Option<(usize, usize)> {
+        let (&(el, az_row), &(_, az_key)) = (self.window.get(row)?, self.window.get(key)?);
+        let d = (az_row - az_key).rem_euclid(360.0);
+        let relative = if d > 180.0 { 360.0 - d } else { d };
+        let el_bin = ((el.clamp(0.0, 89.999) / 15.0) as usize).min(SKY_ELEVATION_BINS - 1);
+        let az_bin = ((relative / 30.0) as usize).min(SKY_AZIMUTH_BINS - 1);
+        Some((el_bin, az_bin))
+    }
+}
+
+impl shared_model::inference::reference::Observer for AttentionSky {
+    fn input(&mut self, _: usize, _: &[f32]) {}
+    fn output(&mut self, _: usize, _: &[f32]) {}
+    fn attention(&mut self, layer: usize, row: usize, head: usize, probabilities: &[f32]) {
+        let heads = shared_model::inference::HEADS as f64;
+        let len = probabilities.len() as f64;
+        for (key, p) in probabilities.iter().enumerate() {
+            let (Some((e, a)), Some(cells)) = (self.bins(row, key), self.cells.get_mut(layer)) else { continue };
+            let cell = &mut cells[e][a];
+            cell.0 += f64::from(*p) * len / heads;
+            // One pair per (row, key): counted with the first head.
+            cell.1 += u64::from(head == 0);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use shared_model::satellite::{Constellation, SatId};
     use shared_model::time::GpsTime;
     use shared_model::tokens::Exclusion;
+
+    #[test]
+    fn a_known_attention_pattern_lands_in_its_sky_cells() {
+        use shared_model::inference::reference::Observer;
+        let token = |elevation: f32, azimuth: f32| Token {
+            sat: SatId { constellation: Constellation::Gps, prn: 1 },
+            time: GpsTime::new(2000, 0.0),
+            azimuth,
+            elevation,
+            velocity_enu: [0.0; 3],
+            mp: [0.0; 5],
+            exclusion: Exclusion::default(),
+        };
+        // Three tokens: two high (70°) at azimuth 10° and 190° (opposite), one low (5°) at 20°.
+        let window = [token(70.0, 10.0), token(70.0, 190.0), token(5.0, 20.0)];
+        let mut sky = AttentionSky::default();
+        sky.set_window(&window);
+        // Layer 2: every head of every row puts all its weight on token 0.
+        for head in 0..shared_model::inference::HEADS {
+            for row in 0..3 {
+                sky.attention(2, row, head, &[1.0, 0.0, 0.0]);
+            }
+        }
+        let m = sky.means();
+        // Weight 1 on token 0 is 3 relative to uniform (1/3). High rows (elevation bin 4):
+        // 0→0 (0° apart: 3), 0→2 (10°: 0), 1→1 (0°: 0) in the 0-30° bin; 0→1 (180°: 0),
+        // 1→0 (180°: 3), 1→2 (170°: 0) in the 150-180° bin. The low row (bin 0): 2→0 (10°: 3),
+        // 2→2 (0°: 0); 2→1 (170°: 0).
+        assert_eq!(m[2][4][0], Some(1.0));
+        assert_eq!(m[2][4][5], Some(1.0));
+        assert_eq!(m[2][0][0], Some(1.5));
+        assert_eq!(m[2][0][5], Some(0.0));
+        assert_eq!(m[2][2][2], None, "no pair at mid elevation");
+        assert!(m[0].iter().flatten().all(Option::is_none), "other layers saw nothing");
+    }
 
     #[test]
     fn weighted_residuals_are_binned_by_reference_multipath() {

@@ -1,13 +1,19 @@
 //! `dlepvt analyze`: what the network's outputs follow, per method, over the epochs of the
 //! chosen split: the correlation of the predicted correction and log σ with every input
-//! feature, and, with `--data` (prepared datasets, whose labels are the reference multipath),
-//! the weighted range residual error per multipath bin.
+//! feature, with `--data` (prepared datasets, whose labels are the reference multipath) the
+//! weighted range residual error per multipath bin, and with `--attention` the mean attention
+//! per layer in a relative sky plot.
 
 use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, Precision, Selection};
 use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use clap::Args;
-use host_trainer::analysis::{feature_correlations, weighted_residuals};
+use host_trainer::analysis::{feature_correlations, weighted_residuals, AttentionSky, SKY_AZIMUTH_BINS};
+use host_trainer::dle_run::ScenarioEval;
+use shared_model::inference::blob::Blob;
+use shared_model::inference::reference::{forward_observed, Scratch};
+use shared_model::inference::OUTPUTS;
+use shared_model::window::{Window, WINDOW};
 use host_trainer::split::read_split;
 use std::collections::{BTreeMap, HashMap};
 
@@ -20,7 +26,35 @@ pub struct AnalyzeArgs {
     /// reference-multipath bin.
     #[arg(long)]
     data: Option<std::path::PathBuf>,
+    /// Also the mean attention per layer (heads averaged, f32 network) by elevation of the
+    /// attending token and azimuth between attending and attended token, over the windows of
+    /// the evaluated epochs.
+    #[arg(long)]
+    attention: bool,
 }
+
+/// The attention sky of one run over the windows its evaluation saw (the epochs' tokens
+/// pushed in order, as the engine's window takes them).
+fn attention_sky(blob: &Blob<'_>, scenarios: &[ScenarioEval]) -> anyhow::Result<AttentionSky> {
+    let mut sky = AttentionSky::default();
+    let (mut scratch, mut head) = (Box::new(Scratch::new()), Box::new([[0.0f32; OUTPUTS]; WINDOW]));
+    let stats = blob.feature_stats();
+    for s in scenarios {
+        let mut window = Window::new();
+        for epoch in &s.epochs {
+            let taken = epoch.tokens.iter().filter(|t| window.push(t.token)).count();
+            if taken == 0 {
+                continue;
+            }
+            sky.set_window(window.tokens());
+            forward_observed(blob, &window.tensors(&stats), 0, &mut scratch, &mut head, &mut sky).map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+    }
+    Ok(sky)
+}
+
+/// Names of the attention layers in compute order.
+const LAYER_NAMES: [&str; 8] = ["encoder 1", "encoder 2", "encoder 3", "encoder 4", "decoder 1 self", "decoder 1 cross", "decoder 2 self", "decoder 2 cross"];
 
 /// Key of a token: scenario, rover time tag (raw bits), satellite.
 type TokenKey = (String, i32, u64, shared_model::satellite::SatId);
@@ -38,11 +72,29 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
             .flat_map(|d| d.tokens.iter().filter_map(|r| Some(((d.scenario.clone(), r.token.time.week(), r.token.time.tow().to_bits(), r.token.sat), r.label?))))
             .collect(),
     };
+    let mut json = serde_json::Map::new();
     let mut samples: BTreeMap<&'static str, Vec<_>> = BTreeMap::new();
     let mut labelled: BTreeMap<&'static str, Vec<_>> = BTreeMap::new();
     for path in &args.models {
         let run = RunDir::open(path)?;
         let e = evaluate_run(&run, &scenarios, &split, args.on.split(), Precision::F32, engine_config(args.plain))?;
+        if analyze.attention {
+            let bytes = run.read_blob()?;
+            let blob = Blob::parse(&bytes).map_err(|err| anyhow::anyhow!("{}: {err}", run.blob_path().display()))?;
+            let sky = attention_sky(&blob, &e.scenarios)?;
+            println!("\n{}: mean attention relative to uniform (1 = every token alike), heads averaged", e.method);
+            let mut layers = Vec::new();
+            for (name, cells) in LAYER_NAMES.iter().zip(sky.means()) {
+                println!("\n{name}\n");
+                println!("| elevation of the attending token | {} |", (0..SKY_AZIMUTH_BINS).map(|k| format!("Δaz {}–{}°", 30 * k, 30 * k + 30)).collect::<Vec<_>>().join(" | "));
+                println!("|---|{}", "---:|".repeat(SKY_AZIMUTH_BINS));
+                for (k, row) in cells.iter().enumerate() {
+                    println!("| {}–{}° | {} |", 15 * k, 15 * k + 15, row.iter().map(|v| v.map_or("-".into(), |x| format!("{x:.2}"))).collect::<Vec<_>>().join(" | "));
+                }
+                layers.push(serde_json::json!({"layer": name, "elevation_bins_deg": 15, "azimuth_bins_deg": 30, "mean_relative_attention": cells}));
+            }
+            json.insert(format!("{} attention sky", e.method), serde_json::Value::Array(layers));
+        }
         for s in &e.scenarios {
             let outputs = s.epochs.iter().flat_map(|x| &x.tokens).filter_map(|t| Some((t.token, t.prediction?)));
             for (token, p) in outputs {
@@ -53,7 +105,6 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
             }
         }
     }
-    let mut json = serde_json::Map::new();
     for (method, pooled) in &samples {
         println!("\n{method}: Pearson correlation over {} network tokens\n", pooled.len());
         println!("| feature | with correction | with log σ |");

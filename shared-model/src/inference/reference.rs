@@ -73,6 +73,12 @@ pub trait Observer {
     fn input(&mut self, linear: usize, values: &[f32]);
     /// Output row of linear `linear`.
     fn output(&mut self, linear: usize, values: &[f32]);
+    /// Attention probabilities of query `row` and `head` over the keys (window positions) in
+    /// attention layer `layer` (counted in compute order: encoder self-attentions, then per
+    /// decoder block its self- and cross-attention). Ignored unless implemented.
+    fn attention(&mut self, layer: usize, row: usize, head: usize, probabilities: &[f32]) {
+        let _ = (layer, row, head, probabilities);
+    }
 }
 
 /// Observes nothing.
@@ -86,6 +92,7 @@ struct Pass<'a, 'o, O: Observer> {
     c: Cursor<'a>,
     observer: &'o mut O,
     linear: usize,
+    attention: usize,
 }
 
 impl<'a, O: Observer> Pass<'a, '_, O> {
@@ -102,6 +109,8 @@ impl<'a, O: Observer> Pass<'a, '_, O> {
 fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut Activations, v: &mut Activations) -> Result<(), BlobError> {
     let ((iq, wq), (ik, wk), (iv, wv), (io, wo)) = (p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?);
     let norm = p.c.norm()?;
+    let layer = p.attention;
+    p.attention += 1;
     {
         let memory: &Activations = memory.unwrap_or(x);
         for ((m, kr), vr) in memory.iter().zip(k.iter_mut()).zip(v.iter_mut()).take(len) {
@@ -115,7 +124,7 @@ fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, me
     }
     let scale = libm::sqrtf(HEAD_DIM as f32);
     let mut scores = [0.0f32; WINDOW];
-    for row in x.iter_mut().take(rows.end).skip(rows.start) {
+    for (i, row) in x.iter_mut().enumerate().take(rows.end).skip(rows.start) {
         let mut q: Row = [0.0; D_MODEL];
         linear(&wq, row, &mut q);
         p.observer.input(iq, row);
@@ -128,6 +137,7 @@ fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, me
                 *s = qh.iter().zip(kr.get(dims.clone()).unwrap_or(&[])).fold(0.0, |a, (x, y)| a + x * y) / scale;
             }
             softmax(scores);
+            p.observer.attention(layer, i, h, scores);
             for (s, vr) in scores.iter().zip(v.iter()) {
                 for (a, vv) in attended.get_mut(dims.clone()).unwrap_or(&mut []).iter_mut().zip(vr.get(dims.clone()).unwrap_or(&[])) {
                     *a += s * vv;
@@ -180,7 +190,7 @@ pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut Sc
 
 /// [`forward_from`], showing `observer` the values at the integer path's quantization points.
 pub fn forward_observed<O: Observer>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut Scratch, out: &mut HeadOutputs, observer: &mut O) -> Result<(), BlobError> {
-    let mut p = Pass { c: blob.f32_cursor(), observer, linear: 0 };
+    let mut p = Pass { c: blob.f32_cursor(), observer, linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut p.c, t, &mut s.embedded)?;
     s.x = s.embedded;
