@@ -2,13 +2,15 @@
 //! int8 × int8 → int32 (the small MLP head stays f32) with per-channel requantization ([`super::requant`]); attention
 //! scores from int8 queries and keys, probabilities quantized to `round(p · 32767)` (15 bits:
 //! with a hundred tokens most weights are near 1 %, too fine for 8 bits) and multiplied with
-//! int8 values in int32 (at most 32767 · 127 · 100 < 2³¹). The token embedding, residual sums, softmax and LayerNorm
-//! stay in f32, computed in a fixed order with `libm`, hence deterministic across machines.
+//! int8 values in int32 (at most 32767 · 127 · 100 < 2³¹); their softmax uses the f32-only
+//! exponential of [`super::kernels::exp_nonpositive`] and one division per row. The token
+//! embedding, residual sums and LayerNorm stay in f32, computed in a fixed order with `libm`,
+//! hence deterministic across machines.
 //! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use core::ops::Range;
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax, DotI8, ReferenceDot};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, DotI8, ReferenceDot};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
@@ -90,11 +92,8 @@ fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memor
                 let acc = qh.iter().zip(kr.get(dims.clone()).unwrap_or(&[])).fold(0i32, |a, (&x, &y)| a + i32::from(x) * i32::from(y));
                 *s = acc as f32 * score_factor;
             }
-            softmax(scores);
             let mut probabilities = [0i32; WINDOW];
-            for (pq, p) in probabilities.iter_mut().zip(scores.iter()) {
-                *pq = libm::roundf(p * PROBABILITY_ONE) as i32;
-            }
+            softmax_quantized(scores, PROBABILITY_ONE, &mut probabilities);
             for (c, a) in dims.zip(attended.get_mut(h * HEAD_DIM..).unwrap_or(&mut []).iter_mut()) {
                 let acc = probabilities.iter().zip(v.iter()).take(len).fold(0i32, |acc, (pq, vr)| acc + pq * i32::from(vr.get(c).copied().unwrap_or(0)));
                 *a = requantize(acc, av_multiplier, av_shift);

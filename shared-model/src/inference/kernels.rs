@@ -37,6 +37,39 @@ pub fn softmax(scores: &mut [f32]) {
     }
 }
 
+/// `e^x` for `x ≤ 0` in f32 arithmetic alone (relative error below 2·10⁻⁶ + 10⁻⁷·|x|, the
+/// second term from rounding `x·log₂e`; 0 below −87 and for NaN; positive `x` is taken as 0): `2^(x·log₂e)` split into an
+/// exponent `2^k` set in the float's bits and `2^f`, `f ∈ [0, 1)`, from the degree-7 Taylor
+/// series of `e^(f·ln 2)`. Only additions and multiplications in a fixed order: the same bits
+/// on every IEEE-754 machine, and a fraction of `libm::expf`'s cost on the MCU.
+pub fn exp_nonpositive(x: f32) -> f32 {
+    if x.is_nan() || x <= -87.0 {
+        return 0.0;
+    }
+    let t = x.min(0.0) * core::f32::consts::LOG2_E;
+    let truncated = t as i32;
+    let k = if truncated as f32 > t { truncated - 1 } else { truncated };
+    let y = (t - k as f32) * core::f32::consts::LN_2;
+    let series = 1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (1.0 / 720.0 + y * (1.0 / 5040.0)))))));
+    // k ∈ [−126, 0]: a normal power of two.
+    series * f32::from_bits(((k + 127) as u32) << 23)
+}
+
+/// Softmax of `scores` (overwritten with the exponentials) quantized to `round(p · one)`
+/// (half up) in `out`: the integer attention's probabilities, one division per row.
+pub fn softmax_quantized(scores: &mut [f32], one: f32, out: &mut [i32]) {
+    let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for s in scores.iter_mut() {
+        *s = exp_nonpositive(*s - max);
+        sum += *s;
+    }
+    let scale = one / sum;
+    for (q, e) in out.iter_mut().zip(scores.iter()) {
+        *q = (e * scale + 0.5) as i32;
+    }
+}
+
 /// ReLU in place.
 pub fn relu(x: &mut [f32]) {
     for v in x {
@@ -155,6 +188,32 @@ mod tests {
                 prop_assert_eq!(relu_q[o], req[o].max(0));
             }
         }
+    }
+
+    proptest! {
+        /// The f32-only exponential against libm's, and the quantized softmax against the
+        /// float softmax rounded: within one step.
+        #[test]
+        fn quantized_softmax_follows_the_float_softmax(scores in proptest::collection::vec(-30.0f32..30.0, 1..100), x in -86.0f32..0.0) {
+            let exact = libm::exp(f64::from(x));
+            prop_assert!((f64::from(exp_nonpositive(x)) - exact).abs() <= (2e-6 + 1e-7 * f64::from(x.abs())) * exact);
+            let mut float = scores.clone();
+            softmax(&mut float);
+            let (mut work, mut q) = (scores.clone(), vec![0i32; scores.len()]);
+            softmax_quantized(&mut work, 32767.0, &mut q);
+            for (p, qi) in float.iter().zip(&q) {
+                prop_assert!((p * 32767.0 - *qi as f32).abs() <= 1.0, "{p} vs {qi}");
+            }
+        }
+    }
+
+    #[test]
+    fn exponential_edge_cases() {
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(-100.0), 0.0);
+        assert_eq!(exp_nonpositive(f32::NAN), 0.0);
+        assert_eq!(exp_nonpositive(5.0), 1.0);
+        assert!((exp_nonpositive(-1.0) - core::f32::consts::E.recip()).abs() < 1e-6);
     }
 
     #[test]
