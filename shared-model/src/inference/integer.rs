@@ -94,9 +94,16 @@ fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memor
             }
             let mut probabilities = [0i32; WINDOW];
             softmax_quantized(scores, PROBABILITY_ONE, &mut probabilities);
-            for (c, a) in dims.zip(attended.get_mut(h * HEAD_DIM..).unwrap_or(&mut []).iter_mut()) {
-                let acc = probabilities.iter().zip(v.iter()).take(len).fold(0i32, |acc, (pq, vr)| acc + pq * i32::from(vr.get(c).copied().unwrap_or(0)));
-                *a = requantize(acc, av_multiplier, av_shift);
+            // Row by row over the values (contiguous reads); integer sums, so the order of
+            // accumulation does not change them.
+            let mut acc = [0i32; HEAD_DIM];
+            for (pq, vr) in probabilities.iter().zip(v.iter()).take(len) {
+                for (a, x) in acc.iter_mut().zip(vr.get(dims.clone()).unwrap_or(&[])) {
+                    *a += pq * i32::from(*x);
+                }
+            }
+            for (a, out) in acc.iter().zip(attended.get_mut(dims).unwrap_or(&mut [])) {
+                *out = requantize(*a, av_multiplier, av_shift);
             }
         }
         let mut projected: Row = [0.0; D_MODEL];
