@@ -8,8 +8,9 @@
 //! epoch the ephemerides it newly needs (the ones `shared_model::ephemeris::select` picks for
 //! its satellites, each sent once) — GPS as LNAV subframes in the rover stream (RXM-SFRBX,
 //! before the epoch's RXM-RAWX), the others as RTCM messages — and the base epochs up to and
-//! including the first at or after the rover epoch, as MSM4 or MSM7 (one message per
-//! constellation). A UD scenario has no observations: an empty GPS MSM7 at the rover epoch's time then marks the time instead.
+//! including the first at or after the rover epoch, as MSM4, 5, 6 or 7 (one message per
+//! constellation). A UD scenario has no observations: an empty GPS MSM7 at the rover epoch's
+//! time then marks the time instead.
 
 use crate::scenario::Scenario;
 use shared_model::ephemeris::{select, Ephemeris};

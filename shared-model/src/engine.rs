@@ -15,7 +15,6 @@ use crate::ephemeris::Ephemeris;
 use crate::inference::blob::{Blob, BlobError};
 use crate::inference::integer::{self, IntScratch};
 use crate::inference::kernels::{DotI8, ReferenceDot};
-use core::marker::PhantomData;
 use crate::inference::reference::{self, Scratch};
 use crate::inference::{HeadOutputs, Prediction, OUTPUTS};
 use crate::observables::{Measurement, ObsEpoch};
@@ -23,6 +22,7 @@ use crate::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverCon
 use crate::tokens::{Token, Tokenizer, EXCLUDED_SIGMA_M};
 use crate::window::{Window, WindowTensors, WINDOW};
 use crate::MAX_SATS;
+use core::marker::PhantomData;
 
 /// A forward pass with its working memory.
 pub trait Network {

@@ -327,8 +327,8 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
                         Err(_) => summary.refused += 1,
                     }
                 } else if (f.class, f.id) == ubx::RXM_SFRBX {
-                    // GPS LNAV ephemerides from the rover itself (no correction stream needed),
-                    // decoded once the next epoch gives the week.
+                    // From the rover itself (no correction stream needed): the ionosphere page,
+                    // and GPS LNAV ephemerides, decoded once the next epoch gives the week.
                     if let Some((prn, words)) = ubx::parse_gps_sfrbx(f.payload) {
                         match crate::lnav::decode_ionosphere(&words) {
                             Some(k) => *klobuchar = Some(k),

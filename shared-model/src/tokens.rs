@@ -212,11 +212,13 @@ impl Tokenizer {
             let enu = ecef_to_enu(&v, &ecef_to_geodetic(&fix.pvt.pos));
             [enu.x as f32, enu.y as f32, enu.z as f32]
         });
-        let previous = self.previous_time.filter(|pt| {
-            let dt = t.diff(*pt);
-            dt > 0.0 && dt <= MAX_CONSISTENCY_GAP_S
-        });
-        let previous = previous.map(|pt| (pt, &self.previous));
+        let previous = self
+            .previous_time
+            .filter(|pt| {
+                let dt = t.diff(*pt);
+                dt > 0.0 && dt <= MAX_CONSISTENCY_GAP_S
+            })
+            .map(|pt| (pt, &self.previous));
         for (m, s) in fix.epoch.measurements.iter().zip(fix.pvt.sats.iter()) {
             let el = s.el.to_degrees() as f32;
             let cn0 = m.cn0.map_or(f32::NAN, |c| c as f32);

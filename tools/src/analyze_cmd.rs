@@ -8,7 +8,7 @@ use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, Precision, Se
 use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use clap::Args;
-use host_trainer::analysis::{feature_correlations, weighted_residuals, AttentionSky, SKY_AZIMUTH_BINS};
+use host_trainer::analysis::{feature_correlations, weighted_residuals, AttentionSky, ATTENTION_LAYERS, SKY_AZIMUTH_BINS};
 use host_trainer::dle_run::ScenarioEval;
 use shared_model::inference::blob::Blob;
 use shared_model::inference::reference::{forward_observed, Scratch};
@@ -54,7 +54,7 @@ fn attention_sky(blob: &Blob<'_>, scenarios: &[ScenarioEval]) -> anyhow::Result<
 }
 
 /// Names of the attention layers in compute order.
-const LAYER_NAMES: [&str; 8] = ["encoder 1", "encoder 2", "encoder 3", "encoder 4", "decoder 1 self", "decoder 1 cross", "decoder 2 self", "decoder 2 cross"];
+const LAYER_NAMES: [&str; ATTENTION_LAYERS] = ["encoder 1", "encoder 2", "encoder 3", "encoder 4", "decoder 1 self", "decoder 1 cross", "decoder 2 self", "decoder 2 cross"];
 
 /// Key of a token: scenario, rover time tag (raw bits), satellite.
 type TokenKey = (String, i32, u64, shared_model::satellite::SatId);
