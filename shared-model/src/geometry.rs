@@ -94,7 +94,12 @@ impl Site {
 
     /// [`azimuth_elevation`] of `los` from this site (the same values, bit for bit).
     pub fn azimuth_elevation(&self, los: &Vec3) -> (f64, f64) {
-        azimuth_elevation_of_enu(&(self.enu * los))
+        azimuth_elevation_of_enu(&self.to_enu(los))
+    }
+
+    /// The direction `los` (ECEF) in this site's ENU frame.
+    pub fn to_enu(&self, los: &Vec3) -> Vec3 {
+        self.enu * los
     }
 }
 
@@ -106,13 +111,22 @@ pub fn azimuth_elevation(los: &Vec3, at: &Geodetic) -> (f64, f64) {
 
 /// Azimuth and elevation (rad) of a direction given in ENU.
 fn azimuth_elevation_of_enu(enu: &Vec3) -> (f64, f64) {
-    let horizontal = libm::sqrt(enu.x * enu.x + enu.y * enu.y);
-    let el = libm::atan2(enu.z, horizontal);
-    let mut az = libm::atan2(enu.x, enu.y);
+    (azimuth_of_enu(enu), elevation_of_enu(enu))
+}
+
+/// Elevation in `[−π/2, π/2]` (rad) of a direction given in ENU.
+pub fn elevation_of_enu(enu: &Vec3) -> f64 {
+    libm::atan2(enu.z, libm::sqrt(enu.x * enu.x + enu.y * enu.y))
+}
+
+/// Azimuth in `[0, 2π)` (rad, from north, clockwise) of a direction given in ENU.
+pub fn azimuth_of_enu(enu: &Vec3) -> f64 {
+    let az = libm::atan2(enu.x, enu.y);
     if az < 0.0 {
-        az += 2.0 * core::f64::consts::PI;
+        az + 2.0 * core::f64::consts::PI
+    } else {
+        az
     }
-    (az, el)
 }
 
 /// Geometric range (m) from receiver `rx` to a satellite whose ECEF position is taken at the

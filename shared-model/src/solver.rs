@@ -11,7 +11,7 @@
 //! paper's plain WLS.
 
 use crate::atmosphere::{saastamoinen, Klobuchar};
-use crate::geometry::{range_with_sagnac, Site};
+use crate::geometry::{azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
 use crate::observables::Measurement;
 use crate::satellite::CONSTELLATIONS;
 use crate::{Vec3, MAX_SATS};
@@ -186,10 +186,19 @@ impl SolverConfig {
 
 struct Geometry {
     los: Vec3,
-    az: f64,
+    /// The line of sight in the site's ENU frame (straight up while the site is unknown).
+    enu: Vec3,
     el: f64,
     atmosphere: f64,
     predicted: f64,
+}
+
+impl Geometry {
+    /// Azimuth (rad) of the line of sight: computed on demand, the fit itself needs it only for
+    /// the ionosphere.
+    fn azimuth(&self) -> f64 {
+        azimuth_of_enu(&self.enu)
+    }
 }
 
 fn position_of(state: &PosVec) -> Vec3 {
@@ -213,12 +222,13 @@ fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Op
     let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
     let k = m.sat.constellation.index();
     let Some(site) = site else {
-        return Geometry { los, az: 0.0, el: core::f64::consts::FRAC_PI_2, atmosphere: 0.0, predicted: range + clock_of(state, k) };
+        return Geometry { los, enu: Vec3::new(0.0, 0.0, 1.0), el: core::f64::consts::FRAC_PI_2, atmosphere: 0.0, predicted: range + clock_of(state, k) };
     };
-    let (az, el) = site.azimuth_elevation(&los);
+    let enu = site.to_enu(&los);
+    let el = elevation_of_enu(&enu);
     let g = &site.geodetic;
-    let delay = atmosphere.map_or(0.0, |a| a.klobuchar.delay(a.tow, g, az, el, m.frequency) + saastamoinen(g, el));
-    Geometry { los, az, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay }
+    let delay = atmosphere.map_or(0.0, |a| a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + saastamoinen(g, el));
+    Geometry { los, enu, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay }
 }
 
 fn solve_normal<const N: usize>(
@@ -308,8 +318,7 @@ fn linearize(p: &Problem<'_>, robust_weights: &[f64], state: &PosVec) -> Result<
             *p = true;
         }
         let residual = m.code - g.predicted;
-        lin.normal += h * h.transpose() * weight;
-        lin.rhs += h * (weight * residual);
+        accumulate_row(&mut lin, &h, k, weight, residual);
         lin.cost += weight * residual * residual;
         used = used.saturating_add(1);
     }
@@ -325,6 +334,27 @@ fn linearize(p: &Problem<'_>, robust_weights: &[f64], state: &PosVec) -> Result<
         }
     }
     Ok(lin)
+}
+
+/// Adds one measurement's row `h` (position part −los, 1 at clock `3 + k`, 0 elsewhere) to the
+/// normal equations: `N += (h hᵀ)·weight`, `b += h·(weight·residual)`, over the non-zero
+/// entries only — each entry the same product, added to the same sum, as the dense update
+/// (the zero entries add ±0, which leaves every sum as it is).
+fn accumulate_row(lin: &mut Linearization, h: &PosVec, k: usize, weight: f64, residual: f64) {
+    let clock = 3 + k;
+    let nonzero = [0, 1, 2, clock];
+    let weighted_residual = weight * residual;
+    for &i in &nonzero {
+        let hi = h.get(i).copied().unwrap_or(0.0);
+        for &j in &nonzero {
+            if let Some(n) = lin.normal.get_mut((i, j)) {
+                *n += hi * h.get(j).copied().unwrap_or(0.0) * weight;
+            }
+        }
+        if let Some(b) = lin.rhs.get_mut(i) {
+            *b += hi * weighted_residual;
+        }
+    }
 }
 
 /// Initial Levenberg-Marquardt damping, and its bounds.
@@ -469,7 +499,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
         }
         // Capacity equals the input bound, so this push cannot fail.
         let _ = sats.push(SatFit {
-            az: g.az,
+            az: g.azimuth(),
             el: g.el,
             code_residual: m.code - g.predicted,
             rate_residual: None,

@@ -246,7 +246,10 @@ impl<'a> I32s<'a> {
 }
 
 fn four(c: &[u8]) -> [u8; 4] {
-    c.try_into().unwrap_or([0; 4])
+    match *c {
+        [a, b, c, d] => [a, b, c, d],
+        _ => [0; 4],
+    }
 }
 
 fn word(bytes: &[u8], i: usize) -> Option<[u8; 4]> {

@@ -1,16 +1,18 @@
 //! The integer forward pass: every linear of the attention, feed-forward and head layers in
-//! int8 × int8 → int32 (the small MLP head stays f32) with per-channel requantization ([`super::requant`]); attention
-//! scores from int8 queries and keys, probabilities quantized to `round(p · 32767)` (15 bits:
-//! with a hundred tokens most weights are near 1 %, too fine for 8 bits) and multiplied with
-//! int8 values in int32 (at most 32767 · 127 · 100 < 2³¹); their softmax uses the f32-only
-//! exponential of [`super::kernels::exp_nonpositive`] and one division per row. The token
-//! embedding, residual sums and LayerNorm stay in f32, computed in a fixed order with `libm`,
-//! hence deterministic across machines.
+//! int8 × int8 → int32 (the small MLP head stays f32) with per-channel requantization
+//! ([`super::requant`]); attention scores from int8 queries and keys, probabilities quantized
+//! to `round(p · 32767)` (15 bits: with a hundred tokens most weights are near 1 %, too fine
+//! for 8 bits) and multiplied with int8 values in int32 (at most 32767 · 127 · 100 < 2³¹).
+//! Every integer product runs on the dot kernel `K` ([`DotI8`]). The softmax takes the
+//! exponentials of the integer distances to the row's largest score from the tables of
+//! [`ExpTable`] and does one division per row. The token embedding, residual sums and
+//! LayerNorm stay in f32, computed in a fixed order with `libm`, hence deterministic across
+//! machines.
 //! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use core::ops::Range;
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, DotI8, ReferenceDot};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, DotI8, ExpTable, ReferenceDot};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
@@ -22,13 +24,21 @@ pub const PROBABILITY_ONE: f32 = 32767.0;
 /// One int8 row.
 type RowI8 = [i8; D_MODEL];
 
+/// The keys of one attention block, `[head][token][dim]`, and its values transposed,
+/// `[head · HEAD_DIM + dim][token]`: int8 stored as bytes, laid out as the rows the dot kernel
+/// runs over (a query head against every key; a probability row against every value dim).
+#[derive(Clone, Debug)]
+struct KeysValues {
+    keys: [[[u8; HEAD_DIM]; WINDOW]; HEADS],
+    values: [[u8; WINDOW]; D_MODEL],
+}
+
 /// Working memory of the integer forward pass.
 #[derive(Clone, Debug)]
 pub struct IntScratch {
     embedded: Activations,
     x: Activations,
-    k: [RowI8; WINDOW],
-    v: [RowI8; WINDOW],
+    kv: KeysValues,
 }
 
 impl Default for IntScratch {
@@ -40,7 +50,7 @@ impl Default for IntScratch {
 impl IntScratch {
     /// Zeroed scratch (`const`, for a firmware `static`).
     pub const fn new() -> Self {
-        IntScratch { embedded: [[0.0; D_MODEL]; WINDOW], x: [[0.0; D_MODEL]; WINDOW], k: [[0; D_MODEL]; WINDOW], v: [[0; D_MODEL]; WINDOW] }
+        IntScratch { embedded: [[0.0; D_MODEL]; WINDOW], x: [[0.0; D_MODEL]; WINDOW], kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; WINDOW]; D_MODEL] } }
     }
 }
 
@@ -63,47 +73,57 @@ impl<'a> Readers<'a, '_> {
     }
 }
 
-fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut [RowI8; WINDOW], v: &mut [RowI8; WINDOW]) -> Result<(), BlobError> {
+/// `row` widened to int16, the dot kernel's vector type.
+fn widen<const N: usize>(row: &[i8]) -> [i16; N] {
+    let mut wide = [0; N];
+    for (w, v) in wide.iter_mut().zip(row) {
+        *w = i16::from(*v);
+    }
+    wide
+}
+
+fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, kv: &mut KeysValues) -> Result<(), BlobError> {
     let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);
     r.attention += 1;
     {
         let memory: &Activations = memory.unwrap_or(x);
-        let mut q8: RowI8 = [0; D_MODEL];
-        for ((m, kr), vr) in memory.iter().zip(k.iter_mut()).zip(v.iter_mut()).take(len) {
+        let (mut q8, mut projected): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
+        for (token, m) in memory.iter().enumerate().take(len) {
             quantize_row(m, wk.in_scale, &mut q8);
-            linear_i8_requantized::<K>(&wk, &q8, kr, false);
+            linear_i8_requantized::<K>(&wk, &q8, &mut projected, false);
+            for (head_keys, key) in kv.keys.iter_mut().zip(projected.chunks_exact(HEAD_DIM)) {
+                for (slot, k) in head_keys.get_mut(token).into_iter().flatten().zip(key) {
+                    *slot = *k as u8;
+                }
+            }
             quantize_row(m, wv.in_scale, &mut q8);
-            linear_i8_requantized::<K>(&wv, &q8, vr, false);
+            linear_i8_requantized::<K>(&wv, &q8, &mut projected, false);
+            for (dim_values, v) in kv.values.iter_mut().zip(projected) {
+                if let Some(slot) = dim_values.get_mut(token) {
+                    *slot = v as u8;
+                }
+            }
         }
     }
-    let score_factor = wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32);
-    let mut scores = [0.0f32; WINDOW];
+    let exp = ExpTable::new(wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32));
+    let (mut exponentials, mut products) = ([0.0f32; WINDOW], [0i32; WINDOW]);
+    let mut probabilities = [0i16; WINDOW];
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
         quantize_row(row, wq.in_scale, &mut x8);
         linear_i8_requantized::<K>(&wq, &x8, &mut q, false);
         let mut attended: RowI8 = [0; D_MODEL];
-        for h in 0..HEADS {
-            let dims = h * HEAD_DIM..(h + 1) * HEAD_DIM;
-            let (Some(qh), Some(scores)) = (q.get(dims.clone()), scores.get_mut(..len)) else { continue };
-            for (s, kr) in scores.iter_mut().zip(k.iter()) {
-                let acc = qh.iter().zip(kr.get(dims.clone()).unwrap_or(&[])).fold(0i32, |a, (&x, &y)| a + i32::from(x) * i32::from(y));
-                *s = acc as f32 * score_factor;
-            }
-            let mut probabilities = [0i32; WINDOW];
-            softmax_quantized(scores, PROBABILITY_ONE, &mut probabilities);
-            // Row by row over the values (contiguous reads); integer sums, so the order of
-            // accumulation does not change them.
+        let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.chunks_exact(HEAD_DIM)).zip(attended.chunks_exact_mut(HEAD_DIM));
+        for (((head_keys, head_values), qh), out) in heads {
+            let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.get_mut(..len)) else { continue };
+            K::dot_rows(head_keys.as_flattened(), HEAD_DIM, &widen::<HEAD_DIM>(qh), products);
+            softmax_quantized(products, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
             let mut acc = [0i32; HEAD_DIM];
-            for (pq, vr) in probabilities.iter().zip(v.iter()).take(len) {
-                for (a, x) in acc.iter_mut().zip(vr.get(dims.clone()).unwrap_or(&[])) {
-                    *a += pq * i32::from(*x);
-                }
-            }
-            for (a, out) in acc.iter().zip(attended.get_mut(dims).unwrap_or(&mut [])) {
-                *out = requantize(*a, av_multiplier, av_shift);
+            K::dot_rows(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
+            for (a, o) in acc.iter().zip(out.iter_mut()) {
+                *o = requantize(*a, av_multiplier, av_shift);
             }
         }
         let mut projected: Row = [0.0; D_MODEL];
@@ -152,13 +172,13 @@ pub fn forward_from_with<K: DotI8>(blob: &Blob<'_>, t: &WindowTensors, first: us
     embed(&mut r.floats, t, &mut s.embedded)?;
     s.x = s.embedded;
     for _ in 0..ENCODER_BLOCKS {
-        attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.k, &mut s.v)?;
+        attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.kv)?;
         feed_forward_block::<K>(&mut r, &mut s.x, 0..len)?;
     }
     for block in 0..DECODER_BLOCKS {
         let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
-        attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.k, &mut s.v)?;
-        attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.k, &mut s.v)?;
+        attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.kv)?;
+        attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.kv)?;
         feed_forward_block::<K>(&mut r, &mut s.embedded, rows)?;
     }
     head(&mut r.floats, &s.embedded, first.min(len)..len, out)

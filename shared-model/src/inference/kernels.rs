@@ -4,7 +4,7 @@
 
 use super::blob::{LinearF32, LinearI8, NormF32};
 use super::requant::{quantize, requantize};
-use super::{D_MODEL, LAYER_NORM_EPSILON};
+use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
 
 /// `y = W x + b`; `y.len()` outputs (at most the layer's), `x` of the layer's input width.
 pub fn linear(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
@@ -55,18 +55,56 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     series * f32::from_bits(((k + 127) as u32) << 23)
 }
 
-/// Softmax of `scores` (overwritten with the exponentials) quantized to `round(p · one)`
-/// (half up) in `out`: the integer attention's probabilities, one division per row.
-pub fn softmax_quantized(scores: &mut [f32], one: f32, out: &mut [i32]) {
-    let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+/// Entries of the fine and coarse tables of [`ExpTable`].
+const EXP_FINE: usize = 64;
+const EXP_COARSE: usize = 128;
+
+/// `e^(−d·factor)` for integer `d ≥ 0` from two tables, `e^(−(d mod 64)·factor)` ·
+/// `e^(−64·⌊d/64⌋·factor)`, each entry from [`exp_nonpositive`] (so within about 4·10⁻⁶
+/// relative of the exponential); past the coarse table [`exp_nonpositive`] itself. The integer
+/// attention's exponential: its scores are integer products times one factor per block, so
+/// the max-subtracted score is an integer times that factor.
+#[derive(Clone, Debug)]
+pub struct ExpTable {
+    factor: f32,
+    fine: [f32; EXP_FINE],
+    coarse: [f32; EXP_COARSE],
+}
+
+impl ExpTable {
+    /// The tables of `factor` (positive).
+    pub fn new(factor: f32) -> Self {
+        let entry = |steps: usize| exp_nonpositive(-(steps as f32) * factor);
+        ExpTable { factor, fine: core::array::from_fn(entry), coarse: core::array::from_fn(|j| entry(j * EXP_FINE)) }
+    }
+
+    /// `e^(−d·factor)`.
+    pub fn exp(&self, d: u32) -> f32 {
+        let fine = self.fine.get(d as usize % EXP_FINE).copied().unwrap_or(0.0);
+        match self.coarse.get(d as usize / EXP_FINE) {
+            Some(coarse) => coarse * fine,
+            None => exp_nonpositive(-(d as f32) * self.factor),
+        }
+    }
+}
+
+/// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
+/// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
+/// probabilities, the exponentials of the integer distances to the largest product from
+/// `table` (kept in `work`), one division per row.
+pub fn softmax_quantized(products: &[i32], table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
+    let max = products.iter().copied().max().unwrap_or(0);
     let mut sum = 0.0;
-    for s in scores.iter_mut() {
-        *s = exp_nonpositive(*s - max);
-        sum += *s;
+    for (e, p) in work.iter_mut().zip(products) {
+        // max − p ≥ 0 and below 2³² (|p| < 2³¹).
+        *e = table.exp(max.wrapping_sub(*p) as u32);
+        sum += *e;
     }
     let scale = one / sum;
-    for (q, e) in out.iter_mut().zip(scores.iter()) {
-        *q = (e * scale + 0.5) as i32;
+    for (q, e) in out.iter_mut().zip(work.iter()) {
+        // At most 32767.5 (e ≤ sum): the i32 conversion (one instruction) then the
+        // narrowing lose nothing.
+        *q = (e * scale + 0.5) as i32 as i16;
     }
 }
 
@@ -84,50 +122,75 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
     }
 }
 
-/// Integer dot product of int8 weights (stored as bytes) with int8 activations, over the
-/// common length, wrapping on overflow.
-pub fn dot_i8(weights: &[u8], x: &[i8]) -> i32 {
-    weights.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
-}
-
-/// The int8 dot product the integer linears run on: [`ReferenceDot`] here; a target may bring
-/// a faster one (the firmware's DSP kernel), which must return [`dot_i8`]'s value for every
+/// The int8 rows × int16 vector products the integer network runs on: weights times widened
+/// int8 activations in the linears, keys times a query head in the attention scores, and values
+/// times quantized probabilities. [`ReferenceDot`] here; a target may bring a faster kernel
+/// (the firmware's DSP kernel), which must return [`dot_rows_reference`]'s values for every
 /// input — integer sums wrap the same in any order, so this is a testable equality, not an
 /// approximation.
 pub trait DotI8 {
-    /// [`dot_i8`] of `weights` and `x`.
-    fn dot(weights: &[u8], x: &[i8]) -> i32;
+    /// [`dot_rows_reference`].
+    fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
 }
 
-/// The reference kernel, [`dot_i8`].
+/// For each `r < out.len()`: `out[r] = Σⱼ rows[r·stride + j] · x[j]` over `j < x.len()`, the
+/// bytes read as int8, wrapping on overflow; 0 where row `r` does not lie whole in `rows` or
+/// `stride < x.len()`.
+pub fn dot_rows_reference(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
+    let n = x.len();
+    for (r, o) in out.iter_mut().enumerate() {
+        let row = if stride >= n { rows.get(r * stride..r * stride + n) } else { None };
+        *o = row.map_or(0, |row| row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v))));
+    }
+}
+
+/// The reference kernel, [`dot_rows_reference`].
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ReferenceDot;
 
 impl DotI8 for ReferenceDot {
-    fn dot(weights: &[u8], x: &[i8]) -> i32 {
-        dot_i8(weights, x)
+    fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
+        dot_rows_reference(rows, stride, x, out);
     }
 }
 
-/// Accumulator of output `o`: bias plus the integer dot product.
-fn accumulate<K: DotI8>(l: &LinearI8<'_>, o: usize, x: &[i8]) -> i32 {
-    let row = l.weight.get(o * l.inputs..(o + 1) * l.inputs).unwrap_or(&[]);
-    l.bias.get(o).wrapping_add(K::dot(row, x))
+/// Widest layer input of the network (the feed-forward's hidden width).
+const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
+
+/// Accumulators of every output of `l`: bias plus the integer dot product of its weight row
+/// with `x` (zero-padded or cut to the layer's input width); `None` for a layer wider than
+/// the network's widest, which the blob never holds.
+fn accumulate<'o, K: DotI8>(l: &LinearI8<'_>, x: &[i8], acc: &'o mut [i32; MAX_INPUTS], outputs: usize) -> Option<&'o [i32]> {
+    let mut wide = [0i16; MAX_INPUTS];
+    let wide = wide.get_mut(..l.inputs)?;
+    for (w, v) in wide.iter_mut().zip(x) {
+        *w = i16::from(*v);
+    }
+    let acc = acc.get_mut(..outputs)?;
+    K::dot_rows(l.weight, l.inputs, wide, acc);
+    for (a, b) in acc.iter_mut().zip(l.bias.iter()) {
+        *a = a.wrapping_add(b);
+    }
+    Some(acc)
 }
 
 /// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
 /// (clamped at 0) when `relu` is set.
 pub fn linear_i8_requantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
-    for (o, out) in y.iter_mut().enumerate() {
-        let q = requantize(accumulate::<K>(l, o, x), l.multiplier.get(o), l.shift.get(o));
+    let mut acc = [0i32; MAX_INPUTS];
+    let Some(acc) = accumulate::<K>(l, x, &mut acc, y.len()) else { return };
+    for (((out, a), m), s) in y.iter_mut().zip(acc).zip(l.multiplier.iter()).zip(l.shift.iter()) {
+        let q = requantize(*a, m, s);
         *out = if relu { q.max(0) } else { q };
     }
 }
 
 /// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
 pub fn linear_i8_dequantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
-    for (o, out) in y.iter_mut().enumerate() {
-        *out = accumulate::<K>(l, o, x) as f32 * l.dequant.get(o);
+    let mut acc = [0i32; MAX_INPUTS];
+    let Some(acc) = accumulate::<K>(l, x, &mut acc, y.len()) else { return };
+    for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
+        *out = *a as f32 * d;
     }
 }
 
@@ -191,18 +254,22 @@ mod tests {
     }
 
     proptest! {
-        /// The f32-only exponential against libm's, and the quantized softmax against the
-        /// float softmax rounded: within one step.
+        /// The f32-only exponential against libm's, the table exponential against the
+        /// exponential, and the quantized softmax against the float softmax rounded: within
+        /// one step.
         #[test]
-        fn quantized_softmax_follows_the_float_softmax(scores in proptest::collection::vec(-30.0f32..30.0, 1..100), x in -86.0f32..0.0) {
+        fn quantized_softmax_follows_the_float_softmax(products in proptest::collection::vec(-129_032i32..129_032, 1..100), factor in 1e-5f32..0.01, x in -86.0f32..0.0, d in 0u32..300_000) {
             let exact = libm::exp(f64::from(x));
             prop_assert!((f64::from(exp_nonpositive(x)) - exact).abs() <= (2e-6 + 1e-7 * f64::from(x.abs())) * exact);
-            let mut float = scores.clone();
+            let table = ExpTable::new(factor);
+            let exact = libm::exp(-f64::from(d) * f64::from(factor));
+            prop_assert!((f64::from(table.exp(d)) - exact).abs() <= 5e-6 * exact + 1e-30, "e^(-{d}·{factor}): {} vs {exact}", table.exp(d));
+            let mut float: Vec<f32> = products.iter().map(|p| *p as f32 * factor).collect();
             softmax(&mut float);
-            let (mut work, mut q) = (scores.clone(), vec![0i32; scores.len()]);
-            softmax_quantized(&mut work, 32767.0, &mut q);
+            let (mut work, mut q) = (vec![0.0f32; products.len()], vec![0i16; products.len()]);
+            softmax_quantized(&products, &table, 32767.0, &mut work, &mut q);
             for (p, qi) in float.iter().zip(&q) {
-                prop_assert!((p * 32767.0 - *qi as f32).abs() <= 1.0, "{p} vs {qi}");
+                prop_assert!((p * 32767.0 - f32::from(*qi)).abs() <= 1.0, "{p} vs {qi}");
             }
         }
     }
@@ -222,7 +289,12 @@ mod tests {
         softmax(&mut s);
         assert!((s.iter().sum::<f32>() - 1.0).abs() < 1e-6);
         assert!(s[2] > s[1] && s[1] > s[0]);
-        assert_eq!(dot_i8(&[], &[]), 0);
-        assert_eq!(dot_i8(&[0xFF, 2], &[3, -4]), -3 - 8);
+        let mut out = [7i32; 3];
+        dot_rows_reference(&[0xFF, 2, 5, 1, 0x80, 3], 2, &[3, -4], &mut out);
+        assert_eq!(out, [-3 - 8, 15 - 4, -384 - 12]);
+        dot_rows_reference(&[1, 2, 3], 2, &[1, 1], &mut out);
+        assert_eq!(out, [3, 0, 0], "a row not whole in the bytes is 0");
+        dot_rows_reference(&[1, 2, 3], 1, &[1, 1], &mut out);
+        assert_eq!(out, [0, 0, 0], "a stride below the length gives 0");
     }
 }

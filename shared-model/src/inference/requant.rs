@@ -1,6 +1,6 @@
 //! Integer quantization arithmetic with one pinned rounding rule.
 //!
-//! - f32 → int8: `round(x / scale)` with ties away from zero (`libm::roundf`), saturated to
+//! - f32 → int8: `round(x / scale)` with ties away from zero (as `libm::roundf`), saturated to
 //!   ±127 (symmetric: −128 is never produced).
 //! - int32 accumulator → int8: `(acc · multiplier + 2^(shift−1)) >> shift` in 64-bit
 //!   arithmetic, i.e. the exact product rounded half toward +∞, saturated to ±127.
@@ -11,23 +11,47 @@
 /// Largest magnitude of a quantized value.
 pub const QMAX: i32 = 127;
 
-/// `x / scale` rounded half away from zero and saturated to ±127; `scale` must be positive.
+/// `x / scale` rounded half away from zero and saturated to ±127 (NaN → 0); `scale` must be
+/// positive. The rounding is done on the truncated integer and the exact fraction (no call
+/// to `roundf`): the same value as `libm::roundf(x / scale)` clamped, on every input.
+#[inline]
 pub fn quantize(x: f32, scale: f32) -> i8 {
-    let q = libm::roundf(x / scale);
-    if q.is_nan() {
-        0
-    } else {
-        q.clamp(-(QMAX as f32), QMAX as f32) as i8
+    let y = x / scale;
+    if y.is_nan() {
+        return 0;
     }
+    if y.abs() >= QMAX as f32 {
+        return if y > 0.0 { QMAX as i8 } else { -QMAX as i8 };
+    }
+    let truncated = y as i32;
+    // Exact: |y| < 127, so y and its integer part share the float's scale.
+    let fraction = y - truncated as f32;
+    let rounded = if fraction >= 0.5 {
+        truncated + 1
+    } else if fraction <= -0.5 {
+        truncated - 1
+    } else {
+        truncated
+    };
+    rounded as i8
 }
 
 /// `acc · multiplier / 2^shift` rounded half toward +∞, saturated to ±127.
 /// `shift` is clamped to `1..=62`, the range [`super::blob::Blob::parse`] accepts.
+#[inline]
 pub fn requantize(acc: i32, multiplier: i32, shift: i32) -> i8 {
     let shift = shift.clamp(1, 62) as u32;
     let product = i64::from(acc) * i64::from(multiplier);
-    let rounded = product.saturating_add(1i64 << (shift - 1)) >> shift;
-    rounded.clamp(-i64::from(QMAX), i64::from(QMAX)) as i8
+    let rounded = if shift > 32 {
+        // The rounding term 2^(shift−1) lies in the high word: add it there and shift the high
+        // word alone (floor divisions compose, so this is the same value; |high| ≤ 2^30).
+        let high = (product >> 32) as i32;
+        (high + (1i32 << (shift - 33))) >> (shift - 32)
+    } else {
+        // |acc · multiplier| ≤ 2^62 and the rounding term ≤ 2^31: the sum cannot overflow.
+        ((product + (1i64 << (shift - 1))) >> shift).clamp(-i64::from(QMAX), i64::from(QMAX)) as i32
+    };
+    rounded.clamp(-QMAX, QMAX) as i8
 }
 
 /// The `(multiplier, shift)` with `multiplier / 2^shift` closest to `real` and the multiplier
@@ -98,6 +122,21 @@ mod tests {
             prop_assert!((1 << 30..=i32::MAX).contains(&m));
             let back = f64::from(m) / 2f64.powi(s);
             prop_assert!((back - real).abs() <= real * 2f64.powi(-30));
+        }
+
+        /// The rounding without `roundf` against `roundf`, on values spread over every
+        /// magnitude and on exact halves.
+        #[test]
+        fn quantize_equals_roundf(x in proptest::num::f32::ANY, half in -300i32..300, scale in 0.001f32..100.0) {
+            let reference = |x: f32, scale: f32| {
+                let q = libm::roundf(x / scale);
+                if q.is_nan() { 0 } else { q.clamp(-127.0, 127.0) as i8 }
+            };
+            prop_assert_eq!(quantize(x, scale), reference(x, scale));
+            let h = half as f32 + 0.5;
+            prop_assert_eq!(quantize(h, 1.0), reference(h, 1.0));
+            let below = f32::from_bits(h.to_bits() - 1);
+            prop_assert_eq!(quantize(below, 1.0), reference(below, 1.0));
         }
 
         #[test]
