@@ -184,20 +184,46 @@ impl SolverConfig {
     }
 }
 
+#[derive(Clone, Copy, Debug)]
 struct Geometry {
     los: Vec3,
-    /// The line of sight in the site's ENU frame (straight up while the site is unknown).
-    enu: Vec3,
     el: f64,
     atmosphere: f64,
     predicted: f64,
+    /// The code σ at this elevation ([`SolverConfig::code_sigma_with`]).
+    sigma: f64,
 }
 
 impl Geometry {
-    /// Azimuth (rad) of the line of sight: computed on demand, the fit itself needs it only for
-    /// the ionosphere.
-    fn azimuth(&self) -> f64 {
-        azimuth_of_enu(&self.enu)
+    const EMPTY: Geometry = Geometry { los: Vec3::new(0.0, 0.0, 0.0), el: 0.0, atmosphere: 0.0, predicted: 0.0, sigma: 0.0 };
+}
+
+/// The geometry of every measurement of one fit problem at one state. The Huber loop's
+/// residuals, the next fit's first linearization and the reported satellites all come back
+/// to the state the last fit ended at: each state's geometry is computed once.
+struct GeometryAt {
+    /// Bits of the state the entries belong to; `None` before the first.
+    state: Option<[u64; POSITION_STATES]>,
+    entries: [Geometry; MAX_SATS],
+}
+
+impl GeometryAt {
+    fn new() -> Self {
+        GeometryAt { state: None, entries: [Geometry::EMPTY; MAX_SATS] }
+    }
+
+    /// The geometry of each measurement of `p` at `state` (the same values, bit for bit, as
+    /// computing it afresh).
+    fn of(&mut self, p: &Problem<'_>, state: &PosVec) -> &[Geometry] {
+        let bits: [u64; POSITION_STATES] = core::array::from_fn(|i| state.get(i).map_or(0, |v| v.to_bits()));
+        if self.state != Some(bits) {
+            let site = site_of(state);
+            for ((e, m), q) in self.entries.iter_mut().zip(p.meas).zip(p.cn0_factors) {
+                *e = geometry(m, state, site.as_ref(), p.atmosphere, p.cfg, *q);
+            }
+            self.state = Some(bits);
+        }
+        self.entries.get(..p.meas.len()).unwrap_or(&[])
     }
 }
 
@@ -217,18 +243,19 @@ fn site_of(state: &PosVec) -> Option<Site> {
 }
 
 /// One measurement's geometry at `state`, whose site is `site` ([`site_of`], computed once
-/// per state for all measurements).
-fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<&Atmosphere>) -> Geometry {
+/// per state for all measurements); `q` is its C/N0 factor.
+fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, q: f64) -> Geometry {
     let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
     let k = m.sat.constellation.index();
     let Some(site) = site else {
-        return Geometry { los, enu: Vec3::new(0.0, 0.0, 1.0), el: core::f64::consts::FRAC_PI_2, atmosphere: 0.0, predicted: range + clock_of(state, k) };
+        let el = core::f64::consts::FRAC_PI_2;
+        return Geometry { los, el, atmosphere: 0.0, predicted: range + clock_of(state, k), sigma: cfg.code_sigma_with(m, q, el) };
     };
     let enu = site.to_enu(&los);
     let el = elevation_of_enu(&enu);
     let g = &site.geodetic;
     let delay = atmosphere.map_or(0.0, |a| a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + saastamoinen(g, el));
-    Geometry { los, enu, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay }
+    Geometry { los, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, el) }
 }
 
 fn solve_normal<const N: usize>(
@@ -295,19 +322,16 @@ struct Problem<'a> {
     cfg: &'a SolverConfig,
 }
 
-fn linearize(p: &Problem<'_>, robust_weights: &[f64], state: &PosVec) -> Result<Linearization, SolveError> {
-    let Problem { meas, cn0_factors, atmosphere, cfg } = *p;
+fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state: &PosVec) -> Result<Linearization, SolveError> {
+    let cfg = p.cfg;
     let mut lin = Linearization { normal: PosMat::zeros(), rhs: PosVec::zeros(), cost: 0.0 };
     let mut present = [false; CONSTELLATIONS];
     let mut used: u8 = 0;
-    let site = site_of(state);
-    for ((m, w), q) in meas.iter().zip(robust_weights).zip(cn0_factors) {
-        let g = geometry(m, state, site.as_ref(), atmosphere);
+    for ((m, w), g) in p.meas.iter().zip(robust_weights).zip(at.of(p, state)) {
         if g.el < cfg.elevation_mask || *w <= 0.0 {
             continue;
         }
-        let sigma = cfg.code_sigma_with(m, *q, g.el);
-        let weight = w / (sigma * sigma);
+        let weight = w / (g.sigma * g.sigma);
         let k = m.sat.constellation.index();
         let mut h = PosVec::zeros();
         h.fixed_rows_mut::<3>(0).copy_from(&(-g.los));
@@ -365,10 +389,10 @@ const LM_MAX_DAMPING: f64 = 1e12;
 /// Iterates the code fit from `state`: Gauss-Newton, or Levenberg-Marquardt (diagonal
 /// damping `(1 + λ)·diag(N)`, λ ÷10 on a cost decrease, ×10 and retry on an increase) when
 /// configured. Returns the state, the iterations and the normal matrix at the state.
-fn gauss_newton(p: &Problem<'_>, robust_weights: &[f64], mut state: PosVec) -> Result<(PosVec, u8, PosMat), SolveError> {
+fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mut state: PosVec) -> Result<(PosVec, u8, PosMat), SolveError> {
     let cfg = p.cfg;
     let mut damping = cfg.levenberg_marquardt.then_some(LM_INITIAL_DAMPING);
-    let mut lin = linearize(p, robust_weights, &state)?;
+    let mut lin = linearize(p, at, robust_weights, &state)?;
     for iteration in 1..=cfg.max_iterations {
         let mut normal = lin.normal;
         if let Some(l) = damping {
@@ -384,7 +408,7 @@ fn gauss_newton(p: &Problem<'_>, robust_weights: &[f64], mut state: PosVec) -> R
         if !converged && iteration == cfg.max_iterations {
             break;
         }
-        let next = linearize(p, robust_weights, &candidate);
+        let next = linearize(p, at, robust_weights, &candidate);
         let next = match damping.as_mut() {
             None => next?,
             Some(l) => match next {
@@ -466,21 +490,20 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     }
     let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
     let problem = Problem { meas, cn0_factors, atmosphere, cfg };
-    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, weights, state)?;
+    let mut at = GeometryAt::new();
+    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, &mut at, weights, state)?;
     if let Robust::Huber { k } = cfg.robust {
         for _ in 0..10 {
             let mut normalized = [0.0; MAX_SATS];
             let mut used = [false; MAX_SATS];
-            let site = site_of(&state);
-            for (((m, q), u), flag) in meas.iter().zip(cn0_factors).zip(normalized.iter_mut()).zip(used.iter_mut()) {
-                let g = geometry(m, &state, site.as_ref(), atmosphere);
-                *u = (m.code - g.predicted) / cfg.code_sigma_with(m, *q, g.el);
+            for (((m, g), u), flag) in meas.iter().zip(at.of(&problem, &state)).zip(normalized.iter_mut()).zip(used.iter_mut()) {
+                *u = (m.code - g.predicted) / g.sigma;
                 *flag = g.el >= cfg.elevation_mask;
             }
             if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
                 break;
             }
-            (state, iterations, normal) = gauss_newton(&problem, weights, state)?;
+            (state, iterations, normal) = gauss_newton(&problem, &mut at, weights, state)?;
         }
     }
     let pos = position_of(&state);
@@ -488,8 +511,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
     let site = site_of(&state);
-    for ((m, w), q) in meas.iter().zip(weights.iter()).zip(cn0_factors) {
-        let g = geometry(m, &state, site.as_ref(), atmosphere);
+    for ((m, w), g) in meas.iter().zip(weights.iter()).zip(at.of(&problem, &state)) {
         let used = g.el >= cfg.elevation_mask;
         let k = m.sat.constellation.index();
         if used {
@@ -499,11 +521,11 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
         }
         // Capacity equals the input bound, so this push cannot fail.
         let _ = sats.push(SatFit {
-            az: g.azimuth(),
+            az: site.as_ref().map_or(0.0, |s| azimuth_of_enu(&s.to_enu(&g.los))),
             el: g.el,
             code_residual: m.code - g.predicted,
             rate_residual: None,
-            code_sigma: cfg.code_sigma_with(m, *q, g.el),
+            code_sigma: g.sigma,
             atmosphere: g.atmosphere,
             used,
             robust_weight: *w,
