@@ -40,7 +40,7 @@ static void on_translate(qemu_plugin_id_t id, struct qemu_plugin_tb *tb) {
     qemu_plugin_register_vcpu_tb_exec_inline(tb, QEMU_PLUGIN_INLINE_ADD_U64, &b->executions, 1);
 }
 
-static void on_exit(qemu_plugin_id_t id, void *unused) {
+static void write_counts(qemu_plugin_id_t id, void *unused) {
     FILE *f = fopen(out_path, "w");
     if (!f) return;
     for (struct block *b = blocks; b; b = b->next)
@@ -53,6 +53,6 @@ __attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t 
     for (int i = 0; i < argc; i++)
         if (strncmp(argv[i], "out=", 4) == 0) out_path = argv[i] + 4;
     qemu_plugin_register_vcpu_tb_trans_cb(id, on_translate);
-    qemu_plugin_register_atexit_cb(id, on_exit, NULL);
+    qemu_plugin_register_atexit_cb(id, write_counts, NULL);
     return 0;
 }

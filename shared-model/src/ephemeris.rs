@@ -190,6 +190,23 @@ impl Ephemeris {
             Ephemeris::Glonass(g) => g.state_at(t),
         }
     }
+
+    /// The satellite clock bias (s) at `t`, the same value (and the same errors for the
+    /// same elements) as [`Self::state_at`]'s, without the orbit: what the light-time
+    /// iteration's first pass needs (Kepler solves only the eccentric anomaly, GLONASS
+    /// integrates nothing).
+    pub fn clock_bias_at(&self, t: GpsTime) -> Result<f64, EphemerisError> {
+        if libm::fabs(t.diff(self.toe())) > self.max_age_s() {
+            return Err(EphemerisError::Stale);
+        }
+        match self {
+            Ephemeris::Kepler(k) => Ok(k.clock_bias(t, k.eccentric_anomaly(t)?)),
+            Ephemeris::Glonass(g) => {
+                g.check()?;
+                Ok(g.clock_bias(t))
+            }
+        }
+    }
 }
 
 impl KeplerEphemeris {
@@ -201,9 +218,9 @@ impl KeplerEphemeris {
         }
     }
 
-    /// Position (m) and eccentric anomaly at `t`.
-    fn position(&self, t: GpsTime) -> Result<(Vec3, f64), EphemerisError> {
-        let (mu, omega_e) = self.constants();
+    /// The eccentric anomaly (rad) at `t`, from Kepler's equation by Newton's method.
+    fn eccentric_anomaly(&self, t: GpsTime) -> Result<f64, EphemerisError> {
+        let (mu, _) = self.constants();
         let a = self.sqrt_a * self.sqrt_a;
         if !(a > 1e6 && a < 1e9 && self.e >= 0.0 && self.e < 1.0) {
             return Err(EphemerisError::InvalidElements);
@@ -220,6 +237,15 @@ impl KeplerEphemeris {
                 break;
             }
         }
+        Ok(ecc_anomaly)
+    }
+
+    /// Position (m) and eccentric anomaly at `t`.
+    fn position(&self, t: GpsTime) -> Result<(Vec3, f64), EphemerisError> {
+        let (_, omega_e) = self.constants();
+        let ecc_anomaly = self.eccentric_anomaly(t)?;
+        let a = self.sqrt_a * self.sqrt_a;
+        let tk = t.diff(self.toe);
         let (sin_e, cos_e) = (libm::sin(ecc_anomaly), libm::cos(ecc_anomaly));
         let phi = libm::atan2(libm::sqrt(1.0 - self.e * self.e) * sin_e, cos_e - self.e) + self.omega;
         let (sin2u, cos2u) = (libm::sin(2.0 * phi), libm::cos(2.0 * phi));
@@ -252,17 +278,24 @@ impl KeplerEphemeris {
         }
     }
 
-    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+    /// Clock bias (s) at `t` whose eccentric anomaly is `ecc_anomaly`: polynomial, relativistic
+    /// term, group delay.
+    fn clock_bias(&self, t: GpsTime, ecc_anomaly: f64) -> f64 {
         let (mu, _) = self.constants();
-        let (pos, ecc_anomaly) = self.position(t)?;
-        let (ahead, _) = self.position(t.add_seconds(VELOCITY_STEP_S))?;
         let dt = t.diff(self.toc);
         let relativity =
             -2.0 * libm::sqrt(mu) * self.sqrt_a * self.e * libm::sin(ecc_anomaly) / (SPEED_OF_LIGHT * SPEED_OF_LIGHT);
+        self.af[0] + self.af[1] * dt + self.af[2] * dt * dt + relativity - self.group_delay
+    }
+
+    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+        let (pos, ecc_anomaly) = self.position(t)?;
+        let (ahead, _) = self.position(t.add_seconds(VELOCITY_STEP_S))?;
+        let dt = t.diff(self.toc);
         Ok(SatState {
             pos,
             vel: (ahead - pos) / VELOCITY_STEP_S,
-            clock_bias: self.af[0] + self.af[1] * dt + self.af[2] * dt * dt + relativity - self.group_delay,
+            clock_bias: self.clock_bias(t, ecc_anomaly),
             clock_drift: self.af[1] + 2.0 * self.af[2] * dt,
         })
     }
@@ -292,10 +325,21 @@ fn axpy(s: &[f64; 6], k: &[f64; 6], h: f64) -> [f64; 6] {
 }
 
 impl GlonassEphemeris {
-    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+    /// The elements are usable: a position outside the Earth, finite position and velocity.
+    fn check(&self) -> Result<(), EphemerisError> {
         if self.pos.norm() < 1e7 || !self.pos.iter().chain(self.vel.iter()).all(|v| v.is_finite()) {
             return Err(EphemerisError::InvalidElements);
         }
+        Ok(())
+    }
+
+    /// Clock bias (s) at `t`.
+    fn clock_bias(&self, t: GpsTime) -> f64 {
+        self.clock_bias + self.relative_frequency_bias * t.diff(self.toe)
+    }
+
+    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+        self.check()?;
         let dt = t.diff(self.toe);
         let mut s = [self.pos.x, self.pos.y, self.pos.z, self.vel.x, self.vel.y, self.vel.z];
         let mut remaining = dt;
@@ -315,7 +359,7 @@ impl GlonassEphemeris {
         Ok(SatState {
             pos: Vec3::new(x, y, z),
             vel: Vec3::new(vx, vy, vz),
-            clock_bias: self.clock_bias + self.relative_frequency_bias * dt,
+            clock_bias: self.clock_bias(t),
             clock_drift: self.relative_frequency_bias,
         })
     }

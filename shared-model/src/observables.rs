@@ -117,8 +117,8 @@ pub fn transmission_state(eph: &Ephemeris, t_rx: GpsTime, code: f64) -> Result<S
         return Err(MeasurementError::ImplausibleCode);
     }
     let t_sv = t_rx.add_seconds(-code / SPEED_OF_LIGHT);
-    let first = eph.state_at(t_sv)?;
-    Ok(eph.state_at(t_sv.add_seconds(-first.clock_bias))?)
+    let clock_bias = eph.clock_bias_at(t_sv)?;
+    Ok(eph.state_at(t_sv.add_seconds(-clock_bias))?)
 }
 
 fn range_rate(obs: &Observation, frequency: f64, state: &SatState) -> Option<f64> {
