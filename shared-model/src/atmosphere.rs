@@ -61,18 +61,43 @@ impl Klobuchar {
 /// relative humidity, for a receiver at `rx` and elevation `el` (rad). Zero below the
 /// horizon or outside −100 m .. 10 km height.
 pub fn saastamoinen(rx: &Geodetic, el: f64) -> f64 {
-    if rx.height < -100.0 || rx.height > 1e4 || el <= 0.0 {
-        return 0.0;
+    Troposphere::at(rx).slant_delay(el)
+}
+
+/// The receiver-dependent part of [`saastamoinen`]: its hydrostatic and wet zenith terms, to
+/// compute once per receiver position for every satellite (the same delays, bit for bit).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Troposphere {
+    /// Hydrostatic and wet numerators of the slant delay; `None` outside −100 m .. 10 km.
+    zenith: Option<(f64, f64)>,
+}
+
+impl Troposphere {
+    /// The zenith terms at `rx`.
+    pub fn at(rx: &Geodetic) -> Troposphere {
+        if rx.height < -100.0 || rx.height > 1e4 {
+            return Troposphere { zenith: None };
+        }
+        let h = rx.height.max(0.0);
+        let pressure = 1013.25 * libm::pow(1.0 - 2.2557e-5 * h, 5.2568);
+        let temperature = 15.0 - 6.5e-3 * h + 273.16;
+        let humidity = 0.7;
+        let e = 6.108 * humidity * libm::exp((17.15 * temperature - 4684.0) / (temperature - 38.45));
+        let hydrostatic = 0.002_276_8 * pressure / (1.0 - 0.002_66 * libm::cos(2.0 * rx.lat) - 0.000_28 * h / 1e3);
+        let wet = 0.002_277 * (1255.0 / temperature + 0.05) * e;
+        Troposphere { zenith: Some((hydrostatic, wet)) }
     }
-    let h = rx.height.max(0.0);
-    let pressure = 1013.25 * libm::pow(1.0 - 2.2557e-5 * h, 5.2568);
-    let temperature = 15.0 - 6.5e-3 * h + 273.16;
-    let humidity = 0.7;
-    let e = 6.108 * humidity * libm::exp((17.15 * temperature - 4684.0) / (temperature - 38.45));
-    let cos_z = libm::cos(PI / 2.0 - el);
-    let hydrostatic = 0.002_276_8 * pressure / (1.0 - 0.002_66 * libm::cos(2.0 * rx.lat) - 0.000_28 * h / 1e3) / cos_z;
-    let wet = 0.002_277 * (1255.0 / temperature + 0.05) * e / cos_z;
-    hydrostatic + wet
+
+    /// The delay (m) at elevation `el` (rad); zero below the horizon.
+    pub fn slant_delay(&self, el: f64) -> f64 {
+        match self.zenith {
+            Some((hydrostatic, wet)) if el > 0.0 => {
+                let cos_z = libm::cos(PI / 2.0 - el);
+                hydrostatic / cos_z + wet / cos_z
+            }
+            _ => 0.0,
+        }
+    }
 }
 
 #[cfg(test)]

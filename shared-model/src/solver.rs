@@ -10,7 +10,7 @@
 //! robust (MAD) scale, by iteratively re-weighted least squares; [`Robust::Plain`] is the
 //! paper's plain WLS.
 
-use crate::atmosphere::{saastamoinen, Klobuchar};
+use crate::atmosphere::{Klobuchar, Troposphere};
 use crate::geometry::{azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
 use crate::observables::Measurement;
 use crate::satellite::CONSTELLATIONS;
@@ -218,8 +218,10 @@ impl GeometryAt {
         let bits: [u64; POSITION_STATES] = core::array::from_fn(|i| state.get(i).map_or(0, |v| v.to_bits()));
         if self.state != Some(bits) {
             let site = site_of(state);
+            let troposphere = p.atmosphere.and(site.as_ref()).map(|s| Troposphere::at(&s.geodetic));
+            let atmosphere = p.atmosphere.zip(troposphere.as_ref());
             for ((e, m), q) in self.entries.iter_mut().zip(p.meas).zip(p.cn0_factors) {
-                *e = geometry(m, state, site.as_ref(), p.atmosphere, p.cfg, *q);
+                *e = geometry(m, state, site.as_ref(), atmosphere, p.cfg, *q);
             }
             self.state = Some(bits);
         }
@@ -243,8 +245,9 @@ fn site_of(state: &PosVec) -> Option<Site> {
 }
 
 /// One measurement's geometry at `state`, whose site is `site` ([`site_of`], computed once
-/// per state for all measurements); `q` is its C/N0 factor.
-fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, q: f64) -> Geometry {
+/// per state for all measurements, as the troposphere there in UD mode); `q` is its C/N0
+/// factor.
+fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<(&Atmosphere, &Troposphere)>, cfg: &SolverConfig, q: f64) -> Geometry {
     let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
     let k = m.sat.constellation.index();
     let Some(site) = site else {
@@ -254,7 +257,7 @@ fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Op
     let enu = site.to_enu(&los);
     let el = elevation_of_enu(&enu);
     let g = &site.geodetic;
-    let delay = atmosphere.map_or(0.0, |a| a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + saastamoinen(g, el));
+    let delay = atmosphere.map_or(0.0, |(a, t)| a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + t.slant_delay(el));
     Geometry { los, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, el) }
 }
 
