@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # DLE-PVT evaluation (docs/RESULTS.md, evaluation section): export every run's weights blob,
-# then `dlepvt eval` on the test split (the paper's Table 5) and `dlepvt audit` (integer
-# against f32). Needs out/prepared-all (scripts/make_training_data.sh) for the integer
-# calibration and the simulated test scenarios. Run from the repository root.
+# then `dlepvt eval` on the test split (the paper's Table 5), `dlepvt audit` (integer against
+# f32) and `dlepvt report` (docs/REPORT.md with figures and trajectories). Needs
+# out/prepared-all (scripts/make_training_data.sh) for the integer calibration and the
+# simulated test scenarios. Run from the repository root.
 # RUNS: run folders (default: every finished SPRVO/FNT run under runs/ with a metrics.json).
 set -euo pipefail
 DLEPVT="cargo run --release -q -p tools --bin dlepvt --"
@@ -27,3 +28,6 @@ done
 present+=("$SIM"/simtest_*/scenario.toml)
 $DLEPVT eval --models $RUNS --json "$OUT/eval.json" "${present[@]}" | tee "$OUT/eval.md"
 $DLEPVT audit --models $RUNS --json "$OUT/audit.json" "${present[@]}" | tee "$OUT/audit.md"
+# The report (docs/REPORT.md: the tables above, PNG figures, trajectories as GeoJSON/KML),
+# after the audit so that it includes its table.
+$DLEPVT report --models $RUNS --out "$OUT/REPORT.md" -- "${present[@]}"

@@ -10,6 +10,7 @@ use shared_model::engine::{Engine, Network};
 use shared_model::inference::Prediction;
 use shared_model::tokens::Token;
 use shared_model::time::GpsTime;
+use shared_model::Vec3;
 
 /// The network's output for one token of an epoch.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,8 +30,22 @@ pub struct DleEpoch {
     pub baseline: Option<f64>,
     /// 3D error (m) of DLE-PVT.
     pub dle: Option<f64>,
+    /// ECEF positions (m) of the reference baseline, DLE-PVT and the ground truth, where
+    /// each exists.
+    pub positions: Positions,
     /// Per measurement of the initial fix.
     pub tokens: Vec<TokenOutput>,
+}
+
+/// The positions of one evaluated epoch (trajectories).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Positions {
+    /// Reference baseline fix.
+    pub baseline: Option<Vec3>,
+    /// DLE-PVT fix.
+    pub dle: Option<Vec3>,
+    /// Ground truth at the epoch.
+    pub truth: Option<Vec3>,
 }
 
 /// A scenario's evaluation.
@@ -64,12 +79,17 @@ pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName,
             continue;
         }
         inside = true;
-        let mut out = DleEpoch { tag: epoch.time, baseline: None, dle: None, tokens: Vec::new() };
+        let mut out = DleEpoch { tag: epoch.time, baseline: None, dle: None, positions: Positions::default(), tokens: Vec::new() };
         let base = streams.base_for(epoch.time);
         if let Ok(Ok(r)) = base.map(|b| engine.step(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar)) {
             let t = r.initial.time;
             out.baseline = r.baseline.as_ref().and_then(|b| b.as_ref().ok()).and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
             out.dle = r.dle.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
+            out.positions = Positions {
+                baseline: r.baseline.as_ref().and_then(|b| b.as_ref().ok()).map(|p| p.pos),
+                dle: r.dle.as_ref().ok().map(|p| p.pos),
+                truth: scenario.truth.as_ref().and_then(|truth| truth.at(t)),
+            };
             out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { token: *t, prediction: *p }).collect();
         }
         eval.epochs.push(out);

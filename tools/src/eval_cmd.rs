@@ -132,19 +132,107 @@ pub fn paired(s: &ScenarioEval) -> impl Iterator<Item = (f64, f64)> + '_ {
 
 /// One row of the table: a method in a category.
 #[derive(serde::Serialize)]
-struct Row {
-    method: String,
-    category: String,
-    runs: usize,
-    epochs: usize,
-    tokens: usize,
-    p50: f64,
-    p95: f64,
-    score: f64,
+pub struct Row {
+    /// Method (baseline, SPRVO, SSL+FNT).
+    pub method: String,
+    /// Category (manifest name).
+    pub category: String,
+    /// Runs (seeds) pooled.
+    pub runs: usize,
+    /// Epochs behind the percentiles.
+    pub epochs: usize,
+    /// Network tokens behind them.
+    pub tokens: usize,
+    /// Median 3D error (m).
+    pub p50: f64,
+    /// 95th percentile (m).
+    pub p95: f64,
+    /// Score, mean of p50 and p95 (m).
+    pub score: f64,
 }
 
 fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: ErrorStats) -> Row {
     Row { method: method.into(), category: category.manifest_name().into(), runs, epochs: stats.count, tokens, p50: stats.p50, p95: stats.p95, score: stats.score }
+}
+
+/// The paired errors per category: the baseline's (from the first run) and each method's,
+/// runs and scenarios pooled, with the runs and network tokens behind each method.
+pub struct PooledErrors<'a> {
+    /// Baseline errors per category.
+    pub baseline: BTreeMap<Category, Vec<f64>>,
+    /// Per (category, method): errors, runs, network tokens.
+    pub methods: BTreeMap<(Category, &'a str), (Vec<f64>, usize, usize)>,
+}
+
+/// Pools the evaluations' paired errors (see [`PooledErrors`]).
+pub fn pool(evaluations: &[RunEvaluation]) -> PooledErrors<'_> {
+    let mut methods: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
+    let mut baseline: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
+    for (k, e) in evaluations.iter().enumerate() {
+        for s in &e.scenarios {
+            let entry = methods.entry((s.category, e.method)).or_default();
+            entry.0.extend(paired(s).map(|(_, d)| d));
+            entry.2 += s.epochs.iter().flat_map(|x| &x.tokens).filter(|t| t.prediction.is_some()).count();
+            if k == 0 {
+                baseline.entry(s.category).or_default().extend(paired(s).map(|(b, _)| b));
+            }
+        }
+    }
+    for ((_, method), entry) in methods.iter_mut() {
+        entry.1 = evaluations.iter().filter(|e| e.method == *method).count();
+    }
+    PooledErrors { baseline, methods }
+}
+
+/// The table's rows, baseline first in each category.
+pub fn rows(pooled: &PooledErrors<'_>) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for (category, errors) in &pooled.baseline {
+        if let Some(s) = error_stats(errors) {
+            rows.push(row("baseline", *category, 1, 0, s));
+        }
+    }
+    for ((category, method), (errors, n_runs, tokens)) in &pooled.methods {
+        if let Some(s) = error_stats(errors) {
+            rows.push(row(method, *category, *n_runs, *tokens, s));
+        }
+    }
+    rows.sort_by_key(|r| (r.category.clone(), r.method != "baseline", r.method.clone()));
+    rows
+}
+
+/// The table in Markdown, with each method's change against the baseline.
+pub fn markdown_table(rows: &[Row]) -> String {
+    let mut out = String::from("| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |\n|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let base = rows.iter().find(|b| b.method == "baseline" && b.category == r.category).map_or(f64::NAN, |b| b.score);
+        let change = if r.method == "baseline" { "-".to_string() } else { format!("{:+.1} %", 100.0 * (r.score - base) / base) };
+        out += &format!("| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n", r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change);
+    }
+    out
+}
+
+/// The methods of the evaluations, in order of first appearance.
+pub fn methods(evaluations: &[RunEvaluation]) -> Vec<&'static str> {
+    evaluations.iter().map(|e| e.method).fold(Vec::new(), |mut v, m| {
+        if !v.contains(&m) {
+            v.push(m);
+        }
+        v
+    })
+}
+
+/// Per scenario: epochs in the split, paired epochs and the score of the baseline and of
+/// each method (its runs pooled), in Markdown.
+pub fn markdown_per_scenario(evaluations: &[RunEvaluation]) -> String {
+    let methods = methods(evaluations);
+    let mut out = format!("| scenario | category | mode | epochs in split | paired | baseline | {} |\n|---|---|---|---|---|---|{}\n", methods.join(" | "), "---|".repeat(methods.len()));
+    for (k, s) in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]).iter().enumerate() {
+        let score = |v: Vec<f64>| error_stats(&v).map_or("-".to_string(), |x| format!("{:.2}", x.score));
+        let per_method: Vec<String> = methods.iter().map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect())).collect();
+        out += &format!("| {} | {} | {:?} | {} | {} | {} | {} |\n", s.name, s.category, s.mode, s.epochs.len(), paired(s).count(), score(paired(s).map(|(b, _)| b).collect()), per_method.join(" | "));
+    }
+    out
 }
 
 /// Runs the subcommand.
@@ -158,55 +246,10 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     for r in &runs {
         evaluations.push(evaluate_run(r, &scenarios, &split, which, eval.precision, engine_config(args.plain))?);
     }
-    // Per (category, method): pooled errors, runs, network tokens.
-    let mut pooled: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
-    let mut baseline: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
-    for (k, e) in evaluations.iter().enumerate() {
-        for s in &e.scenarios {
-            let entry = pooled.entry((s.category, e.method)).or_default();
-            entry.0.extend(paired(s).map(|(_, d)| d));
-            entry.2 += s.epochs.iter().flat_map(|x| &x.tokens).filter(|t| t.prediction.is_some()).count();
-            if k == 0 {
-                baseline.entry(s.category).or_default().extend(paired(s).map(|(b, _)| b));
-            }
-        }
-    }
-    for ((_, method), entry) in pooled.iter_mut() {
-        entry.1 = evaluations.iter().filter(|e| e.method == *method).count();
-    }
-    let mut rows = Vec::new();
-    for (category, errors) in &baseline {
-        if let Some(s) = error_stats(errors) {
-            rows.push(row("baseline", *category, 1, 0, s));
-        }
-    }
-    for ((category, method), (errors, n_runs, tokens)) in &pooled {
-        if let Some(s) = error_stats(errors) {
-            rows.push(row(method, *category, *n_runs, *tokens, s));
-        }
-    }
-    rows.sort_by_key(|r| (r.category.clone(), r.method != "baseline", r.method.clone()));
-    println!("| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |");
-    println!("|---|---|---|---|---|---|---|---|---|");
-    for r in &rows {
-        let base = rows.iter().find(|b| b.method == "baseline" && b.category == r.category).map_or(f64::NAN, |b| b.score);
-        let change = if r.method == "baseline" { "-".to_string() } else { format!("{:+.1} %", 100.0 * (r.score - base) / base) };
-        println!("| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |", r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change);
-    }
+    let rows = rows(&pool(&evaluations));
+    print!("{}", markdown_table(&rows));
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
-    let methods: Vec<&str> = evaluations.iter().map(|e| e.method).fold(Vec::new(), |mut v, m| {
-        if !v.contains(&m) {
-            v.push(m);
-        }
-        v
-    });
-    println!("| scenario | category | mode | epochs in split | paired | baseline | {} |", methods.join(" | "));
-    println!("|---|---|---|---|---|---|{}", "---|".repeat(methods.len()));
-    for (k, s) in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]).iter().enumerate() {
-        let score = |v: Vec<f64>| error_stats(&v).map_or("-".to_string(), |x| format!("{:.2}", x.score));
-        let per_method: Vec<String> = methods.iter().map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect())).collect();
-        println!("| {} | {} | {:?} | {} | {} | {} | {} |", s.name, s.category, s.mode, s.epochs.len(), paired(s).count(), score(paired(s).map(|(b, _)| b).collect()), per_method.join(" | "));
-    }
+    print!("{}", markdown_per_scenario(&evaluations));
     if let Some(path) = &args.json {
         let scenario_list: Vec<serde_json::Value> = evaluations.first().map_or(vec![], |e| {
             e.scenarios.iter().map(|s| serde_json::json!({"name": s.name, "category": s.category.manifest_name(), "epochs": s.epochs.len(), "paired": paired(s).count()})).collect()

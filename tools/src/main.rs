@@ -7,13 +7,16 @@ mod bench_cmd;
 mod curves_cmd;
 mod eval_cmd;
 mod export_cmd;
+mod figures;
 mod orbit_check_cmd;
 mod prepare_cmd;
 mod prepared;
 mod realism_cmd;
 mod replay_cmd;
+mod report_cmd;
 mod simulate_cmd;
 mod train_cmd;
+mod trajectory;
 
 use clap::{Parser, Subcommand};
 
@@ -51,6 +54,8 @@ enum Command {
     Audit(audit_cmd::AuditArgs),
     /// A scenario's RINEX as the rover UBX and base RTCM 3 byte streams the firmware reads.
     Replay(replay_cmd::ReplayArgs),
+    /// docs/REPORT.md: the evaluation tables, PNG figures (error CDFs, error over time) and trajectories (GeoJSON, KML).
+    Report(report_cmd::ReportArgs),
     /// Satellite positions against an independent source (libRSF pseudorange3 records).
     OrbitCheck(orbit_check_cmd::OrbitCheckArgs),
 }
@@ -70,5 +75,6 @@ fn main() -> anyhow::Result<()> {
         Command::Audit(args) => audit_cmd::run(&args),
         Command::Analyze(args) => analyze_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
+        Command::Report(args) => report_cmd::run(&args),
     }
 }
