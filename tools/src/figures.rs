@@ -1,5 +1,5 @@
 //! PNG figures of the report (plotters' bitmap backend): empirical CDFs and lines over an x
-//! axis. Text uses DejaVu Sans, embedded in the binary (`tools/assets`, Bitstream Vera
+//! axis, and grids of heatmaps. Text uses DejaVu Sans, embedded in the binary (`tools/assets`, Bitstream Vera
 //! licence), so the figures do not depend on the fonts of the machine.
 
 use plotters::prelude::*;
@@ -61,6 +61,75 @@ pub fn lines_png(path: &Path, title: &str, x_label: &str, y_label: &str, x_range
     Ok(())
 }
 
+/// One panel of a heatmap figure: `values[row][column]`, rows drawn bottom to top.
+pub struct Heatmap {
+    /// Panel caption.
+    pub title: String,
+    /// Cell values.
+    pub values: Vec<Vec<f64>>,
+}
+
+/// Blue (`lo`) → white (midpoint) → red (`hi`).
+fn diverging(v: f64, (lo, hi): (f64, f64)) -> RGBColor {
+    let t = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.5 };
+    let fade = |c: f64| (255.0 - (255.0 - c) * (2.0 * (t - 0.5)).abs()) as u8;
+    if t < 0.5 {
+        RGBColor(fade(33.0), fade(102.0), fade(172.0))
+    } else {
+        RGBColor(fade(178.0), fade(24.0), fade(43.0))
+    }
+}
+
+/// The `panels` as a grid of heatmaps (`per_row` panels per row, `panel` pixels each) into
+/// the PNG `path`, cells coloured on the diverging scale over `range` (stated in the title)
+/// and labelled by `x_names` / `y_names` at their centres.
+#[allow(clippy::too_many_arguments)]
+pub fn heatmaps_png(path: &Path, title: &str, panels: &[Heatmap], (per_row, panel): (usize, (u32, u32)), x_names: &[String], y_names: &[String], x_label: &str, y_label: &str, range: (f64, f64)) -> anyhow::Result<()> {
+    font();
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let per_row = per_row.max(1);
+    let grid_rows = panels.len().div_ceil(per_row).max(1);
+    let root = BitMapBackend::new(path, (panel.0 * per_row as u32, panel.1 * grid_rows as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(&format!("{title} (blue {:.2} … white … red {:.2})", range.0, range.1), ("sans-serif", 20))?;
+    let (columns, rows) = (x_names.len() as u32, y_names.len() as u32);
+    for (area, panel) in root.split_evenly((grid_rows, per_row)).iter().zip(panels) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(panel.title.as_str(), ("sans-serif", 15))
+            .margin(6)
+            .x_label_area_size(36)
+            .y_label_area_size(12 + 7 * y_names.iter().map(|n| n.chars().count()).max().unwrap_or(0) as u32)
+            // A segmented range a..b has the segments a..=b: one per cell here.
+            .build_cartesian_2d((0..columns.saturating_sub(1)).into_segmented(), (0..rows.saturating_sub(1)).into_segmented())?;
+        let name = |names: &[String], v: &SegmentValue<u32>| match v {
+            SegmentValue::CenterOf(i) => names.get(*i as usize).cloned().unwrap_or_default(),
+            _ => String::new(),
+        };
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_labels(columns as usize)
+            .y_labels(rows as usize)
+            .x_label_formatter(&|v| name(x_names, v))
+            .y_label_formatter(&|v| name(y_names, v))
+            .label_style(("sans-serif", 12))
+            .draw()?;
+        let cells = panel.values.iter().enumerate().flat_map(|(r, row)| {
+            row.iter().enumerate().map(move |(c, v)| {
+                let (c, r) = (c as u32, r as u32);
+                Rectangle::new([(SegmentValue::Exact(c), SegmentValue::Exact(r)), (SegmentValue::Exact(c + 1), SegmentValue::Exact(r + 1))], diverging(*v, range).filled())
+            })
+        });
+        chart.draw_series(cells)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -73,12 +142,23 @@ mod tests {
     }
 
     #[test]
+    fn the_diverging_scale_runs_blue_white_red() {
+        assert_eq!(diverging(-1.0, (-1.0, 1.0)), RGBColor(33, 102, 172));
+        assert_eq!(diverging(0.0, (-1.0, 1.0)), RGBColor(255, 255, 255));
+        assert_eq!(diverging(5.0, (-1.0, 1.0)), RGBColor(178, 24, 43));
+    }
+
+    #[test]
     fn a_png_figure_is_written() {
         let path = std::env::temp_dir().join(format!("dlepvt-figure-{}.png", std::process::id()));
         let series = [Series { label: "a".into(), points: vec![(0.0, 0.0), (1.0, 1.0)] }];
         lines_png(&path, "test", "x", "y", (0.0, 1.0), (0.0, 1.0), &series).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let panels = [Heatmap { title: "p".into(), values: vec![vec![0.0, 1.0], vec![-1.0, 0.5]] }];
+        let names: Vec<String> = vec!["a".into(), "b".into()];
+        heatmaps_png(&path, "test", &panels, (1, (300, 200)), &names, &names, "x", "y", (-1.0, 1.0)).unwrap();
+        assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
         let _ = std::fs::remove_file(&path);
     }
 }

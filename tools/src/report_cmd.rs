@@ -4,7 +4,7 @@
 //! other commands left in the report's folder (audit, analyses).
 
 use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
-use crate::figures::{empirical_cdf, lines_png, Series};
+use crate::figures::{empirical_cdf, heatmaps_png, lines_png, Heatmap, Series};
 use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
 use anyhow::Context;
@@ -106,8 +106,7 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
 /// `dlepvt analyze --data` JSON in the report's folder: 5th, 50th and 95th percentile per
 /// bin and route; returns the figure's path and the bins' labels, `None` without the JSON.
 fn weighted_residual_figure(folder: &Path) -> anyhow::Result<Option<(String, String)>> {
-    let Ok(text) = std::fs::read_to_string(folder.join("analysis.json")) else { return Ok(None) };
-    let json: serde_json::Value = serde_json::from_str(&text).context("analysis.json")?;
+    let Some(json) = read_json(folder, "analysis.json")? else { return Ok(None) };
     let mut series = Vec::new();
     let mut bins = String::new();
     for (key, value) in json.as_object().into_iter().flatten() {
@@ -136,6 +135,57 @@ fn weighted_residual_figure(folder: &Path) -> anyhow::Result<Option<(String, Str
     let name = "figures/report/weighted_residuals.png".to_string();
     lines_png(&folder.join(&name), "(label − correction) / σ per reference-multipath bin, heavy OOD", "bin of |reference multipath| (index)", "weighted residual", (0.0, (bins_count - 1.0).max(1.0)), (lo - 0.5, hi + 0.5), &series)?;
     Ok(Some((name, bins)))
+}
+
+/// A JSON file of the report's folder, `None` when absent.
+fn read_json(folder: &Path, file: &str) -> anyhow::Result<Option<serde_json::Value>> {
+    let Ok(text) = std::fs::read_to_string(folder.join(file)) else { return Ok(None) };
+    Ok(Some(serde_json::from_str(&text).with_context(|| format!("{}", folder.join(file).display()))?))
+}
+
+/// The correlation of the predicted correction and log σ with each feature (analysis (b)),
+/// per route, as one heatmap from `analysis.json`; returns the figure's path.
+fn correlation_figure(folder: &Path) -> anyhow::Result<Option<String>> {
+    let Some(json) = read_json(folder, "analysis.json")? else { return Ok(None) };
+    let routes: Vec<(&String, &Vec<serde_json::Value>)> = json.as_object().into_iter().flatten().filter_map(|(k, v)| Some((k, v["rows"].as_array()?))).collect();
+    let Some((_, first)) = routes.first() else { return Ok(None) };
+    let features: Vec<String> = first.iter().map(|r| r["feature"].as_str().unwrap_or("?").to_string()).collect();
+    let columns: Vec<String> = routes.iter().flat_map(|(route, _)| [format!("{route} correction"), format!("{route} log σ")]).collect();
+    let values: Vec<Vec<f64>> = (0..features.len())
+        .map(|i| routes.iter().flat_map(|(_, rows)| ["correction", "log_sigma"].map(|k| rows.get(i).and_then(|r| r[k].as_f64()).unwrap_or(0.0))).collect())
+        .collect();
+    let name = "figures/report/correlations.png".to_string();
+    let panels = [Heatmap { title: "Pearson correlation with each feature".into(), values }];
+    heatmaps_png(&folder.join(&name), "Correction and log σ against the features, heavy OOD", &panels, (1, (900, 520)), &columns, &features, "", "", (-1.0, 1.0))?;
+    Ok(Some(name))
+}
+
+/// The mean attention per layer over elevation × azimuth difference, relative to uniform
+/// (analysis (c)), one figure per route from `attention.json`; returns the figures' paths.
+fn attention_figures(folder: &Path) -> anyhow::Result<Vec<String>> {
+    let Some(json) = read_json(folder, "attention.json")? else { return Ok(Vec::new()) };
+    let mut written = Vec::new();
+    for (key, layers) in json.as_object().into_iter().flatten() {
+        let (Some(route), Some(layers)) = (key.strip_suffix(" attention sky"), layers.as_array()) else { continue };
+        let panels: Vec<Heatmap> = layers
+            .iter()
+            .map(|l| Heatmap {
+                title: l["layer"].as_str().unwrap_or("?").to_string(),
+                values: l["mean_relative_attention"].as_array().into_iter().flatten().map(|row| row.as_array().into_iter().flatten().filter_map(|v| v.as_f64()).collect()).collect(),
+            })
+            .collect();
+        let bin = |k: &str| layers.first().and_then(|l| l[k].as_f64()).unwrap_or(1.0);
+        let (el_bin, az_bin) = (bin("elevation_bins_deg"), bin("azimuth_bins_deg"));
+        let rows = panels.iter().map(|p| p.values.len()).max().unwrap_or(0);
+        let columns = panels.iter().flat_map(|p| p.values.iter().map(Vec::len)).max().unwrap_or(0);
+        let y_names: Vec<String> = (0..rows).map(|i| format!("{:.0}-{:.0}°", i as f64 * el_bin, (i + 1) as f64 * el_bin)).collect();
+        let x_names: Vec<String> = (0..columns).map(|i| format!("{:.0}", (i as f64 + 0.5) * az_bin)).collect();
+        let spread = panels.iter().flat_map(|p| p.values.iter().flatten()).fold(0.1f64, |m, v| m.max((v - 1.0).abs()));
+        let name = format!("figures/report/attention_{}.png", file_stem(route));
+        heatmaps_png(&folder.join(&name), &format!("{route}: mean attention relative to uniform, heads averaged"), &panels, (4, (380, 320)), &x_names, &y_names, "Δ azimuth (°, bin centre)", "elevation of the attending token", (1.0 - spread, 1.0 + spread))?;
+        written.push(name);
+    }
+    Ok(written)
 }
 
 /// Runs the subcommand.
@@ -168,6 +218,16 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     }
     if let Some((f, bins)) = weighted_residual_figure(&folder)? {
         writeln!(md, "## Weighted residual error per reference-multipath bin\n\nFrom `analysis.json` (`dlepvt analyze --data`); bins {bins}. A well-calibrated σ keeps p5 … p95 near ±1.64.\n\n![{f}]({f})\n")?;
+    }
+    if let Some(f) = correlation_figure(&folder)? {
+        writeln!(md, "## Correlation of the outputs with the features\n\nFrom `analysis.json` (`dlepvt analyze`).\n\n![{f}]({f})\n")?;
+    }
+    let attention = attention_figures(&folder)?;
+    if !attention.is_empty() {
+        md += "## Attention sky per layer\n\nFrom `attention.json` (`dlepvt analyze --attention`): mean attention weight (heads averaged) by the attending token's elevation and the azimuth difference to the attended token (0° = same sector, 180° = opposite), relative to uniform attention (1).\n\n";
+        for f in attention {
+            writeln!(md, "![{f}]({f})\n")?;
+        }
     }
     for (file, title) in INCLUDED {
         if let Ok(text) = std::fs::read_to_string(folder.join(file)) {
