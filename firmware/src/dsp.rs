@@ -110,6 +110,15 @@ fn dot2_packed(a: &[u8], b: &[u8], packed: &[(u32, u32)]) -> (i32, i32) {
     (acc_a, acc_b)
 }
 
+/// How many rows of `n ≥ 1` bytes at `stride ≥ n` lie whole in `len` bytes.
+fn whole_rows(len: usize, stride: usize, n: usize) -> usize {
+    if n == 0 || len < n {
+        0
+    } else {
+        (len - n) / stride.max(1) + 1
+    }
+}
+
 /// The products of the last `x.len() % 4` elements of `row` and `x`.
 fn dot_tail(row: &[u8], x: &[i16]) -> i32 {
     let start = x.len() / 4 * 4;
@@ -167,9 +176,7 @@ fn dot_rows_head(rows: &[u8], stride: usize, packed: &[(u32, u32); 2], acc: &mut
 /// is not a multiple of four; 0 for rows not whole in `rows`.
 fn dot_rows_packed(rows: &[u8], stride: usize, x: &[i16], packed: &[(u32, u32)], out: &mut [i32]) {
     let n = x.len();
-    // Rows lying whole in `rows` (stride ≥ n ≥ 1 here).
-    let whole = if n == 0 || rows.len() < n { 0 } else { (rows.len() - n) / stride + 1 };
-    let count = whole.min(out.len());
+    let count = whole_rows(rows.len(), stride, n).min(out.len());
     let (done, rest) = out.split_at_mut(count);
     rest.fill(0);
     let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
@@ -196,8 +203,7 @@ impl DotI8 for DspDot {
         match n {
             _ if n > MAX_LEN || stride < n => dot_rows_reference(rows, stride, x, out),
             8 => {
-                let whole = if rows.len() < 8 { 0 } else { (rows.len() - 8) / stride + 1 };
-                let (done, rest) = out.split_at_mut(whole.min(out.len()));
+                let (done, rest) = out.split_at_mut(whole_rows(rows.len(), stride, 8).min(out.len()));
                 rest.fill(0);
                 dot_rows_head(rows, stride, &pack::<2>(x), done);
             }
