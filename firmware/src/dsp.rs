@@ -65,6 +65,26 @@ fn dot_packed(row: &[u8], packed: &[(u32, u32)]) -> i32 {
     acc
 }
 
+/// One group of [`dot2_packed`]'s loop: the next pair of `packed` and four bytes of each row,
+/// sign-extended and multiply-accumulated into both sums.
+macro_rules! two_row_group {
+    () => {
+        concat!(
+            "ldrd {xe}, {xo}, [{p}], #8\n",
+            "ldr {wa}, [{ra}], #4\n",
+            "ldr {wb}, [{rb}], #4\n",
+            "sxtb16 {t}, {wa}\n",
+            "sxtb16 {wa}, {wa}, ror #8\n",
+            "smlad {aa}, {t}, {xe}, {aa}\n",
+            "smlad {aa}, {wa}, {xo}, {aa}\n",
+            "sxtb16 {t}, {wb}\n",
+            "sxtb16 {wb}, {wb}, ror #8\n",
+            "smlad {ab}, {t}, {xe}, {ab}\n",
+            "smlad {ab}, {wb}, {xo}, {ab}",
+        )
+    };
+}
+
 /// [`dot_packed`] of two rows at once (each pair of `packed` loaded once for both): the
 /// groups that lie whole in both rows.
 #[inline(always)]
@@ -74,25 +94,24 @@ fn dot2_packed(a: &[u8], b: &[u8], packed: &[(u32, u32)]) -> (i32, i32) {
     if groups == 0 {
         return (0, 0);
     }
+    // Two groups per turn of the loop (one loop test per 16 multiply-accumulates); an odd
+    // count starts with one group.
     // SAFETY: the loop reads `groups` (> 0) pairs of `packed` (8-byte elements of a u32
     // array, so word-aligned as LDRD needs) and `groups` words of each row (LDR takes
     // unaligned addresses on the Cortex-M4), all inside the slices; it writes registers only.
     unsafe {
         core::arch::asm!(
-            "2:",
-            "ldrd {xe}, {xo}, [{p}], #8",
-            "ldr {wa}, [{ra}], #4",
-            "ldr {wb}, [{rb}], #4",
-            "sxtb16 {t}, {wa}",
-            "sxtb16 {wa}, {wa}, ror #8",
-            "smlad {aa}, {t}, {xe}, {aa}",
-            "smlad {aa}, {wa}, {xo}, {aa}",
-            "sxtb16 {t}, {wb}",
-            "sxtb16 {wb}, {wb}, ror #8",
-            "smlad {ab}, {t}, {xe}, {ab}",
-            "smlad {ab}, {wb}, {xo}, {ab}",
+            "tst {n}, #1",
+            "beq 3f",
+            two_row_group!(),
             "subs {n}, {n}, #1",
-            "bne 2b",
+            "beq 4f",
+            "3:",
+            two_row_group!(),
+            two_row_group!(),
+            "subs {n}, {n}, #2",
+            "bne 3b",
+            "4:",
             p = inout(reg) packed.as_ptr() => _,
             ra = inout(reg) a.as_ptr() => _,
             rb = inout(reg) b.as_ptr() => _,
