@@ -6,7 +6,7 @@
 //! [`shared_model::inference::kernels::dot_rows_reference`] for every input; [`self_test`]
 //! checks that on the MCU itself at every boot.
 
-use shared_model::inference::kernels::{dot_rows_reference, DotI8};
+use shared_model::inference::kernels::{dot_reference, dot_rows_reference, DotI8};
 
 /// The DSP kernel.
 #[derive(Clone, Copy, Debug, Default)]
@@ -141,8 +141,7 @@ fn whole_rows(len: usize, stride: usize, n: usize) -> usize {
 /// The products of the last `x.len() % 4` elements of `row` and `x`.
 fn dot_tail(row: &[u8], x: &[i16]) -> i32 {
     let start = x.len() / 4 * 4;
-    let (row, x) = (row.get(start..).unwrap_or(&[]), x.get(start..).unwrap_or(&[]));
-    row.iter().zip(x).fold(0i32, |acc, (w, v)| acc.wrapping_add(i32::from(*w as i8) * i32::from(*v)))
+    dot_reference(row.get(start..).unwrap_or(&[]), x.get(start..).unwrap_or(&[]))
 }
 
 /// `acc[r] = Σ row_r · x` for rows of exactly eight bytes (an attention head) at `stride`,

@@ -123,7 +123,8 @@ fn nearest_epoch(epochs: &[ObsEpoch], t: GpsTime, max_age: f64) -> Option<&ObsEp
         .filter(|e| e.time.diff(t).abs() <= max_age)
 }
 
-fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
+/// Error of `pos` against the truth position `truth`.
+pub fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
     let enu = ecef_to_enu(&(pos - truth), &ecef_to_geodetic(truth));
     PositionError { d3: (pos - truth).norm(), horizontal: (enu.x * enu.x + enu.y * enu.y).sqrt() }
 }

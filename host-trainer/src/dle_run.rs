@@ -2,7 +2,7 @@
 //! epochs of one split (the engine restarts at every block boundary, as training windows
 //! do), with the 3D errors of the reference baseline and of DLE-PVT against truth.
 
-use crate::baseline_run::{error_at, BaselineOptions, ReceiverStreams};
+use crate::baseline_run::{error_against, BaselineOptions, ReceiverStreams};
 use crate::scenario::{Category, Scenario};
 use crate::split::{Split, SplitName};
 use shared_model::baseline::Mode;
@@ -83,13 +83,13 @@ pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName,
         let base = streams.base_for(epoch.time);
         if let Ok(Ok(r)) = base.map(|b| engine.step(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar)) {
             let t = r.initial.time;
-            out.baseline = r.baseline.as_ref().and_then(|b| b.as_ref().ok()).and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
-            out.dle = r.dle.as_ref().ok().and_then(|p| error_at(scenario, t, &p.pos)).map(|e| e.d3);
             out.positions = Positions {
                 baseline: r.baseline.as_ref().and_then(|b| b.as_ref().ok()).map(|p| p.pos),
                 dle: r.dle.as_ref().ok().map(|p| p.pos),
                 truth: scenario.truth.as_ref().and_then(|truth| truth.at(t)),
             };
+            let error = |pos: Option<Vec3>| Some(error_against(&pos?, &out.positions.truth?).d3);
+            (out.baseline, out.dle) = (error(out.positions.baseline), error(out.positions.dle));
             out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { token: *t, prediction: *p }).collect();
         }
         eval.epochs.push(out);

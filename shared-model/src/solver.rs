@@ -204,28 +204,35 @@ impl Geometry {
 struct GeometryAt {
     /// Bits of the state the entries belong to; `None` before the first.
     state: Option<[u64; POSITION_STATES]>,
+    /// The receiver site of that state ([`site_of`]).
+    site: Option<Site>,
     entries: [Geometry; MAX_SATS],
 }
 
 impl GeometryAt {
     fn new() -> Self {
-        GeometryAt { state: None, entries: [Geometry::EMPTY; MAX_SATS] }
+        GeometryAt { state: None, site: None, entries: [Geometry::EMPTY; MAX_SATS] }
     }
 
     /// The geometry of each measurement of `p` at `state` (the same values, bit for bit, as
     /// computing it afresh).
     fn of(&mut self, p: &Problem<'_>, state: &PosVec) -> &[Geometry] {
+        self.with_site(p, state).1
+    }
+
+    /// [`Self::of`] with the receiver site of `state`.
+    fn with_site(&mut self, p: &Problem<'_>, state: &PosVec) -> (Option<&Site>, &[Geometry]) {
         let bits: [u64; POSITION_STATES] = core::array::from_fn(|i| state.get(i).map_or(0, |v| v.to_bits()));
         if self.state != Some(bits) {
-            let site = site_of(state);
-            let troposphere = p.atmosphere.and(site.as_ref()).map(|s| Troposphere::at(&s.geodetic));
+            self.site = site_of(state);
+            let troposphere = p.atmosphere.and(self.site.as_ref()).map(|s| Troposphere::at(&s.geodetic));
             let atmosphere = p.atmosphere.zip(troposphere.as_ref());
             for ((e, m), q) in self.entries.iter_mut().zip(p.meas).zip(p.cn0_factors) {
-                *e = geometry(m, state, site.as_ref(), atmosphere, p.cfg, *q);
+                *e = geometry(m, state, self.site.as_ref(), atmosphere, p.cfg, *q);
             }
             self.state = Some(bits);
         }
-        self.entries.get(..p.meas.len()).unwrap_or(&[])
+        (self.site.as_ref(), self.entries.get(..p.meas.len()).unwrap_or(&[]))
     }
 }
 
@@ -513,8 +520,8 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     let sats = &mut out.sats;
     sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
-    let site = site_of(&state);
-    for ((m, w), g) in meas.iter().zip(weights.iter()).zip(at.of(&problem, &state)) {
+    let (site, geometries) = at.with_site(&problem, &state);
+    for ((m, w), g) in meas.iter().zip(weights.iter()).zip(geometries) {
         let used = g.el >= cfg.elevation_mask;
         let k = m.sat.constellation.index();
         if used {
@@ -524,7 +531,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
         }
         // Capacity equals the input bound, so this push cannot fail.
         let _ = sats.push(SatFit {
-            az: site.as_ref().map_or(0.0, |s| azimuth_of_enu(&s.to_enu(&g.los))),
+            az: site.map_or(0.0, |s| azimuth_of_enu(&s.to_enu(&g.los))),
             el: g.el,
             code_residual: m.code - g.predicted,
             rate_residual: None,

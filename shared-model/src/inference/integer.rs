@@ -12,7 +12,7 @@
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use core::ops::Range;
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, DotI8, ExpTable, ReferenceDot};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, widen, DotI8, ExpTable, ReferenceDot};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
@@ -73,15 +73,6 @@ impl<'a> Readers<'a, '_> {
     }
 }
 
-/// `row` widened to int16, the dot kernel's vector type.
-fn widen<const N: usize>(row: &[i8]) -> [i16; N] {
-    let mut wide = [0; N];
-    for (w, v) in wide.iter_mut().zip(row) {
-        *w = i16::from(*v);
-    }
-    wide
-}
-
 fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, kv: &mut KeysValues) -> Result<(), BlobError> {
     let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
@@ -118,7 +109,9 @@ fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memor
         let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.chunks_exact(HEAD_DIM)).zip(attended.chunks_exact_mut(HEAD_DIM));
         for (((head_keys, head_values), qh), out) in heads {
             let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.get_mut(..len)) else { continue };
-            K::dot_rows(head_keys.as_flattened(), HEAD_DIM, &widen::<HEAD_DIM>(qh), products);
+            let mut query = [0i16; HEAD_DIM];
+            widen(qh, &mut query);
+            K::dot_rows(head_keys.as_flattened(), HEAD_DIM, &query, products);
             softmax_quantized(products, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
             let mut acc = [0i32; HEAD_DIM];
             K::dot_rows(head_values.as_flattened(), WINDOW, probabilities, &mut acc);

@@ -140,7 +140,21 @@ pub fn dot_rows_reference(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]
     let n = x.len();
     for (r, o) in out.iter_mut().enumerate() {
         let row = if stride >= n { rows.get(r * stride..r * stride + n) } else { None };
-        *o = row.map_or(0, |row| row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v))));
+        *o = row.map_or(0, |row| dot_reference(row, x));
+    }
+}
+
+/// `Σⱼ row[j] · x[j]` over the common length, the bytes read as int8, wrapping on overflow.
+#[inline]
+pub fn dot_reference(row: &[u8], x: &[i16]) -> i32 {
+    row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
+}
+
+/// `row` widened to int16 (the dot kernel's vector type) into `wide`, over the common length.
+#[inline]
+pub fn widen(row: &[i8], wide: &mut [i16]) {
+    for (w, v) in wide.iter_mut().zip(row) {
+        *w = i16::from(*v);
     }
 }
 
@@ -163,9 +177,7 @@ const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 fn accumulate<'o, K: DotI8>(l: &LinearI8<'_>, x: &[i8], acc: &'o mut [i32; MAX_INPUTS], outputs: usize) -> Option<&'o [i32]> {
     let mut wide = [0i16; MAX_INPUTS];
     let wide = wide.get_mut(..l.inputs)?;
-    for (w, v) in wide.iter_mut().zip(x) {
-        *w = i16::from(*v);
-    }
+    widen(x, wide);
     let acc = acc.get_mut(..outputs)?;
     K::dot_rows(l.weight, l.inputs, wide, acc);
     for (a, b) in acc.iter_mut().zip(l.bias.iter()) {
