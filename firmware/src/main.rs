@@ -13,6 +13,7 @@
 
 mod clock;
 mod dsp;
+mod float;
 mod host_io;
 mod log;
 mod stack;
@@ -40,7 +41,9 @@ fn self_test() -> bool {
             println!("sat_clock_bits {=u64:016x}", s.clock_bias.to_bits());
             let (cases, mismatches) = dsp::self_test();
             println!("dsp_dot_mismatches {} of {}", mismatches, cases);
-            mismatches == 0
+            let (float_cases, float_mismatches) = float::self_test();
+            println!("float_mismatches {} of {}", float_mismatches, float_cases);
+            mismatches == 0 && float_mismatches == 0
         }
         Err(_) => {
             error!("self-test failed: ephemeris evaluation error");

@@ -84,11 +84,14 @@ fn firmware_self_test_is_bit_identical_to_the_host() {
     let text = qemu("netduinoplus2", &elf, &temp_dir("selftest"), Duration::from_secs(60));
     let lines: Vec<String> = text.lines().map(|l| l.trim().to_string()).filter(|l| l.contains("_bits")).collect();
     assert_eq!(lines, host_lines());
-    // The DSP dot-product kernel against the reference kernel, on the MCU itself.
-    let dsp = text.lines().find_map(|l| l.trim().strip_prefix("dsp_dot_mismatches ")).expect("the DSP kernel test line");
-    let (mismatches, cases) = dsp.split_once(" of ").unwrap();
-    assert_eq!(mismatches, "0");
-    assert!(cases.parse::<u32>().unwrap() > 2000, "{cases} cases");
+    // The DSP dot-product kernel against the reference kernel, and the fast double
+    // arithmetic against compiler-builtins' general routines, on the MCU itself.
+    for (prefix, at_least) in [("dsp_dot_mismatches ", 2000), ("float_mismatches ", 10_000)] {
+        let line = text.lines().find_map(|l| l.trim().strip_prefix(prefix)).unwrap_or_else(|| panic!("no {prefix}line"));
+        let (mismatches, cases) = line.split_once(" of ").unwrap();
+        assert_eq!(mismatches, "0", "{prefix}");
+        assert!(cases.parse::<u32>().unwrap() > at_least, "{prefix}: {cases} cases");
+    }
 }
 
 /// Replays `scenario` (base observations as `msm`), runs it on the host and on the firmware,
