@@ -343,19 +343,15 @@ fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state
         }
         let weight = w / (g.sigma * g.sigma);
         let k = m.sat.constellation.index();
-        let mut h = PosVec::zeros();
-        h.fixed_rows_mut::<3>(0).copy_from(&(-g.los));
-        if let Some(c) = h.get_mut(3 + k) {
-            *c = 1.0;
-        }
         if let Some(p) = present.get_mut(k) {
             *p = true;
         }
         let residual = m.code - g.predicted;
-        accumulate_row(&mut lin, &h, k, weight, residual);
+        accumulate_row(&mut lin, &g.los, k, weight, residual);
         lin.cost += weight * residual * residual;
         used = used.saturating_add(1);
     }
+    lin.normal.fill_lower_triangle_with_upper_triangle();
     let clocks = present.iter().filter(|p| **p).count() as u8;
     if used < 3 + clocks || clocks == 0 {
         return Err(SolveError::TooFewSatellites { used, needed: 3 + clocks.max(1) });
@@ -371,23 +367,33 @@ fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state
 }
 
 /// Adds one measurement's row `h` (position part −los, 1 at clock `3 + k`, 0 elsewhere) to the
-/// normal equations: `N += (h hᵀ)·weight`, `b += h·(weight·residual)`, over the non-zero
-/// entries only — each entry the same product, added to the same sum, as the dense update
-/// (the zero entries add ±0, which leaves every sum as it is).
-fn accumulate_row(lin: &mut Linearization, h: &PosVec, k: usize, weight: f64, residual: f64) {
+/// upper triangle of the normal equations, `N += (h hᵀ)·weight`, and to `b += h·(weight·residual)`,
+/// over the non-zero entries only; [`linearize`] mirrors the triangle when all rows are in.
+/// Each entry is the same product, added to the same sum, as in the dense update (products
+/// commute exactly, a factor 1 is exact, and the zero entries add ±0, which leaves every sum as
+/// it is), so the equations are the dense ones bit for bit.
+fn accumulate_row(lin: &mut Linearization, los: &Vec3, k: usize, weight: f64, residual: f64) {
     let clock = 3 + k;
-    let nonzero = [0, 1, 2, clock];
+    let h = [-los.x, -los.y, -los.z];
     let weighted_residual = weight * residual;
-    for &i in &nonzero {
-        let hi = h.get(i).copied().unwrap_or(0.0);
-        for &j in &nonzero {
+    for (i, hi) in h.iter().enumerate() {
+        for (j, hj) in h.iter().enumerate().skip(i) {
             if let Some(n) = lin.normal.get_mut((i, j)) {
-                *n += hi * h.get(j).copied().unwrap_or(0.0) * weight;
+                *n += hi * hj * weight;
             }
+        }
+        if let Some(n) = lin.normal.get_mut((i, clock)) {
+            *n += hi * weight;
         }
         if let Some(b) = lin.rhs.get_mut(i) {
             *b += hi * weighted_residual;
         }
+    }
+    if let Some(n) = lin.normal.get_mut((clock, clock)) {
+        *n += weight;
+    }
+    if let Some(b) = lin.rhs.get_mut(clock) {
+        *b += weighted_residual;
     }
 }
 
