@@ -547,7 +547,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
             robust_weight: *w,
         });
     }
-    out.velocity = solve_velocity(&problem, &pos, sats);
+    out.velocity = solve_velocity(&problem, geometries, sats);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
     (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
@@ -556,25 +556,27 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
 
 /// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
 /// the range-rate residuals of every measurement with a range rate (also those below the
-/// mask). `None` with fewer than 5 range rates (no redundancy).
-fn solve_velocity(p: &Problem<'_>, pos: &Vec3, sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
+/// mask). `geometries`: each measurement's geometry at the fitted position (its line of
+/// sight). `None` with fewer than 5 range rates (no redundancy).
+fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
     type V4 = SVector<f64, 4>;
     let Problem { meas, cn0_factors, cfg, .. } = *p;
-    let rows = |m: &Measurement, q: f64, s: &SatFit| -> Option<(V4, f64, f64)> {
-        let rr = m.range_rate?;
-        let (_, los) = range_with_sagnac(&m.sat_pos, pos);
-        let h = V4::new(-los.x, -los.y, -los.z, 1.0);
-        let sigma = cfg.rate_sigma * libm::sqrt(cfg.variance_factor(q, s.el));
-        Some((h, rr - los.dot(&m.sat_vel), sigma))
-    };
+    // Each measurement's range-rate observation — minus the satellite's velocity along the
+    // line of sight — and its σ, the same in every pass: computed once.
+    let mut observations = [None; MAX_SATS];
+    for ((((o, m), q), s), g) in observations.iter_mut().zip(meas).zip(cn0_factors).zip(sats.iter()).zip(geometries) {
+        *o = m.range_rate.map(|rr| (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, s.el))));
+    }
+    let row = |g: &Geometry| V4::new(-g.los.x, -g.los.y, -g.los.z, 1.0);
     let mut weights = [1.0; MAX_SATS];
     let mut x = V4::zeros();
     for _ in 0..10 {
         let mut normal = SMatrix::<f64, 4, 4>::zeros();
         let mut rhs = V4::zeros();
         let mut count = 0;
-        for (((m, q), s), w) in meas.iter().zip(cn0_factors).zip(sats.iter()).zip(weights.iter()) {
-            if let Some((h, y, sigma)) = rows(m, *q, s).filter(|_| s.used) {
+        for (((o, s), g), w) in observations.iter().zip(sats.iter()).zip(geometries).zip(weights.iter()) {
+            if let Some((y, sigma)) = o.filter(|_| s.used) {
+                let h = row(g);
                 let weight = w / (sigma * sigma);
                 normal += h * h.transpose() * weight;
                 rhs += h * (weight * y);
@@ -588,9 +590,9 @@ fn solve_velocity(p: &Problem<'_>, pos: &Vec3, sats: &mut [SatFit]) -> Option<(V
         let Robust::Huber { k } = cfg.robust else { break };
         let mut normalized = [0.0; MAX_SATS];
         let mut has = [false; MAX_SATS];
-        for ((((m, q), s), u), f) in meas.iter().zip(cn0_factors).zip(sats.iter()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
-            if let Some((h, y, sigma)) = rows(m, *q, s).filter(|_| s.used) {
-                *u = (y - h.dot(&x)) / sigma;
+        for ((((o, s), g), u), f) in observations.iter().zip(sats.iter()).zip(geometries).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+            if let Some((y, sigma)) = o.filter(|_| s.used) {
+                *u = (y - row(g).dot(&x)) / sigma;
                 *f = true;
             }
         }
@@ -600,9 +602,8 @@ fn solve_velocity(p: &Problem<'_>, pos: &Vec3, sats: &mut [SatFit]) -> Option<(V
             break;
         }
     }
-    for ((m, q), s) in meas.iter().zip(cn0_factors).zip(sats.iter_mut()) {
-        let residual = rows(m, *q, s).map(|(h, y, _)| y - h.dot(&x));
-        s.rate_residual = residual;
+    for ((o, s), g) in observations.iter().zip(sats.iter_mut()).zip(geometries) {
+        s.rate_residual = o.map(|(y, _)| y - row(g).dot(&x));
     }
     Some((Vec3::new(x.x, x.y, x.z), x.w))
 }
