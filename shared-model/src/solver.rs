@@ -562,19 +562,23 @@ fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit])
     type V4 = SVector<f64, 4>;
     let Problem { meas, cn0_factors, cfg, .. } = *p;
     // Each measurement's range-rate observation — minus the satellite's velocity along the
-    // line of sight — and its σ, the same in every pass: computed once.
-    let mut observations = [None; MAX_SATS];
-    for ((((o, m), q), s), g) in observations.iter_mut().zip(meas).zip(cn0_factors).zip(sats.iter()).zip(geometries) {
-        *o = m.range_rate.map(|rr| (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, s.el))));
+    // line of sight — and its σ, the same in every pass: computed once (0 without a range
+    // rate).
+    let (mut observed, mut sigmas) = ([0.0; MAX_SATS], [0.0; MAX_SATS]);
+    for (((((y, sigma), m), q), s), g) in observed.iter_mut().zip(sigmas.iter_mut()).zip(meas).zip(cn0_factors).zip(sats.iter()).zip(geometries) {
+        if let Some(rr) = m.range_rate {
+            (*y, *sigma) = (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, s.el)));
+        }
     }
     let row = |g: &Geometry| V4::new(-g.los.x, -g.los.y, -g.los.z, 1.0);
+    let observations = || meas.iter().zip(observed.iter().zip(&sigmas)).map(|(m, (y, sigma))| m.range_rate.map(|_| (*y, *sigma)));
     let mut weights = [1.0; MAX_SATS];
     let mut x = V4::zeros();
     for _ in 0..10 {
         let mut normal = SMatrix::<f64, 4, 4>::zeros();
         let mut rhs = V4::zeros();
         let mut count = 0;
-        for (((o, s), g), w) in observations.iter().zip(sats.iter()).zip(geometries).zip(weights.iter()) {
+        for (((o, s), g), w) in observations().zip(sats.iter()).zip(geometries).zip(weights.iter()) {
             if let Some((y, sigma)) = o.filter(|_| s.used) {
                 let h = row(g);
                 let weight = w / (sigma * sigma);
@@ -590,7 +594,7 @@ fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit])
         let Robust::Huber { k } = cfg.robust else { break };
         let mut normalized = [0.0; MAX_SATS];
         let mut has = [false; MAX_SATS];
-        for ((((o, s), g), u), f) in observations.iter().zip(sats.iter()).zip(geometries).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+        for ((((o, s), g), u), f) in observations().zip(sats.iter()).zip(geometries).zip(normalized.iter_mut()).zip(has.iter_mut()) {
             if let Some((y, sigma)) = o.filter(|_| s.used) {
                 *u = (y - row(g).dot(&x)) / sigma;
                 *f = true;
@@ -602,7 +606,7 @@ fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit])
             break;
         }
     }
-    for ((o, s), g) in observations.iter().zip(sats.iter_mut()).zip(geometries) {
+    for ((o, s), g) in observations().zip(sats.iter_mut()).zip(geometries) {
         s.rate_residual = o.map(|(y, _)| y - row(g).dot(&x));
     }
     Some((Vec3::new(x.x, x.y, x.z), x.w))
