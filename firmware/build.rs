@@ -1,6 +1,10 @@
 //! Puts the board's memory layout on the linker search path as memory.x for cortex-m-rt's
 //! link.x: memory.x (STM32F405 / QEMU netduinoplus2) by default, memory-mps2.x with the
-//! `board-mps2` feature (QEMU mps2-an386).
+//! `board-mps2` feature (QEMU mps2-an386). Widens the integer linears' int8 weights of
+//! model.dleb to int16 for the DSP kernel (`src/model.rs`): `wide_weights.bin` (every
+//! linear's weights in compute order, little-endian int16) and `wide_index.rs` (where each
+//! linear's weights lie in the blob and in that table).
+use shared_model::inference::blob::{Blob, INT8_LINEARS};
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -11,4 +15,19 @@ fn main() {
     }
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=memory-mps2.x");
+    println!("cargo:rerun-if-changed=model.dleb");
+    let bytes = fs::read("model.dleb").expect("firmware/model.dleb (dlepvt export) is readable");
+    let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("firmware/model.dleb is refused: {e}"));
+    let mut cursor = blob.int8_cursor();
+    let (mut wide, mut index) = (Vec::new(), String::new());
+    for role in INT8_LINEARS {
+        let (outputs, inputs) = role.shape();
+        let linear = cursor.linear_i8(outputs, inputs).unwrap_or_else(|e| panic!("firmware/model.dleb: {e}"));
+        let offset = linear.weight.as_ptr() as usize - bytes.as_ptr() as usize;
+        index += &format!("    WideLinear {{ blob_offset: {offset}, bytes: {}, inputs: {inputs}, wide_offset: {} }},\n", linear.weight.len(), wide.len());
+        wide.extend(linear.weight.iter().flat_map(|w| i16::from(*w as i8).to_le_bytes()));
+    }
+    fs::write(out.join("wide_weights.bin"), &wide).expect("OUT_DIR is writable");
+    let table = format!("/// Every integer linear's weights, in compute order.\nconst WIDE_LINEARS: [WideLinear; {}] = [\n{index}];\n", INT8_LINEARS.len());
+    fs::write(out.join("wide_index.rs"), table).expect("OUT_DIR is writable");
 }

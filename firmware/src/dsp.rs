@@ -6,6 +6,7 @@
 //! [`shared_model::inference::kernels::dot_rows_reference`] for every input; [`self_test`]
 //! checks that on the MCU itself at every boot.
 
+use crate::model;
 use shared_model::inference::kernels::{dot_reference, dot_rows_reference, DotI8};
 
 /// The DSP kernel.
@@ -215,9 +216,111 @@ fn dot_rows_packed(rows: &[u8], stride: usize, x: &[i16], packed: &[(u32, u32)],
     }
 }
 
+/// One group of [`dot4_wide`]'s loop: the next four int16 of `x` (two halfword pairs) and of
+/// each of four rows `2·N` bytes apart, multiply-accumulated two at a time (`SMLAD`).
+macro_rules! four_row_group {
+    () => {
+        concat!(
+            "ldrd {x0}, {x1}, [{px}], #8\n",
+            "ldrd {w0}, {w1}, [{pr}, #{b}]\n",
+            "smlad {ab}, {w0}, {x0}, {ab}\n",
+            "smlad {ab}, {w1}, {x1}, {ab}\n",
+            "ldrd {w0}, {w1}, [{pr}, #{c}]\n",
+            "smlad {ac}, {w0}, {x0}, {ac}\n",
+            "smlad {ac}, {w1}, {x1}, {ac}\n",
+            "ldrd {w0}, {w1}, [{pr}, #{d}]\n",
+            "smlad {ad}, {w0}, {x0}, {ad}\n",
+            "smlad {ad}, {w1}, {x1}, {ad}\n",
+            "ldrd {w0}, {w1}, [{pr}], #8\n",
+            "smlad {aa}, {w0}, {x0}, {aa}\n",
+            "smlad {aa}, {w1}, {x1}, {aa}",
+        )
+    };
+}
+
+/// Four consecutive int16 rows of `N` values (little-endian, `rows` word-aligned and at least
+/// `8·N` bytes) times `x` (`N` values, word-aligned): `N / 8` turns of two groups of four; `N`
+/// a multiple of 8, at most 128 (the row offsets fit LDRD's immediate).
+fn dot4_wide<const N: usize>(rows: &[u8], x: &[i16]) -> [i32; 4] {
+    const { assert!(N.is_multiple_of(8) && N > 0 && 6 * N <= 1020) };
+    let mut acc = [0i32; 4];
+    let aligned = |p: usize| p.is_multiple_of(4);
+    if rows.len() < 8 * N || x.len() < N || !aligned(rows.as_ptr() as usize) || !aligned(x.as_ptr() as usize) {
+        return acc;
+    }
+    let [aa, ab, ac, ad] = &mut acc;
+    // SAFETY: reads N int16 of `x` and of each of the four rows (row r at byte 2·N·r), inside
+    // both slices (checked above), with LDRD at word-aligned addresses (the starts are
+    // word-aligned and every offset a multiple of 8); writes registers only.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            four_row_group!(),
+            four_row_group!(),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            px = inout(reg) x.as_ptr() => _,
+            pr = inout(reg) rows.as_ptr() => _,
+            n = inout(reg) N / 8 => _,
+            b = const 2 * N,
+            c = const 4 * N,
+            d = const 6 * N,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            aa = inout(reg) *aa,
+            ab = inout(reg) *ab,
+            ac = inout(reg) *ac,
+            ad = inout(reg) *ad,
+            options(readonly, nostack),
+        );
+    }
+    acc
+}
+
+/// `out[r] = Σ wide_r · x` over the int16 rows of `wide` (`x.len()` values each, one of the
+/// network's widths), four rows at a time; `false` (nothing written) for another width.
+fn dot_rows_wide(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
+    let n = x.len();
+    if !(x.as_ptr() as usize).is_multiple_of(4) || !(wide.as_ptr() as usize).is_multiple_of(4) {
+        return false;
+    }
+    let step = 8 * n;
+    let kernel: fn(&[u8], &[i16]) -> [i32; 4] = match n {
+        32 => dot4_wide::<32>,
+        128 => dot4_wide::<128>,
+        _ => return false,
+    };
+    let count = (wide.len() / (2 * n)).min(out.len());
+    let (done, rest) = out.split_at_mut(count);
+    rest.fill(0);
+    let mut quads = done.chunks_exact_mut(4);
+    for (q, chunk) in quads.by_ref().enumerate() {
+        chunk.copy_from_slice(&kernel(wide.get(q * step..).unwrap_or(&[]), x));
+    }
+    let first = count / 4 * 4;
+    for (r, o) in quads.into_remainder().iter_mut().enumerate() {
+        let row = wide.get((first + r) * 2 * n..(first + r + 1) * 2 * n).unwrap_or(&[]);
+        let weights = row.chunks_exact(2).map(|w| match *w {
+            [low, high] => i16::from_le_bytes([low, high]),
+            _ => 0,
+        });
+        *o = weights.zip(x).fold(0i32, |acc, (w, v)| acc.wrapping_add(i32::from(w) * i32::from(*v)));
+    }
+    true
+}
+
 impl DotI8 for DspDot {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
+        if stride == n {
+            if let Some(wide) = model::widened(rows) {
+                if dot_rows_wide(wide, x, out) {
+                    return;
+                }
+            }
+        }
         match n {
             _ if n > MAX_LEN || stride < n => dot_rows_reference(rows, stride, x, out),
             8 => {
@@ -276,5 +379,23 @@ pub fn self_test() -> (u32, u32) {
             }
         }
     }
+    // The network's own weight matrices, which go to the widened int16 kernel.
+    let mut aligned = Aligned4([0i16; MAX_LEN]);
+    for (round, (rows, inputs)) in model::linear_weights().enumerate() {
+        for (i, v) in aligned.0.iter_mut().enumerate() {
+            let s = next();
+            *v = if (round + i) % 5 == 0 { [-32768, 32767][(s % 2) as usize] } else { s as i16 };
+        }
+        let Some(xs) = aligned.0.get(..inputs) else { continue };
+        let (mut fast, mut reference) = ([0i32; MAX_LEN], [0i32; MAX_LEN]);
+        DspDot::dot_rows(rows, inputs, xs, &mut fast);
+        dot_rows_reference(rows, inputs, xs, &mut reference);
+        cases += 1;
+        mismatches += u32::from(fast != reference);
+    }
     (cases, mismatches)
 }
+
+/// A word-aligned vector (as the linears pass theirs).
+#[repr(align(4))]
+struct Aligned4<T>(T);

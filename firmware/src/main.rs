@@ -16,6 +16,7 @@ mod dsp;
 mod float;
 mod host_io;
 mod log;
+mod model;
 mod stack;
 
 use cortex_m_rt::entry;
@@ -27,8 +28,6 @@ use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
 use shared_model::inference::blob::Blob;
 use shared_model::stream::StreamState;
 
-/// The weights the firmware flies with (`dlepvt export`).
-static BLOB: &[u8] = include_bytes!("../model.dleb");
 /// The engine's working memory and the stream decoders, built at compile time (no stack copy).
 static mut WORKSPACE: Workspace<IntegerNetwork<DspDot>> = Workspace::new(IntegerNetwork::with_kernel());
 static mut STREAMS: StreamState = StreamState::new();
@@ -63,7 +62,7 @@ fn run_streams() -> bool {
         error!("cannot create out.bin");
         return false;
     };
-    let blob = match Blob::parse(BLOB) {
+    let blob = match Blob::parse(model::BLOB) {
         Ok(b) => b,
         Err(e) => {
             error!("weights refused: {}", defmt::Display2Format(&e));

@@ -127,7 +127,8 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
 /// times quantized probabilities. [`ReferenceDot`] here; a target may bring a faster kernel
 /// (the firmware's DSP kernel), which must return [`dot_rows_reference`]'s values for every
 /// input — integer sums wrap the same in any order, so this is a testable equality, not an
-/// approximation.
+/// approximation. The linears pass their weight matrix whole as `rows` (stride = its input
+/// width = `x.len()`) and a word-aligned `x`.
 pub trait DotI8 {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
@@ -168,6 +169,11 @@ impl DotI8 for ReferenceDot {
     }
 }
 
+/// A word-aligned value: the linears' widened input, which a target's kernel may load in
+/// 32-bit halfword pairs.
+#[repr(align(4))]
+struct WordAligned<T>(T);
+
 /// Widest layer input of the network (the feed-forward's hidden width).
 const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 
@@ -175,8 +181,8 @@ const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 /// with `x` (zero-padded or cut to the layer's input width); `None` for a layer wider than
 /// the network's widest, which the blob never holds.
 fn accumulate<'o, K: DotI8>(l: &LinearI8<'_>, x: &[i8], acc: &'o mut [i32; MAX_INPUTS], outputs: usize) -> Option<&'o [i32]> {
-    let mut wide = [0i16; MAX_INPUTS];
-    let wide = wide.get_mut(..l.inputs)?;
+    let mut wide = WordAligned([0i16; MAX_INPUTS]);
+    let wide = wide.0.get_mut(..l.inputs)?;
     widen(x, wide);
     let acc = acc.get_mut(..outputs)?;
     K::dot_rows(l.weight, l.inputs, wide, acc);

@@ -1,0 +1,39 @@
+//! The weights the firmware flies with: the blob `model.dleb` (`dlepvt export`) and, made
+//! from it at build time (build.rs), its integer linears' weight matrices widened to int16
+//! (164 KiB of flash), which the DSP kernel multiplies in halfword pairs without unpacking
+//! ([`widened`], [`crate::dsp`]).
+
+/// The weights blob.
+pub static BLOB: &[u8] = include_bytes!("../model.dleb");
+
+/// 8-byte alignment for the widened table (LDRD loads of its rows).
+#[repr(C, align(8))]
+struct Aligned<T: ?Sized>(T);
+
+/// Every integer linear's weights widened to little-endian int16, in compute order.
+static WIDE: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/wide_weights.bin")));
+
+/// Where one linear's weights lie: `bytes` int8 weights (rows of `inputs`) at byte
+/// `blob_offset` of [`BLOB`], widened at byte `wide_offset` of [`WIDE`].
+struct WideLinear {
+    blob_offset: usize,
+    bytes: usize,
+    inputs: usize,
+    wide_offset: usize,
+}
+
+include!(concat!(env!("OUT_DIR"), "/wide_index.rs"));
+
+/// The widened copy of `rows` (two bytes per weight, word-aligned) when `rows` is exactly
+/// one integer linear's weight matrix in [`BLOB`]; `None` for any other bytes.
+pub fn widened(rows: &[u8]) -> Option<&'static [u8]> {
+    let offset = (rows.as_ptr() as usize).checked_sub(BLOB.as_ptr() as usize)?;
+    let linear = WIDE_LINEARS.iter().find(|l| l.blob_offset == offset && l.bytes == rows.len())?;
+    WIDE.0.get(linear.wide_offset..linear.wide_offset + 2 * linear.bytes)
+}
+
+/// Every integer linear's int8 weight matrix in [`BLOB`] (what [`widened`] recognizes) and
+/// its input width.
+pub fn linear_weights() -> impl Iterator<Item = (&'static [u8], usize)> {
+    WIDE_LINEARS.iter().filter_map(|l| Some((BLOB.get(l.blob_offset..l.blob_offset + l.bytes)?, l.inputs)))
+}
