@@ -209,6 +209,29 @@ impl Ephemeris {
     }
 }
 
+/// A Keplerian orbit at one time, in its plane: the eccentric anomaly, the harmonically
+/// corrected radius and argument of latitude, the inclination's sine and cosine, and what the
+/// velocity needs besides.
+#[derive(Clone, Copy, Debug)]
+struct Orbit {
+    ecc_anomaly: f64,
+    sin_e: f64,
+    cos_e: f64,
+    /// √(1 − e²).
+    root: f64,
+    sin2u: f64,
+    cos2u: f64,
+    /// Time from the ephemeris reference (s).
+    tk: f64,
+    r: f64,
+    sin_u: f64,
+    cos_u: f64,
+    x: f64,
+    y: f64,
+    sin_i: f64,
+    cos_i: f64,
+}
+
 impl KeplerEphemeris {
     fn constants(&self) -> (f64, f64) {
         match self.sat.constellation {
@@ -240,20 +263,26 @@ impl KeplerEphemeris {
         Ok(ecc_anomaly)
     }
 
-    /// Position (m) and eccentric anomaly at `t`.
-    fn position(&self, t: GpsTime) -> Result<(Vec3, f64), EphemerisError> {
-        let (_, omega_e) = self.constants();
+    /// IS-GPS-200's orbit at `t` up to the orbital-plane coordinates.
+    fn orbit(&self, t: GpsTime) -> Result<Orbit, EphemerisError> {
         let ecc_anomaly = self.eccentric_anomaly(t)?;
         let a = self.sqrt_a * self.sqrt_a;
         let tk = t.diff(self.toe);
         let (sin_e, cos_e) = (libm::sin(ecc_anomaly), libm::cos(ecc_anomaly));
-        let phi = libm::atan2(libm::sqrt(1.0 - self.e * self.e) * sin_e, cos_e - self.e) + self.omega;
+        let root = libm::sqrt(1.0 - self.e * self.e);
+        let phi = libm::atan2(root * sin_e, cos_e - self.e) + self.omega;
         let (sin2u, cos2u) = (libm::sin(2.0 * phi), libm::cos(2.0 * phi));
         let u = phi + self.cus * sin2u + self.cuc * cos2u;
         let r = a * (1.0 - self.e * cos_e) + self.crs * sin2u + self.crc * cos2u;
         let i = self.i0 + self.idot * tk + self.cis * sin2u + self.cic * cos2u;
-        let (x, y) = (r * libm::cos(u), r * libm::sin(u));
-        let (sin_i, cos_i) = (libm::sin(i), libm::cos(i));
+        let (sin_u, cos_u) = (libm::sin(u), libm::cos(u));
+        Ok(Orbit { ecc_anomaly, sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, x: r * cos_u, y: r * sin_u, sin_i: libm::sin(i), cos_i: libm::cos(i) })
+    }
+
+    /// The ECEF position (m) of `o`.
+    fn position(&self, o: &Orbit) -> Result<Vec3, EphemerisError> {
+        let (_, omega_e) = self.constants();
+        let Orbit { tk, x, y, sin_i, cos_i, .. } = *o;
         let pos = if self.sat.is_beidou_geo() {
             let o = self.omega0 + self.omega_dot * tk - omega_e * self.toe_sow;
             let (sin_o, cos_o) = (libm::sin(o), libm::cos(o));
@@ -272,7 +301,41 @@ impl KeplerEphemeris {
             Vec3::new(x * cos_o - y * cos_i * sin_o, x * sin_o + y * cos_i * cos_o, y * sin_i)
         };
         if pos.iter().all(|v| v.is_finite()) {
-            Ok((pos, ecc_anomaly))
+            Ok(pos)
+        } else {
+            Err(EphemerisError::InvalidElements)
+        }
+    }
+
+    /// The ECEF velocity (m/s) of a satellite at `o` and `pos` (its [`Self::position`]): the
+    /// orbit's exact time derivative, term by term (the harmonic corrections, the inclination
+    /// rate, the node's rate less the Earth's rotation); the BeiDou GEO frame's as a 1 ms
+    /// difference of positions.
+    fn velocity(&self, t: GpsTime, o: &Orbit, pos: &Vec3) -> Result<Vec3, EphemerisError> {
+        let (mu, omega_e) = self.constants();
+        if self.sat.is_beidou_geo() {
+            let ahead = self.position(&self.orbit(t.add_seconds(VELOCITY_STEP_S))?)?;
+            return Ok((ahead - pos) / VELOCITY_STEP_S);
+        }
+        let Orbit { sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, y, sin_i, cos_i, .. } = *o;
+        let a = self.sqrt_a * self.sqrt_a;
+        let one_minus = 1.0 - self.e * cos_e;
+        let e_dot = (libm::sqrt(mu / (a * a * a)) + self.delta_n) / one_minus;
+        let phi_dot = root * e_dot / one_minus;
+        let u_dot = phi_dot * (1.0 + 2.0 * (self.cus * cos2u - self.cuc * sin2u));
+        let r_dot = a * self.e * sin_e * e_dot + 2.0 * phi_dot * (self.crs * cos2u - self.crc * sin2u);
+        let i_dot = self.idot + 2.0 * phi_dot * (self.cis * cos2u - self.cic * sin2u);
+        let (x_dot, y_dot) = (r_dot * cos_u - r * u_dot * sin_u, r_dot * sin_u + r * u_dot * cos_u);
+        let o_dot = self.omega_dot - omega_e;
+        let node = self.omega0 + o_dot * tk - omega_e * self.toe_sow;
+        let (sin_o, cos_o) = (libm::sin(node), libm::cos(node));
+        let vel = Vec3::new(
+            x_dot * cos_o - y_dot * cos_i * sin_o + y * sin_i * sin_o * i_dot - pos.y * o_dot,
+            x_dot * sin_o + y_dot * cos_i * cos_o - y * sin_i * cos_o * i_dot + pos.x * o_dot,
+            y_dot * sin_i + y * cos_i * i_dot,
+        );
+        if vel.iter().all(|v| v.is_finite()) {
+            Ok(vel)
         } else {
             Err(EphemerisError::InvalidElements)
         }
@@ -289,12 +352,14 @@ impl KeplerEphemeris {
     }
 
     fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
-        let (pos, ecc_anomaly) = self.position(t)?;
-        let (ahead, _) = self.position(t.add_seconds(VELOCITY_STEP_S))?;
+        let orbit = self.orbit(t)?;
+        let pos = self.position(&orbit)?;
+        let vel = self.velocity(t, &orbit, &pos)?;
+        let ecc_anomaly = orbit.ecc_anomaly;
         let dt = t.diff(self.toc);
         Ok(SatState {
             pos,
-            vel: (ahead - pos) / VELOCITY_STEP_S,
+            vel,
             clock_bias: self.clock_bias(t, ecc_anomaly),
             clock_drift: self.af[1] + 2.0 * self.af[2] * dt,
         })
@@ -412,6 +477,27 @@ mod tests {
         let later = eph.state_at(GpsTime::new(2114, 7000.5)).unwrap();
         let earlier = eph.state_at(GpsTime::new(2114, 6999.5)).unwrap();
         assert!(((later.pos - earlier.pos) - s.vel).norm() < 0.01);
+    }
+
+    #[test]
+    fn kepler_velocity_is_the_position_derivative() {
+        // The analytic velocity against a 20 ms central difference of positions (its error is
+        // below 1e-6 m/s), for GPS, for the same elements with exaggerated harmonic terms and
+        // inclination rate, and for a BeiDou GEO (whose frame keeps a numerical velocity).
+        let base = ucr_g21();
+        let exaggerated = KeplerEphemeris { cus: 1e-5, cuc: -2e-5, crs: 300.0, crc: -200.0, cis: 3e-6, cic: -1e-6, idot: 1e-9, ..base };
+        let geo = KeplerEphemeris { sat: SatId { constellation: Constellation::BeiDou, prn: 3 }, ..base };
+        for eph in [base, exaggerated, geo] {
+            let e = Ephemeris::Kepler(eph);
+            for sow in [5000.0, 7000.0, 9100.0] {
+                let s = e.state_at(GpsTime::new(2114, sow)).unwrap();
+                let later = e.state_at(GpsTime::new(2114, sow + 0.01)).unwrap();
+                let earlier = e.state_at(GpsTime::new(2114, sow - 0.01)).unwrap();
+                let difference = (later.pos - earlier.pos) / 0.02;
+                let tolerance = if eph.sat.is_beidou_geo() { 2e-3 } else { 1e-5 };
+                assert!((difference - s.vel).norm() < tolerance, "{:?} at {sow}: {} m/s off", eph.sat, (difference - s.vel).norm());
+            }
+        }
     }
 
     #[test]

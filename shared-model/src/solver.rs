@@ -153,7 +153,7 @@ pub fn cn0_variance_factor(cn0: f64) -> f64 {
 impl SolverConfig {
     /// The modelled code σ (m) of a measurement at elevation `el` (rad).
     pub fn modelled_code_sigma(&self, m: &Measurement, el: f64) -> f64 {
-        self.code_sigma_with(m, self.cn0_factor(m.cn0), el)
+        self.code_sigma_with(m, self.cn0_factor(m.cn0), libm::sin(el))
     }
 
     /// The C/N0 part `q` of the variance factor (computed once per measurement and fit: it
@@ -166,28 +166,34 @@ impl SolverConfig {
         }
     }
 
-    /// [`Self::modelled_code_sigma`] with the measurement's C/N0 factor `q` given.
-    fn code_sigma_with(&self, m: &Measurement, q: f64, el: f64) -> f64 {
-        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(q, el)))
+    /// [`Self::modelled_code_sigma`] with the measurement's C/N0 factor `q` and the sine of
+    /// the elevation given.
+    fn code_sigma_with(&self, m: &Measurement, q: f64, sin_el: f64) -> f64 {
+        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(q, sin_el)))
     }
 
-    fn variance_factor(&self, q: f64, el: f64) -> f64 {
+    /// The goGPS variance factor from the C/N0 part `q` and the sine of the elevation.
+    fn variance_factor(&self, q: f64, sin_el: f64) -> f64 {
         let mut f = 1.0;
         if self.cn0_weighting {
             f *= q;
         }
         if self.elevation_weighting {
-            let s = libm::sin(el).max(0.05);
+            let s = sin_el.max(0.05);
             f /= s * s;
         }
         f
     }
 }
 
+/// One measurement's geometry at one state. The elevation enters the fit as its sine (the
+/// line of sight's up component: the mask test and the weights), so no `atan2` or `sin` runs
+/// inside the iterations; the elevation itself is computed for the reported satellites and
+/// the UD atmosphere only.
 #[derive(Clone, Copy, Debug)]
 struct Geometry {
     los: Vec3,
-    el: f64,
+    sin_el: f64,
     atmosphere: f64,
     predicted: f64,
     /// The code σ at this elevation ([`SolverConfig::code_sigma_with`]).
@@ -195,7 +201,7 @@ struct Geometry {
 }
 
 impl Geometry {
-    const EMPTY: Geometry = Geometry { los: Vec3::new(0.0, 0.0, 0.0), el: 0.0, atmosphere: 0.0, predicted: 0.0, sigma: 0.0 };
+    const EMPTY: Geometry = Geometry { los: Vec3::new(0.0, 0.0, 0.0), sin_el: 0.0, atmosphere: 0.0, predicted: 0.0, sigma: 0.0 };
 }
 
 /// The geometry of every measurement of one fit problem at one state. The Huber loop's
@@ -258,14 +264,18 @@ fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Op
     let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
     let k = m.sat.constellation.index();
     let Some(site) = site else {
-        let el = core::f64::consts::FRAC_PI_2;
-        return Geometry { los, el, atmosphere: 0.0, predicted: range + clock_of(state, k), sigma: cfg.code_sigma_with(m, q, el) };
+        // At the zenith while the position is unknown.
+        return Geometry { los, sin_el: 1.0, atmosphere: 0.0, predicted: range + clock_of(state, k), sigma: cfg.code_sigma_with(m, q, 1.0) };
     };
     let enu = site.to_enu(&los);
-    let el = elevation_of_enu(&enu);
+    // The up component of the unit line of sight.
+    let sin_el = enu.z;
     let g = &site.geodetic;
-    let delay = atmosphere.map_or(0.0, |(a, t)| a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + t.slant_delay(el));
-    Geometry { los, el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, el) }
+    let delay = atmosphere.map_or(0.0, |(a, t)| {
+        let el = elevation_of_enu(&enu);
+        a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + t.slant_delay(el)
+    });
+    Geometry { los, sin_el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, sin_el) }
 }
 
 fn solve_normal<const N: usize>(
@@ -330,15 +340,17 @@ struct Problem<'a> {
     cn0_factors: &'a [f64],
     atmosphere: Option<&'a Atmosphere>,
     cfg: &'a SolverConfig,
+    /// Sine of the elevation mask (a measurement is used when its elevation's sine reaches it).
+    sin_mask: f64,
 }
 
 fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state: &PosVec) -> Result<Linearization, SolveError> {
-    let cfg = p.cfg;
-    let mut lin = Linearization { normal: PosMat::zeros(), rhs: PosVec::zeros(), cost: 0.0 };
+    let mut sums = NormalSums::default();
+    let mut cost = 0.0;
     let mut present = [false; CONSTELLATIONS];
     let mut used: u8 = 0;
     for ((m, w), g) in p.meas.iter().zip(robust_weights).zip(at.of(p, state)) {
-        if g.el < cfg.elevation_mask || *w <= 0.0 {
+        if g.sin_el < p.sin_mask || *w <= 0.0 {
             continue;
         }
         let weight = w / (g.sigma * g.sigma);
@@ -347,15 +359,15 @@ fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state
             *p = true;
         }
         let residual = m.code - g.predicted;
-        accumulate_row(&mut lin, &g.los, k, weight, residual);
-        lin.cost += weight * residual * residual;
+        sums.add_row(&g.los, k, weight, residual);
+        cost += weight * residual * residual;
         used = used.saturating_add(1);
     }
-    lin.normal.fill_lower_triangle_with_upper_triangle();
     let clocks = present.iter().filter(|p| **p).count() as u8;
     if used < 3 + clocks || clocks == 0 {
         return Err(SolveError::TooFewSatellites { used, needed: 3 + clocks.max(1) });
     }
+    let mut lin = Linearization { normal: sums.normal(), rhs: sums.rhs(), cost };
     for (k, p) in present.iter().enumerate() {
         if !p {
             if let Some(d) = lin.normal.get_mut((3 + k, 3 + k)) {
@@ -366,34 +378,53 @@ fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state
     Ok(lin)
 }
 
-/// Adds one measurement's row `h` (position part −los, 1 at clock `3 + k`, 0 elsewhere) to the
-/// upper triangle of the normal equations, `N += (h hᵀ)·weight`, and to `b += h·(weight·residual)`,
-/// over the non-zero entries only; [`linearize`] mirrors the triangle when all rows are in.
-/// Each entry is the same product, added to the same sum, as in the dense update (products
-/// commute exactly, a factor 1 is exact, and the zero entries add ±0, which leaves every sum as
-/// it is), so the equations are the dense ones bit for bit.
-fn accumulate_row(lin: &mut Linearization, los: &Vec3, k: usize, weight: f64, residual: f64) {
-    let clock = 3 + k;
-    let h = [-los.x, -los.y, -los.z];
-    let weighted_residual = weight * residual;
-    for (i, hi) in h.iter().enumerate() {
-        for (j, hj) in h.iter().enumerate().skip(i) {
-            if let Some(n) = lin.normal.get_mut((i, j)) {
-                *n += hi * hj * weight;
+/// The sums of the normal equations `N = Σ h hᵀ·weight`, `b = Σ h·(weight·residual)` over the
+/// measurements' rows `h` (position part −los, 1 at the clock `3 + k`), accumulated in `f32`
+/// (the Cortex-M4F's FPU; the residuals themselves stay `f64`): the step's relative error is
+/// about 1e-7 — micrometres at convergence, far below the 0.1 mm convergence threshold —
+/// and the fixed point, where the residuals balance, is the same. Only the upper triangle's
+/// non-zero entries are summed.
+#[derive(Default)]
+struct NormalSums {
+    normal: [[f32; POSITION_STATES]; POSITION_STATES],
+    rhs: [f32; POSITION_STATES],
+}
+
+impl NormalSums {
+    fn add_row(&mut self, los: &Vec3, k: usize, weight: f64, residual: f64) {
+        let clock = 3 + k;
+        let h = [-los.x as f32, -los.y as f32, -los.z as f32];
+        let (weight, weighted_residual) = (weight as f32, (weight * residual) as f32);
+        for (i, hi) in h.iter().enumerate() {
+            if let Some(row) = self.normal.get_mut(i) {
+                for (n, hj) in row.iter_mut().skip(i).zip(h.iter().skip(i)) {
+                    *n += hi * hj * weight;
+                }
+                if let Some(n) = row.get_mut(clock) {
+                    *n += hi * weight;
+                }
+            }
+            if let Some(b) = self.rhs.get_mut(i) {
+                *b += hi * weighted_residual;
             }
         }
-        if let Some(n) = lin.normal.get_mut((i, clock)) {
-            *n += hi * weight;
+        if let Some(n) = self.normal.get_mut(clock).and_then(|row| row.get_mut(clock)) {
+            *n += weight;
         }
-        if let Some(b) = lin.rhs.get_mut(i) {
-            *b += hi * weighted_residual;
+        if let Some(b) = self.rhs.get_mut(clock) {
+            *b += weighted_residual;
         }
     }
-    if let Some(n) = lin.normal.get_mut((clock, clock)) {
-        *n += weight;
+
+    /// `N` (symmetric, in `f64`).
+    fn normal(&self) -> PosMat {
+        let entry = |i: usize, j: usize| self.normal.get(i.min(j)).and_then(|row| row.get(i.max(j))).copied().unwrap_or(0.0);
+        PosMat::from_fn(|i, j| f64::from(entry(i, j)))
     }
-    if let Some(b) = lin.rhs.get_mut(clock) {
-        *b += weighted_residual;
+
+    /// `b` (in `f64`).
+    fn rhs(&self) -> PosVec {
+        PosVec::from_fn(|i, _| f64::from(self.rhs.get(i).copied().unwrap_or(0.0)))
     }
 }
 
@@ -505,7 +536,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
         *q = cfg.cn0_factor(m.cn0);
     }
     let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
-    let problem = Problem { meas, cn0_factors, atmosphere, cfg };
+    let problem = Problem { meas, cn0_factors, atmosphere, cfg, sin_mask: libm::sin(cfg.elevation_mask) };
     let mut at = GeometryAt::new();
     let (mut state, mut iterations, mut normal) = gauss_newton(&problem, &mut at, weights, state)?;
     if let Robust::Huber { k } = cfg.robust {
@@ -514,7 +545,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
             let mut used = [false; MAX_SATS];
             for (((m, g), u), flag) in meas.iter().zip(at.of(&problem, &state)).zip(normalized.iter_mut()).zip(used.iter_mut()) {
                 *u = (m.code - g.predicted) / g.sigma;
-                *flag = g.el >= cfg.elevation_mask;
+                *flag = g.sin_el >= problem.sin_mask;
             }
             if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
                 break;
@@ -528,7 +559,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     let mut clocks = [None; CONSTELLATIONS];
     let (site, geometries) = at.with_site(&problem, &state);
     for ((m, w), g) in meas.iter().zip(weights.iter()).zip(geometries) {
-        let used = g.el >= cfg.elevation_mask;
+        let used = g.sin_el >= problem.sin_mask;
         let k = m.sat.constellation.index();
         if used {
             if let Some(c) = clocks.get_mut(k) {
@@ -536,9 +567,13 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
             }
         }
         // Capacity equals the input bound, so this push cannot fail.
+        let (az, el) = site.map_or((0.0, core::f64::consts::FRAC_PI_2), |s| {
+            let enu = s.to_enu(&g.los);
+            (azimuth_of_enu(&enu), elevation_of_enu(&enu))
+        });
         let _ = sats.push(SatFit {
-            az: site.map_or(0.0, |s| azimuth_of_enu(&s.to_enu(&g.los))),
-            el: g.el,
+            az,
+            el,
             code_residual: m.code - g.predicted,
             rate_residual: None,
             code_sigma: g.sigma,
@@ -565,9 +600,9 @@ fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit])
     // line of sight — and its σ, the same in every pass: computed once (0 without a range
     // rate).
     let (mut observed, mut sigmas) = ([0.0; MAX_SATS], [0.0; MAX_SATS]);
-    for (((((y, sigma), m), q), s), g) in observed.iter_mut().zip(sigmas.iter_mut()).zip(meas).zip(cn0_factors).zip(sats.iter()).zip(geometries) {
+    for ((((y, sigma), m), q), g) in observed.iter_mut().zip(sigmas.iter_mut()).zip(meas).zip(cn0_factors).zip(geometries) {
         if let Some(rr) = m.range_rate {
-            (*y, *sigma) = (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, s.el)));
+            (*y, *sigma) = (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, g.sin_el)));
         }
     }
     let row = |g: &Geometry| V4::new(-g.los.x, -g.los.y, -g.los.z, 1.0);
