@@ -6,7 +6,8 @@
 # simulated test scenarios. Run from the repository root.
 # RUNS: run folders (default: every finished SPRVO/FNT run under runs/ with a metrics.json).
 set -euo pipefail
-DLEPVT="cargo run --release -q -p tools --bin dlepvt --"
+# DLEPVT: the command that runs dlepvt (default: cargo run of the release build).
+DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
 DATA=${DATA:-out/prepared-all}
 SIM=${SIM:-out/sim-training}
 OUT=${OUT:-docs}

@@ -218,7 +218,7 @@ impl<'a> F32s<'a> {
     }
     /// All values in order.
     pub fn iter(&self) -> impl Iterator<Item = f32> + 'a {
-        self.0.chunks_exact(4).map(|c| f32::from_le_bytes(four(c)))
+        words(self.0).iter().map(|c| f32::from_le_bytes(*c))
     }
     /// Values `start..start + len` (fewer past the end).
     pub fn slice(&self, start: usize, len: usize) -> F32s<'a> {
@@ -241,19 +241,20 @@ impl<'a> I32s<'a> {
     }
     /// All values in order.
     pub fn iter(&self) -> impl Iterator<Item = i32> + 'a {
-        self.0.chunks_exact(4).map(|c| i32::from_le_bytes(four(c)))
+        words(self.0).iter().map(|c| i32::from_le_bytes(*c))
     }
 }
 
-fn four(c: &[u8]) -> [u8; 4] {
-    match *c {
-        [a, b, c, d] => [a, b, c, d],
-        _ => [0; 4],
-    }
+/// The whole 4-byte words of `bytes` (a trailing partial word left out).
+#[inline]
+fn words(bytes: &[u8]) -> &[[u8; 4]] {
+    bytes.as_chunks::<4>().0
 }
 
+/// Word `i` of `bytes`.
+#[inline]
 fn word(bytes: &[u8], i: usize) -> Option<[u8; 4]> {
-    bytes.get(4 * i..4 * i + 4).map(four)
+    words(bytes).get(i).copied()
 }
 
 /// A float linear layer: `y = W x + b`, `W` stored `[out][in]`.
@@ -395,7 +396,7 @@ impl<'a> Blob<'a> {
             return Err(BlobError::Length { expected: BLOB_BYTES, found: bytes.len() });
         }
         let (content, crc) = bytes.split_at(BLOB_BYTES - 4);
-        let stored = u32::from_le_bytes(four(crc));
+        let stored = word(crc, 0).map_or(0, u32::from_le_bytes);
         let computed = crc32(content);
         if stored != computed {
             return Err(BlobError::Checksum { stored, computed });
