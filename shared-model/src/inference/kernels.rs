@@ -79,7 +79,6 @@ impl ExpTable {
     }
 
     /// `e^(−d·factor)`.
-    #[inline]
     pub fn exp(&self, d: u32) -> f32 {
         let fine = self.fine.get(d as usize % EXP_FINE).copied().unwrap_or(0.0);
         match self.coarse.get(d as usize / EXP_FINE) {
@@ -274,7 +273,7 @@ mod tests {
 
     proptest! {
         /// The f32-only exponential against libm's, the table exponential against the
-        /// exponential, and the quantized softmax against the float softmax rounded: within
+        /// exponential, and the quantized softmax against the exact softmax rounded: within
         /// one step.
         #[test]
         fn quantized_softmax_follows_the_float_softmax(products in proptest::collection::vec(-129_032i32..129_032, 1..100), factor in 1e-5f32..0.01, x in -86.0f32..0.0, d in 0u32..300_000) {
@@ -283,12 +282,19 @@ mod tests {
             let table = ExpTable::new(factor);
             let exact = libm::exp(-f64::from(d) * f64::from(factor));
             prop_assert!((f64::from(table.exp(d)) - exact).abs() <= 5e-6 * exact + 1e-30, "e^(-{d}·{factor}): {} vs {exact}", table.exp(d));
+            // The reference in f64 from the exact integer distances (an f32 softmax of the
+            // products times the factor loses up to 2·10⁻⁴ of a weight to the rounding of
+            // large scores), and the f32 softmax (which the float network runs) within 3 steps.
+            let max = *products.iter().max().unwrap();
+            let exponentials: Vec<f64> = products.iter().map(|p| libm::exp(-f64::from(max - p) * f64::from(factor))).collect();
+            let sum: f64 = exponentials.iter().sum();
             let mut float: Vec<f32> = products.iter().map(|p| *p as f32 * factor).collect();
             softmax(&mut float);
             let (mut work, mut q) = (vec![0.0f32; products.len()], vec![0i16; products.len()]);
             softmax_quantized(&products, &table, 32767.0, &mut work, &mut q);
-            for (p, qi) in float.iter().zip(&q) {
-                prop_assert!((p * 32767.0 - f32::from(*qi)).abs() <= 1.0, "{p} vs {qi}");
+            for ((e, f), qi) in exponentials.iter().zip(&float).zip(&q) {
+                prop_assert!((e / sum * 32767.0 - f64::from(*qi)).abs() <= 1.0, "{} vs {qi}", e / sum);
+                prop_assert!((f * 32767.0 - f32::from(*qi)).abs() <= 3.0, "{f} vs {qi}");
             }
         }
     }
