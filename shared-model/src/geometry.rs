@@ -101,6 +101,12 @@ impl Site {
     pub fn to_enu(&self, los: &Vec3) -> Vec3 {
         self.enu * los
     }
+
+    /// The up component of the direction `los` (ECEF) at this site: for a unit `los`, the
+    /// sine of its elevation (three products instead of [`Self::to_enu`]'s nine).
+    pub fn up(&self, los: &Vec3) -> f64 {
+        self.enu.row(2).transpose().dot(los)
+    }
 }
 
 /// Azimuth in `[0, 2π)` (from north, clockwise) and elevation in `[−π/2, π/2]` (rad) of the

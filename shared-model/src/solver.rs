@@ -267,11 +267,10 @@ fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Op
         // At the zenith while the position is unknown.
         return Geometry { los, sin_el: 1.0, atmosphere: 0.0, predicted: range + clock_of(state, k), sigma: cfg.code_sigma_with(m, q, 1.0) };
     };
-    let enu = site.to_enu(&los);
-    // The up component of the unit line of sight.
-    let sin_el = enu.z;
+    let sin_el = site.up(&los);
     let g = &site.geodetic;
     let delay = atmosphere.map_or(0.0, |(a, t)| {
+        let enu = site.to_enu(&los);
         let el = elevation_of_enu(&enu);
         a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + t.slant_delay(el)
     });

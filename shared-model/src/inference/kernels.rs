@@ -79,6 +79,7 @@ impl ExpTable {
     }
 
     /// `e^(−d·factor)`.
+    #[inline]
     pub fn exp(&self, d: u32) -> f32 {
         let fine = self.fine.get(d as usize % EXP_FINE).copied().unwrap_or(0.0);
         match self.coarse.get(d as usize / EXP_FINE) {
