@@ -178,39 +178,56 @@ struct WordAligned<T>(T);
 /// Widest layer input of the network (the feed-forward's hidden width).
 const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 
-/// Accumulators of every output of `l`: bias plus the integer dot product of its weight row
-/// with `x` (zero-padded or cut to the layer's input width); `None` for a layer wider than
-/// the network's widest, which the blob never holds.
-fn accumulate<'o, K: DotI8>(l: &LinearI8<'_>, x: &[i8], acc: &'o mut [i32; MAX_INPUTS], outputs: usize) -> Option<&'o [i32]> {
-    let mut wide = WordAligned([0i16; MAX_INPUTS]);
-    let wide = wide.0.get_mut(..l.inputs)?;
+/// `epilogue` of the accumulators of the first `outputs` outputs of `l`: bias plus the
+/// integer dot product of its weight row with `x` (zero-padded or cut to the layer's input
+/// width), in buffers of `W` entries; nothing for a layer wider than `W`, which the blob never
+/// holds.
+fn accumulate<K: DotI8, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+    let mut wide = WordAligned([0i16; W]);
+    let mut acc = [0i32; W];
+    let (Some(wide), Some(acc)) = (wide.0.get_mut(..l.inputs), acc.get_mut(..outputs)) else { return };
     widen(x, wide);
-    let acc = acc.get_mut(..outputs)?;
     K::dot_rows(l.weight, l.inputs, wide, acc);
     for (a, b) in acc.iter_mut().zip(l.bias.iter()) {
         *a = a.wrapping_add(b);
     }
-    Some(acc)
+    epilogue(acc);
+}
+
+/// [`accumulate`] with the smaller of the network's widths that holds the layer (the
+/// buffers are zeroed per call, which costs on the MCU).
+fn with_accumulators<K: DotI8>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+    if l.inputs.max(outputs) <= D_MODEL {
+        accumulate::<K, D_MODEL>(l, x, outputs, epilogue);
+    } else {
+        accumulate::<K, MAX_INPUTS>(l, x, outputs, epilogue);
+    }
 }
 
 /// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
 /// (clamped at 0) when `relu` is set.
 pub fn linear_i8_requantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
-    let mut acc = [0i32; MAX_INPUTS];
-    let Some(acc) = accumulate::<K>(l, x, &mut acc, y.len()) else { return };
-    for (((out, a), m), s) in y.iter_mut().zip(acc).zip(l.multiplier.iter()).zip(l.shift.iter()) {
-        let q = requantize(*a, m, s);
-        *out = if relu { q.max(0) } else { q };
-    }
+    with_accumulators::<K>(l, x, y.len(), |acc| {
+        let outputs = y.iter_mut().zip(acc).zip(l.multiplier.iter().zip(l.shift.iter()));
+        if relu {
+            for ((out, a), (m, s)) in outputs {
+                *out = requantize(*a, m, s).max(0);
+            }
+        } else {
+            for ((out, a), (m, s)) in outputs {
+                *out = requantize(*a, m, s);
+            }
+        }
+    });
 }
 
 /// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
 pub fn linear_i8_dequantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
-    let mut acc = [0i32; MAX_INPUTS];
-    let Some(acc) = accumulate::<K>(l, x, &mut acc, y.len()) else { return };
-    for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
-        *out = *a as f32 * d;
-    }
+    with_accumulators::<K>(l, x, y.len(), |acc| {
+        for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
+            *out = *a as f32 * d;
+        }
+    });
 }
 
 #[cfg(test)]
