@@ -200,7 +200,7 @@ impl Ephemeris {
             return Err(EphemerisError::Stale);
         }
         match self {
-            Ephemeris::Kepler(k) => Ok(k.clock_bias(t, k.eccentric_anomaly(t)?)),
+            Ephemeris::Kepler(k) => Ok(k.clock_bias(t, k.eccentric_anomaly(t)?.sin)),
             Ephemeris::Glonass(g) => {
                 g.check()?;
                 Ok(g.clock_bias(t))
@@ -209,12 +209,19 @@ impl Ephemeris {
     }
 }
 
-/// A Keplerian orbit at one time, in its plane: the eccentric anomaly, the harmonically
+/// An eccentric anomaly with its sine and cosine ([`KeplerEphemeris::eccentric_anomaly`]).
+#[derive(Clone, Copy, Debug)]
+struct Anomaly {
+    e: f64,
+    sin: f64,
+    cos: f64,
+}
+
+/// A Keplerian orbit at one time, in its plane: the eccentric anomaly's sine and cosine, the harmonically
 /// corrected radius and argument of latitude, the inclination's sine and cosine, and what the
 /// velocity needs besides.
 #[derive(Clone, Copy, Debug)]
 struct Orbit {
-    ecc_anomaly: f64,
     sin_e: f64,
     cos_e: f64,
     /// √(1 − e²).
@@ -241,8 +248,10 @@ impl KeplerEphemeris {
         }
     }
 
-    /// The eccentric anomaly (rad) at `t`, from Kepler's equation by Newton's method.
-    fn eccentric_anomaly(&self, t: GpsTime) -> Result<f64, EphemerisError> {
+    /// The eccentric anomaly `E` (rad) at `t`, from Kepler's equation by Newton's method, with
+    /// the `sin E` and `cos E` of its last iteration (within 1e-14 of `E`'s own: what the
+    /// orbit and the relativistic clock term take, so they need no trigonometry of their own).
+    fn eccentric_anomaly(&self, t: GpsTime) -> Result<Anomaly, EphemerisError> {
         let (mu, _) = self.constants();
         let a = self.sqrt_a * self.sqrt_a;
         if !(a > 1e6 && a < 1e9 && self.e >= 0.0 && self.e < 1.0) {
@@ -251,24 +260,23 @@ impl KeplerEphemeris {
         let tk = t.diff(self.toe);
         let n = libm::sqrt(mu / (a * a * a)) + self.delta_n;
         let m = self.m0 + n * tk;
-        let mut ecc_anomaly = m;
+        let mut anomaly = Anomaly { e: m, sin: 0.0, cos: 1.0 };
         for _ in 0..30 {
-            let step = (ecc_anomaly - self.e * libm::sin(ecc_anomaly) - m)
-                / (1.0 - self.e * libm::cos(ecc_anomaly));
-            ecc_anomaly -= step;
+            (anomaly.sin, anomaly.cos) = (libm::sin(anomaly.e), libm::cos(anomaly.e));
+            let step = (anomaly.e - self.e * anomaly.sin - m) / (1.0 - self.e * anomaly.cos);
+            anomaly.e -= step;
             if libm::fabs(step) < 1e-14 {
                 break;
             }
         }
-        Ok(ecc_anomaly)
+        Ok(anomaly)
     }
 
     /// IS-GPS-200's orbit at `t` up to the orbital-plane coordinates.
     fn orbit(&self, t: GpsTime) -> Result<Orbit, EphemerisError> {
-        let ecc_anomaly = self.eccentric_anomaly(t)?;
+        let Anomaly { sin: sin_e, cos: cos_e, .. } = self.eccentric_anomaly(t)?;
         let a = self.sqrt_a * self.sqrt_a;
         let tk = t.diff(self.toe);
-        let (sin_e, cos_e) = (libm::sin(ecc_anomaly), libm::cos(ecc_anomaly));
         let root = libm::sqrt(1.0 - self.e * self.e);
         let phi = libm::atan2(root * sin_e, cos_e - self.e) + self.omega;
         let (sin2u, cos2u) = (libm::sin(2.0 * phi), libm::cos(2.0 * phi));
@@ -276,7 +284,7 @@ impl KeplerEphemeris {
         let r = a * (1.0 - self.e * cos_e) + self.crs * sin2u + self.crc * cos2u;
         let i = self.i0 + self.idot * tk + self.cis * sin2u + self.cic * cos2u;
         let (sin_u, cos_u) = (libm::sin(u), libm::cos(u));
-        Ok(Orbit { ecc_anomaly, sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, x: r * cos_u, y: r * sin_u, sin_i: libm::sin(i), cos_i: libm::cos(i) })
+        Ok(Orbit { sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, x: r * cos_u, y: r * sin_u, sin_i: libm::sin(i), cos_i: libm::cos(i) })
     }
 
     /// The ECEF position (m) of `o`.
@@ -341,13 +349,12 @@ impl KeplerEphemeris {
         }
     }
 
-    /// Clock bias (s) at `t` whose eccentric anomaly is `ecc_anomaly`: polynomial, relativistic
+    /// Clock bias (s) at `t` whose eccentric anomaly's sine is `sin_e`: polynomial, relativistic
     /// term, group delay.
-    fn clock_bias(&self, t: GpsTime, ecc_anomaly: f64) -> f64 {
+    fn clock_bias(&self, t: GpsTime, sin_e: f64) -> f64 {
         let (mu, _) = self.constants();
         let dt = t.diff(self.toc);
-        let relativity =
-            -2.0 * libm::sqrt(mu) * self.sqrt_a * self.e * libm::sin(ecc_anomaly) / (SPEED_OF_LIGHT * SPEED_OF_LIGHT);
+        let relativity = -2.0 * libm::sqrt(mu) * self.sqrt_a * self.e * sin_e / (SPEED_OF_LIGHT * SPEED_OF_LIGHT);
         self.af[0] + self.af[1] * dt + self.af[2] * dt * dt + relativity - self.group_delay
     }
 
@@ -355,12 +362,11 @@ impl KeplerEphemeris {
         let orbit = self.orbit(t)?;
         let pos = self.position(&orbit)?;
         let vel = self.velocity(t, &orbit, &pos)?;
-        let ecc_anomaly = orbit.ecc_anomaly;
         let dt = t.diff(self.toc);
         Ok(SatState {
             pos,
             vel,
-            clock_bias: self.clock_bias(t, ecc_anomaly),
+            clock_bias: self.clock_bias(t, orbit.sin_e),
             clock_drift: self.af[1] + 2.0 * self.af[2] * dt,
         })
     }

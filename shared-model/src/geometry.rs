@@ -141,8 +141,8 @@ pub fn azimuth_of_enu(enu: &Vec3) -> f64 {
 pub fn range_with_sagnac(sat: &Vec3, rx: &Vec3) -> (f64, Vec3) {
     let d = sat - rx;
     let r = d.norm();
-    let los = if r > 0.0 { d / r } else { Vec3::zeros() };
-    let sagnac = OMEGA_EARTH * (sat.x * rx.y - sat.y * rx.x) / SPEED_OF_LIGHT;
+    let los = if r > 0.0 { d * (1.0 / r) } else { Vec3::zeros() };
+    let sagnac = (OMEGA_EARTH / SPEED_OF_LIGHT) * (sat.x * rx.y - sat.y * rx.x);
     (r + sagnac, los)
 }
 
