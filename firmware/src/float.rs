@@ -1,48 +1,54 @@
 //! The firmware's binary64 addition, subtraction and multiplication, the Cortex-M4F's
 //! commonest library calls (the solver and the orbits run in `f64`, which its FPU lacks):
-//! [`softfloat`]'s bit-exact fast paths, and compiler-builtins' general routines for zeros,
-//! subnormals, infinities, NaNs and results outside the normal range. These strong
-//! definitions of the EABI symbols take the place of compiler-builtins' (weak) ones at link
-//! time, so every `f64` operation of `shared-model` comes here. [`self_test`] compares them
-//! with the general routines on the MCU at every boot.
+//! the `softfloat` crate's fast paths — normal operands, a normal result, correctly rounded —
+//! written in Thumb-2 assembly (`float.s`: 40-60 instructions where compiler-builtins' generic
+//! routines take about 100), and compiler-builtins' routines for zeros, subnormals,
+//! infinities, NaNs and results outside the normal range. These strong definitions of the
+//! EABI symbols take the place of compiler-builtins' (weak) ones at link time, so every `f64`
+//! addition, subtraction and multiplication of `shared-model` comes here. [`self_test`]
+//! checks them on the MCU at every boot against compiler-builtins and against `softfloat`
+//! (whose property tests on the host compare it with IEEE-754 hardware).
+
+use core::hint::black_box;
+
+core::arch::global_asm!(include_str!("float.s"), options(raw));
 
 // compiler-builtins' general routines with the soft-float calling convention (its
 // `__subdf3` takes the hard-float one; subtraction is the addition of `b` with its sign
-// flipped, as there).
+// flipped, as there and in `float.s`).
 extern "aapcs" {
     fn __adddf3(a: f64, b: f64) -> f64;
     fn __muldf3(a: f64, b: f64) -> f64;
 }
 
-/// `b` with its sign bit flipped (no arithmetic: no library call).
-fn negated(b: f64) -> f64 {
-    f64::from_bits(b.to_bits() ^ (1 << 63))
+/// Operand pairs that reach every branch of the fast paths: any bits; exponents close
+/// together (every alignment shift, carries, cancellations); mantissas with their low bits
+/// clear (exact sums and products, ties); `b` near `−a` (deep cancellations); exponent sums
+/// near the ends of the normal range (products that underflow or overflow); a carrying sum
+/// with a `b` of few set bits 33-60 places down (the sticky bit alone below the half place).
+fn operands(round: u32, a: u64, r: u64) -> (u64, u64) {
+    const EXPONENT: u64 = 0x7FF << 52;
+    let ea = (a >> 52) & 0x7FF;
+    match round % 6 {
+        0 => (a, r),
+        1 => (a, (r & !EXPONENT) | ((ea.saturating_sub(r >> 58) & 0x7FF) << 52)),
+        2 => {
+            let short = !((1u64 << (20 + (r >> 60))) - 1);
+            (a & short, ((r & !EXPONENT) | ((ea.saturating_sub(r >> 62) & 0x7FF) << 52)) & short)
+        }
+        3 => (a, (a ^ (1 << 63)).wrapping_add(r >> 56).wrapping_sub(r >> 60)),
+        4 => (a, (r & !EXPONENT) | (((2046 - ea.min(2046) + (r >> 61) + if r & 1 == 0 { 0 } else { 1020 }) & 0x7FF) << 52)),
+        _ => {
+            let carrying = a | 0x000F_FFFF_FFFF_FFF0;
+            let eb = ea.saturating_sub(33 + (r >> 32) % 28).max(1);
+            (carrying, (a & (1 << 63)) | (eb << 52) | (r >> 61))
+        }
+    }
 }
 
-/// `a + b` (the EABI's double addition).
-#[no_mangle]
-pub extern "aapcs" fn __aeabi_dadd(a: f64, b: f64) -> f64 {
-    // SAFETY: compiler-builtins' addition, a pure function of its two arguments.
-    softfloat::add(a.to_bits(), b.to_bits()).map_or_else(|| unsafe { __adddf3(a, b) }, f64::from_bits)
-}
-
-/// `a − b` (the EABI's double subtraction).
-#[no_mangle]
-pub extern "aapcs" fn __aeabi_dsub(a: f64, b: f64) -> f64 {
-    // SAFETY: as in `__aeabi_dadd`.
-    softfloat::sub(a.to_bits(), b.to_bits()).map_or_else(|| unsafe { __adddf3(a, negated(b)) }, f64::from_bits)
-}
-
-/// `a · b` (the EABI's double multiplication).
-#[no_mangle]
-pub extern "aapcs" fn __aeabi_dmul(a: f64, b: f64) -> f64 {
-    // SAFETY: as in `__aeabi_dadd`.
-    softfloat::mul(a.to_bits(), b.to_bits()).map_or_else(|| unsafe { __muldf3(a, b) }, f64::from_bits)
-}
-
-/// The fast paths against compiler-builtins' routines on pseudo-random operand pairs (any
-/// bits; exponents close together, for cancellations and carries; every special class):
-/// `(cases, mismatches)`, a case counted when the fast path answered.
+/// The three operations on pseudo-random operand pairs ([`operands`]) against
+/// compiler-builtins' routines, and against `softfloat` where its fast path answers:
+/// `(cases, mismatches)`.
 pub fn self_test() -> (u32, u32) {
     let mut state = 0x9E37_79B9_7F4A_7C15_u64;
     let mut next = || {
@@ -52,21 +58,17 @@ pub fn self_test() -> (u32, u32) {
         state
     };
     let (mut cases, mut mismatches) = (0, 0);
-    for round in 0..4000u32 {
-        let (a, mut b) = (next(), next());
-        if round % 2 == 1 {
-            // b's exponent within 64 of a's.
-            let exponent = ((a >> 52) & 0x7FF).saturating_sub(b >> 58) & 0x7FF;
-            b = (b & !(0x7FF << 52)) | (exponent << 52);
-        }
-        // SAFETY: as in `__aeabi_dadd`.
-        let general = unsafe { [__adddf3(f64::from_bits(a), f64::from_bits(b)), __adddf3(f64::from_bits(a), negated(f64::from_bits(b))), __muldf3(f64::from_bits(a), f64::from_bits(b))] };
-        let fast = [softfloat::add(a, b), softfloat::sub(a, b), softfloat::mul(a, b)];
-        for (f, g) in fast.iter().zip(general) {
-            if let Some(f) = f {
-                cases += 1;
-                mismatches += u32::from(*f != g.to_bits());
-            }
+    for round in 0..20_000u32 {
+        let (a, b) = operands(round, next(), next());
+        let (x, y) = (f64::from_bits(a), f64::from_bits(b));
+        let ours = [black_box(x) + black_box(y), black_box(x) - black_box(y), black_box(x) * black_box(y)];
+        // SAFETY: compiler-builtins' routines, pure functions of their two arguments.
+        let general = unsafe { [__adddf3(x, y), __adddf3(x, f64::from_bits(b ^ (1 << 63))), __muldf3(x, y)] };
+        let specification = [softfloat::add(a, b), softfloat::sub(a, b), softfloat::mul(a, b)];
+        for ((o, g), s) in ours.iter().zip(general).zip(specification) {
+            cases += 1;
+            let differs = o.to_bits() != g.to_bits() || s.is_some_and(|s| s != o.to_bits());
+            mismatches += u32::from(differs);
         }
     }
     (cases, mismatches)
