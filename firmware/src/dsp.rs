@@ -41,17 +41,29 @@ fn smlad4(acc: i32, w: u32, even: u32, odd: u32) -> i32 {
     out
 }
 
-/// Two int16 values as one halfword pair, `low` in bits 0-15.
-fn pair(low: i16, high: i16) -> u32 {
-    u32::from(low as u16) | (u32::from(high as u16) << 16)
+/// The halfword pairs `(x₀, x₂)` and `(x₁, x₃)` of four int16 values.
+#[inline(always)]
+fn pairs_of(group: [i16; 4]) -> (u32, u32) {
+    let [x0, x1, x2, x3] = group.map(|v| u32::from(v as u16));
+    (x0 | (x2 << 16), x1 | (x3 << 16))
 }
 
-/// The pairs of `x` (zero past its end) for the lanes of `G` groups of four.
+/// The pairs of `x` for the lanes of `G` groups of four: the whole groups of `x`, then its
+/// last partial group zero-padded; the groups past `x` stay zero.
 fn pack<const G: usize>(x: &[i16]) -> [(u32, u32); G] {
-    core::array::from_fn(|g| {
-        let v = |i: usize| x.get(4 * g + i).copied().unwrap_or(0);
-        (pair(v(0), v(2)), pair(v(1), v(3)))
-    })
+    let mut packed = [(0, 0); G];
+    let (groups, tail) = x.as_chunks::<4>();
+    for (p, g) in packed.iter_mut().zip(groups) {
+        *p = pairs_of(*g);
+    }
+    if let (Some(p), false) = (packed.get_mut(groups.len()), tail.is_empty()) {
+        let mut last = [0i16; 4];
+        for (l, v) in last.iter_mut().zip(tail) {
+            *l = *v;
+        }
+        *p = pairs_of(last);
+    }
+    packed
 }
 
 /// Σ over the groups of `row` (four bytes each) times `packed`.
