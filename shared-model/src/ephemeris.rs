@@ -209,6 +209,24 @@ impl Ephemeris {
     }
 }
 
+/// Steps below this (rad) turn the sine and cosine by series ([`rotated_back`]).
+const SERIES_STEP: f64 = 0.05;
+
+/// `sin(x − step)` and `cos(x − step)` from `sin x` and `cos x` (`x − step` is `at`): the angle
+/// difference with the step's sine and cosine from their Taylor series to the 7th / 8th power
+/// for `|step| <` [`SERIES_STEP`] (truncation below 10⁻¹⁷), from `libm` at `at` otherwise.
+/// The Newton steps of Kepler's equation shrink fast, so after the first one this costs a
+/// few products instead of two trigonometric functions.
+fn rotated_back(sin: f64, cos: f64, step: f64, at: f64) -> (f64, f64) {
+    if libm::fabs(step) >= SERIES_STEP {
+        return (libm::sin(at), libm::cos(at));
+    }
+    let d2 = step * step;
+    let sin_step = step * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+    let cos_step = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+    (sin * cos_step - cos * sin_step, cos * cos_step + sin * sin_step)
+}
+
 /// An eccentric anomaly with its sine and cosine ([`KeplerEphemeris::eccentric_anomaly`]).
 #[derive(Clone, Copy, Debug)]
 struct Anomaly {
@@ -250,7 +268,8 @@ impl KeplerEphemeris {
 
     /// The eccentric anomaly `E` (rad) at `t`, from Kepler's equation by Newton's method, with
     /// the `sin E` and `cos E` of its last iteration (within 1e-14 of `E`'s own: what the
-    /// orbit and the relativistic clock term take, so they need no trigonometry of their own).
+    /// orbit and the relativistic clock term take, so they need no trigonometry of their own),
+    /// carried from step to step by [`rotated_back`] (within about 10⁻¹⁵ of `libm`'s).
     fn eccentric_anomaly(&self, t: GpsTime) -> Result<Anomaly, EphemerisError> {
         let (mu, _) = self.constants();
         let a = self.sqrt_a * self.sqrt_a;
@@ -260,14 +279,14 @@ impl KeplerEphemeris {
         let tk = t.diff(self.toe);
         let n = libm::sqrt(mu / (a * a * a)) + self.delta_n;
         let m = self.m0 + n * tk;
-        let mut anomaly = Anomaly { e: m, sin: 0.0, cos: 1.0 };
+        let mut anomaly = Anomaly { e: m, sin: libm::sin(m), cos: libm::cos(m) };
         for _ in 0..30 {
-            (anomaly.sin, anomaly.cos) = (libm::sin(anomaly.e), libm::cos(anomaly.e));
             let step = (anomaly.e - self.e * anomaly.sin - m) / (1.0 - self.e * anomaly.cos);
             anomaly.e -= step;
             if libm::fabs(step) < 1e-14 {
                 break;
             }
+            (anomaly.sin, anomaly.cos) = rotated_back(anomaly.sin, anomaly.cos, step, anomaly.e);
         }
         Ok(anomaly)
     }
@@ -483,6 +502,29 @@ mod tests {
         let later = eph.state_at(GpsTime::new(2114, 7000.5)).unwrap();
         let earlier = eph.state_at(GpsTime::new(2114, 6999.5)).unwrap();
         assert!(((later.pos - earlier.pos) - s.vel).norm() < 0.01);
+    }
+
+    #[test]
+    fn series_rotation_follows_libm_and_kepler_is_solved() {
+        for i in 0..2000 {
+            let x = -7.0 + i as f64 * 0.007;
+            let step = ((i * 7919) % 1000) as f64 / 1000.0 * 0.1 - 0.05;
+            let (s, c) = rotated_back(libm::sin(x), libm::cos(x), step, x - step);
+            assert!((s - libm::sin(x - step)).abs() < 1e-15 && (c - libm::cos(x - step)).abs() < 1e-15, "x {x} step {step}");
+        }
+        // The eccentric anomaly solves Kepler's equation, with its sine and cosine, for
+        // eccentricities up to QZSS's.
+        for e in [0.0, 0.0002, 0.01, 0.075] {
+            let eph = KeplerEphemeris { e, ..ucr_g21() };
+            for sow in [3000.0, 7000.0, 11000.0] {
+                let t = GpsTime::new(2114, sow);
+                let anomaly = eph.eccentric_anomaly(t).unwrap();
+                let a = eph.sqrt_a * eph.sqrt_a;
+                let m = eph.m0 + (libm::sqrt(GPS_MU / (a * a * a)) + eph.delta_n) * t.diff(eph.toe);
+                assert!((anomaly.e - e * libm::sin(anomaly.e) - m).abs() < 1e-13);
+                assert!((anomaly.sin - libm::sin(anomaly.e)).abs() < 1e-13 && (anomaly.cos - libm::cos(anomaly.e)).abs() < 1e-13);
+            }
+        }
     }
 
     #[test]

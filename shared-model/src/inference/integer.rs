@@ -89,7 +89,10 @@ fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memor
                     *slot = *k as u8;
                 }
             }
-            quantize_row(m, wv.in_scale, &mut q8);
+            // Keys and values take the same input, calibrated to the same scale: quantized once.
+            if wv.in_scale.to_bits() != wk.in_scale.to_bits() {
+                quantize_row(m, wv.in_scale, &mut q8);
+            }
             linear_i8_requantized::<K>(&wv, &q8, &mut projected, false);
             for (dim_values, v) in kv.values.iter_mut().zip(projected) {
                 if let Some(slot) = dim_values.get_mut(token) {
