@@ -113,12 +113,44 @@ impl From<EphemerisError> for MeasurementError {
 /// `t_rx` with pseudorange `code` (the receiver clock cancels: `t_rx − P/c` is the
 /// satellite's transmission time by its own clock).
 pub fn transmission_state(eph: &Ephemeris, t_rx: GpsTime, code: f64) -> Result<SatState, MeasurementError> {
+    transmission(eph, t_rx, code).map(|(state, _)| state)
+}
+
+/// [`transmission_state`] with the transmission time (GPS time).
+fn transmission(eph: &Ephemeris, t_rx: GpsTime, code: f64) -> Result<(SatState, GpsTime), MeasurementError> {
+    let t_sv = signal_sent(t_rx, code)?;
+    let t_tx = t_sv.add_seconds(-eph.clock_bias_at(t_sv)?);
+    Ok((eph.state_at(t_tx)?, t_tx))
+}
+
+/// `t_rx − code / c`: when the signal left by the satellite's clock; refuses an implausible
+/// pseudorange.
+fn signal_sent(t_rx: GpsTime, code: f64) -> Result<GpsTime, MeasurementError> {
     if !(code.is_finite() && (1e6..1e8).contains(&code)) {
         return Err(MeasurementError::ImplausibleCode);
     }
-    let t_sv = t_rx.add_seconds(-code / SPEED_OF_LIGHT);
-    let clock_bias = eph.clock_bias_at(t_sv)?;
-    Ok(eph.state_at(t_sv.add_seconds(-clock_bias))?)
+    Ok(t_rx.add_seconds(-code / SPEED_OF_LIGHT))
+}
+
+/// Transmission times of the same satellite's signals to two receivers closer than this (s)
+/// share one orbit evaluation ([`transmission_near`]).
+const SHARED_ORBIT_S: f64 = 0.01;
+
+/// The state at the transmission time of a signal received at `t_rx` with pseudorange `code`,
+/// from the same satellite's state `near` at transmission time `t_near` (another receiver's
+/// signal, within [`SHARED_ORBIT_S`]): position, clock moved along the velocity and drift —
+/// the position off by half the acceleration times the time difference squared (below
+/// 0.03 mm at 10 ms, a micrometre at the 2 ms of a receiver clock offset), the clock by the
+/// relativistic term's rate that the drift leaves out (below 1e-11 s/s: 6 µm of range at
+/// 2 ms) — instead of
+/// a second orbit evaluation; the full evaluation for signals further apart.
+fn transmission_near(eph: &Ephemeris, near: &SatState, t_near: GpsTime, t_rx: GpsTime, code: f64) -> Result<SatState, MeasurementError> {
+    let t_sv = signal_sent(t_rx, code)?;
+    let dt = t_sv.add_seconds(-(near.clock_bias + near.clock_drift * t_sv.diff(t_near))).diff(t_near);
+    if libm::fabs(dt) > SHARED_ORBIT_S {
+        return transmission_state(eph, t_rx, code);
+    }
+    Ok(SatState { pos: near.pos + near.vel * dt, vel: near.vel, clock_bias: near.clock_bias + near.clock_drift * dt, clock_drift: near.clock_drift })
 }
 
 fn range_rate(obs: &Observation, frequency: f64, state: &SatState) -> Option<f64> {
@@ -129,24 +161,30 @@ fn range_rate(obs: &Observation, frequency: f64, state: &SatState) -> Option<f64
 
 /// Undifferenced measurement of one rover observation.
 pub fn undifferenced(obs: &Observation, t_rx: GpsTime, eph: &Ephemeris) -> Result<Measurement, MeasurementError> {
-    let state = transmission_state(eph, t_rx, obs.code)?;
+    Ok(measurement(obs, eph, &transmission_state(eph, t_rx, obs.code)?))
+}
+
+/// The undifferenced measurement of `obs` whose satellite was at `state` when it sent it.
+fn measurement(obs: &Observation, eph: &Ephemeris, state: &SatState) -> Measurement {
     let frequency = carrier_frequency(obs.sat.constellation, eph.glonass_channel());
-    Ok(Measurement {
+    Measurement {
         sat: obs.sat,
         sat_pos: state.pos,
         sat_vel: state.vel,
         code: obs.code + SPEED_OF_LIGHT * state.clock_bias,
-        range_rate: range_rate(obs, frequency, &state),
+        range_rate: range_rate(obs, frequency, state),
         cn0: obs.cn0,
         base_cn0: None,
         frequency,
         code_sigma: None,
         base_offset: 0.0,
-    })
+    }
 }
 
 /// Single-differenced measurement: rover observation minus the base's observation of the same
 /// satellite (base epoch tagged `t_base`, surveyed position `base_pos`), base geometry removed.
+/// The base's satellite state comes from the rover's ([`transmission_near`]: the two signals
+/// left the satellite within the receivers' clock offsets of each other).
 pub fn single_differenced(
     rover: &Observation,
     t_rover: GpsTime,
@@ -155,8 +193,9 @@ pub fn single_differenced(
     base_pos: &Vec3,
     eph: &Ephemeris,
 ) -> Result<Measurement, MeasurementError> {
-    let ud = undifferenced(rover, t_rover, eph)?;
-    let base_ud = undifferenced(base, t_base, eph)?;
+    let (state, t_tx) = transmission(eph, t_rover, rover.code)?;
+    let ud = measurement(rover, eph, &state);
+    let base_ud = measurement(base, eph, &transmission_near(eph, &state, t_tx, t_base, base.code)?);
     let (base_range, base_los) = range_with_sagnac(&base_ud.sat_pos, base_pos);
     let base_rate = base_ud.range_rate.map(|rr| rr - base_los.dot(&base_ud.sat_vel));
     let base_offset = base_ud.code - base_range;
@@ -199,6 +238,26 @@ mod tests {
         }
         let extra = SatId { constellation: Constellation::BeiDou, prn: 40 };
         assert_eq!(e.push(Observation { sat: extra, ..obs(2e7) }), Err(CapacityExceeded));
+    }
+
+    #[test]
+    fn a_nearby_transmission_shares_the_orbit_within_a_micrometre() {
+        // The base's signal left 0.1-9 ms (receiver clock offsets, other ranges) after the
+        // rover's: the propagated state against a full evaluation; past 10 ms, the full one.
+        let eph = Ephemeris::Kepler(ucr_g21());
+        let t = GpsTime::new(2114, 5783.994);
+        let (near, t_near) = transmission(&eph, t, 19_069_484.695).unwrap();
+        for (offset_s, code) in [(1e-4, 19_069_400.0), (2e-3, 19_075_000.0), (9e-3, 19_060_000.0), (0.05, 19_069_484.695)] {
+            let t_base = t.add_seconds(offset_s);
+            let full = transmission_state(&eph, t_base, code).unwrap();
+            let shared = transmission_near(&eph, &near, t_near, t_base, code).unwrap();
+            let tolerance = if offset_s > SHARED_ORBIT_S { 0.0 } else { 1e-4 * (offset_s / 1e-2).powi(2) + 1e-7 };
+            assert!((shared.pos - full.pos).norm() <= tolerance, "{offset_s} s: {} m", (shared.pos - full.pos).norm());
+            // The drift leaves out the relativistic term's rate (below 1e-11 s/s): micrometres.
+            let clock_tolerance = if offset_s > SHARED_ORBIT_S { 0.0 } else { 1e-11 * offset_s + 1e-17 };
+            assert!((shared.clock_bias - full.clock_bias).abs() <= clock_tolerance, "{offset_s} s: {} s", (shared.clock_bias - full.clock_bias).abs());
+        }
+        assert_eq!(transmission_near(&eph, &near, t_near, t, 1.0), Err(MeasurementError::ImplausibleCode));
     }
 
     #[test]
