@@ -159,10 +159,12 @@ fn dot_tail(row: &[u8], x: &[i16]) -> i32 {
 
 /// `acc[r] = Σ row_r · x` for rows of exactly eight bytes (an attention head) at `stride`,
 /// `x` packed in registers for the whole loop; `rows` holds at least `acc.len()` of them.
-fn dot_rows_head(rows: &[u8], stride: usize, packed: &[(u32, u32); 2], acc: &mut [i32]) {
+/// Returns the largest `acc[r]` (`i32::MIN` for none), tracked in the same loop.
+fn dot_rows_head(rows: &[u8], stride: usize, packed: &[(u32, u32); 2], acc: &mut [i32]) -> i32 {
     let count = acc.len();
+    let mut max = i32::MIN;
     if count == 0 || stride < 8 || rows.len() < (count - 1) * stride + 8 {
-        return;
+        return max;
     }
     let [(e0, o0), (e1, o1)] = *packed;
     // SAFETY: reads two words (LDR, unaligned allowed) at each of `count` row starts
@@ -183,11 +185,15 @@ fn dot_rows_head(rows: &[u8], stride: usize, packed: &[(u32, u32); 2], acc: &mut
             "smlad {a}, {t}, {e1}, {a}",
             "smlad {a}, {v}, {o1}, {a}",
             "str {a}, [{out}], #4",
+            "cmp {a}, {m}",
+            "it gt",
+            "movgt {m}, {a}",
             "subs {n}, {n}, #1",
             "bne 2b",
             r = inout(reg) rows.as_ptr() => _,
             out = inout(reg) acc.as_mut_ptr() => _,
             n = inout(reg) count => _,
+            m = inout(reg) max,
             stride = in(reg) stride,
             e0 = in(reg) e0,
             o0 = in(reg) o0,
@@ -200,6 +206,7 @@ fn dot_rows_head(rows: &[u8], stride: usize, packed: &[(u32, u32); 2], acc: &mut
             options(nostack),
         );
     }
+    max
 }
 
 /// Rows of `x.len()` bytes at `stride`: the packed groups of two rows at a time in
@@ -347,6 +354,21 @@ impl DotI8 for DspDot {
             }
         }
     }
+
+    fn dot_rows_max(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
+        if x.len() != 8 || stride < 8 {
+            Self::dot_rows(rows, stride, x, out);
+            return out.iter().copied().max().unwrap_or(i32::MIN);
+        }
+        let (done, rest) = out.split_at_mut(whole_rows(rows.len(), stride, 8).min(out.len()));
+        rest.fill(0);
+        let max = dot_rows_head(rows, stride, &pack::<2>(x), done);
+        if rest.is_empty() {
+            max
+        } else {
+            max.max(0)
+        }
+    }
 }
 
 /// Compares [`DspDot`] with the reference kernel on pseudo-random rows and vectors of every
@@ -386,8 +408,10 @@ pub fn self_test() -> (u32, u32) {
                 let (mut fast, mut reference) = ([0i32; 4], [0i32; 4]);
                 DspDot::dot_rows(rows, stride, xs, &mut fast);
                 dot_rows_reference(rows, stride, xs, &mut reference);
+                let mut with_max = [0i32; 4];
+                let max = DspDot::dot_rows_max(rows, stride, xs, &mut with_max);
                 cases += 1;
-                mismatches += u32::from(fast != reference);
+                mismatches += u32::from(fast != reference || with_max != reference || max != reference.iter().copied().max().unwrap_or(i32::MIN));
             }
         }
     }

@@ -114,8 +114,8 @@ fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memor
             let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.get_mut(..len)) else { continue };
             let mut query = [0i16; HEAD_DIM];
             widen(qh, &mut query);
-            K::dot_rows(head_keys.as_flattened(), HEAD_DIM, &query, products);
-            softmax_quantized(products, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
+            let max = K::dot_rows_max(head_keys.as_flattened(), HEAD_DIM, &query, products);
+            softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
             let mut acc = [0i32; HEAD_DIM];
             K::dot_rows(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
             for (a, o) in acc.iter().zip(out.iter_mut()) {

@@ -91,10 +91,10 @@ impl ExpTable {
 
 /// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
 /// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
-/// probabilities, the exponentials of the integer distances to the largest product from
-/// `table` (kept in `work`), one division per row.
-pub fn softmax_quantized(products: &[i32], table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
-    let max = products.iter().copied().max().unwrap_or(0);
+/// probabilities, the exponentials of the integer distances to the largest product `max`
+/// (which the score kernel returns, [`DotI8::dot_rows_max`]) from `table` (kept in `work`),
+/// one division per row.
+pub fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
     let mut sum = 0.0;
     for (e, p) in work.iter_mut().zip(products) {
         // max − p ≥ 0 and below 2³² (|p| < 2³¹).
@@ -133,6 +133,13 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
 pub trait DotI8 {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
+
+    /// [`Self::dot_rows`] and the largest value of `out` (`i32::MIN` for an empty `out`): the
+    /// attention scores with the maximum their softmax starts from.
+    fn dot_rows_max(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
+        Self::dot_rows(rows, stride, x, out);
+        out.iter().copied().max().unwrap_or(i32::MIN)
+    }
 }
 
 /// For each `r < out.len()`: `out[r] = Σⱼ rows[r·stride + j] · x[j]` over `j < x.len()`, the
@@ -309,7 +316,7 @@ mod tests {
             let mut float: Vec<f32> = products.iter().map(|p| *p as f32 * factor).collect();
             softmax(&mut float);
             let (mut work, mut q) = (vec![0.0f32; products.len()], vec![0i16; products.len()]);
-            softmax_quantized(&products, &table, 32767.0, &mut work, &mut q);
+            softmax_quantized(&products, max, &table, 32767.0, &mut work, &mut q);
             for ((e, f), qi) in exponentials.iter().zip(&float).zip(&q) {
                 prop_assert!((e / sum * 32767.0 - f64::from(*qi)).abs() <= 1.0, "{} vs {qi}", e / sum);
                 prop_assert!((f * 32767.0 - f32::from(*qi)).abs() <= 3.0, "{f} vs {qi}");
