@@ -588,6 +588,34 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     Ok(())
 }
 
+/// Adds one range-rate row `h = (−los, 1)` to the upper triangle of the velocity fit's normal
+/// equations, `N += (h hᵀ)·weight`, and to `b += h·(weight·y)`: each entry the same product,
+/// added to the same sum, as the dense update (products commute exactly, a factor 1 is
+/// exact), so with the triangle mirrored the equations are the dense ones bit for bit.
+fn add_rate_row(normal: &mut SMatrix<f64, 4, 4>, rhs: &mut SVector<f64, 4>, los: &Vec3, weight: f64, y: f64) {
+    let h = [-los.x, -los.y, -los.z];
+    let weighted = weight * y;
+    for (i, hi) in h.iter().enumerate() {
+        for (j, hj) in h.iter().enumerate().skip(i) {
+            if let Some(n) = normal.get_mut((i, j)) {
+                *n += hi * hj * weight;
+            }
+        }
+        if let Some(n) = normal.get_mut((i, 3)) {
+            *n += hi * weight;
+        }
+        if let Some(b) = rhs.get_mut(i) {
+            *b += hi * weighted;
+        }
+    }
+    if let Some(n) = normal.get_mut((3, 3)) {
+        *n += weight;
+    }
+    if let Some(b) = rhs.get_mut(3) {
+        *b += weighted;
+    }
+}
+
 /// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
 /// the range-rate residuals of every measurement with a range rate (also those below the
 /// mask). `geometries`: each measurement's geometry at the fitted position (its line of
@@ -614,16 +642,14 @@ fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit])
         let mut count = 0;
         for (((o, s), g), w) in observations().zip(sats.iter()).zip(geometries).zip(weights.iter()) {
             if let Some((y, sigma)) = o.filter(|_| s.used) {
-                let h = row(g);
-                let weight = w / (sigma * sigma);
-                normal += h * h.transpose() * weight;
-                rhs += h * (weight * y);
+                add_rate_row(&mut normal, &mut rhs, &g.los, w / (sigma * sigma), y);
                 count += 1;
             }
         }
         if count < 5 {
             return None;
         }
+        normal.fill_lower_triangle_with_upper_triangle();
         x = solve_normal(&normal, &rhs).ok()?;
         let Robust::Huber { k } = cfg.robust else { break };
         let mut normalized = [0.0; MAX_SATS];
