@@ -40,15 +40,19 @@ pub fn quantize(x: f32, scale: f32) -> i8 {
 /// `shift` is clamped to `1..=62`, the range [`super::blob::Blob::parse`] accepts.
 #[inline]
 pub fn requantize(acc: i32, multiplier: i32, shift: i32) -> i8 {
-    let shift = shift.clamp(1, 62) as u32;
     let product = i64::from(acc) * i64::from(multiplier);
-    let rounded = if shift > 32 {
-        // The rounding term 2^(shift−1) lies in the high word: add it there and shift the high
-        // word alone (floor divisions compose, so this is the same value; |high| ≤ 2^30).
+    let rounded = if (33..=62).contains(&shift) {
+        // The rounding term 2^(shift−1) lies in the high word: shift the high word alone,
+        // `(high + 2^(k−1)) >> k` as `((high >> (k − 1)) + 1) >> 1` with k = shift − 32
+        // (floor divisions compose, so both are the same value; |high| ≤ 2^30). The blob's
+        // shifts all lie here; this range is tested first.
         let high = (product >> 32) as i32;
-        (high + (1i32 << (shift - 33))) >> (shift - 32)
+        ((high >> (shift - 33)) + 1) >> 1
+    } else if shift > 62 {
+        return requantize(acc, multiplier, 62);
     } else {
         // |acc · multiplier| ≤ 2^62 and the rounding term ≤ 2^31: the sum cannot overflow.
+        let shift = shift.max(1);
         ((product + (1i64 << (shift - 1))) >> shift).clamp(-i64::from(QMAX), i64::from(QMAX)) as i32
     };
     rounded.clamp(-QMAX, QMAX) as i8
@@ -96,6 +100,8 @@ mod tests {
         assert_eq!(requantize(i32::MAX, i32::MAX, 1), 127);
         assert_eq!(requantize(i32::MIN, i32::MAX, 1), -127);
         assert_eq!(requantize(5, half, 0), requantize(5, half, 1));
+        assert_eq!(requantize(i32::MAX, i32::MAX, 99), requantize(i32::MAX, i32::MAX, 62), "shifts past 62 are 62");
+        assert_eq!(requantize(-7, half, i32::MIN), requantize(-7, half, 1));
         assert_eq!(multiplier_and_shift(0.5), Some((1 << 30, 31)));
         assert_eq!(multiplier_and_shift(1.0), Some((1 << 30, 30)));
         assert_eq!(multiplier_and_shift(0.0), None);
