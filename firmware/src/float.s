@@ -7,6 +7,30 @@
     .syntax unified
     .thumb
 
+@ Saves the arguments (for the general routine) and r4-r8, lr; r4, r5 = the exponent fields
+@ of a and b; on to `general` unless both are normal (1 to 2046).
+.macro normal_operands general
+    push    {r0-r8, lr}
+    ubfx    r4, r1, #20, #11
+    ubfx    r5, r3, #20, #11
+    movw    r12, #2046
+    subs    r6, r4, #1
+    cmp     r6, r12
+    bhs     \general
+    subs    r6, r5, #1
+    cmp     r6, r12
+    bhs     \general
+.endm
+
+@ On to `general` when the high word `hi` of a rounded result has the infinity's exponent
+@ (r12 and lr scratch: lr is saved and restored from the stack either way).
+.macro finite_or hi, general
+    ubfx    r12, \hi, #20, #11
+    movw    lr, #2047
+    cmp     r12, lr
+    beq     \general
+.endm
+
 @ a + b. Registers: r0:r1 a (after ordering |a| >= |b|), r2:r3 b, r4 a's exponent, r5 the
 @ exponent gap, r6 the sign, r7 the word shifted out of b (the remainder below the last place),
 @ lr bit 31: the signs differ.
@@ -15,16 +39,7 @@
     .type __aeabi_dadd,%function
     .thumb_func
 __aeabi_dadd:
-    push    {r0-r8, lr}
-    ubfx    r4, r1, #20, #11
-    ubfx    r5, r3, #20, #11
-    movw    r12, #2046
-    subs    r6, r4, #1
-    cmp     r6, r12
-    bhs     .Ladd_general
-    subs    r6, r5, #1
-    cmp     r6, r12
-    bhs     .Ladd_general
+    normal_operands .Ladd_general
     bic     r6, r1, #0x80000000
     bic     r7, r3, #0x80000000
     subs    r8, r0, r2
@@ -156,10 +171,7 @@ __aeabi_dadd:
     adds    r0, r0, #1
     adc     r1, r1, #0
 .Ladd_rounded:
-    ubfx    r8, r1, #20, #11
-    movw    r12, #2047
-    cmp     r8, r12
-    beq     .Ladd_general
+    finite_or r1, .Ladd_general
     orr     r1, r1, r6
 .Ladd_return_a:
     add     sp, sp, #16
@@ -192,16 +204,7 @@ __aeabi_dsub:
     .type __aeabi_dmul,%function
     .thumb_func
 __aeabi_dmul:
-    push    {r0-r8, lr}
-    ubfx    r4, r1, #20, #11
-    ubfx    r5, r3, #20, #11
-    movw    r12, #2046
-    subs    r6, r4, #1
-    cmp     r6, r12
-    bhs     .Lmul_general
-    subs    r6, r5, #1
-    cmp     r6, r12
-    bhs     .Lmul_general
+    normal_operands .Lmul_general
     eor     r6, r1, r3
     and     r6, r6, #0x80000000
     add     r4, r4, r5
@@ -250,10 +253,7 @@ __aeabi_dmul:
     adds    r1, r1, #1
     adc     r3, r3, #0
 .Lmul_rounded:
-    ubfx    r5, r3, #20, #11
-    movw    r12, #2047
-    cmp     r5, r12
-    beq     .Lmul_general
+    finite_or r3, .Lmul_general
     mov     r0, r1
     orr     r1, r3, r6
     add     sp, sp, #16
