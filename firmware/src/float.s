@@ -22,6 +22,20 @@
     bhs     \general
 .endm
 
+@ The product r0:r8:r7:r5 shifted right by `shift` (53 when its bit 105 is set, else 52): the
+@ mantissa in r1 (low word) and r3 (high word), the round bit (the one below) in r2, the
+@ bits below that (nonzero: sticky) in r7, and the exponent field r4 = ea + eb − 1075 + shift.
+.macro product_top shift
+    lsr     r1, r7, #(\shift - 32)
+    orr     r1, r1, r8, lsl #(64 - \shift)
+    lsr     r3, r8, #(\shift - 32)
+    orr     r3, r3, r0, lsl #(64 - \shift)
+    ubfx    r2, r7, #(\shift - 33), #1
+    bfc     r7, #(\shift - 33), #(65 - \shift)
+    orr     r7, r7, r5
+    subw    r4, r4, #(1075 - \shift)
+.endm
+
 @ On to `general` when the high word `hi` of a rounded result has the infinity's exponent
 @ (r12 and lr scratch: lr is saved and restored from the stack either way).
 .macro finite_or hi, general
@@ -220,24 +234,10 @@ __aeabi_dmul:
     umaal   r8, r0, r1, r3
     tst     r0, #0x200
     beq     .Lmul_low
-    lsr     r1, r7, #21
-    orr     r1, r1, r8, lsl #11
-    lsr     r3, r8, #21
-    orr     r3, r3, r0, lsl #11
-    ubfx    r2, r7, #20, #1
-    bfc     r7, #20, #12
-    orr     r7, r7, r5
-    subw    r4, r4, #1022
+    product_top 53
     b       .Lmul_round
 .Lmul_low:
-    lsr     r1, r7, #20
-    orr     r1, r1, r8, lsl #12
-    lsr     r3, r8, #20
-    orr     r3, r3, r0, lsl #12
-    ubfx    r2, r7, #19, #1
-    bfc     r7, #19, #13
-    orr     r7, r7, r5
-    subw    r4, r4, #1023
+    product_top 52
 .Lmul_round:
     cmp     r4, #1
     blt     .Lmul_general
