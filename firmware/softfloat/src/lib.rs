@@ -5,6 +5,10 @@
 //! even), bit for bit what IEEE-754 hardware returns; the other cases (zeros, subnormals,
 //! infinities, NaNs, a subnormal or overflowing result) return `None` for the caller's
 //! general routine. The operands and results are raw bit patterns (`f64::to_bits`).
+//!
+//! This is the specification of the firmware's Thumb-2 assembly (`firmware/src/float.s`,
+//! the same algorithm step by step): the property tests here compare it with the host's FPU,
+//! and the firmware's boot self-test compares the assembly with it on the MCU.
 #![no_std]
 #![forbid(unsafe_code)]
 
