@@ -1,13 +1,15 @@
 //! The transformer and its training routes on tiny configurations and the shipped real data.
 
-use burn::module::Module;
-use burn::prelude::Device;
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
+use burn::prelude::{Device, Tensor};
 use host_trainer::baseline_run::BaselineOptions;
 use host_trainer::labels::ClockGraphConfig;
-use host_trainer::model::batch::SequenceSet;
+use host_trainer::model::batch::{Sequence, SequenceSet};
 use host_trainer::model::config::{ModelConfig, StageConfig, TrainConfig};
 use host_trainer::model::network::{parameter_values, DleModel};
-use host_trainer::model::train::{train, Route, RunFiles, TrainData};
+use host_trainer::model::train::{step_gradients, train, Route, RunFiles, TrainData};
+use host_trainer::rng::Rng;
 use host_trainer::prepare::prepare;
 use host_trainer::scenario::load_scenario;
 use host_trainer::split::{Split, SplitName};
@@ -46,8 +48,8 @@ fn run_dir(name: &str) -> PathBuf {
     d
 }
 
-/// Training device. The backend's random generator (dropout) is process-wide, so training
-/// tests hold this lock to run one at a time.
+/// Training device. The backend's random generator (initialisation) is process-wide, so
+/// training tests hold this lock to run one at a time.
 fn device() -> (Device, std::sync::MutexGuard<'static, ()>) {
     static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -77,6 +79,49 @@ fn the_model_overfits_a_small_batch() {
     let out = train(Route::Sprvo, &cfg, &data, &correction, &run_dir("overfit"), false, None, None, &dev, &mut |_| {}).unwrap();
     let (first, last) = (out.history[0].train_loss, out.history.last().unwrap().train_loss);
     assert!(last < first - 1.0, "loss {first} → {last}");
+}
+
+/// The gradients in `grads` of `model`'s float parameters, flattened in visiting order (NaN
+/// for a parameter without one, such as the MASK embedding outside SSL).
+fn gradient_values(model: &DleModel, grads: &GradientsParams) -> Vec<f32> {
+    struct Collect<'a>(&'a GradientsParams, Vec<f32>);
+    impl ModuleVisitor for Collect<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            match self.0.get::<D>(param.id) {
+                Some(grad) => self.1.extend(grad.into_data().try_to_vec::<f32>().unwrap_or_default()),
+                None => self.1.push(f32::NAN),
+            }
+        }
+    }
+    let mut c = Collect(grads, Vec::new());
+    model.visit(&mut c);
+    c.1
+}
+
+#[test]
+fn two_workers_give_the_gradients_of_one() {
+    let (dev, _serial) = device();
+    let (data, _) = data(9);
+    let mut cfg = tiny();
+    cfg.model.encoder_dropout = 0.0;
+    cfg.model.decoder_dropout_finetune = 0.0;
+    let model = DleModel::supervised(&cfg.model, &dev);
+    let picks: Vec<&Sequence> = data.train.sequences.iter().collect();
+    let mut per_workers = Vec::new();
+    for workers in [1, 2] {
+        cfg.workers = workers;
+        let (loss, grads) = step_gradients(Route::Sprvo, &cfg, &model, &picks, &mut Rng::new(1), 5, &dev).unwrap();
+        per_workers.push((loss, gradient_values(&model, &grads)));
+    }
+    let ((loss1, g1), (loss2, g2)) = (&per_workers[0], &per_workers[1]);
+    assert!((loss1 - loss2).abs() < 1e-5 * loss1.abs(), "loss {loss1} vs {loss2}");
+    assert_eq!(g1.len(), g2.len());
+    assert!(g1.iter().zip(g2).all(|(a, b)| a.is_nan() == b.is_nan()), "the same parameters have gradients");
+    assert!(g1.iter().filter(|g| !g.is_nan()).count() > g1.len() / 2);
+    let scale = g1.iter().filter(|g| !g.is_nan()).fold(0.0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 0.0);
+    let worst = g1.iter().zip(g2).filter(|(a, _)| !a.is_nan()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-5 * scale, "largest gradient difference {worst} (largest gradient {scale})");
 }
 
 #[test]

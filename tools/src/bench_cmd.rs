@@ -22,6 +22,9 @@ pub struct BenchArgs {
     /// Sequences per training batch for `--train`.
     #[arg(long, default_value_t = 64)]
     batch: usize,
+    /// Worker threads per training batch for `--train` (default: config/train.toml's).
+    #[arg(long)]
+    workers: Option<usize>,
     /// Timed training steps for `--train`.
     #[arg(long, default_value_t = 30)]
     steps: usize,
@@ -121,40 +124,41 @@ fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<(
     Ok(())
 }
 
-/// Training tokens per second of the default model (Laplace loss, AdamW) on random full windows.
+/// Training tokens per second of the default model and training step (Laplace loss, AdamW,
+/// the default configuration's workers) on random full windows.
 fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
-    use host_trainer::model::batch::{Batch, Sequence};
+    use host_trainer::model::batch::Sequence;
     use host_trainer::model::config::TrainConfig;
-    use host_trainer::model::loss::laplace_nll;
     use host_trainer::model::network::DleModel;
+    use host_trainer::model::train::{step_gradients, Route};
     use shared_model::window::WINDOW;
     let device = burn::prelude::Device::flex().autodiff();
-    let cfg = TrainConfig::paper();
+    let mut cfg = TrainConfig::paper();
+    cfg.workers = args.workers.unwrap_or(cfg.workers);
     let mut model = DleModel::supervised(&cfg.model, &device);
     let mut optim = burn::optim::AdamWConfig::new().with_weight_decay(0.01).init();
     let sequences: Vec<Sequence> = (0..args.batch)
         .map(|k| Sequence { tensors: random_window(k), target: std::array::from_fn(|i| random_window(k + 1).time[i]), labelled: [true; WINDOW], az_el: [(0.0, 0.0); WINDOW] })
         .collect();
     let refs: Vec<&Sequence> = sequences.iter().collect();
-    let mut step = |model: DleModel| {
-        let batch = Batch::new(&refs, &device);
-        let out = model.forward(&batch.inputs, None);
-        let loss = laplace_nll(out.output, batch.target, batch.labelled);
-        let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &model);
-        optim.step(3e-4, model, grads)
+    let mut rng = host_trainer::rng::Rng::new(1);
+    let mut step = |model: DleModel| -> anyhow::Result<DleModel> {
+        let (_, grads) = step_gradients(Route::Sprvo, &cfg, &model, &refs, &mut rng, 1, &device).map_err(anyhow::Error::msg)?;
+        Ok(optim.step(3e-4, model, grads))
     };
     for _ in 0..3 {
-        model = step(model);
+        model = step(model)?;
     }
     let t0 = Instant::now();
     for _ in 0..args.steps {
-        model = step(model);
+        model = step(model)?;
     }
     let elapsed = t0.elapsed().as_secs_f64();
     let params = burn::module::Module::num_params(&model);
     println!(
-        "burn 0.22 flex, {params} parameters, batch {} x {WINDOW}: {:.0} tokens/s",
+        "burn 0.22 flex, {params} parameters, batch {} x {WINDOW}, {} workers: {:.0} tokens/s",
         args.batch,
+        cfg.workers,
         (args.steps * args.batch * WINDOW) as f64 / elapsed
     );
     Ok(())

@@ -102,11 +102,18 @@ pub struct TrainConfig {
     /// Random seed (initialisation, sampling, dropout).
     #[serde(default)]
     pub seed: u64,
+    /// Threads sharing each supervised batch (data parallel; SSL uses one).
+    #[serde(default = "one_worker")]
+    pub workers: usize,
+}
+
+fn one_worker() -> usize {
+    1
 }
 
 impl TrainConfig {
     /// The paper's Table 2 (pretraining 1e-4 / 0.04 / 30 % / 50 / 1000, finetuning
-    /// 3e-4 / 0.01 / 10 % / 30 / 500, SPRVO 3e-4 / 0.01 / 70 % / 80 / 500).
+    /// 3e-4 / 0.01 / 10 % / 30 / 500, SPRVO 3e-4 / 0.01 / 70 % / 80 / 500), two workers.
     pub fn paper() -> Self {
         TrainConfig {
             model: ModelConfig::default(),
@@ -116,6 +123,7 @@ impl TrainConfig {
             ssl: SslConfig::default(),
             samples_per_epoch: None,
             seed: 0,
+            workers: 2,
         }
     }
 }

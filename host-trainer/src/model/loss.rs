@@ -17,12 +17,18 @@ use shared_model::window::WINDOW;
 /// Mean Laplace negative log-likelihood (up to log 2) of the labelled positions:
 /// `|y − ŷ| / exp(s) + s`. `output` is `[b, n, 2]` (correction, log-sigma).
 pub fn laplace_nll(output: Tensor<3>, target: Tensor<2>, labelled: Tensor<2>) -> Tensor<1> {
+    let count = labelled.clone().sum().clamp_min(1.0);
+    laplace_nll_sum(output, target, labelled) / count
+}
+
+/// The sum of [`laplace_nll`]'s per-token terms over the labelled positions (for a batch split
+/// over threads, each share divided by the whole batch's count).
+pub fn laplace_nll_sum(output: Tensor<3>, target: Tensor<2>, labelled: Tensor<2>) -> Tensor<1> {
     let [b, n, _] = output.dims();
     let correction = output.clone().narrow(2, 0, 1).reshape([b, n]);
     let log_sigma = output.narrow(2, 1, 1).reshape([b, n]);
     let per_token = (target - correction).abs() / log_sigma.clone().exp() + log_sigma;
-    let count = labelled.clone().sum().clamp_min(1.0);
-    (per_token * labelled).sum() / count
+    (per_token * labelled).sum()
 }
 
 /// The JEPA mask of one sequence: a random azimuth sector covering `fraction` of the sky,

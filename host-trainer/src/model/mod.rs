@@ -3,6 +3,7 @@
 
 pub mod batch;
 pub mod config;
+pub mod dropout;
 pub mod export;
 pub mod loss;
 pub mod network;

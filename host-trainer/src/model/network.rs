@@ -7,6 +7,7 @@
 //! out of every attention as keys.
 
 use crate::model::config::ModelConfig;
+use crate::model::dropout;
 use burn::module::{Initializer, Param};
 use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Relu};
 use burn::prelude::*;
@@ -89,7 +90,7 @@ impl FeedForward {
     }
 
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        self.outer.forward(self.dropout.forward(self.relu.forward(self.inner.forward(x))))
+        self.outer.forward(dropout::apply(&self.dropout, self.relu.forward(self.inner.forward(x))))
     }
 }
 
@@ -116,9 +117,9 @@ impl EncoderBlock {
 
     fn forward(&self, x: Tensor<3>, valid: Tensor<2, Bool>) -> (Tensor<3>, Tensor<4>) {
         let (a, weights) = self.attention.forward(x.clone(), x.clone(), valid);
-        let x = self.norm_attention.forward(x + self.dropout.forward(a));
+        let x = self.norm_attention.forward(x + dropout::apply(&self.dropout, a));
         let f = self.feed_forward.forward(x.clone());
-        (self.norm_feed_forward.forward(x + self.dropout.forward(f)), weights)
+        (self.norm_feed_forward.forward(x + dropout::apply(&self.dropout, f)), weights)
     }
 }
 
@@ -150,11 +151,11 @@ impl DecoderBlock {
 
     fn forward(&self, x: Tensor<3>, memory: Tensor<3>, valid: Tensor<2, Bool>) -> (Tensor<3>, [Tensor<4>; 2]) {
         let (a, self_weights) = self.self_attention.forward(x.clone(), x.clone(), valid.clone());
-        let x = self.norm_self.forward(x + self.dropout.forward(a));
+        let x = self.norm_self.forward(x + dropout::apply(&self.dropout, a));
         let (c, cross_weights) = self.cross_attention.forward(x.clone(), memory, valid);
-        let x = self.norm_cross.forward(x + self.dropout.forward(c));
+        let x = self.norm_cross.forward(x + dropout::apply(&self.dropout, c));
         let f = self.feed_forward.forward(x.clone());
-        (self.norm_feed_forward.forward(x + self.dropout.forward(f)), [self_weights, cross_weights])
+        (self.norm_feed_forward.forward(x + dropout::apply(&self.dropout, f)), [self_weights, cross_weights])
     }
 }
 

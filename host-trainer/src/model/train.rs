@@ -10,16 +10,18 @@
 //!
 //! AdamW, no weight decay on the embedding tables and LayerNorm parameters; linear warm-up then
 //! cosine decay to 10 % of the base rate. Every step draws its batch with the run's own saved
-//! random generator and re-seeds the backend (dropout) from the seed and the step number, so a
-//! run resumed from its checkpoint continues exactly like an uninterrupted one.
+//! random generator and re-seeds the dropout streams from the seed and the step number, so a
+//! run resumed from its checkpoint continues exactly like an uninterrupted one. Supervised
+//! steps are data-parallel over `workers` threads (the CPU backend runs each on one core).
 
 use crate::model::batch::{Batch, Sequence, SequenceSet};
 use crate::model::config::{learning_rate, StageConfig, TrainConfig};
-use crate::model::loss::{covariance_term, gather_rows, laplace_nll, mask_tensor, satellite_means, sector_mask, variance_term};
+use crate::model::dropout;
+use crate::model::loss::{covariance_term, gather_rows, laplace_nll, laplace_nll_sum, mask_tensor, satellite_means, sector_mask, variance_term};
 use crate::model::network::{Decoder, DleModel};
 use crate::rng::Rng;
-use burn::module::{Module, ParamGroup};
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::module::{Module, ModuleMapper, Param, ParamGroup};
+use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared_model::window::{MeanStd, WINDOW};
@@ -227,6 +229,67 @@ fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Batch, 
     }
 }
 
+/// Loss and gradients of one training step on `picks`. The supervised routes split the
+/// sequences over `cfg.workers` threads, each computing its share of the Laplace sum divided by
+/// the whole batch's labelled count, so that the shares' gradients add up to the batch's (in
+/// a fixed order: the result depends on the worker count only through rounding). SSL runs on
+/// one thread: its VICReg statistics span the whole batch. Worker `w` seeds its dropout stream
+/// from `step_seed` and `w`.
+pub fn step_gradients(route: Route, cfg: &TrainConfig, model: &DleModel, picks: &[&Sequence], rng: &mut Rng, step_seed: u64, device: &Device) -> Result<(f64, GradientsParams), String> {
+    let worker_seed = |w: usize| step_seed ^ (w as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    if route == Route::Ssl {
+        dropout::seed(worker_seed(0));
+        let batch = Batch::new(picks, device);
+        let az_el: Vec<&[(f32, f32); WINDOW]> = picks.iter().map(|s| &s.az_el).collect();
+        let loss = batch_loss(route, cfg, model, &batch, &az_el, rng);
+        let grads = GradientsParams::from_grads(loss.backward(), model);
+        return Ok((scalar(loss), grads));
+    }
+    let labelled = picks.iter().map(|s| s.labelled.iter().filter(|&&l| l).count()).sum::<usize>().max(1) as f64;
+    let share = picks.len().div_ceil(cfg.workers.max(1)).max(1);
+    let parts = std::thread::scope(|scope| {
+        let workers: Vec<_> = picks
+            .chunks(share)
+            .enumerate()
+            .map(|(w, chunk)| {
+                scope.spawn(move || {
+                    dropout::seed(worker_seed(w));
+                    let model = &own_graph(model);
+                    let batch = Batch::new(chunk, device);
+                    let out = model.forward(&batch.inputs, None);
+                    let loss = laplace_nll_sum(out.output, batch.target, batch.labelled) / labelled;
+                    (scalar(loss.clone()), GradientsParams::from_grads(loss.backward(), model))
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join()).collect::<Result<Vec<_>, _>>()
+    });
+    let parts = parts.map_err(|_| "a training worker thread panicked".to_string())?;
+    let mut sum = GradientsAccumulator::new();
+    let mut loss = 0.0;
+    for (value, grads) in parts {
+        loss += value;
+        sum.accumulate(model, grads);
+    }
+    Ok((loss, sum.grads()))
+}
+
+/// `model` with every float parameter a fresh autodiff leaf (the same ids, values and gradient
+/// tracking). burn merges the graphs of tensors that share a node and runs a merged graph's
+/// backward passes one at a time; workers on their own leaves keep their graphs apart.
+fn own_graph(model: &DleModel) -> DleModel {
+    struct Reroot;
+    impl ModuleMapper for Reroot {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            param.map(|t| {
+                let tracked = t.is_require_grad();
+                t.detach().set_require_grad(tracked)
+            })
+        }
+    }
+    model.clone().map(&mut Reroot)
+}
+
 fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN)
 }
@@ -308,16 +371,13 @@ pub fn train(
         let mut lr = 0.0;
         for step in 1..=steps_per_epoch {
             lr = learning_rate(&stage, state.steps_done, total_steps);
-            device.seed(cfg.seed.wrapping_mul(0x9E37_79B9).wrapping_add(state.steps_done as u64));
+            let step_seed = cfg.seed.wrapping_mul(0x9E37_79B9).wrapping_add(state.steps_done as u64);
             let picks: Vec<&Sequence> = (0..stage.batch_size.min(samples))
                 .map(|_| &data.train.sequences[(state.rng.next_u64() % data.train.sequences.len() as u64) as usize])
                 .collect();
             tokens += picks.iter().map(|s| s.tensors.len).sum::<usize>();
-            let batch = Batch::new(&picks, device);
-            let az_el: Vec<&[(f32, f32); WINDOW]> = picks.iter().map(|s| &s.az_el).collect();
-            let loss = batch_loss(route, cfg, &model, &batch, &az_el, &mut state.rng);
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            loss_sum += scalar(loss);
+            let (loss, grads) = step_gradients(route, cfg, &model, &picks, &mut state.rng, step_seed, device)?;
+            loss_sum += loss;
             model = optim.step(lr, model, grads);
             state.steps_done += 1;
             let elapsed = start.elapsed().as_secs_f64().max(1e-9);
