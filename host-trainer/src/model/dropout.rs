@@ -86,6 +86,6 @@ mod tests {
         let plain = Tensor::<2>::ones([4, 8], &Device::flex());
         assert_eq!(apply(&layer, plain.clone()).into_data(), plain.into_data());
         let dropped = apply(&layer, x).into_data().try_to_vec::<f32>().unwrap_or_default();
-        assert!(dropped.iter().any(|&v| v == 0.0) && dropped.iter().any(|&v| v == 2.0));
+        assert!(dropped.contains(&0.0) && dropped.contains(&2.0));
     }
 }
