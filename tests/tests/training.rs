@@ -5,10 +5,10 @@ use burn::optim::GradientsParams;
 use burn::prelude::{Device, Tensor};
 use host_trainer::baseline_run::BaselineOptions;
 use host_trainer::labels::ClockGraphConfig;
-use host_trainer::model::batch::{Sequence, SequenceSet};
+use host_trainer::model::batch::{Batch, Sequence, SequenceSet};
 use host_trainer::model::config::{ModelConfig, StageConfig, TrainConfig};
 use host_trainer::model::network::{parameter_values, DleModel};
-use host_trainer::model::train::{step_gradients, train, Route, RunFiles, TrainData};
+use host_trainer::model::train::{batch_loss, step_gradients, train, Route, RunFiles, TrainData};
 use host_trainer::rng::Rng;
 use host_trainer::prepare::prepare;
 use host_trainer::scenario::load_scenario;
@@ -98,30 +98,44 @@ fn gradient_values(model: &DleModel, grads: &GradientsParams) -> Vec<f32> {
     c.1
 }
 
+/// Both gradients agree within 1e-5 of the largest (and the same parameters have one).
+fn assert_same_gradients(what: &str, reference: &[f32], got: &[f32]) {
+    assert_eq!(reference.len(), got.len());
+    assert!(reference.iter().zip(got).all(|(a, b)| a.is_nan() == b.is_nan()), "{what}: the same parameters have gradients");
+    assert!(reference.iter().filter(|g| !g.is_nan()).count() > reference.len() / 2, "{what}");
+    let scale = reference.iter().filter(|g| !g.is_nan()).fold(0.0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 0.0, "{what}");
+    let worst = reference.iter().zip(got).filter(|(a, _)| !a.is_nan()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-5 * scale, "{what}: largest gradient difference {worst} (largest gradient {scale})");
+}
+
 #[test]
-fn two_workers_give_the_gradients_of_one() {
+fn data_parallel_steps_give_the_whole_batch_gradients() {
     let (dev, _serial) = device();
-    let (data, _) = data(9);
+    let (data, _) = data(16);
     let mut cfg = tiny();
     cfg.model.encoder_dropout = 0.0;
     cfg.model.decoder_dropout_finetune = 0.0;
-    let model = DleModel::supervised(&cfg.model, &dev);
     let picks: Vec<&Sequence> = data.train.sequences.iter().collect();
-    let mut per_workers = Vec::new();
-    for workers in [1, 2] {
-        cfg.workers = workers;
-        let (loss, grads) = step_gradients(Route::Sprvo, &cfg, &model, &picks, &mut Rng::new(1), 5, &dev).unwrap();
-        per_workers.push((loss, gradient_values(&model, &grads)));
+    let batch = Batch::new(&picks, &dev);
+    let az_el: Vec<_> = picks.iter().map(|s| &s.az_el).collect();
+    for route in [Route::Sprvo, Route::Ssl] {
+        let model = match route {
+            Route::Ssl => DleModel::self_supervised(&cfg.model, &dev),
+            _ => DleModel::supervised(&cfg.model, &dev),
+        };
+        // The reference: the batch in one graph (the same masks: the same generator state).
+        let loss = batch_loss(route, &cfg, &model, &batch, &az_el, &mut Rng::new(1));
+        let reference_loss = f64::from(loss.clone().into_data().try_to_vec::<f32>().unwrap()[0]);
+        let reference = gradient_values(&model, &GradientsParams::from_grads(loss.backward(), &model));
+        for workers in [1, 2, 3] {
+            cfg.workers = workers;
+            let (loss, grads) = step_gradients(route, &cfg, &model, &picks, &mut Rng::new(1), 5, &dev).unwrap();
+            let what = format!("{route:?}, {workers} workers");
+            assert!((loss - reference_loss).abs() < 1e-5 * reference_loss.abs().max(1.0), "{what}: loss {loss} vs {reference_loss}");
+            assert_same_gradients(&what, &reference, &gradient_values(&model, &grads));
+        }
     }
-    let ((loss1, g1), (loss2, g2)) = (&per_workers[0], &per_workers[1]);
-    assert!((loss1 - loss2).abs() < 1e-5 * loss1.abs(), "loss {loss1} vs {loss2}");
-    assert_eq!(g1.len(), g2.len());
-    assert!(g1.iter().zip(g2).all(|(a, b)| a.is_nan() == b.is_nan()), "the same parameters have gradients");
-    assert!(g1.iter().filter(|g| !g.is_nan()).count() > g1.len() / 2);
-    let scale = g1.iter().filter(|g| !g.is_nan()).fold(0.0f32, |m, g| m.max(g.abs()));
-    assert!(scale > 0.0);
-    let worst = g1.iter().zip(g2).filter(|(a, _)| !a.is_nan()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-    assert!(worst < 1e-5 * scale, "largest gradient difference {worst} (largest gradient {scale})");
 }
 
 #[test]

@@ -22,6 +22,9 @@ pub struct BenchArgs {
     /// Sequences per training batch for `--train`.
     #[arg(long, default_value_t = 64)]
     batch: usize,
+    /// Route of the `--train` steps: `sprvo` (Laplace loss) or `ssl` (JEPA + VICReg).
+    #[arg(long, value_enum, default_value = "sprvo")]
+    route: crate::train_cmd::RouteArg,
     /// Worker threads per training batch for `--train` (default: config/train.toml's).
     #[arg(long)]
     workers: Option<usize>,
@@ -124,8 +127,9 @@ fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<(
     Ok(())
 }
 
-/// Training tokens per second of the default model and training step (Laplace loss, AdamW,
-/// the default configuration's workers) on random full windows.
+/// Training tokens per second of the default model and training step (`--route`, AdamW, the
+/// default configuration's workers) on random full windows (SSL: the sky spread over
+/// azimuth and elevation, so that the sector masks take about a fifth of the tokens).
 fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     use host_trainer::model::batch::Sequence;
     use host_trainer::model::config::TrainConfig;
@@ -135,15 +139,20 @@ fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     let device = burn::prelude::Device::flex().autodiff();
     let mut cfg = TrainConfig::paper();
     cfg.workers = args.workers.unwrap_or(cfg.workers);
-    let mut model = DleModel::supervised(&cfg.model, &device);
+    let route = args.route.route();
+    let mut model = match route {
+        Route::Ssl => DleModel::self_supervised(&cfg.model, &device),
+        _ => DleModel::supervised(&cfg.model, &device),
+    };
     let mut optim = burn::optim::AdamWConfig::new().with_weight_decay(0.01).init();
+    let sky = |k: usize, i: usize| (((k * 37 + i * 101) % 360) as f32, ((k * 13 + i * 7) % 90) as f32);
     let sequences: Vec<Sequence> = (0..args.batch)
-        .map(|k| Sequence { tensors: random_window(k), target: std::array::from_fn(|i| random_window(k + 1).time[i]), labelled: [true; WINDOW], az_el: [(0.0, 0.0); WINDOW] })
+        .map(|k| Sequence { tensors: random_window(k), target: std::array::from_fn(|i| random_window(k + 1).time[i]), labelled: [true; WINDOW], az_el: std::array::from_fn(|i| sky(k, i)) })
         .collect();
     let refs: Vec<&Sequence> = sequences.iter().collect();
     let mut rng = host_trainer::rng::Rng::new(1);
     let mut step = |model: DleModel| -> anyhow::Result<DleModel> {
-        let (_, grads) = step_gradients(Route::Sprvo, &cfg, &model, &refs, &mut rng, 1, &device).map_err(anyhow::Error::msg)?;
+        let (_, grads) = step_gradients(route, &cfg, &model, &refs, &mut rng, 1, &device).map_err(anyhow::Error::msg)?;
         Ok(optim.step(3e-4, model, grads))
     };
     for _ in 0..3 {
@@ -156,7 +165,8 @@ fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     let elapsed = t0.elapsed().as_secs_f64();
     let params = burn::module::Module::num_params(&model);
     println!(
-        "burn 0.22 flex, {params} parameters, batch {} x {WINDOW}, {} workers: {:.0} tokens/s",
+        "burn 0.22 flex, {:?}, {params} parameters, batch {} x {WINDOW}, {} workers: {:.0} tokens/s",
+        route,
         args.batch,
         cfg.workers,
         (args.steps * args.batch * WINDOW) as f64 / elapsed

@@ -22,10 +22,21 @@ pub enum RouteArg {
     Fnt,
 }
 
+impl RouteArg {
+    /// The trainer's route.
+    pub fn route(self) -> Route {
+        match self {
+            RouteArg::Sprvo => Route::Sprvo,
+            RouteArg::Ssl => Route::Ssl,
+            RouteArg::Fnt => Route::Fnt,
+        }
+    }
+}
+
 /// Compute devices.
 #[derive(Clone, Copy, ValueEnum)]
 pub enum DeviceArg {
-    /// Pure-Rust CPU backend (default, one core).
+    /// Pure-Rust CPU backend (default; one core per worker, `workers` in the config).
     Flex,
     /// CUDA GPU 0 (build with `--features cuda`).
     Cuda,
@@ -89,11 +100,7 @@ fn device(d: DeviceArg) -> anyhow::Result<burn::prelude::Device> {
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.config).with_context(|| format!("cannot read {}", args.config.display()))?;
     let mut cfg: TrainConfig = toml::from_str(&text).with_context(|| format!("{}", args.config.display()))?;
-    let route = match args.route {
-        RouteArg::Sprvo => Route::Sprvo,
-        RouteArg::Ssl => Route::Ssl,
-        RouteArg::Fnt => Route::Fnt,
-    };
+    let route = args.route.route();
     if let Some(e) = args.epochs {
         match route {
             Route::Sprvo => cfg.supervised.epochs = e,

@@ -11,8 +11,8 @@
 //! AdamW, no weight decay on the embedding tables and LayerNorm parameters; linear warm-up then
 //! cosine decay to 10 % of the base rate. Every step draws its batch with the run's own saved
 //! random generator and re-seeds the dropout streams from the seed and the step number, so a
-//! run resumed from its checkpoint continues exactly like an uninterrupted one. Supervised
-//! steps are data-parallel over `workers` threads (the CPU backend runs each on one core).
+//! run resumed from its checkpoint continues exactly like an uninterrupted one. Steps are
+//! data-parallel over `workers` threads (the CPU backend runs each on one core).
 
 use crate::model::batch::{Batch, Sequence, SequenceSet};
 use crate::model::config::{learning_rate, StageConfig, TrainConfig};
@@ -198,8 +198,9 @@ fn fresh_model(route: Route, cfg: &TrainConfig, encoder_from: Option<&Path>, dev
     })
 }
 
-/// Losses of one batch. SSL uses `rng` for the sector masks.
-fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Batch, az_el: &[&[(f32, f32); WINDOW]], rng: &mut Rng) -> Tensor<1> {
+/// The loss of one batch in one graph (validation; the reference for [`step_gradients`]).
+/// SSL uses `rng` for the sector masks.
+pub fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Batch, az_el: &[&[(f32, f32); WINDOW]], rng: &mut Rng) -> Tensor<1> {
     match route {
         Route::Sprvo | Route::Fnt => {
             let out = model.forward(&batch.inputs, None);
@@ -214,8 +215,8 @@ fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Batch, 
                 .collect();
             let (_, target, _) = model.encoder.forward(&batch.inputs, None);
             let predicted = model.forward(&batch.inputs, Some(mask_tensor(&masks, &device))).output;
-            let masked: Vec<usize> = masks.iter().enumerate().flat_map(|(s, m)| (0..WINDOW).filter(move |&i| m[i]).map(move |i| s * WINDOW + i)).collect();
-            let valid: Vec<usize> = batch.valid.iter().enumerate().flat_map(|(s, v)| (0..WINDOW).filter(move |&i| v[i]).map(move |i| s * WINDOW + i)).collect();
+            let masked = flat_positions(&masks);
+            let valid = flat_positions(&batch.valid);
             let invariance = if masked.is_empty() {
                 Tensor::<1>::zeros([1], &device)
             } else {
@@ -229,42 +230,17 @@ fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Batch, 
     }
 }
 
-/// Loss and gradients of one training step on `picks`. The supervised routes split the
-/// sequences over `cfg.workers` threads, each computing its share of the Laplace sum divided by
-/// the whole batch's labelled count, so that the shares' gradients add up to the batch's (in
-/// a fixed order: the result depends on the worker count only through rounding). SSL runs on
-/// one thread: its VICReg statistics span the whole batch. Worker `w` seeds its dropout stream
-/// from `step_seed` and `w`.
+/// Loss and gradients of one training step on `picks`, data-parallel: the sequences are split
+/// over `cfg.workers` threads, each with its own autodiff graph, and the gradients add up to
+/// the whole batch's (in a fixed order: the result depends on the worker count only through
+/// rounding). Worker `w` seeds its dropout stream from `step_seed` and `w`.
 pub fn step_gradients(route: Route, cfg: &TrainConfig, model: &DleModel, picks: &[&Sequence], rng: &mut Rng, step_seed: u64, device: &Device) -> Result<(f64, GradientsParams), String> {
-    let worker_seed = |w: usize| step_seed ^ (w as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
-    if route == Route::Ssl {
-        dropout::seed(worker_seed(0));
-        let batch = Batch::new(picks, device);
-        let az_el: Vec<&[(f32, f32); WINDOW]> = picks.iter().map(|s| &s.az_el).collect();
-        let loss = batch_loss(route, cfg, model, &batch, &az_el, rng);
-        let grads = GradientsParams::from_grads(loss.backward(), model);
-        return Ok((scalar(loss), grads));
-    }
-    let labelled = picks.iter().map(|s| s.labelled.iter().filter(|&&l| l).count()).sum::<usize>().max(1) as f64;
     let share = picks.len().div_ceil(cfg.workers.max(1)).max(1);
-    let parts = std::thread::scope(|scope| {
-        let workers: Vec<_> = picks
-            .chunks(share)
-            .enumerate()
-            .map(|(w, chunk)| {
-                scope.spawn(move || {
-                    dropout::seed(worker_seed(w));
-                    let model = &own_graph(model);
-                    let batch = Batch::new(chunk, device);
-                    let out = model.forward(&batch.inputs, None);
-                    let loss = laplace_nll_sum(out.output, batch.target, batch.labelled) / labelled;
-                    (scalar(loss.clone()), GradientsParams::from_grads(loss.backward(), model))
-                })
-            })
-            .collect();
-        workers.into_iter().map(|w| w.join()).collect::<Result<Vec<_>, _>>()
-    });
-    let parts = parts.map_err(|_| "a training worker thread panicked".to_string())?;
+    let worker_seed = |w: usize| step_seed ^ (w as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    let parts = match route {
+        Route::Sprvo | Route::Fnt => supervised_parts(model, picks, share, &worker_seed, device)?,
+        Route::Ssl => ssl_parts(cfg, model, picks, share, rng, &worker_seed, device)?,
+    };
     let mut sum = GradientsAccumulator::new();
     let mut loss = 0.0;
     for (value, grads) in parts {
@@ -272,6 +248,96 @@ pub fn step_gradients(route: Route, cfg: &TrainConfig, model: &DleModel, picks: 
         sum.accumulate(model, grads);
     }
     Ok((loss, sum.grads()))
+}
+
+/// Runs `work(w, item)` for every item on a thread of its own; the results in item order.
+fn on_workers<I: Send, R: Send>(items: Vec<I>, work: impl Fn(usize, I) -> R + Sync) -> Result<Vec<R>, String> {
+    std::thread::scope(|scope| {
+        let work = &work;
+        let handles: Vec<_> = items.into_iter().enumerate().map(|(w, item)| scope.spawn(move || work(w, item))).collect();
+        handles.into_iter().map(|h| h.join()).collect::<Result<Vec<_>, _>>()
+    })
+    .map_err(|_| "a training worker thread panicked".to_string())
+}
+
+/// Supervised shares: each worker's part of the Laplace sum divided by the whole batch's
+/// labelled count.
+fn supervised_parts(model: &DleModel, picks: &[&Sequence], share: usize, worker_seed: &(dyn Fn(usize) -> u64 + Sync), device: &Device) -> Result<Vec<(f64, GradientsParams)>, String> {
+    let labelled = picks.iter().map(|s| s.labelled.iter().filter(|&&l| l).count()).sum::<usize>().max(1) as f64;
+    on_workers(picks.chunks(share).collect(), |w, chunk| {
+        dropout::seed(worker_seed(w));
+        let model = &own_graph(model);
+        let batch = Batch::new(chunk, device);
+        let out = model.forward(&batch.inputs, None);
+        let loss = laplace_nll_sum(out.output, batch.target, batch.labelled) / labelled;
+        (scalar(loss.clone()), GradientsParams::from_grads(loss.backward(), model))
+    })
+}
+
+/// One SSL worker's two branches, kept for its backward pass.
+struct SslBranches {
+    model: DleModel,
+    target: Tensor<3>,
+    invariance: Tensor<1>,
+}
+
+/// SSL shares. The invariance term is a sum over masked tokens: each worker takes its part,
+/// divided by the batch's masked count and d. The VICReg variance and covariance span the whole
+/// batch: the workers' target representations are gathered (detached) into one leaf, the two
+/// terms and their gradient with respect to it computed once, and every worker back-propagates
+/// its rows `g` of that gradient through its own graph as `sum(target · g)`, which gives the
+/// whole batch's gradients. The masks are drawn from `rng` in sequence order, as in
+/// [`batch_loss`].
+fn ssl_parts(cfg: &TrainConfig, model: &DleModel, picks: &[&Sequence], share: usize, rng: &mut Rng, worker_seed: &(dyn Fn(usize) -> u64 + Sync), device: &Device) -> Result<Vec<(f64, GradientsParams)>, String> {
+    let masks: Vec<[bool; WINDOW]> = picks.iter().map(|s| sector_mask(&s.az_el, &s.tensors.valid, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng)).collect();
+    let masked = flat_positions(&masks).len();
+    let invariance_scale = cfg.ssl.invariance / (masked.max(1) * cfg.model.d_model) as f64;
+    let branches = on_workers(picks.chunks(share).zip(masks.chunks(share)).collect(), |w, (chunk, chunk_masks)| {
+        dropout::seed(worker_seed(w));
+        let model = own_graph(model);
+        let batch = Batch::new(chunk, device);
+        let (_, target, _) = model.encoder.forward(&batch.inputs, None);
+        let predicted = model.forward(&batch.inputs, Some(mask_tensor(chunk_masks, device))).output;
+        let rows = flat_positions(chunk_masks);
+        let invariance = if rows.is_empty() {
+            Tensor::<1>::zeros([1], device)
+        } else {
+            let diff = gather_rows(predicted, &rows) - gather_rows(target.clone(), &rows);
+            (diff.clone() * diff).sum() * invariance_scale
+        };
+        SslBranches { model, target, invariance }
+    })?;
+    let whole = Tensor::cat(branches.iter().map(|b| b.target.clone().detach()).collect(), 0).require_grad();
+    let valid: Vec<[bool; WINDOW]> = picks.iter().map(|s| s.tensors.valid).collect();
+    let satellite: Vec<[u8; WINDOW]> = picks.iter().map(|s| s.tensors.satellite).collect();
+    let spread = variance_term(gather_rows(whole.clone(), &flat_positions(&valid))) * cfg.ssl.variance
+        + covariance_term(satellite_means(whole.clone(), &satellite, &valid)) * cfg.ssl.covariance;
+    let spread_value = scalar(spread.clone());
+    let upstream = whole.grad(&spread.backward()).ok_or("the VICReg terms gave no gradient")?;
+    let upstream = Tensor::<3>::from_data(upstream.into_data(), device);
+    let mut offset = 0;
+    let items: Vec<(SslBranches, Tensor<3>)> = branches
+        .into_iter()
+        .map(|b| {
+            let len = b.target.dims()[0];
+            offset += len;
+            let rows = upstream.clone().narrow(0, offset - len, len);
+            (b, rows)
+        })
+        .collect();
+    let mut parts = on_workers(items, |_, (b, rows)| {
+        let loss = b.invariance.clone() + (b.target * rows).sum();
+        (scalar(b.invariance), GradientsParams::from_grads(loss.backward(), &b.model))
+    })?;
+    if let Some(first) = parts.first_mut() {
+        first.0 += spread_value;
+    }
+    Ok(parts)
+}
+
+/// Flat positions (`s · WINDOW + i`) where `flags[s][i]` is set.
+fn flat_positions(flags: &[[bool; WINDOW]]) -> Vec<usize> {
+    flags.iter().enumerate().flat_map(|(s, f)| (0..WINDOW).filter(move |&i| f[i]).map(move |i| s * WINDOW + i)).collect()
 }
 
 /// `model` with every float parameter a fresh autodiff leaf (the same ids, values and gradient
