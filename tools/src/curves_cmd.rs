@@ -43,6 +43,7 @@ fn read(dir: &Path) -> anyhow::Result<Curve> {
 /// Runs the subcommand: one panel per run, training and validation loss per epoch.
 pub fn run(args: &CurvesArgs) -> anyhow::Result<()> {
     let curves: Vec<Curve> = args.runs.iter().map(|r| read(r)).collect::<anyhow::Result<_>>()?;
+    crate::figures::embedded_font();
     if let Some(dir) = args.figure.parent() {
         std::fs::create_dir_all(dir)?;
     }
@@ -67,4 +68,30 @@ pub fn run(args: &CurvesArgs) -> anyhow::Result<()> {
     root.present()?;
     println!("figure written to {}", args.figure.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_a_panel_per_run_with_its_title() {
+        let dir = std::env::temp_dir().join(format!("dlepvt-curves-{}", std::process::id()));
+        let folder = dir.join("sprvo-test");
+        std::fs::create_dir_all(&folder).unwrap();
+        let csv = "epoch,train_loss,learning_rate,tokens_per_s,val_loss,val_mae_m,val_sigma_coverage\n1,0.9,1e-4,1000,1.0,,\n2,0.5,1e-4,1000,0.7,,\n";
+        std::fs::write(folder.join("curve.csv"), csv).unwrap();
+        let figure = dir.join("curves.svg");
+        run(&CurvesArgs { runs: vec![folder.clone()], figure: figure.clone() }).unwrap();
+        let svg = std::fs::read_to_string(&figure).unwrap();
+        assert!(svg.contains("sprvo-test: loss per epoch"), "the title is drawn");
+        assert!(svg.contains("<polyline") || svg.contains("<path"), "the curves are drawn");
+        std::fs::write(folder.join("curve.csv"), "epoch,train_loss\nx,1\n").unwrap();
+        assert!(run_err(&folder, &figure).contains("no epoch"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn run_err(dir: &Path, figure: &Path) -> String {
+        run(&CurvesArgs { runs: vec![dir.to_path_buf()], figure: figure.to_path_buf() }).err().map(|e| format!("{e:#}")).unwrap_or_default()
+    }
 }

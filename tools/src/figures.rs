@@ -24,7 +24,9 @@ pub fn empirical_cdf(values: &[f64]) -> Vec<(f64, f64)> {
     sorted.iter().enumerate().map(|(i, v)| (*v, (i + 1) as f64 / n)).collect()
 }
 
-fn font() {
+/// Registers the embedded DejaVu Sans as "sans-serif" (once): every figure calls this first,
+/// since plotters' text backend knows no font of the machine.
+pub fn embedded_font() {
     static REGISTER: Once = Once::new();
     REGISTER.call_once(|| {
         // The bytes are a valid TrueType font; a failure would only lose the text.
@@ -38,7 +40,7 @@ const COLORS: [RGBColor; 6] = [RGBColor(90, 90, 90), RGBColor(31, 119, 180), RGB
 /// with a legend; the first series is grey (the baseline by convention). Points outside the
 /// ranges are drawn at their edge.
 pub fn lines_png(path: &Path, title: &str, x_label: &str, y_label: &str, x_range: (f64, f64), y_range: (f64, f64), series: &[Series]) -> anyhow::Result<()> {
-    font();
+    embedded_font();
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
@@ -85,7 +87,7 @@ fn diverging(v: f64, (lo, hi): (f64, f64)) -> RGBColor {
 /// and labelled by `x_names` / `y_names` at their centres.
 #[allow(clippy::too_many_arguments)]
 pub fn heatmaps_png(path: &Path, title: &str, panels: &[Heatmap], (per_row, panel): (usize, (u32, u32)), x_names: &[String], y_names: &[String], x_label: &str, y_label: &str, range: (f64, f64)) -> anyhow::Result<()> {
-    font();
+    embedded_font();
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
