@@ -216,18 +216,32 @@ pub fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Bat
             let (_, target, _) = model.encoder.forward(&batch.inputs, None);
             let predicted = model.forward(&batch.inputs, Some(mask_tensor(&masks, &device))).output;
             let masked = flat_positions(&masks);
-            let valid = flat_positions(&batch.valid);
-            let invariance = if masked.is_empty() {
-                Tensor::<1>::zeros([1], &device)
-            } else {
-                let diff = gather_rows(predicted, &masked) - gather_rows(target.clone(), &masked);
-                (diff.clone() * diff).mean()
-            };
-            let variance = variance_term(gather_rows(target.clone(), &valid));
-            let covariance = covariance_term(satellite_means(target, &batch.satellite, &batch.valid));
-            invariance * cfg.ssl.invariance + variance * cfg.ssl.variance + covariance * cfg.ssl.covariance
+            let invariance = squared_difference_sum(predicted, target.clone(), &masked) * invariance_scale(cfg, masked.len());
+            invariance + vicreg_spread(cfg, target, &batch.satellite, &batch.valid)
         }
     }
+}
+
+/// Sum of the squared differences of `predicted` and `target` (`[b, n, d]`) at the flat
+/// positions `rows` (zero when there are none).
+fn squared_difference_sum(predicted: Tensor<3>, target: Tensor<3>, rows: &[usize]) -> Tensor<1> {
+    if rows.is_empty() {
+        return Tensor::<1>::zeros([1], &target.device());
+    }
+    let diff = gather_rows(predicted, rows) - gather_rows(target, rows);
+    (diff.clone() * diff).sum()
+}
+
+/// The invariance weight over the mean's count (`masked` tokens × d): the weighted invariance
+/// term is [`squared_difference_sum`] times this.
+fn invariance_scale(cfg: &TrainConfig, masked: usize) -> f64 {
+    cfg.ssl.invariance / (masked.max(1) * cfg.model.d_model) as f64
+}
+
+/// The weighted VICReg variance and covariance terms of the target representations `z`
+/// (`[b, n, d]`) of the batch's sequences.
+fn vicreg_spread(cfg: &TrainConfig, z: Tensor<3>, satellite: &[[u8; WINDOW]], valid: &[[bool; WINDOW]]) -> Tensor<1> {
+    variance_term(gather_rows(z.clone(), &flat_positions(valid))) * cfg.ssl.variance + covariance_term(satellite_means(z, satellite, valid)) * cfg.ssl.covariance
 }
 
 /// Loss and gradients of one training step on `picks`, data-parallel: the sequences are split
@@ -290,28 +304,20 @@ struct SslBranches {
 /// [`batch_loss`].
 fn ssl_parts(cfg: &TrainConfig, model: &DleModel, picks: &[&Sequence], share: usize, rng: &mut Rng, worker_seed: &(dyn Fn(usize) -> u64 + Sync), device: &Device) -> Result<Vec<(f64, GradientsParams)>, String> {
     let masks: Vec<[bool; WINDOW]> = picks.iter().map(|s| sector_mask(&s.az_el, &s.tensors.valid, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng)).collect();
-    let masked = flat_positions(&masks).len();
-    let invariance_scale = cfg.ssl.invariance / (masked.max(1) * cfg.model.d_model) as f64;
+    let scale = invariance_scale(cfg, flat_positions(&masks).len());
     let branches = on_workers(picks.chunks(share).zip(masks.chunks(share)).collect(), |w, (chunk, chunk_masks)| {
         dropout::seed(worker_seed(w));
         let model = own_graph(model);
         let batch = Batch::new(chunk, device);
         let (_, target, _) = model.encoder.forward(&batch.inputs, None);
         let predicted = model.forward(&batch.inputs, Some(mask_tensor(chunk_masks, device))).output;
-        let rows = flat_positions(chunk_masks);
-        let invariance = if rows.is_empty() {
-            Tensor::<1>::zeros([1], device)
-        } else {
-            let diff = gather_rows(predicted, &rows) - gather_rows(target.clone(), &rows);
-            (diff.clone() * diff).sum() * invariance_scale
-        };
+        let invariance = squared_difference_sum(predicted, target.clone(), &flat_positions(chunk_masks)) * scale;
         SslBranches { model, target, invariance }
     })?;
     let whole = Tensor::cat(branches.iter().map(|b| b.target.clone().detach()).collect(), 0).require_grad();
     let valid: Vec<[bool; WINDOW]> = picks.iter().map(|s| s.tensors.valid).collect();
     let satellite: Vec<[u8; WINDOW]> = picks.iter().map(|s| s.tensors.satellite).collect();
-    let spread = variance_term(gather_rows(whole.clone(), &flat_positions(&valid))) * cfg.ssl.variance
-        + covariance_term(satellite_means(whole.clone(), &satellite, &valid)) * cfg.ssl.covariance;
+    let spread = vicreg_spread(cfg, whole.clone(), &satellite, &valid);
     let spread_value = scalar(spread.clone());
     let upstream = whole.grad(&spread.backward()).ok_or("the VICReg terms gave no gradient")?;
     let upstream = Tensor::<3>::from_data(upstream.into_data(), device);
