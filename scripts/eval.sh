@@ -18,15 +18,7 @@ if [ -z "${RUNS:-}" ]; then
   done
 fi
 for r in $RUNS; do $DLEPVT export --run "$r" --data "$DATA"; done
-# Test scenarios: the real sets of the test split that are present (the Berlin excerpt only
-# when the full drive is absent: it is a part of it) and the simulated test seeds.
-scenarios=(scenarios/shared/ucr_riverside_dgnss_20200712.toml scenarios/shared/urbannav_hk_tst_static_20200603.toml scenarios/shared/smartloc_berlin_potsdamer_platz.toml)
-present=()
-for m in "${scenarios[@]}"; do
-  [ -f "../shared/data/$(basename "$m" .toml)/SOURCE.md" ] && present+=("$m")
-done
-[ -f ../shared/data/smartloc_berlin_potsdamer_platz/SOURCE.md ] || present+=(data/smartloc_berlin_excerpt/scenario.toml)
-present+=("$SIM"/simtest_*/scenario.toml)
+mapfile -t present < <(SIM="$SIM" scripts/test_scenarios.sh)
 $DLEPVT eval --models $RUNS --json "$OUT/eval.json" "${present[@]}" | tee "$OUT/eval.md"
 $DLEPVT audit --models $RUNS --json "$OUT/audit.json" "${present[@]}" | tee "$OUT/audit.md"
 # The report (docs/REPORT.md: the tables above, PNG figures, trajectories as GeoJSON/KML),

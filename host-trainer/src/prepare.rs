@@ -159,25 +159,21 @@ fn fit_template(runs: &[(&Scenario, BaselineRun)], split: &Split) -> [f32; TEMPL
     t
 }
 
-/// Runs the whole preparation; `progress` is called once per scenario step.
-pub fn prepare(
-    scenarios: &[Scenario],
-    split: &Split,
-    baseline: &BaselineOptions,
-    clock: &ClockGraphConfig,
-    progress: &mut dyn FnMut(&str),
-) -> (Vec<Dataset>, Stats, Vec<ScenarioSummary>) {
-    let runs: Vec<(&Scenario, BaselineRun)> = scenarios
+fn baselines<'a>(scenarios: &'a [Scenario], baseline: &BaselineOptions, progress: &mut dyn FnMut(&str)) -> Vec<(&'a Scenario, BaselineRun)> {
+    scenarios
         .iter()
         .map(|sc| {
             progress(&format!("baseline {}", sc.manifest.name));
             (sc, run_baseline(sc, baseline, &mut || {}))
         })
-        .collect();
-    let template = Cn0Template { cn0: fit_template(&runs, split) };
+        .collect()
+}
+
+/// Labels and tokenizes every run with `template`: one dataset and one summary per scenario.
+fn tokenize(runs: &[(&Scenario, BaselineRun)], template: &Cn0Template, clock: &ClockGraphConfig, progress: &mut dyn FnMut(&str)) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
     let mut datasets = Vec::new();
     let mut summaries = Vec::new();
-    for (sc, run) in &runs {
+    for (sc, run) in runs {
         progress(&format!("labels and tokens {}", sc.manifest.name));
         let labels = sc.truth.as_ref().map(|t| label_run(run, t, clock));
         let mut tokenizer = Tokenizer::new();
@@ -189,7 +185,7 @@ pub fn prepare(
                 continue;
             };
             let epoch_labels = labels.as_ref().and_then(|l| l[k].as_ref());
-            for (i, token) in tokenizer.tokens(fix, &template).into_iter().enumerate() {
+            for (i, token) in tokenizer.tokens(fix, template).into_iter().enumerate() {
                 let label = epoch_labels.and_then(|l| l.get(i).copied()).filter(|v| v.is_finite()).map(|v| v as f32);
                 if let (Some(l), true) = (label, token.exclusion.included()) {
                     labelled.push(f64::from(l));
@@ -213,8 +209,36 @@ pub fn prepare(
             tokens: records,
         });
     }
+    (datasets, summaries)
+}
+
+/// Runs the whole preparation; `progress` is called once per scenario step.
+pub fn prepare(
+    scenarios: &[Scenario],
+    split: &Split,
+    baseline: &BaselineOptions,
+    clock: &ClockGraphConfig,
+    progress: &mut dyn FnMut(&str),
+) -> (Vec<Dataset>, Stats, Vec<ScenarioSummary>) {
+    let runs = baselines(scenarios, baseline, progress);
+    let template = Cn0Template { cn0: fit_template(&runs, split) };
+    let (datasets, summaries) = tokenize(&runs, &template, clock, progress);
     let stats = training_stats(&datasets, split, template);
     (datasets, stats, summaries)
+}
+
+/// The preparation of further data for an existing training set (say, unlabelled
+/// pretraining data): tokenized with `stats`' C/N0 template, so that the datasets are
+/// standardized by `stats` exactly like the set `stats` came from; no statistics are fitted.
+pub fn prepare_with_stats(
+    scenarios: &[Scenario],
+    stats: &Stats,
+    baseline: &BaselineOptions,
+    clock: &ClockGraphConfig,
+    progress: &mut dyn FnMut(&str),
+) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
+    let runs = baselines(scenarios, baseline, progress);
+    tokenize(&runs, &stats.template(), clock, progress)
 }
 
 fn training_stats(datasets: &[Dataset], split: &Split, template: Cn0Template) -> Stats {

@@ -3,7 +3,7 @@
 use host_trainer::baseline_run::{run_baseline, BaselineOptions};
 use host_trainer::dataset::{decode, encode};
 use host_trainer::labels::{label_run, ClockGraphConfig};
-use host_trainer::prepare::prepare;
+use host_trainer::prepare::{prepare, prepare_with_stats};
 use host_trainer::scenario::load_scenario;
 use host_trainer::split::Split;
 use shared_model::satellite::{Constellation, SatId};
@@ -66,4 +66,22 @@ fn prepared_shipped_data_has_small_static_labels_and_heavy_urban_tails() {
         assert_eq!(d.tokens.iter().filter(|t| t.token.exclusion.included()).count() as u64, s.counts.included);
         assert_eq!(encode(&decode(&encode(d)).unwrap()), encode(d));
     }
+}
+
+#[test]
+fn further_data_prepared_with_earlier_statistics_tokenizes_like_that_preparation() {
+    let berlin = load_scenario(&shipped_manifest("smartloc_berlin_excerpt")).unwrap();
+    let scenarios = std::slice::from_ref(&berlin);
+    let split = Split { train: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
+    let (opts, clock) = (BaselineOptions::default(), ClockGraphConfig::default());
+    let (datasets, stats, _) = prepare(scenarios, &split, &opts, &clock, &mut |_| {});
+    let (again, summaries) = prepare_with_stats(scenarios, &stats, &opts, &clock, &mut |_| {});
+    assert_eq!(summaries.len(), 1);
+    assert_eq!(encode(&again[0]), encode(&datasets[0]), "the same template gives the same tokens");
+    // The UD C/N0 indicator follows the template: another template, other tokens.
+    let mut other = stats.clone();
+    other.cn0_template.iter_mut().for_each(|c| *c += 6.0);
+    let (shifted, _) = prepare_with_stats(scenarios, &other, &opts, &clock, &mut |_| {});
+    assert_eq!(shifted[0].tokens.len(), datasets[0].tokens.len());
+    assert_ne!(encode(&shifted[0]), encode(&datasets[0]));
 }

@@ -8,7 +8,7 @@ use host_trainer::labels::ClockGraphConfig;
 use host_trainer::model::batch::{Batch, Sequence, SequenceSet};
 use host_trainer::model::config::{ModelConfig, StageConfig, TrainConfig};
 use host_trainer::model::network::{parameter_values, DleModel};
-use host_trainer::model::train::{batch_loss, step_gradients, train, Route, RunFiles, TrainData};
+use host_trainer::model::train::{batch_loss, step_gradients, train, validate, Route, RunFiles, TrainData};
 use host_trainer::rng::Rng;
 use host_trainer::prepare::prepare;
 use host_trainer::scenario::load_scenario;
@@ -175,4 +175,36 @@ fn finetuning_keeps_the_ssl_encoder_bit_identical() {
     assert_eq!(before, after, "the frozen encoder changed during finetuning");
     // The decoder did learn: it is not the SSL decoder (different head) and not all-zero.
     assert!(parameter_values(&post.decoder).iter().any(|v| *v != 0.0));
+}
+
+#[test]
+fn validation_spreads_its_batches_over_workers_without_changing_the_metrics() {
+    let (dev, _serial) = device();
+    let (data, correction) = data(usize::MAX);
+    let set = &data.train;
+    // Two validation batches of 256: with three workers, one has none.
+    assert!(set.sequences.len() > 256, "{}", set.sequences.len());
+    let cfg = |workers: usize| TrainConfig { workers, ..tiny() };
+    let supervised = DleModel::supervised(&tiny().model, &dev);
+    let (loss, mae, coverage) = validate(Route::Sprvo, &cfg(1), &supervised, set, &correction, &dev).unwrap();
+    // The MAE of every labelled position, from one forward pass over the whole set.
+    let refs: Vec<&Sequence> = set.sequences.iter().collect();
+    let out = supervised.valid().forward(&Batch::new(&refs, &dev).inputs, None).output.into_data().to_vec::<f32>().unwrap();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (s, seq) in set.sequences.iter().enumerate() {
+        for i in (0..shared_model::window::WINDOW).filter(|&i| seq.labelled[i]) {
+            sum += f64::from((seq.target[i] - out[(s * shared_model::window::WINDOW + i) * 2]).abs() * correction.std);
+            n += 1;
+        }
+    }
+    assert!((mae.unwrap() - sum / n as f64).abs() < 1e-4 * (sum / n as f64), "{mae:?} against {}", sum / n as f64);
+    assert!(coverage.unwrap() > 0.0 && coverage.unwrap() < 1.0 && loss.unwrap().is_finite());
+    let ssl = DleModel::self_supervised(&tiny().model, &dev);
+    let ssl_one = validate(Route::Ssl, &cfg(1), &ssl, set, &correction, &dev).unwrap();
+    for workers in [2, 3] {
+        let (l, m, c) = validate(Route::Sprvo, &cfg(workers), &supervised, set, &correction, &dev).unwrap();
+        assert!((l.unwrap() - loss.unwrap()).abs() < 1e-9 && (m.unwrap() - mae.unwrap()).abs() < 1e-9 && c == coverage, "{workers} workers");
+        let s = validate(Route::Ssl, &cfg(workers), &ssl, set, &correction, &dev).unwrap();
+        assert!((s.0.unwrap() - ssl_one.0.unwrap()).abs() < 1e-9 && s.1.is_none(), "{workers} workers, SSL");
+    }
 }

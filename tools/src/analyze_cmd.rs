@@ -73,10 +73,10 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
             .collect(),
     };
     let mut json = serde_json::Map::new();
-    let mut samples: BTreeMap<&'static str, Vec<_>> = BTreeMap::new();
-    let mut labelled: BTreeMap<&'static str, Vec<_>> = BTreeMap::new();
+    let mut samples: BTreeMap<String, Vec<_>> = BTreeMap::new();
+    let mut labelled: BTreeMap<String, Vec<_>> = BTreeMap::new();
     for path in &args.models {
-        let run = RunDir::open(path)?;
+        let run = RunDir::open_named(path)?;
         let e = evaluate_run(&run, &scenarios, &split, args.on.split(), Precision::F32, engine_config(args.plain))?;
         if analyze.attention {
             let bytes = run.read_blob()?;
@@ -98,9 +98,9 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
         for s in &e.scenarios {
             let outputs = s.epochs.iter().flat_map(|x| &x.tokens).filter_map(|t| Some((t.token, t.prediction?)));
             for (token, p) in outputs {
-                samples.entry(e.method).or_default().push((token, p));
+                samples.entry(e.method.clone()).or_default().push((token, p));
                 if let Some(label) = labels.get(&(s.name.clone(), token.time.week(), token.time.tow().to_bits(), token.sat)) {
-                    labelled.entry(e.method).or_default().push((*label, p));
+                    labelled.entry(e.method.clone()).or_default().push((*label, p));
                 }
             }
         }
@@ -114,7 +114,7 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
         for (name, c, s) in &rows {
             println!("| {name} | {} | {} |", f(*c), f(*s));
         }
-        json.insert((*method).into(), serde_json::json!({"tokens": pooled.len(), "rows": rows.iter().map(|(n, c, s)| serde_json::json!({"feature": n, "correction": c, "log_sigma": s})).collect::<Vec<_>>()}));
+        json.insert(method.clone(), serde_json::json!({"tokens": pooled.len(), "rows": rows.iter().map(|(n, c, s)| serde_json::json!({"feature": n, "correction": c, "log_sigma": s})).collect::<Vec<_>>()}));
     }
     for (method, pooled) in &labelled {
         println!("\n{method}: weighted residual error (label − correction) / σ over {} labelled network tokens\n", pooled.len());

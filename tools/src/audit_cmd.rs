@@ -41,7 +41,7 @@ pub fn run(audit: &AuditArgs) -> anyhow::Result<()> {
     println!("| run | category | tokens | correction difference, mean / p99 / max (m) | σ difference, mean / p99 / max (m) | score f32 (m) | score integer (m) | change |");
     println!("|---|---|---|---|---|---|---|---|");
     for path in &args.models {
-        let run = RunDir::open(path)?;
+        let run = RunDir::open_named(path)?;
         let reference = evaluate_run(&run, &scenarios, &split, which, Precision::F32, engine_config(args.plain))?;
         let integer = evaluate_run(&run, &scenarios, &split, which, Precision::Integer, engine_config(args.plain))?;
         let mut diffs: BTreeMap<Category, (Vec<f64>, Vec<f64>)> = BTreeMap::new();

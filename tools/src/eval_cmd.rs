@@ -10,12 +10,13 @@ use host_trainer::dle_run::{run_dle, ScenarioEval};
 use host_trainer::evaluation::{error_stats, ErrorStats};
 use host_trainer::scenario::{load_scenario, Category, Scenario};
 use host_trainer::split::{read_split, Split, SplitName};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Workspace};
 use shared_model::inference::blob::Blob;
 use shared_model::solver::Robust;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which forward pass the engine runs.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Debug)]
@@ -49,7 +50,8 @@ impl SplitArg {
 #[derive(Args)]
 pub struct Selection {
     /// Finished SPRVO / FNT runs with an exported model.dleb (several seeds per method pool);
-    /// put another option or `--` between this list and the scenarios.
+    /// `LABEL=DIR` names a run's method (runs of one label pool); put another option or `--`
+    /// between this list and the scenarios.
     #[arg(long, num_args = 1.., required = true)]
     pub models: Vec<PathBuf>,
     /// Scenario manifests; only the epochs the split puts in --on are used.
@@ -91,8 +93,8 @@ pub fn engine_config(plain: bool) -> EngineConfig {
 
 /// The engine's evaluation of every scenario for one run.
 pub struct RunEvaluation {
-    /// Method name (SPRVO, SSL+FNT).
-    pub method: &'static str,
+    /// Method name (SPRVO, SSL+FNT, or the run's label).
+    pub method: String,
     /// Per scenario.
     pub scenarios: Vec<ScenarioEval>,
 }
@@ -104,10 +106,15 @@ pub fn load_scenarios(paths: &[PathBuf]) -> anyhow::Result<Vec<Scenario>> {
 
 /// Runs the engine of `run` (its blob, `precision`) over `scenarios`, with a progress bar.
 pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig) -> anyhow::Result<RunEvaluation> {
+    evaluate_run_in(run, scenarios, split, which, precision, config, &MultiProgress::new())
+}
+
+/// [`evaluate_run`] with its progress bar in `bars`.
+fn evaluate_run_in(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig, bars: &MultiProgress) -> anyhow::Result<RunEvaluation> {
     let bytes = run.read_blob()?;
     let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", run.blob_path().display()))?;
     let total: usize = scenarios.iter().map(|s| s.rover.epochs.len()).sum();
-    let bar = ProgressBar::new(total as u64);
+    let bar = bars.add(ProgressBar::new(total as u64));
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{} {:?}", run.dir.display(), precision));
     let opts = BaselineOptions::default();
@@ -122,6 +129,33 @@ pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: 
     }
     bar.finish_and_clear();
     Ok(RunEvaluation { method: run.method(), scenarios: out })
+}
+
+/// [`evaluate_run`] of every run, as many at a time as the machine has cores; in run order.
+pub fn evaluate_runs(runs: &[RunDir], scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig) -> anyhow::Result<Vec<RunEvaluation>> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, runs.len().max(1));
+    let bars = MultiProgress::new();
+    let next = AtomicUsize::new(0);
+    let mut done: Vec<(usize, anyhow::Result<RunEvaluation>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(run) = runs.get(k) else { break mine };
+                        mine.push((k, evaluate_run_in(run, scenarios, split, which, precision, config, &bars)));
+                    }
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().map_err(|_| anyhow::anyhow!("an evaluation thread panicked"))).collect::<anyhow::Result<Vec<_>>>()
+    })?
+    .into_iter()
+    .flatten()
+    .collect();
+    done.sort_by_key(|(k, _)| *k);
+    done.into_iter().map(|(_, e)| e).collect()
 }
 
 /// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)
@@ -170,7 +204,7 @@ pub fn pool(evaluations: &[RunEvaluation]) -> PooledErrors<'_> {
     let mut baseline: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
     for (k, e) in evaluations.iter().enumerate() {
         for s in &e.scenarios {
-            let entry = methods.entry((s.category, e.method)).or_default();
+            let entry = methods.entry((s.category, e.method.as_str())).or_default();
             entry.0.extend(paired(s).map(|(_, d)| d));
             entry.2 += s.epochs.iter().flat_map(|x| &x.tokens).filter(|t| t.prediction.is_some()).count();
             if k == 0 {
@@ -212,9 +246,38 @@ pub fn markdown_table(rows: &[Row]) -> String {
     out
 }
 
+/// The scores in the paper's table layout: a row per method (baseline first), a column per
+/// category, each cell the score (m) and its change against the baseline.
+pub fn markdown_by_category(rows: &[Row]) -> String {
+    let categories: Vec<Category> = [Category::InDistribution, Category::SlightOod, Category::HeavyOod].into_iter().filter(|c| rows.iter().any(|r| r.category == c.manifest_name())).collect();
+    let mut methods: Vec<&str> = Vec::new();
+    for r in rows {
+        if !methods.contains(&r.method.as_str()) {
+            methods.push(&r.method);
+        }
+    }
+    methods.sort_by_key(|m| *m != "baseline");
+    let mut out = format!("| method | {} |\n|---|{}\n", categories.iter().map(|c| format!("{c} score (m)")).collect::<Vec<_>>().join(" | "), "---:|".repeat(categories.len()));
+    for m in methods {
+        let cells: Vec<String> = categories
+            .iter()
+            .map(|c| {
+                let find = |method: &str| rows.iter().find(|r| r.method == method && r.category == c.manifest_name()).map(|r| r.score);
+                match (find(m), find("baseline")) {
+                    (Some(score), Some(base)) if m != "baseline" => format!("{score:.2} ({:+.1} %)", 100.0 * (score - base) / base),
+                    (Some(score), _) => format!("{score:.2}"),
+                    (None, _) => "-".to_string(),
+                }
+            })
+            .collect();
+        out += &format!("| {m} | {} |\n", cells.join(" | "));
+    }
+    out
+}
+
 /// The methods of the evaluations, in order of first appearance.
-pub fn methods(evaluations: &[RunEvaluation]) -> Vec<&'static str> {
-    evaluations.iter().map(|e| e.method).fold(Vec::new(), |mut v, m| {
+pub fn methods(evaluations: &[RunEvaluation]) -> Vec<&str> {
+    evaluations.iter().map(|e| e.method.as_str()).fold(Vec::new(), |mut v, m| {
         if !v.contains(&m) {
             v.push(m);
         }
@@ -241,13 +304,12 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     let split = read_split(&args.split)?;
     let which = args.on.split();
     let scenarios = load_scenarios(&args.scenarios)?;
-    let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
-    let mut evaluations = Vec::new();
-    for r in &runs {
-        evaluations.push(evaluate_run(r, &scenarios, &split, which, eval.precision, engine_config(args.plain))?);
-    }
+    let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open_named(m)).collect::<anyhow::Result<_>>()?;
+    let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision, engine_config(args.plain))?;
     let rows = rows(&pool(&evaluations));
     print!("{}", markdown_table(&rows));
+    println!("\nScores per category:\n");
+    print!("{}", markdown_by_category(&rows));
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
     print!("{}", markdown_per_scenario(&evaluations));
     if let Some(path) = &args.json {
@@ -265,4 +327,29 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(method: &str, category: Category, score: f64) -> Row {
+        Row { method: method.into(), category: category.manifest_name().into(), runs: 1, epochs: 10, tokens: 0, p50: score, p95: score, score }
+    }
+
+    #[test]
+    fn scores_per_category_in_the_papers_layout() {
+        let rows = vec![
+            at("basis/mixed", Category::HeavyOod, 15.0),
+            at("baseline", Category::HeavyOod, 20.0),
+            at("baseline", Category::InDistribution, 2.0),
+            at("basis/mixed", Category::InDistribution, 2.5),
+        ];
+        let table = markdown_by_category(&rows);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines[0], format!("| method | {} score (m) | {} score (m) |", Category::InDistribution, Category::HeavyOod));
+        assert_eq!(lines[2], "| baseline | 2.00 | 20.00 |");
+        assert_eq!(lines[3], "| basis/mixed | 2.50 (+25.0 %) | 15.00 (-25.0 %) |");
+        assert_eq!(lines.len(), 4);
+    }
 }

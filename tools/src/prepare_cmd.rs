@@ -5,7 +5,7 @@ use clap::Args;
 use host_trainer::baseline_run::BaselineOptions;
 use host_trainer::dataset::write_dataset;
 use host_trainer::labels::ClockGraphConfig;
-use host_trainer::prepare::{prepare, ScenarioSummary};
+use host_trainer::prepare::{prepare, prepare_with_stats, ScenarioSummary, Stats};
 use host_trainer::scenario::load_scenario;
 use host_trainer::split::read_split;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -28,6 +28,11 @@ pub struct PrepareArgs {
     /// Output folder: <scenario>.dleds per scenario and stats.json.
     #[arg(long, default_value = "out/prepared")]
     out: PathBuf,
+    /// The statistics (stats.json) of an earlier preparation: tokenize with its C/N0 template
+    /// and keep its statistics instead of fitting them on this call's training split. For
+    /// further data to train on beside that preparation (`dlepvt train --data A B`).
+    #[arg(long)]
+    stats: Option<PathBuf>,
 }
 
 fn print_summary(rows: &[ScenarioSummary]) {
@@ -62,10 +67,21 @@ pub fn run(args: &PrepareArgs) -> anyhow::Result<()> {
         scenarios.push(load_scenario(m)?);
         bar.inc(1);
     }
-    let (datasets, stats, summaries) = prepare(&scenarios, &split, &BaselineOptions { force_ud: args.ud, ..BaselineOptions::default() }, &ClockGraphConfig::default(), &mut |msg| {
+    let baseline = BaselineOptions { force_ud: args.ud, ..BaselineOptions::default() };
+    let clock = ClockGraphConfig::default();
+    let mut progress = |msg: &str| {
         bar.set_message(msg.to_string());
         bar.inc(1);
-    });
+    };
+    let (datasets, stats, summaries) = match &args.stats {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+            let stats: Stats = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+            let (datasets, summaries) = prepare_with_stats(&scenarios, &stats, &baseline, &clock, &mut progress);
+            (datasets, stats, summaries)
+        }
+        None => prepare(&scenarios, &split, &baseline, &clock, &mut progress),
+    };
     bar.finish_and_clear();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     for d in &datasets {
@@ -74,7 +90,10 @@ pub fn run(args: &PrepareArgs) -> anyhow::Result<()> {
     let stats_path = args.out.join("stats.json");
     std::fs::write(&stats_path, serde_json::to_string_pretty(&stats)?).with_context(|| format!("cannot write {}", stats_path.display()))?;
     print_summary(&summaries);
-    println!("training statistics from {} included tokens of {:?}", stats.train_tokens, stats.train_scenarios);
+    match &args.stats {
+        Some(path) => println!("statistics kept from {}", path.display()),
+        None => println!("training statistics from {} included tokens of {:?}", stats.train_tokens, stats.train_scenarios),
+    }
     println!("datasets and stats.json written to {}", args.out.display());
     Ok(())
 }

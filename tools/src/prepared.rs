@@ -34,6 +34,25 @@ pub fn read_prepared(dir: &Path) -> anyhow::Result<Prepared> {
     Ok(Prepared { stats, stats_text, datasets })
 }
 
+/// Reads several prepared folders as one (`dlepvt train --data A B`): they must hold the same
+/// statistics (prepare the later ones with `--stats A/stats.json`) and no scenario twice.
+pub fn read_prepared_folders(dirs: &[PathBuf]) -> anyhow::Result<Prepared> {
+    let Some((first, rest)) = dirs.split_first() else { bail!("no prepared folder given") };
+    let mut all = read_prepared(first)?;
+    for dir in rest {
+        let more = read_prepared(dir)?;
+        if more.stats != all.stats {
+            bail!("{} and {} were prepared with different statistics: prepare {} with `--stats {}`", first.display(), dir.display(), dir.display(), first.join("stats.json").display());
+        }
+        all.datasets.extend(more.datasets);
+    }
+    all.datasets.sort_by(|a, b| a.scenario.cmp(&b.scenario));
+    if let Some(w) = all.datasets.windows(2).find(|w| w[0].scenario == w[1].scenario) {
+        bail!("scenario {} is in more than one of the prepared folders", w[0].scenario);
+    }
+    Ok(all)
+}
+
 /// A finished training run folder.
 pub struct RunDir {
     /// The folder.
@@ -44,9 +63,21 @@ pub struct RunDir {
     pub config: TrainConfig,
     /// Its standardization statistics.
     pub stats: Stats,
+    /// The method name given on the command line (`LABEL=DIR`), if any.
+    pub label: Option<String>,
 }
 
 impl RunDir {
+    /// Opens a run named on the command line: `DIR`, or `LABEL=DIR` to give its method a name
+    /// of its own in tables (runs of one label pool, like seeds of one method).
+    pub fn open_named(arg: &Path) -> anyhow::Result<RunDir> {
+        let text = arg.to_string_lossy();
+        match text.split_once('=') {
+            Some((label, dir)) if !label.is_empty() => Ok(RunDir { label: Some(label.to_string()), ..RunDir::open(Path::new(dir))? }),
+            _ => RunDir::open(arg),
+        }
+    }
+
     /// Reads `metrics.json`, `train.toml` and `stats.json` of a finished run.
     pub fn open(dir: &Path) -> anyhow::Result<RunDir> {
         let read = |name: &str| std::fs::read_to_string(dir.join(name)).with_context(|| format!("cannot read {} (is {} a finished training run?)", dir.join(name).display(), dir.display()));
@@ -56,7 +87,7 @@ impl RunDir {
         if outcome.route == Route::Ssl {
             bail!("{} is an SSL pretraining run: it has no correction head (finetune it with --route fnt)", dir.display());
         }
-        Ok(RunDir { dir: dir.to_path_buf(), route: outcome.route, config, stats })
+        Ok(RunDir { dir: dir.to_path_buf(), route: outcome.route, config, stats, label: None })
     }
 
     /// The exported weights blob.
@@ -64,16 +95,66 @@ impl RunDir {
         self.dir.join("model.dleb")
     }
 
-    /// The method name used in tables: SPRVO or SSL+FNT.
-    pub fn method(&self) -> &'static str {
-        match self.route {
+    /// The method name used in tables: the label, else SPRVO or SSL+FNT.
+    pub fn method(&self) -> String {
+        let route = match self.route {
             Route::Sprvo => "SPRVO",
             Route::Ssl | Route::Fnt => "SSL+FNT",
-        }
+        };
+        self.label.clone().unwrap_or_else(|| route.to_string())
     }
 
     /// The run's weights blob bytes.
     pub fn read_blob(&self) -> anyhow::Result<Vec<u8>> {
         std::fs::read(self.blob_path()).with_context(|| format!("cannot read {} (run `dlepvt export --run {}` first)", self.blob_path().display(), self.dir.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use host_trainer::dataset::write_dataset;
+    use host_trainer::scenario::Category;
+    use shared_model::baseline::Mode;
+    use shared_model::time::GpsTime;
+
+    fn folder(name: &str, stats: &str, scenarios: &[&str]) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("dlepvt-prepared-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("stats.json"), stats).unwrap();
+        for s in scenarios {
+            let d = Dataset { scenario: s.to_string(), category: Category::InDistribution, mode: Mode::Undifferenced, epochs: 0, start: GpsTime::new(2000, 0.0), tokens: Vec::new() };
+            write_dataset(&dir.join(format!("{s}.dleds")), &d).unwrap();
+        }
+        dir
+    }
+
+    #[test]
+    fn several_prepared_folders_read_as_one_only_with_the_same_statistics() {
+        let stats = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../runs/sprvo-full/stats.json")).unwrap();
+        let a = folder("a", &stats, &["b_scenario", "z_scenario"]);
+        let b = folder("b", &stats, &["a_scenario"]);
+        let all = read_prepared_folders(&[a.clone(), b.clone()]).unwrap();
+        let names: Vec<&str> = all.datasets.iter().map(|d| d.scenario.as_str()).collect();
+        assert_eq!(names, ["a_scenario", "b_scenario", "z_scenario"]);
+        let twice = folder("twice", &stats, &["z_scenario"]);
+        assert!(read_prepared_folders(&[a.clone(), twice.clone()]).err().unwrap().to_string().contains("z_scenario"));
+        let other = folder("other", &stats.replacen("\"train_tokens\": ", "\"train_tokens\": 1", 1), &["c_scenario"]);
+        assert!(read_prepared_folders(&[a.clone(), other.clone()]).err().unwrap().to_string().contains("--stats"));
+        assert!(read_prepared_folders(&[]).is_err());
+        for d in [a, b, twice, other] {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+
+    #[test]
+    fn a_run_named_on_the_command_line_takes_its_label_as_method() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../runs");
+        let plain = RunDir::open_named(&root.join("sprvo-full")).unwrap();
+        assert_eq!(plain.method(), "SPRVO");
+        let named = RunDir::open_named(Path::new(&format!("basis/mixed={}", root.join("fnt").display()))).unwrap();
+        assert_eq!((named.method().as_str(), named.dir.as_path()), ("basis/mixed", root.join("fnt").as_path()));
+        assert!(RunDir::open_named(Path::new("label=/nonexistent/run")).is_err());
     }
 }

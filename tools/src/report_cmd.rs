@@ -3,7 +3,7 @@
 //! 3D error over time per scenario), the trajectories as GeoJSON and KML, and the tables the
 //! other commands left in the report's folder (audit, analyses).
 
-use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
+use crate::eval_cmd::{engine_config, evaluate_runs, load_scenarios, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
 use crate::figures::{empirical_cdf, heatmaps_png, lines_png, Heatmap, Series};
 use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
@@ -34,7 +34,9 @@ pub struct ReportArgs {
 }
 
 /// Tables other commands write into the report's folder, included when present.
-const INCLUDED: [(&str, &str); 3] = [
+const INCLUDED: [(&str, &str); 5] = [
+    ("diversity.md", "Data diversity in pretraining and finetuning (the paper's Table 6 for our data; `scripts/diversity_experiment.sh`)"),
+    ("scaling.md", "Scaling the unlabelled pretraining data (`scripts/scaling_study.sh`)"),
     ("audit.md", "Integer network against f32 (`dlepvt audit`)"),
     ("analysis.md", "What the network's outputs follow (`dlepvt analyze`)"),
     ("attention.md", "Attention per layer (`dlepvt analyze --attention`)"),
@@ -57,7 +59,7 @@ fn file_stem(name: &str) -> String {
 }
 
 /// The first run of each method on scenario `k`, with the method's name.
-fn first_runs(evaluations: &[RunEvaluation], k: usize) -> Vec<(&'static str, &ScenarioEval)> {
+fn first_runs(evaluations: &[RunEvaluation], k: usize) -> Vec<(&str, &ScenarioEval)> {
     methods(evaluations).into_iter().filter_map(|m| evaluations.iter().find(|e| e.method == m).and_then(|e| e.scenarios.get(k)).map(|s| (m, s))).collect()
 }
 
@@ -192,11 +194,8 @@ fn attention_figures(folder: &Path) -> anyhow::Result<Vec<String>> {
 pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let split = read_split(&args.split)?;
     let scenarios = load_scenarios(&args.scenarios)?;
-    let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open(m)).collect::<anyhow::Result<_>>()?;
-    let mut evaluations = Vec::new();
-    for r in &runs {
-        evaluations.push(evaluate_run(r, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(false))?);
-    }
+    let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open_named(m)).collect::<anyhow::Result<_>>()?;
+    let evaluations = evaluate_runs(&runs, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(false))?;
     let folder = args.out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf();
     let command: Vec<String> = std::env::args().skip(1).collect();
     let mut md = String::from("# DLE-PVT report\n\n");

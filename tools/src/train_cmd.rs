@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use crate::prepared::{read_prepared, Prepared};
+use crate::prepared::{read_prepared_folders, Prepared};
 use host_trainer::model::batch::SequenceSet;
 use host_trainer::model::config::TrainConfig;
 use host_trainer::model::network::DleModel;
@@ -53,9 +53,10 @@ pub struct TrainArgs {
     /// Training configuration (TOML; `config/train.toml` is the paper's Table 2).
     #[arg(long, default_value = "config/train.toml")]
     config: PathBuf,
-    /// Folder written by `dlepvt prepare` (<scenario>.dleds files and stats.json).
-    #[arg(long)]
-    data: PathBuf,
+    /// Folders written by `dlepvt prepare` (<scenario>.dleds files and stats.json); several
+    /// (same statistics: `prepare --stats`) are read as one.
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
     /// Scenario-level split (TOML).
     #[arg(long, default_value = "config/split.toml")]
     split: PathBuf,
@@ -110,7 +111,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     }
     cfg.samples_per_epoch = args.samples_per_epoch.or(cfg.samples_per_epoch);
     cfg.seed = args.seed.unwrap_or(cfg.seed);
-    let Prepared { stats, stats_text, datasets } = read_prepared(&args.data)?;
+    let Prepared { stats, stats_text, datasets } = read_prepared_folders(&args.data)?;
     let split = read_split(&args.split)?;
     let features = stats.feature_stats();
     let correction = stats.correction.into();
@@ -120,7 +121,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         validation: SequenceSet::build(&datasets, &split, SplitName::Validation, &features, &correction, need_labels),
     };
     if data.train.sequences.is_empty() {
-        bail!("no training sequences in {} for split {}", args.data.display(), args.split.display());
+        bail!("no training sequences in {} for split {}", args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "), args.split.display());
     }
     let device = device(args.device)?;
     let parameters = burn::module::Module::num_params(&DleModel::supervised(&cfg.model, &device));

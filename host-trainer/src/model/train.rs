@@ -366,36 +366,73 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN)
 }
 
-/// Validation: loss, and for supervised routes MAE (m) and ±σ coverage over labelled positions.
-fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> (Option<f64>, Option<f64>, Option<f64>) {
-    if set.sequences.is_empty() {
-        return (None, None, None);
+/// Sequences per validation batch.
+const VALIDATION_BATCH: usize = 256;
+
+/// Sums of one worker's validation batches.
+#[derive(Default)]
+struct ValidationSums {
+    loss: f64,
+    batches: usize,
+    abs_err_m: f64,
+    inside: usize,
+    labelled: usize,
+}
+
+impl ValidationSums {
+    fn add(mut self, other: ValidationSums) -> ValidationSums {
+        self.loss += other.loss;
+        self.batches += other.batches;
+        self.abs_err_m += other.abs_err_m;
+        self.inside += other.inside;
+        self.labelled += other.labelled;
+        self
     }
-    let model = model.valid();
-    let mut rng = Rng::new(cfg.seed ^ 0x5A11);
-    let (mut loss, mut batches) = (0.0, 0usize);
-    let (mut abs_err, mut inside, mut count) = (0.0, 0usize, 0usize);
-    for chunk in set.sequences.chunks(256) {
-        let refs: Vec<&Sequence> = chunk.iter().collect();
-        let batch = Batch::new(&refs, device);
+}
+
+/// One validation batch's sums. SSL draws batch `k`'s sector masks from a stream of its own,
+/// so that the result does not depend on how batches are spread over workers.
+fn validation_batch(route: Route, cfg: &TrainConfig, model: &DleModel, k: usize, chunk: &[Sequence], correction: &MeanStd, device: &Device) -> ValidationSums {
+    let refs: Vec<&Sequence> = chunk.iter().collect();
+    let batch = Batch::new(&refs, device);
+    let mut sums = ValidationSums { batches: 1, ..ValidationSums::default() };
+    if route == Route::Ssl {
         let az_el: Vec<&[(f32, f32); WINDOW]> = chunk.iter().map(|s| &s.az_el).collect();
-        loss += scalar(batch_loss(route, cfg, &model, &batch, &az_el, &mut rng));
-        batches += 1;
-        if route != Route::Ssl {
-            let out = model.forward(&batch.inputs, None).output.into_data().try_to_vec::<f32>().unwrap_or_default();
-            for (s, seq) in chunk.iter().enumerate() {
-                for i in (0..WINDOW).filter(|&i| seq.labelled[i]) {
-                    let (pred, log_sigma) = (out[(s * WINDOW + i) * 2], out[(s * WINDOW + i) * 2 + 1]);
-                    let err = (seq.target[i] - pred).abs();
-                    abs_err += f64::from(err * correction.std);
-                    inside += usize::from(err <= log_sigma.exp());
-                    count += 1;
-                }
-            }
+        let mut rng = Rng::new(cfg.seed ^ 0x5A11 ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        sums.loss = scalar(batch_loss(route, cfg, model, &batch, &az_el, &mut rng));
+        return sums;
+    }
+    let output = model.forward(&batch.inputs, None).output;
+    sums.loss = scalar(laplace_nll(output.clone(), batch.target, batch.labelled));
+    let out = output.into_data().try_to_vec::<f32>().unwrap_or_default();
+    for (s, seq) in chunk.iter().enumerate() {
+        for i in (0..WINDOW).filter(|&i| seq.labelled[i]) {
+            let (pred, log_sigma) = (out[(s * WINDOW + i) * 2], out[(s * WINDOW + i) * 2 + 1]);
+            let err = (seq.target[i] - pred).abs();
+            sums.abs_err_m += f64::from(err * correction.std);
+            sums.inside += usize::from(err <= log_sigma.exp());
+            sums.labelled += 1;
         }
     }
-    let (mae, coverage) = if count > 0 { (Some(abs_err / count as f64), Some(inside as f64 / count as f64)) } else { (None, None) };
-    (Some(loss / batches as f64), mae, coverage)
+    sums
+}
+
+/// Validation: loss, and for supervised routes MAE (m) and ±σ coverage over labelled
+/// positions. The batches are spread over `cfg.workers` threads.
+pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> Result<(Option<f64>, Option<f64>, Option<f64>), String> {
+    if set.sequences.is_empty() {
+        return Ok((None, None, None));
+    }
+    let model = &model.valid();
+    let workers = cfg.workers.max(1);
+    let mut shares: Vec<Vec<(usize, &[Sequence])>> = vec![Vec::new(); workers];
+    for (k, chunk) in set.sequences.chunks(VALIDATION_BATCH).enumerate() {
+        shares[k % workers].push((k, chunk));
+    }
+    let parts = on_workers(shares, |_, share| share.into_iter().fold(ValidationSums::default(), |sums, (k, chunk)| sums.add(validation_batch(route, cfg, model, k, chunk, correction, device))))?;
+    let total = parts.into_iter().fold(ValidationSums::default(), ValidationSums::add);
+    let (mae, coverage) = if total.labelled > 0 { (Some(total.abs_err_m / total.labelled as f64), Some(total.inside as f64 / total.labelled as f64)) } else { (None, None) };
+    Ok((Some(total.loss / total.batches.max(1) as f64), mae, coverage))
 }
 
 /// Trains `route`; resumes from the checkpoint in `dir` when `resume` is set and one exists.
@@ -456,7 +493,7 @@ pub fn train(
             progress(StepProgress { epoch, epochs: stage.epochs, step, steps: steps_per_epoch, loss: loss_sum / step as f64, learning_rate: lr, tokens_per_s: tokens as f64 / elapsed });
         }
         let tokens_per_s = tokens as f64 / start.elapsed().as_secs_f64().max(1e-9);
-        let (val_loss, val_mae_m, val_sigma_coverage) = validate(route, cfg, &model, &data.validation, correction, device);
+        let (val_loss, val_mae_m, val_sigma_coverage) = validate(route, cfg, &model, &data.validation, correction, device)?;
         state.history.push(EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss, val_mae_m, val_sigma_coverage });
         state.epochs_done = epoch;
         save_checkpoint(&files, &model, &optim, &state)?;
