@@ -246,19 +246,13 @@ pub fn markdown_table(rows: &[Row]) -> String {
     out
 }
 
-/// The scores in the paper's table layout: a row per method (baseline first), a column per
-/// category, each cell the score (m) and its change against the baseline.
-pub fn markdown_by_category(rows: &[Row]) -> String {
+/// The scores in the paper's table layout: a row for the baseline, then one per method in
+/// the order of `methods`, a column per category, each cell the score (m) and its change
+/// against the baseline.
+pub fn markdown_by_category(rows: &[Row], methods: &[&str]) -> String {
     let categories: Vec<Category> = [Category::InDistribution, Category::SlightOod, Category::HeavyOod].into_iter().filter(|c| rows.iter().any(|r| r.category == c.manifest_name())).collect();
-    let mut methods: Vec<&str> = Vec::new();
-    for r in rows {
-        if !methods.contains(&r.method.as_str()) {
-            methods.push(&r.method);
-        }
-    }
-    methods.sort_by_key(|m| *m != "baseline");
     let mut out = format!("| method | {} |\n|---|{}\n", categories.iter().map(|c| format!("{c} score (m)")).collect::<Vec<_>>().join(" | "), "---:|".repeat(categories.len()));
-    for m in methods {
+    for &m in std::iter::once(&"baseline").chain(methods) {
         let cells: Vec<String> = categories
             .iter()
             .map(|c| {
@@ -309,7 +303,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     let rows = rows(&pool(&evaluations));
     print!("{}", markdown_table(&rows));
     println!("\nScores per category:\n");
-    print!("{}", markdown_by_category(&rows));
+    print!("{}", markdown_by_category(&rows, &methods(&evaluations)));
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
     print!("{}", markdown_per_scenario(&evaluations));
     if let Some(path) = &args.json {
@@ -345,7 +339,7 @@ mod tests {
             at("baseline", Category::InDistribution, 2.0),
             at("basis/mixed", Category::InDistribution, 2.5),
         ];
-        let table = markdown_by_category(&rows);
+        let table = markdown_by_category(&rows, &["basis/mixed"]);
         let lines: Vec<&str> = table.lines().collect();
         assert_eq!(lines[0], format!("| method | {} score (m) | {} score (m) |", Category::InDistribution, Category::HeavyOod));
         assert_eq!(lines[2], "| baseline | 2.00 | 20.00 |");
