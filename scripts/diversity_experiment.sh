@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The data-diversity experiment (the paper's Table 6; docs/RESULTS.md section 15): SSL+FNT of
-# the 500k model (config/train-500k-cpu.toml) with pretraining data and finetuning data each
+# the default model (config/train-cpu.toml; the paper's 500k variant cannot run through the
+# statically sized engine, see section 15) with pretraining data and finetuning data each
 # the basis set (config/experiments/diversity-basis.toml) or a mixed set (pretraining:
 # config/split.toml; finetuning: config/experiments/diversity-mixed-finetuning.toml). As in the
 # paper, pretraining is repeated per seed and each pretrained encoder is finetuned once on
@@ -10,7 +11,7 @@
 # from the repository root.
 set -euo pipefail
 DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
-CONFIG=${CONFIG:-config/train-500k-cpu.toml}
+CONFIG=${CONFIG:-config/train-cpu.toml}
 DATA=${DATA:-out/prepared-all}
 OUT=${OUT:-runs/diversity}
 SEEDS=${SEEDS:-"0 1 2"}
