@@ -186,10 +186,11 @@ fn validation_spreads_its_batches_over_workers_without_changing_the_metrics() {
     assert!(set.sequences.len() > 256, "{}", set.sequences.len());
     let cfg = |workers: usize| TrainConfig { workers, ..tiny() };
     let supervised = DleModel::supervised(&tiny().model, &dev);
-    let (loss, mae, coverage) = validate(Route::Sprvo, &cfg(1), &supervised, set, &correction, &dev).unwrap();
+    let one = validate(Route::Sprvo, &cfg(1), &supervised, set, &correction, &dev).unwrap();
+    let (mae, coverage, loss) = (one.mae_m.unwrap(), one.sigma_coverage.unwrap(), one.loss.unwrap());
     // The MAE of every labelled position, from one forward pass over the whole set.
     let refs: Vec<&Sequence> = set.sequences.iter().collect();
-    let out = supervised.valid().forward(&Batch::new(&refs, &dev).inputs, None).output.into_data().to_vec::<f32>().unwrap();
+    let out = supervised.valid().forward(&Batch::new(&refs, &dev).inputs, None).output.into_data().try_to_vec::<f32>().unwrap();
     let (mut sum, mut n) = (0.0, 0usize);
     for (s, seq) in set.sequences.iter().enumerate() {
         for i in (0..shared_model::window::WINDOW).filter(|&i| seq.labelled[i]) {
@@ -197,14 +198,14 @@ fn validation_spreads_its_batches_over_workers_without_changing_the_metrics() {
             n += 1;
         }
     }
-    assert!((mae.unwrap() - sum / n as f64).abs() < 1e-4 * (sum / n as f64), "{mae:?} against {}", sum / n as f64);
-    assert!(coverage.unwrap() > 0.0 && coverage.unwrap() < 1.0 && loss.unwrap().is_finite());
+    assert!((mae - sum / n as f64).abs() < 1e-4 * (sum / n as f64), "{mae} against {}", sum / n as f64);
+    assert!(coverage > 0.0 && coverage < 1.0 && loss.is_finite());
     let ssl = DleModel::self_supervised(&tiny().model, &dev);
     let ssl_one = validate(Route::Ssl, &cfg(1), &ssl, set, &correction, &dev).unwrap();
     for workers in [2, 3] {
-        let (l, m, c) = validate(Route::Sprvo, &cfg(workers), &supervised, set, &correction, &dev).unwrap();
-        assert!((l.unwrap() - loss.unwrap()).abs() < 1e-9 && (m.unwrap() - mae.unwrap()).abs() < 1e-9 && c == coverage, "{workers} workers");
+        let v = validate(Route::Sprvo, &cfg(workers), &supervised, set, &correction, &dev).unwrap();
+        assert!((v.loss.unwrap() - loss).abs() < 1e-9 && (v.mae_m.unwrap() - mae).abs() < 1e-9 && v.sigma_coverage == one.sigma_coverage, "{workers} workers");
         let s = validate(Route::Ssl, &cfg(workers), &ssl, set, &correction, &dev).unwrap();
-        assert!((s.0.unwrap() - ssl_one.0.unwrap()).abs() < 1e-9 && s.1.is_none(), "{workers} workers, SSL");
+        assert!((s.loss.unwrap() - ssl_one.loss.unwrap()).abs() < 1e-9 && s.mae_m.is_none(), "{workers} workers, SSL");
     }
 }

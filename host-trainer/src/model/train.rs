@@ -417,11 +417,22 @@ fn validation_batch(route: Route, cfg: &TrainConfig, model: &DleModel, k: usize,
     sums
 }
 
+/// The metrics of one validation pass; `None` where the set is empty or has no labels.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Validation {
+    /// Mean loss per batch (the route's objective).
+    pub loss: Option<f64>,
+    /// Mean absolute correction error over labelled positions (m); supervised routes only.
+    pub mae_m: Option<f64>,
+    /// Share of labelled positions whose error lies inside the predicted ±σ band.
+    pub sigma_coverage: Option<f64>,
+}
+
 /// Validation: loss, and for supervised routes MAE (m) and ±σ coverage over labelled
 /// positions. The batches are spread over `cfg.workers` threads.
-pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> Result<(Option<f64>, Option<f64>, Option<f64>), String> {
+pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> Result<Validation, String> {
     if set.sequences.is_empty() {
-        return Ok((None, None, None));
+        return Ok(Validation::default());
     }
     let model = &model.valid();
     let workers = cfg.workers.max(1);
@@ -431,8 +442,8 @@ pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &Sequenc
     }
     let parts = on_workers(shares, |_, share| share.into_iter().fold(ValidationSums::default(), |sums, (k, chunk)| sums.add(validation_batch(route, cfg, model, k, chunk, correction, device))))?;
     let total = parts.into_iter().fold(ValidationSums::default(), ValidationSums::add);
-    let (mae, coverage) = if total.labelled > 0 { (Some(total.abs_err_m / total.labelled as f64), Some(total.inside as f64 / total.labelled as f64)) } else { (None, None) };
-    Ok((Some(total.loss / total.batches.max(1) as f64), mae, coverage))
+    let labelled = (total.labelled > 0).then_some(total.labelled as f64);
+    Ok(Validation { loss: Some(total.loss / total.batches.max(1) as f64), mae_m: labelled.map(|n| total.abs_err_m / n), sigma_coverage: labelled.map(|n| total.inside as f64 / n) })
 }
 
 /// Trains `route`; resumes from the checkpoint in `dir` when `resume` is set and one exists.
@@ -493,8 +504,8 @@ pub fn train(
             progress(StepProgress { epoch, epochs: stage.epochs, step, steps: steps_per_epoch, loss: loss_sum / step as f64, learning_rate: lr, tokens_per_s: tokens as f64 / elapsed });
         }
         let tokens_per_s = tokens as f64 / start.elapsed().as_secs_f64().max(1e-9);
-        let (val_loss, val_mae_m, val_sigma_coverage) = validate(route, cfg, &model, &data.validation, correction, device)?;
-        state.history.push(EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss, val_mae_m, val_sigma_coverage });
+        let val = validate(route, cfg, &model, &data.validation, correction, device)?;
+        state.history.push(EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss: val.loss, val_mae_m: val.mae_m, val_sigma_coverage: val.sigma_coverage });
         state.epochs_done = epoch;
         save_checkpoint(&files, &model, &optim, &state)?;
     }
