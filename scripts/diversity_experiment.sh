@@ -7,7 +7,7 @@
 # paper, pretraining is repeated per seed and each pretrained encoder is finetuned once on
 # each finetuning set. Finished runs are kept, interrupted ones resumed; then export and
 # evaluation on the test split of every combination, seeds pooled → docs/diversity.md,
-# docs/diversity.json. SEEDS (default "0 1 2") picks the seeds. Needs out/prepared-all. Run
+# docs/diversity.json, and per run → docs/diversity-seeds.md. SEEDS (default "0 1 2") picks the seeds. Needs out/prepared-all. Run
 # from the repository root.
 set -euo pipefail
 DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
@@ -24,6 +24,7 @@ split_of() {
   esac
 }
 models=()
+per_seed=()
 for seed in $SEEDS; do
   for pre in basis mixed; do
     train_run ssl "$OUT/$pre-s$seed-ssl" --data "$DATA" --split "$(split_of $pre pretraining)" --seed "$seed"
@@ -32,8 +33,11 @@ for seed in $SEEDS; do
       train_run fnt "$run" --data "$DATA" --split "$(split_of $fine finetuning)" --encoder "$OUT/$pre-s$seed-ssl/model.bpk" --seed "$seed"
       [ -f "$run/model.dleb" ] || $DLEPVT export --run "$run" --data "$DATA"
       models+=("$pre/$fine=$run")
+      per_seed+=("$pre-$fine-s$seed=$run")
     done
   done
 done
 mapfile -t tests < <(scripts/test_scenarios.sh)
 $DLEPVT eval --models "${models[@]}" --json docs/diversity.json -- "${tests[@]}" | tee docs/diversity.md
+# The same evaluation with one row per run: the spread between seeds.
+$DLEPVT eval --models "${per_seed[@]}" -- "${tests[@]}" > docs/diversity-seeds.md
