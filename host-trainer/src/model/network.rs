@@ -6,12 +6,12 @@
 //! output, feed-forward) fed with the same token embedding, and an MLP head. Padding is masked
 //! out of every attention as keys.
 
+use crate::model::attention_softmax::attention_weights;
 use crate::model::config::ModelConfig;
 use crate::model::dropout;
 use burn::module::{Initializer, Param};
 use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Relu};
 use burn::prelude::*;
-use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, Int};
 use shared_model::tokens::MP_INDICATORS;
 use shared_model::window::WINDOW;
@@ -67,9 +67,7 @@ impl Attention {
         let q = split(self.query.forward(x), n);
         let k = split(self.key.forward(memory.clone()), m);
         let v = split(self.value.forward(memory), m);
-        let scores = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt();
-        let padding = key_valid.bool_not().reshape([b, 1, 1, m]).expand([b, h, n, m]);
-        let weights = softmax(scores.mask_fill(padding, -1.0e9), 3);
+        let weights = attention_weights(q.matmul(k.swap_dims(2, 3)), key_valid.float(), (dh as f32).sqrt());
         let out = weights.clone().matmul(v).swap_dims(1, 2).reshape([b, n, d]);
         (self.output.forward(out), weights)
     }
