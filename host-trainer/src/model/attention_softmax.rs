@@ -1,7 +1,7 @@
 //! The attention weights as one operation: `softmax(scores / divisor)` over the keys, with
 //! padding keys weighing zero.
 //!
-//! Built from burn's tensor operations this is five to seven passes over the `[b, h, n, m]`
+//! Built from burn's tensor operations this is seven passes over the `[b, h, n, m]`
 //! scores forward (scale, mask, max, subtract, exp, sum, divide) and as many backward, each
 //! allocating a tensor, and every exponential goes through the scalar `expf`. On the default
 //! `flex` backend it is one pass forward and one backward, with an exponential the compiler
