@@ -1,19 +1,28 @@
 #!/usr/bin/env bash
-# The data-diversity experiment (the paper's Table 6; docs/RESULTS.md section 15): SSL+FNT of
-# the default model (config/train-cpu.toml; the paper's 500k variant cannot run through the
-# statically sized engine, see section 15) with pretraining data and finetuning data each
-# the basis set (config/experiments/diversity-basis.toml) or a mixed set (pretraining:
-# config/split.toml; finetuning: config/experiments/diversity-mixed-finetuning.toml). As in the
-# paper, pretraining is repeated per seed and each pretrained encoder is finetuned once on
-# each finetuning set. Finished runs are kept, interrupted ones resumed; then export and
-# evaluation on the test split of every combination, seeds pooled → docs/diversity.md,
-# docs/diversity.json, and per run → docs/diversity-seeds.md. SEEDS (default "0 1 2") picks the seeds. Needs out/prepared-all. Run
-# from the repository root.
+# The data-diversity experiment (the paper's Table 6; docs/RESULTS.md section 15): SSL+FNT
+# with pretraining data and finetuning data each the basis set
+# (config/experiments/diversity-basis.toml) or a mixed set (pretraining: config/split.toml;
+# finetuning: config/experiments/diversity-mixed-finetuning.toml). As in the paper,
+# pretraining is repeated per seed and each pretrained encoder is finetuned once on each
+# finetuning set. Finished runs are kept, interrupted ones resumed; then export and
+# evaluation on the test split of every combination, seeds pooled → $DOCS.md, $DOCS.json,
+# and per run → $DOCS-seeds.md. SEEDS (default "0 1 2") picks the seeds. Needs
+# out/prepared-all. Run from the repository root.
+# Default: the 91k model on the scaled schedule (config/train-cpu.toml). The paper's 500k
+# variant: WIDE=1 (config/train-500k-cpu.toml, dlepvt built with `wide-network`, runs under
+# runs/diversity-500k, docs/diversity-500k*).
 set -euo pipefail
+if [ -n "${WIDE:-}" ]; then
+  DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --features wide-network --bin dlepvt --"}
+  CONFIG=${CONFIG:-config/train-500k-cpu.toml}
+  OUT=${OUT:-runs/diversity-500k}
+  DOCS=${DOCS:-docs/diversity-500k}
+fi
 DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
 CONFIG=${CONFIG:-config/train-cpu.toml}
 DATA=${DATA:-out/prepared-all}
 OUT=${OUT:-runs/diversity}
+DOCS=${DOCS:-docs/diversity}
 SEEDS=${SEEDS:-"0 1 2"}
 source scripts/train_run.sh
 split_of() {
@@ -38,6 +47,6 @@ for seed in $SEEDS; do
   done
 done
 mapfile -t tests < <(scripts/test_scenarios.sh)
-$DLEPVT eval --models "${models[@]}" --json docs/diversity.json -- "${tests[@]}" | tee docs/diversity.md
+$DLEPVT eval --models "${models[@]}" --json "$DOCS.json" -- "${tests[@]}" | tee "$DOCS.md"
 # The same evaluation with one row per run: the spread between seeds.
-$DLEPVT eval --models "${per_seed[@]}" -- "${tests[@]}" > docs/diversity-seeds.md
+$DLEPVT eval --models "${per_seed[@]}" -- "${tests[@]}" > "$DOCS-seeds.md"

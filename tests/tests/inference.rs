@@ -14,7 +14,7 @@ use host_trainer::split::{Split, SplitName};
 use shared_model::inference::blob::{Blob, BlobError, BLOB_BYTES, VERSION};
 use shared_model::inference::integer::{self, IntScratch};
 use shared_model::inference::reference::{self, Scratch};
-use shared_model::inference::{HeadOutputs, OUTPUTS};
+use shared_model::inference::{HeadOutputs, D_FF, D_MODEL, HEAD_HIDDEN, OUTPUTS};
 use shared_model::window::{MeanStd, WINDOW};
 use system_tests::shipped_manifest;
 
@@ -30,10 +30,13 @@ fn windows() -> (Vec<Sequence>, Stats) {
     (set.sequences, stats)
 }
 
+/// A model of this build's dimensions: the firmware's, or with `shared-model/wide-network`
+/// the 500k variant.
 fn model() -> DleModel {
     let device = Device::flex();
     device.seed(11);
-    DleModel::supervised(&ModelConfig::default(), &device)
+    let config = ModelConfig { d_model: D_MODEL, d_ff: D_FF, head_hidden: HEAD_HIDDEN, ..ModelConfig::default() };
+    DleModel::supervised(&config, &device)
 }
 
 fn burn_outputs(model: &DleModel, seqs: &[Sequence]) -> Vec<f32> {
@@ -99,7 +102,7 @@ fn every_damaged_or_foreign_blob_is_refused() {
     assert_eq!(with(&|b| b.truncate(10)), Some(BlobError::Truncated { found: 10 }));
     assert_eq!(with(&|b| b[0] = b'X'), Some(BlobError::BadMagic));
     assert_eq!(with(&|b| b[8] = VERSION as u8 + 1), Some(BlobError::Version { found: VERSION + 1 }));
-    assert!(matches!(with(&|b| b[16] = 76), Some(BlobError::Dimensions { found }) if found[0] == 76));
+    assert!(matches!(with(&|b| b[16] += 1), Some(BlobError::Dimensions { found }) if found[0] as usize == D_MODEL + 1));
     assert_eq!(with(&|b| b.truncate(BLOB_BYTES - 1)), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES - 1 }));
     assert_eq!(with(&|b| b[12] ^= 1), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES ^ 1 }));
     assert!(matches!(with(&|b| b[5000] ^= 0x10), Some(BlobError::Checksum { .. })));

@@ -134,7 +134,9 @@ fn float_part(model: &DleModel, stats: &Stats) -> Result<(Vec<u8>, Vec<LinearPar
     }
     let shapes: Vec<(usize, usize)> = integer.iter().map(|l| (l.out, l.inputs)).collect();
     if shapes != INT8_LINEARS.map(Role::shape) {
-        return Err(format!("the model's dimensions differ from the firmware's {DIMENSIONS:?} (d_model, heads, d_ff, encoder, decoder, head hidden, window)"));
+        return Err(format!(
+            "the model's dimensions differ from this build's {DIMENSIONS:?} (d_model, heads, d_ff, encoder, decoder, head hidden, window); the 500k variant needs shared-model's feature `wide-network` (dlepvt: --features wide-network)"
+        ));
     }
     Ok((blob, integer))
 }

@@ -3,7 +3,9 @@
 //! ([`kernels`], [`reference`]), and the integer path ([`requant`], [`integer`]).
 //!
 //! The network is statically sized ([`D_MODEL`], [`HEADS`], ...): a blob of other dimensions
-//! is refused. Both forward passes return the head's raw outputs per window position
+//! is refused. The default sizes are the firmware's (about 100k parameters); the feature
+//! `wide-network` builds the data-diversity experiment's 500k variant instead
+//! (`config/train-500k.toml`), for the host tools only. Both forward passes return the head's raw outputs per window position
 //! (standardized correction, log-sigma); [`Prediction::from_head`] turns them into metres.
 
 pub mod blob;
@@ -15,19 +17,31 @@ pub mod requant;
 use crate::window::{MeanStd, WINDOW};
 
 /// Embedding dimension.
+#[cfg(not(feature = "wide-network"))]
 pub const D_MODEL: usize = 32;
+/// Embedding dimension.
+#[cfg(feature = "wide-network")]
+pub const D_MODEL: usize = 76;
 /// Attention heads.
 pub const HEADS: usize = 4;
 /// Dimension of one head.
 pub const HEAD_DIM: usize = D_MODEL / HEADS;
 /// Feed-forward hidden dimension.
+#[cfg(not(feature = "wide-network"))]
 pub const D_FF: usize = 128;
+/// Feed-forward hidden dimension.
+#[cfg(feature = "wide-network")]
+pub const D_FF: usize = 304;
 /// Encoder blocks.
 pub const ENCODER_BLOCKS: usize = 4;
 /// Decoder blocks.
 pub const DECODER_BLOCKS: usize = 2;
 /// Hidden width of the MLP head.
+#[cfg(not(feature = "wide-network"))]
 pub const HEAD_HIDDEN: usize = 64;
+/// Hidden width of the MLP head.
+#[cfg(feature = "wide-network")]
+pub const HEAD_HIDDEN: usize = 152;
 /// Head outputs: standardized correction and log-sigma.
 pub const OUTPUTS: usize = 2;
 /// Rows of the constellation embedding table.

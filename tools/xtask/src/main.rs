@@ -4,7 +4,9 @@
 //! available, defmt-print with `cargo install`), builds and clippy-checks `shared-model` and the firmware for the Cortex-M4F,
 //! checks the firmware's size snapshot, runs the firmware under QEMU and compares its output
 //! with the host's (the system tests), and runs every
-//! workspace test. Exits non-zero on the first failure.
+//! workspace test, then the blob and forward-pass tests once more with shared-model's
+//! `wide-network` (the 500k variant). Exits non-zero on the first failing build or check,
+//! after all tests when a test fails.
 
 mod sizes;
 
@@ -72,16 +74,36 @@ fn test() -> Result<(), String> {
     } else {
         eprintln!("xtask: qemu-system-arm or defmt-print not available: the QEMU system tests will report themselves skipped");
     }
-    run_tests(cargo().args(["test", "--workspace", "--exclude", "firmware"]))
+    // The data-diversity experiment's 500k network (`wide-network`): the blob and both forward
+    // passes against its burn model.
+    let wide = ["test", "-p", "system-tests", "--test", "inference", "--features", "shared-model/wide-network"];
+    run_tests(&mut [cargo().args(["test", "--workspace", "--exclude", "firmware"]), cargo().args(wide)])
 }
 
-/// Runs `cargo test`, echoing its output, and closes with one summary line of the passed and
-/// failed tests of every test binary (`summary: N passed, M failed`).
-fn run_tests(cmd: &mut Command) -> Result<(), String> {
+/// Runs each `cargo test` in turn, echoing its output, and closes with one summary line of
+/// the passed and failed tests of every test binary (`summary: N passed, M failed`); fails
+/// when any of them fails, after running them all.
+fn run_tests(commands: &mut [&mut Command]) -> Result<(), String> {
+    let (mut passed, mut failed) = (0u64, 0u64);
+    let mut failures = Vec::new();
+    for cmd in commands.iter_mut() {
+        if let Err(e) = run_counting(cmd, &mut passed, &mut failed) {
+            failures.push(e);
+        }
+    }
+    println!("summary: {passed} passed, {failed} failed");
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(failures.join("; "))
+    }
+}
+
+/// Runs one `cargo test`, echoing its output, adding its binaries' passed and failed counts.
+fn run_counting(cmd: &mut Command, passed: &mut u64, failed: &mut u64) -> Result<(), String> {
     use std::io::{BufRead, BufReader};
     eprintln!("xtask: {cmd:?}");
     let mut child = cmd.stdout(std::process::Stdio::piped()).spawn().map_err(|e| format!("cannot start {cmd:?}: {e}"))?;
-    let (mut passed, mut failed) = (0u64, 0u64);
     if let Some(out) = child.stdout.take() {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             println!("{line}");
@@ -89,13 +111,12 @@ fn run_tests(cmd: &mut Command) -> Result<(), String> {
                 let count = |word: &str| {
                     rest.split(';').find_map(|part| part.trim().strip_suffix(word).and_then(|n| n.trim().rsplit(' ').next()?.parse::<u64>().ok()))
                 };
-                passed += count("passed").unwrap_or(0);
-                failed += count("failed").unwrap_or(0);
+                *passed += count("passed").unwrap_or(0);
+                *failed += count("failed").unwrap_or(0);
             }
         }
     }
     let status = child.wait().map_err(|e| e.to_string())?;
-    println!("summary: {passed} passed, {failed} failed");
     if status.success() {
         Ok(())
     } else {
