@@ -34,8 +34,9 @@ pub struct ReportArgs {
 }
 
 /// Tables other commands write into the report's folder, included when present.
-const INCLUDED: [(&str, &str); 5] = [
+const INCLUDED: [(&str, &str); 6] = [
     ("diversity.md", "Data diversity in pretraining and finetuning (the paper's Table 6 for our data; `scripts/diversity_experiment.sh`)"),
+    ("diversity-500k.md", "The same with the paper's 500k variant (`WIDE=1 scripts/diversity_experiment.sh`)"),
     ("scaling.md", "Scaling the unlabelled pretraining data (`scripts/scaling_study.sh`)"),
     ("audit.md", "Integer network against f32 (`dlepvt audit`)"),
     ("analysis.md", "What the network's outputs follow (`dlepvt analyze`)"),
