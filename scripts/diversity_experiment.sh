@@ -6,7 +6,7 @@
 # pretraining is repeated per seed and each pretrained encoder is finetuned once on each
 # finetuning set. Finished runs are kept, interrupted ones resumed; then export and
 # evaluation on the test split of every combination, seeds pooled → $DOCS.md, $DOCS.json,
-# and per run → $DOCS-seeds.md. SEEDS (default "0 1 2") picks the seeds. Needs
+# and per run → $DOCS-seeds.md (several seeds). SEEDS (default "0 1 2") picks the seeds. Needs
 # out/prepared-all. Run from the repository root.
 # Default: the 91k model on the scaled schedule (config/train-cpu.toml). The paper's 500k
 # variant: WIDE=1 (config/train-500k-cpu.toml, dlepvt built with `wide-network`, runs under
@@ -48,5 +48,7 @@ for seed in $SEEDS; do
 done
 mapfile -t tests < <(scripts/test_scenarios.sh)
 $DLEPVT eval --models "${models[@]}" --json "$DOCS.json" -- "${tests[@]}" | tee "$DOCS.md"
-# The same evaluation with one row per run: the spread between seeds.
-$DLEPVT eval --models "${per_seed[@]}" -- "${tests[@]}" > "$DOCS-seeds.md"
+# The same evaluation with one row per run: the spread between seeds (with several).
+if [ "$(wc -w <<< "$SEEDS")" -gt 1 ]; then
+  $DLEPVT eval --models "${per_seed[@]}" -- "${tests[@]}" > "$DOCS-seeds.md"
+fi
