@@ -67,6 +67,16 @@ fn parameter_counts_of_the_configurations() {
     assert!((450_000..=550_000).contains(&n), "{n}");
 }
 
+/// `config/train-500k-cpu.toml` is `config/train-500k.toml`'s model on `config/train-cpu.toml`'s
+/// schedule, so that the two Table 6 experiments differ in the model alone.
+#[test]
+fn the_scaled_500k_configuration_is_the_500k_model_on_the_scaled_schedule() {
+    let read = |name: &str| -> TrainConfig { toml::from_str(&std::fs::read_to_string(repo_root().join(name)).unwrap()).unwrap() };
+    let (big, scaled, scaled_big) = (read("config/train-500k.toml"), read("config/train-cpu.toml"), read("config/train-500k-cpu.toml"));
+    assert_eq!(scaled_big.model, big.model);
+    assert_eq!(TrainConfig { model: scaled.model, ..scaled_big }, scaled);
+}
+
 #[test]
 fn the_model_overfits_a_small_batch() {
     let (dev, _serial) = device();
