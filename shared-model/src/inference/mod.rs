@@ -5,8 +5,9 @@
 //! The network is statically sized ([`D_MODEL`], [`HEADS`], ...): a blob of other dimensions
 //! is refused. The default sizes are the firmware's (about 100k parameters); the feature
 //! `wide-network` builds the data-diversity experiment's 500k variant instead
-//! (`config/train-500k.toml`), for the host tools only. Both forward passes return the head's raw outputs per window position
-//! (standardized correction, log-sigma); [`Prediction::from_head`] turns them into metres.
+//! (`config/train-500k.toml`), for the host tools only. Both forward passes return the head's
+//! raw outputs per window position (standardized correction, log-sigma);
+//! [`Prediction::from_head`] turns them into metres.
 
 pub mod blob;
 pub mod integer;
@@ -16,32 +17,26 @@ pub mod requant;
 
 use crate::window::{MeanStd, WINDOW};
 
-/// Embedding dimension.
+/// The widths this build is sized for: `(D_MODEL, D_FF, HEAD_HIDDEN)`.
 #[cfg(not(feature = "wide-network"))]
-pub const D_MODEL: usize = 32;
-/// Embedding dimension.
+const WIDTHS: (usize, usize, usize) = (32, 128, 64);
 #[cfg(feature = "wide-network")]
-pub const D_MODEL: usize = 76;
+const WIDTHS: (usize, usize, usize) = (76, 304, 152);
+
+/// Embedding dimension.
+pub const D_MODEL: usize = WIDTHS.0;
 /// Attention heads.
 pub const HEADS: usize = 4;
 /// Dimension of one head.
 pub const HEAD_DIM: usize = D_MODEL / HEADS;
 /// Feed-forward hidden dimension.
-#[cfg(not(feature = "wide-network"))]
-pub const D_FF: usize = 128;
-/// Feed-forward hidden dimension.
-#[cfg(feature = "wide-network")]
-pub const D_FF: usize = 304;
+pub const D_FF: usize = WIDTHS.1;
 /// Encoder blocks.
 pub const ENCODER_BLOCKS: usize = 4;
 /// Decoder blocks.
 pub const DECODER_BLOCKS: usize = 2;
 /// Hidden width of the MLP head.
-#[cfg(not(feature = "wide-network"))]
-pub const HEAD_HIDDEN: usize = 64;
-/// Hidden width of the MLP head.
-#[cfg(feature = "wide-network")]
-pub const HEAD_HIDDEN: usize = 152;
+pub const HEAD_HIDDEN: usize = WIDTHS.2;
 /// Head outputs: standardized correction and log-sigma.
 pub const OUTPUTS: usize = 2;
 /// Rows of the constellation embedding table.
