@@ -8,7 +8,7 @@ use host_trainer::labels::ClockGraphConfig;
 use host_trainer::model::batch::{Batch, Sequence, SequenceSet};
 use host_trainer::model::config::{ModelConfig, StageConfig, TrainConfig};
 use host_trainer::model::network::{parameter_values, DleModel};
-use host_trainer::model::train::{batch_loss, step_gradients, train, validate, Route, RunFiles, TrainData};
+use host_trainer::model::train::{batch_loss, step_gradients, train, validate, Route, RunFiles, TrainData, TrainProgress};
 use host_trainer::rng::Rng;
 use host_trainer::prepare::prepare;
 use host_trainer::scenario::load_scenario;
@@ -155,11 +155,18 @@ fn resume_after_an_interruption_gives_the_same_weights() {
     let cfg = tiny();
     let (a, b) = (run_dir("resume-a"), run_dir("resume-b"));
     train(Route::Sprvo, &cfg, &data, &correction, &a, false, None, None, &dev, &mut |_| {}).unwrap();
-    let partial = train(Route::Sprvo, &cfg, &data, &correction, &b, false, None, Some(1), &dev, &mut |_| {}).unwrap();
+    let mut reported = Vec::new();
+    let mut report = |p: TrainProgress| {
+        if let TrainProgress::Epoch(m) = p {
+            reported.push(m);
+        }
+    };
+    let partial = train(Route::Sprvo, &cfg, &data, &correction, &b, false, None, Some(1), &dev, &mut report).unwrap();
     assert_eq!(partial.history.len(), 1);
     assert!(!RunFiles::new(&b).model().exists(), "an interrupted run writes no final model");
-    let resumed = train(Route::Sprvo, &cfg, &data, &correction, &b, true, None, None, &dev, &mut |_| {}).unwrap();
+    let resumed = train(Route::Sprvo, &cfg, &data, &correction, &b, true, None, None, &dev, &mut report).unwrap();
     assert_eq!(resumed.history.len(), 2);
+    assert_eq!(reported, resumed.history, "each epoch is reported once, as it ends, also across the resume");
     let load = |dir: &PathBuf| parameter_values(&DleModel::supervised(&cfg.model, &Device::flex()).load_file(RunFiles::new(dir).model()));
     let (wa, wb) = (load(&a), load(&b));
     let differing = wa.iter().zip(&wb).filter(|(x, y)| x != y).count();

@@ -6,7 +6,7 @@ use crate::prepared::{read_prepared_folders, Prepared};
 use host_trainer::model::batch::SequenceSet;
 use host_trainer::model::config::TrainConfig;
 use host_trainer::model::network::DleModel;
-use host_trainer::model::train::{train, Route, TrainData};
+use host_trainer::model::train::{train, EpochMetrics, Route, TrainData, TrainProgress};
 use host_trainer::split::{read_split, SplitName};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -135,24 +135,30 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     std::fs::write(args.out.join("train.toml"), toml::to_string(&cfg)?)?;
     let bar = ProgressBar::new(0);
     bar.set_style(ProgressStyle::with_template("epoch {msg} [{bar:30}] {pos}/{len}").unwrap_or_else(|_| ProgressStyle::default_bar()));
-    let outcome = train(route, &cfg, &data, &correction, &args.out, args.resume, args.encoder.as_deref(), None, &device, &mut |p| {
-        bar.set_length(p.steps as u64);
-        bar.set_position(p.step as u64);
-        bar.set_message(format!("{}/{} loss {:.4} lr {:.2e} {:.0} tokens/s", p.epoch, p.epochs, p.loss, p.learning_rate, p.tokens_per_s));
+    train(route, &cfg, &data, &correction, &args.out, args.resume, args.encoder.as_deref(), None, &device, &mut |p| match p {
+        TrainProgress::Step(p) => {
+            bar.set_length(p.steps as u64);
+            bar.set_position(p.step as u64);
+            bar.set_message(format!("{}/{} loss {:.4} lr {:.2e} {:.0} tokens/s", p.epoch, p.epochs, p.loss, p.learning_rate, p.tokens_per_s));
+        }
+        // Printed as each epoch ends (above the bar, and into logs without a terminal).
+        TrainProgress::Epoch(h) => bar.suspend(|| println!("{}", epoch_line(&h))),
     })
     .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
-    for h in &outcome.history {
-        println!(
-            "epoch {:>3}: train {:.4}  val {}  MAE {}  ±σ coverage {}  {:.0} tokens/s",
-            h.epoch,
-            h.train_loss,
-            h.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
-            h.val_mae_m.map_or("-".into(), |v| format!("{v:.3} m")),
-            h.val_sigma_coverage.map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
-            h.tokens_per_s
-        );
-    }
     println!("model, metrics.json and curve.csv in {}", args.out.display());
     Ok(())
+}
+
+/// One epoch's line of the training log.
+fn epoch_line(h: &EpochMetrics) -> String {
+    format!(
+        "epoch {:>3}: train {:.4}  val {}  MAE {}  ±σ coverage {}  {:.0} tokens/s",
+        h.epoch,
+        h.train_loss,
+        h.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+        h.val_mae_m.map_or("-".into(), |v| format!("{v:.3} m")),
+        h.val_sigma_coverage.map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
+        h.tokens_per_s
+    )
 }

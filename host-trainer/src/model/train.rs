@@ -69,6 +69,15 @@ pub struct EpochMetrics {
     pub val_sigma_coverage: Option<f64>,
 }
 
+/// What [`train`] reports while it runs.
+#[derive(Debug, Clone, Copy)]
+pub enum TrainProgress {
+    /// A step has finished (for a progress bar).
+    Step(StepProgress),
+    /// An epoch has finished, validated and been checkpointed.
+    Epoch(EpochMetrics),
+}
+
 /// Progress of a step, for a progress bar.
 #[derive(Debug, Clone, Copy)]
 pub struct StepProgress {
@@ -448,6 +457,8 @@ pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &Sequenc
 
 /// Trains `route`; resumes from the checkpoint in `dir` when `resume` is set and one exists.
 /// `stop_after_epochs` ends the run early (after a checkpoint), as an interruption would.
+/// `progress` hears of every step and of every epoch trained by this call (not of the epochs
+/// a resumed checkpoint already holds), each epoch after its checkpoint is written.
 #[allow(clippy::too_many_arguments)]
 pub fn train(
     route: Route,
@@ -459,7 +470,7 @@ pub fn train(
     encoder_from: Option<&Path>,
     stop_after_epochs: Option<usize>,
     device: &Device,
-    progress: &mut dyn FnMut(StepProgress),
+    progress: &mut dyn FnMut(TrainProgress),
 ) -> Result<TrainOutcome, String> {
     let files = RunFiles::new(dir);
     std::fs::create_dir_all(dir).map_err(|e| io(e, dir))?;
@@ -501,13 +512,15 @@ pub fn train(
             model = optim.step(lr, model, grads);
             state.steps_done += 1;
             let elapsed = start.elapsed().as_secs_f64().max(1e-9);
-            progress(StepProgress { epoch, epochs: stage.epochs, step, steps: steps_per_epoch, loss: loss_sum / step as f64, learning_rate: lr, tokens_per_s: tokens as f64 / elapsed });
+            progress(TrainProgress::Step(StepProgress { epoch, epochs: stage.epochs, step, steps: steps_per_epoch, loss: loss_sum / step as f64, learning_rate: lr, tokens_per_s: tokens as f64 / elapsed }));
         }
         let tokens_per_s = tokens as f64 / start.elapsed().as_secs_f64().max(1e-9);
         let val = validate(route, cfg, &model, &data.validation, correction, device)?;
-        state.history.push(EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss: val.loss, val_mae_m: val.mae_m, val_sigma_coverage: val.sigma_coverage });
+        let metrics = EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss: val.loss, val_mae_m: val.mae_m, val_sigma_coverage: val.sigma_coverage };
+        state.history.push(metrics);
         state.epochs_done = epoch;
         save_checkpoint(&files, &model, &optim, &state)?;
+        progress(TrainProgress::Epoch(metrics));
     }
     let outcome = TrainOutcome {
         route,
