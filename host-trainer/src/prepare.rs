@@ -20,6 +20,10 @@ use shared_model::window::{FeatureStats, MeanStd, Window};
 
 /// Version of the statistics file.
 pub const STATS_VERSION: u32 = 1;
+/// Relative difference up to which two statistics files describe the same training data: it
+/// lets through the last digits that numerics changes move (a token more or less, f32 sums),
+/// not another split or another preparation.
+pub const STATS_TOLERANCE: f64 = 1e-3;
 /// Percentile of rover C/N0 per elevation bin taken as "clear sky".
 const TEMPLATE_PERCENTILE: f64 = 90.0;
 /// Template used for bins without any training measurement: a typical u-blox L1 clear-sky
@@ -82,6 +86,36 @@ impl Stats {
     /// The UD template.
     pub fn template(&self) -> Cn0Template {
         Cn0Template { cn0: self.cn0_template }
+    }
+
+    /// Whether `other` describes the same training data within [`STATS_TOLERANCE`]: the same
+    /// version and scenarios, the token counts, standard deviations and template values within
+    /// the tolerance relative to their size, the means relative to their standard deviation.
+    /// `Err` names the first difference.
+    pub fn check_close_to(&self, other: &Stats) -> Result<(), String> {
+        if self.version != other.version {
+            return Err(format!("statistics version {} against {}", self.version, other.version));
+        }
+        if self.train_scenarios != other.train_scenarios {
+            return Err("other training scenarios".into());
+        }
+        let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= STATS_TOLERANCE * scale.abs();
+        if !close(self.train_tokens as f64, other.train_tokens as f64, self.train_tokens.max(other.train_tokens) as f64) {
+            return Err(format!("{} training tokens against {}", self.train_tokens, other.train_tokens));
+        }
+        let moments = |s: &Stats| [("time", s.time), ("correction", s.correction)].into_iter().chain(s.velocity.map(|m| ("velocity", m))).chain(s.mp.map(|m| ("multipath indicator", m)));
+        for ((name, a), (_, b)) in moments(self).zip(moments(other)) {
+            let (mean, std) = ((f64::from(a.mean), f64::from(b.mean)), (f64::from(a.std), f64::from(b.std)));
+            if !close(mean.0, mean.1, std.0.max(std.1)) || !close(std.0, std.1, std.0.max(std.1)) {
+                return Err(format!("{name} mean/std {}/{} against {}/{}", a.mean, a.std, b.mean, b.std));
+            }
+        }
+        for (bin, (a, b)) in self.cn0_template.iter().zip(&other.cn0_template).enumerate() {
+            if !close(f64::from(*a), f64::from(*b), f64::from(a.abs().max(b.abs()))) {
+                return Err(format!("C/N0 template bin {bin}: {a} against {b} dB-Hz"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -287,5 +321,52 @@ fn training_stats(datasets: &[Dataset], split: &Split, template: Cn0Template) ->
         mp: [moments(&mp[0]), moments(&mp[1]), moments(&mp[2]), moments(&mp[3]), moments(&mp[4])],
         correction: moments(&correction),
         cn0_template: template.cn0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stats() -> Stats {
+        let m = |mean, std| Moments { mean, std };
+        Stats {
+            version: STATS_VERSION,
+            train_scenarios: vec!["a".into(), "b".into()],
+            train_tokens: 714_524,
+            time: m(-4.5, 2.9),
+            velocity: [m(-0.335, 10.8), m(-0.33, 9.6), m(0.0, 0.4)],
+            mp: [m(0.1, 1.0), m(0.2, 2.0), m(0.3, 3.0), m(0.4, 4.0), m(0.5, 5.0)],
+            correction: m(0.8657635, 0.94264114),
+            cn0_template: FALLBACK_TEMPLATE,
+        }
+    }
+
+    #[test]
+    fn statistics_that_differ_in_their_last_digits_are_close_and_other_data_is_not() {
+        let a = stats();
+        let against = |change: fn(&mut Stats)| {
+            let mut c = a.clone();
+            change(&mut c);
+            a.check_close_to(&c)
+        };
+        // The differences between two preparations of the same split across a numerics change.
+        assert_eq!(
+            against(|c| {
+                c.train_tokens += 1;
+                c.correction = Moments { mean: 0.8657664, std: 0.9426437 };
+                c.velocity[0].mean = -0.33539534;
+            }),
+            Ok(())
+        );
+        let why = |change| against(change).unwrap_err();
+        assert!(why(|c| drop(c.train_scenarios.pop())).contains("scenarios"));
+        assert!(why(|c| c.train_tokens += 2_000).contains("tokens"));
+        assert!(why(|c| c.mp[4].std *= 1.01).contains("multipath"));
+        // A mean near zero compares by the feature's spread, not by its own size.
+        assert!(why(|c| c.velocity[2].mean = 0.01).contains("velocity"));
+        assert_eq!(against(|c| c.velocity[2].mean = 1e-4), Ok(()));
+        assert!(why(|c| c.cn0_template[3] += 0.5).contains("template bin 3"));
+        assert!(why(|c| c.version += 1).contains("version"));
     }
 }

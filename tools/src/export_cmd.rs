@@ -35,8 +35,10 @@ pub struct ExportArgs {
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let run = RunDir::open(&args.run)?;
     let prepared = read_prepared(&args.data)?;
-    if prepared.stats != run.stats {
-        anyhow::bail!("{} was prepared with other statistics than the run {} was trained on", args.data.display(), args.run.display());
+    // The calibration windows are standardized with the run's own statistics; the data only
+    // has to be the run's training data, as a preparation by another build leaves it.
+    if let Err(why) = run.stats.check_close_to(&prepared.stats) {
+        anyhow::bail!("{} was prepared with other statistics than the run {} was trained on: {why}", args.data.display(), args.run.display());
     }
     let split = read_split(&args.split)?;
     let correction = run.stats.correction.into();
