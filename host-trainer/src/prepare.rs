@@ -105,8 +105,8 @@ impl Stats {
         }
         let moments = |s: &Stats| [("time", s.time), ("correction", s.correction)].into_iter().chain(s.velocity.map(|m| ("velocity", m))).chain(s.mp.map(|m| ("multipath indicator", m)));
         for ((name, a), (_, b)) in moments(self).zip(moments(other)) {
-            let (mean, std) = ((f64::from(a.mean), f64::from(b.mean)), (f64::from(a.std), f64::from(b.std)));
-            if !close(mean.0, mean.1, std.0.max(std.1)) || !close(std.0, std.1, std.0.max(std.1)) {
+            let spread = f64::from(a.std.max(b.std));
+            if !close(a.mean.into(), b.mean.into(), spread) || !close(a.std.into(), b.std.into(), spread) {
                 return Err(format!("{name} mean/std {}/{} against {}/{}", a.mean, a.std, b.mean, b.std));
             }
         }
