@@ -1,15 +1,19 @@
-//! The baseline over a whole scenario: clock-jump repair of both receivers, base epoch
-//! matching, one `shared_model::baseline::solve_epoch` per rover epoch, errors against truth.
+//! The initial fix over a whole scenario: the base receiver's clock jumps repaired and its
+//! epochs sorted, then every rover epoch through `shared_model::driver::EpochDriver` (the
+//! rover's clock-jump repair, the base epoch, the initial WLS and the tokens, as the
+//! co-processor and every other path do), errors against truth.
 
 use crate::evaluation::{error_stats, ErrorStats};
 use crate::scenario::{Category, Scenario};
 use shared_model::atmosphere::Klobuchar;
-use shared_model::baseline::{solve_epoch, Base, BaselineError, BaselineFix, Mode, Rejections};
+use shared_model::baseline::{BaselineFix, Mode, Rejections};
 use shared_model::clock_jump::ClockJumpRepair;
+use shared_model::driver::{BaseCandidates, EpochDriver, EpochFailure};
 use shared_model::geometry::{ecef_to_enu, ecef_to_geodetic};
 use shared_model::observables::ObsEpoch;
 use shared_model::solver::SolverConfig;
 use shared_model::time::GpsTime;
+use shared_model::tokens::{Cn0Template, RuleCounts, Token};
 use shared_model::Vec3;
 
 /// Options of a baseline run.
@@ -19,13 +23,13 @@ pub struct BaselineOptions {
     pub force_ud: bool,
     /// Solver noise model, mask and robust mode.
     pub solver: SolverConfig,
-    /// Largest rover−base epoch time difference (s) for single differencing.
-    pub max_base_age_s: f64,
+    /// UD clear-sky C/N0 template of the tokens (C/N0 ratio substitute).
+    pub template: Cn0Template,
 }
 
 impl Default for BaselineOptions {
     fn default() -> Self {
-        BaselineOptions { force_ud: false, solver: SolverConfig::default(), max_base_age_s: 1.5 }
+        BaselineOptions { force_ud: false, solver: SolverConfig::default(), template: Cn0Template::TYPICAL_U_BLOX_L1 }
     }
 }
 
@@ -38,15 +42,6 @@ pub struct PositionError {
     pub horizontal: f64,
 }
 
-/// Why a rover epoch has no fix.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum EpochFailure {
-    /// SD mode and no base epoch within the allowed age.
-    NoBaseEpoch,
-    /// The baseline solver failed.
-    Baseline(BaselineError),
-}
-
 /// One rover epoch of a run.
 #[derive(Debug, Clone)]
 pub struct EpochOutcome {
@@ -54,6 +49,8 @@ pub struct EpochOutcome {
     pub tag: GpsTime,
     /// The fix or why there is none.
     pub result: Result<BaselineFix, EpochFailure>,
+    /// The fix's tokens, one per measurement (none without a fix).
+    pub tokens: Vec<Token>,
     /// Error against truth, when both exist.
     pub error: Option<PositionError>,
 }
@@ -71,6 +68,8 @@ pub struct BaselineRun {
     pub base_clock_jumps: u32,
     /// Observations that gave no measurement, summed over epochs.
     pub rejections: Rejections,
+    /// The tokens' counts by inclusion rule.
+    pub rule_counts: RuleCounts,
 }
 
 /// Per-scenario summary: the printed table row.
@@ -103,64 +102,43 @@ impl RunSummary {
     }
 }
 
-/// Applies clock-jump repair to a receiver's epochs in place; returns the jumps found.
-pub fn repair_clock_jumps(epochs: &mut [ObsEpoch]) -> u32 {
-    let mut repair = ClockJumpRepair::new();
-    for e in epochs.iter_mut() {
-        repair.repair(e);
-    }
-    repair.jumps()
-}
-
-/// The base epoch nearest `t` within `max_age` seconds (`epochs` sorted by time).
-fn nearest_epoch(epochs: &[ObsEpoch], t: GpsTime, max_age: f64) -> Option<&ObsEpoch> {
-    let i = epochs.partition_point(|e| e.time.diff(t) < 0.0);
-    [i.checked_sub(1), Some(i)]
-        .into_iter()
-        .flatten()
-        .filter_map(|k| epochs.get(k))
-        .min_by(|a, b| a.time.diff(t).abs().total_cmp(&b.time.diff(t).abs()))
-        .filter(|e| e.time.diff(t).abs() <= max_age)
-}
-
 /// Error of `pos` against the truth position `truth`.
 pub fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
     let enu = ecef_to_enu(&(pos - truth), &ecef_to_geodetic(truth));
     PositionError { d3: (pos - truth).norm(), horizontal: (enu.x * enu.x + enu.y * enu.y).sqrt() }
 }
 
-/// A scenario's receivers ready for epoch-by-epoch processing: clock jumps repaired, base
-/// epochs sorted (SD mode) and the broadcast ionosphere.
-pub struct ReceiverStreams {
-    /// Rover epochs after clock-jump repair.
-    pub rover: Vec<ObsEpoch>,
+/// A scenario's receivers ready for epoch-by-epoch processing: the base epochs with their
+/// clock jumps repaired and sorted (SD mode), the broadcast ionosphere. The rover epochs stay
+/// raw: the epoch driver repairs them in order.
+pub struct ReceiverStreams<'s> {
+    /// Rover epochs as recorded.
+    pub rover: &'s [ObsEpoch],
     /// Base epochs (sorted), surveyed position, in SD mode.
     pub base: Option<(Vec<ObsEpoch>, Vec3)>,
-    /// Rover clock jumps repaired.
-    pub rover_clock_jumps: u32,
     /// Base clock jumps repaired.
     pub base_clock_jumps: u32,
     /// Broadcast ionosphere (default coefficients when the navigation data has none).
     pub klobuchar: Klobuchar,
-    /// Largest rover−base epoch time difference (s).
-    pub max_base_age_s: f64,
 }
 
-impl ReceiverStreams {
+impl<'s> ReceiverStreams<'s> {
     /// The streams of `scenario`; SD when it has a base and neither the options nor the
     /// manifest ask for UD.
-    pub fn new(scenario: &Scenario, opts: &BaselineOptions) -> Self {
-        let mut rover = scenario.rover.epochs.clone();
-        let rover_clock_jumps = repair_clock_jumps(&mut rover);
+    pub fn new(scenario: &'s Scenario, opts: &BaselineOptions) -> Self {
         let mut base_clock_jumps = 0;
         let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
             let mut epochs = b.obs.epochs.clone();
-            base_clock_jumps = repair_clock_jumps(&mut epochs);
+            let mut repair = ClockJumpRepair::new();
+            for e in epochs.iter_mut() {
+                repair.repair(e);
+            }
+            base_clock_jumps = repair.jumps();
             epochs.sort_by(|x, y| x.time.diff(y.time).total_cmp(&0.0));
             (epochs, b.position)
         });
         let klobuchar = scenario.nav.klobuchar.unwrap_or(Klobuchar::DEFAULT);
-        ReceiverStreams { rover, base, rover_clock_jumps, base_clock_jumps, klobuchar, max_base_age_s: opts.max_base_age_s }
+        ReceiverStreams { rover: &scenario.rover.epochs, base, base_clock_jumps, klobuchar }
     }
 
     /// SD or UD.
@@ -172,13 +150,13 @@ impl ReceiverStreams {
         }
     }
 
-    /// The base epoch for a rover epoch at `t`: `Ok(None)` in UD mode, an error when SD
-    /// mode has no base epoch close enough.
-    pub fn base_for(&self, t: GpsTime) -> Result<Option<Base<'_>>, EpochFailure> {
-        match &self.base {
-            None => Ok(None),
-            Some((epochs, pos)) => nearest_epoch(epochs, t, self.max_base_age_s).map(|e| Some(Base { epoch: e, position: *pos })).ok_or(EpochFailure::NoBaseEpoch),
-        }
+    /// What a rover epoch at `t` may difference against (SD mode): the base epochs either
+    /// side of `t`; `None` in UD mode.
+    pub fn base_for(&self, t: GpsTime) -> Option<BaseCandidates<'_>> {
+        let (epochs, position) = self.base.as_ref()?;
+        let i = epochs.partition_point(|e| e.time.diff(t) < 0.0);
+        let at = |k: Option<usize>| k.and_then(|k| epochs.get(k));
+        Some(BaseCandidates { position: *position, epochs: [at(i.checked_sub(1)), at(Some(i))] })
     }
 }
 
@@ -188,31 +166,34 @@ pub fn error_at(scenario: &Scenario, t: GpsTime, pos: &Vec3) -> Option<PositionE
     Some(error_against(pos, &truth))
 }
 
-/// Runs the baseline on every rover epoch; `progress` is called once per epoch.
+/// Runs the epoch driver on every rover epoch; `progress` is called once per epoch.
 pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> BaselineRun {
     let streams = ReceiverStreams::new(scenario, opts);
     let mut run = BaselineRun {
         mode: streams.mode(),
         epochs: Vec::with_capacity(streams.rover.len()),
-        rover_clock_jumps: streams.rover_clock_jumps,
+        rover_clock_jumps: 0,
         base_clock_jumps: streams.base_clock_jumps,
         rejections: Rejections::default(),
+        rule_counts: RuleCounts::default(),
     };
-    let mut previous: Option<Vec3> = None;
-    for epoch in &streams.rover {
-        let result = streams.base_for(epoch.time).and_then(|b| {
-            solve_epoch(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar, &opts.solver, previous).map_err(EpochFailure::Baseline)
-        });
+    let mut driver = EpochDriver::new(opts.solver, opts.template);
+    let (mut fix, mut tokens) = (BaselineFix::EMPTY, heapless::Vec::new());
+    for raw in streams.rover {
+        let mut epoch = raw.clone();
+        driver.repair(&mut epoch);
+        let result = driver.step_into(&epoch, streams.base_for(epoch.time).as_ref(), &scenario.nav.ephemerides, &streams.klobuchar, &mut fix, &mut tokens);
         match &result {
-            Ok(fix) => run.rejections.add(&fix.epoch.rejections),
-            Err(EpochFailure::Baseline(e)) => run.rejections.add(&e.rejections),
-            Err(EpochFailure::NoBaseEpoch) => {}
+            Ok(()) => run.rejections.add(&fix.epoch.rejections),
+            Err(EpochFailure::Initial(e)) => run.rejections.add(&e.rejections),
+            Err(EpochFailure::NoBase) => {}
         }
-        previous = result.as_ref().ok().map(|f| f.pvt.pos);
+        let result = result.map(|()| fix.clone());
         let error = result.as_ref().ok().and_then(|fix| error_at(scenario, fix.time, &fix.pvt.pos));
-        run.epochs.push(EpochOutcome { tag: epoch.time, result, error });
+        run.epochs.push(EpochOutcome { tag: epoch.time, result, tokens: tokens.to_vec(), error });
         progress();
     }
+    (run.rover_clock_jumps, run.rule_counts) = (driver.clock_jumps(), *driver.rule_counts());
     run
 }
 

@@ -1,6 +1,8 @@
-//! DLE-PVT over a whole scenario: the `shared-model` engine fed epoch by epoch, only on the
-//! epochs of one split (the engine restarts at every block boundary, as training windows
-//! do), with the 3D errors of the reference baseline and of DLE-PVT against truth.
+//! DLE-PVT over a whole scenario: the `shared-model` engine fed every rover epoch in order,
+//! evaluated on the epochs of one split. Epochs of other splits go through the engine's epoch
+//! driver only ([`Engine::skip`]): clock repair, fixes and tokens are those of `prepare` and
+//! of the co-processor, and the window's history ends at every block boundary, as training
+//! windows do. Gives the 3D errors of the reference baseline and of DLE-PVT against truth.
 
 use crate::baseline_run::{error_against, BaselineOptions, ReceiverStreams};
 use crate::scenario::{Category, Scenario};
@@ -68,20 +70,18 @@ pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName,
     let name = &scenario.manifest.name;
     let start = streams.rover.first().map_or(GpsTime::new(0, 0.0), |e| e.time);
     let mut eval = ScenarioEval { name: name.clone(), category: scenario.manifest.category, mode: streams.mode(), epochs: Vec::new() };
-    let mut inside = false;
-    for epoch in &streams.rover {
+    let nav = &scenario.nav.ephemerides;
+    for raw in streams.rover {
         progress();
+        let mut epoch = raw.clone();
+        engine.repair(&mut epoch);
+        let base = streams.base_for(epoch.time);
         if split.of(name, epoch.time.diff(start)) != Some(which) {
-            if inside {
-                engine.reset();
-            }
-            inside = false;
+            engine.skip(&epoch, base.as_ref(), nav, &streams.klobuchar);
             continue;
         }
-        inside = true;
         let mut out = DleEpoch { tag: epoch.time, baseline: None, dle: None, positions: Positions::default(), tokens: Vec::new() };
-        let base = streams.base_for(epoch.time);
-        if let Ok(Ok(r)) = base.map(|b| engine.step(epoch, b.as_ref(), &scenario.nav.ephemerides, &streams.klobuchar)) {
+        if let Ok(r) = engine.step(&epoch, base.as_ref(), nav, &streams.klobuchar) {
             let t = r.initial.time;
             out.positions = Positions {
                 baseline: r.baseline.as_ref().and_then(|b| b.as_ref().ok()).map(|p| p.pos),

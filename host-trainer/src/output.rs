@@ -1,7 +1,8 @@
 //! Solution files: RTKLIB-style `.pos` (readable by RTKPLOT and RTKLIB tools) and a CSV with
 //! every epoch, including the ones without a fix and the error against truth.
 
-use crate::baseline_run::{BaselineRun, EpochFailure};
+use crate::baseline_run::BaselineRun;
+use shared_model::driver::EpochFailure;
 use shared_model::baseline::Mode;
 use shared_model::geometry::{ecef_to_geodetic, enu_rotation, Geodetic};
 use shared_model::Mat3;
@@ -99,8 +100,8 @@ pub fn csv_text(run: &BaselineRun) -> String {
             }
             Err(f) => {
                 let why = match f {
-                    EpochFailure::NoBaseEpoch => "no_base_epoch".to_string(),
-                    EpochFailure::Baseline(b) => format!("{:?}", b.solve).replace([' ', ',', '{', '}', ':'], ""),
+                    EpochFailure::NoBase => "no_base_epoch".to_string(),
+                    EpochFailure::Initial(b) => format!("{:?}", b.solve).replace([' ', ',', '{', '}', ':'], ""),
                 };
                 let _ = writeln!(s, "{},{:.4},{why},,,,,,,,,,,,", e.tag.week(), e.tag.tow());
             }

@@ -1,10 +1,12 @@
 //! `prepare`: scenarios → baseline → labels → tokens → one [`Dataset`] per scenario, plus the
 //! standardization statistics of the training split ([`Stats`], which travel with the model).
 //!
-//! Order of work: every scenario's baseline is run first; the UD clear-sky C/N0 template is
-//! fitted on the training split's measurements (90th percentile of rover C/N0 per 10°
-//! elevation bin); then every scenario is labelled and tokenized with that template; finally
-//! the feature and correction statistics are taken over the training split's included tokens.
+//! Order of work: every scenario's initial fixes are run first, for the UD clear-sky C/N0
+//! template fitted on the training split's measurements (90th percentile of rover C/N0 per
+//! 10° elevation bin); then every scenario runs again through the epoch driver with that
+//! template ([`run_baseline`]: the fixes and tokens the engine and the co-processor make of
+//! the same epochs) and is labelled; finally the feature and correction statistics are taken
+//! over the training split's included tokens.
 
 use crate::baseline_run::{run_baseline, BaselineOptions, BaselineRun};
 use crate::dataset::{Dataset, TokenRecord};
@@ -15,7 +17,7 @@ use crate::split::{Split, SplitName};
 use serde::{Deserialize, Serialize};
 use shared_model::baseline::Mode;
 use shared_model::time::GpsTime;
-use shared_model::tokens::{Cn0Template, RuleCounts, Tokenizer, MP_INDICATORS, TEMPLATE_BINS};
+use shared_model::tokens::{Cn0Template, RuleCounts, MP_INDICATORS, TEMPLATE_BINS};
 use shared_model::window::{FeatureStats, MeanStd, Window};
 
 /// Version of the statistics file.
@@ -24,11 +26,9 @@ pub const STATS_VERSION: u32 = 1;
 /// lets through the last digits that numerics changes move (a token more or less, f32 sums),
 /// not another split or another preparation.
 pub const STATS_TOLERANCE: f64 = 1e-3;
-/// Percentile of rover C/N0 per elevation bin taken as "clear sky".
+/// Percentile of rover C/N0 per elevation bin taken as "clear sky" (bins without any
+/// training measurement keep [`Cn0Template::TYPICAL_U_BLOX_L1`]).
 const TEMPLATE_PERCENTILE: f64 = 90.0;
-/// Template used for bins without any training measurement: a typical u-blox L1 clear-sky
-/// curve (dB-Hz at 5°, 15°, ..., 85°).
-const FALLBACK_TEMPLATE: [f32; TEMPLATE_BINS] = [34.0, 38.0, 41.0, 43.0, 45.0, 46.0, 47.0, 48.0, 48.0];
 
 /// Mean and standard deviation, as stored in the statistics file.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -168,12 +168,15 @@ fn seconds_in(run: &BaselineRun, t: GpsTime) -> f64 {
     run.epochs.first().map_or(0.0, |e| t.diff(e.tag))
 }
 
-fn fit_template(runs: &[(&Scenario, BaselineRun)], split: &Split) -> [f32; TEMPLATE_BINS] {
+/// Fits the template on the training split's fixes of `scenarios`.
+fn fit_template(scenarios: &[Scenario], split: &Split, baseline: &BaselineOptions, progress: &mut dyn FnMut(&str)) -> Cn0Template {
     let mut bins: Vec<Vec<f64>> = vec![Vec::new(); TEMPLATE_BINS];
-    for (sc, run) in runs {
+    for sc in scenarios {
+        progress(&format!("baseline {}", sc.manifest.name));
+        let run = run_baseline(sc, baseline, &mut || {});
         for e in &run.epochs {
             let Ok(fix) = &e.result else { continue };
-            if split.of(&sc.manifest.name, seconds_in(run, e.tag)) != Some(SplitName::Train) {
+            if split.of(&sc.manifest.name, seconds_in(&run, e.tag)) != Some(SplitName::Train) {
                 continue;
             }
             for (m, s) in fix.epoch.measurements.iter().zip(&fix.pvt.sats) {
@@ -184,8 +187,8 @@ fn fit_template(runs: &[(&Scenario, BaselineRun)], split: &Split) -> [f32; TEMPL
             }
         }
     }
-    let mut t = FALLBACK_TEMPLATE;
-    for (slot, b) in t.iter_mut().zip(&bins) {
+    let mut t = Cn0Template::TYPICAL_U_BLOX_L1;
+    for (slot, b) in t.cn0.iter_mut().zip(&bins) {
         if let Some(p) = percentile(b, TEMPLATE_PERCENTILE) {
             *slot = p as f32;
         }
@@ -193,33 +196,21 @@ fn fit_template(runs: &[(&Scenario, BaselineRun)], split: &Split) -> [f32; TEMPL
     t
 }
 
-fn baselines<'a>(scenarios: &'a [Scenario], baseline: &BaselineOptions, progress: &mut dyn FnMut(&str)) -> Vec<(&'a Scenario, BaselineRun)> {
-    scenarios
-        .iter()
-        .map(|sc| {
-            progress(&format!("baseline {}", sc.manifest.name));
-            (sc, run_baseline(sc, baseline, &mut || {}))
-        })
-        .collect()
-}
-
-/// Labels and tokenizes every run with `template`: one dataset and one summary per scenario.
-fn tokenize(runs: &[(&Scenario, BaselineRun)], template: &Cn0Template, clock: &ClockGraphConfig, progress: &mut dyn FnMut(&str)) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
+/// Runs, labels and tokenizes every scenario with `template`: one dataset and one summary
+/// per scenario.
+fn tokenize(scenarios: &[Scenario], baseline: &BaselineOptions, template: &Cn0Template, clock: &ClockGraphConfig, progress: &mut dyn FnMut(&str)) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
     let mut datasets = Vec::new();
     let mut summaries = Vec::new();
-    for (sc, run) in runs {
+    let options = BaselineOptions { template: *template, ..*baseline };
+    for sc in scenarios {
         progress(&format!("labels and tokens {}", sc.manifest.name));
-        let labels = sc.truth.as_ref().map(|t| label_run(run, t, clock));
-        let mut tokenizer = Tokenizer::new();
+        let run = run_baseline(sc, &options, &mut || {});
+        let labels = sc.truth.as_ref().map(|t| label_run(&run, t, clock));
         let mut records = Vec::new();
         let mut labelled = Vec::new();
         for (k, e) in run.epochs.iter().enumerate() {
-            let Ok(fix) = &e.result else {
-                tokenizer.reset();
-                continue;
-            };
             let epoch_labels = labels.as_ref().and_then(|l| l[k].as_ref());
-            for (i, token) in tokenizer.tokens(fix, template).into_iter().enumerate() {
+            for (i, token) in e.tokens.iter().copied().enumerate() {
                 let label = epoch_labels.and_then(|l| l.get(i).copied()).filter(|v| v.is_finite()).map(|v| v as f32);
                 if let (Some(l), true) = (label, token.exclusion.included()) {
                     labelled.push(f64::from(l));
@@ -231,7 +222,7 @@ fn tokenize(runs: &[(&Scenario, BaselineRun)], template: &Cn0Template, clock: &C
             name: sc.manifest.name.clone(),
             mode: run.mode,
             epochs: run.epochs.len(),
-            counts: *tokenizer.counts(),
+            counts: run.rule_counts,
             labels: label_stats(&labelled),
         });
         datasets.push(Dataset {
@@ -254,9 +245,8 @@ pub fn prepare(
     clock: &ClockGraphConfig,
     progress: &mut dyn FnMut(&str),
 ) -> (Vec<Dataset>, Stats, Vec<ScenarioSummary>) {
-    let runs = baselines(scenarios, baseline, progress);
-    let template = Cn0Template { cn0: fit_template(&runs, split) };
-    let (datasets, summaries) = tokenize(&runs, &template, clock, progress);
+    let template = fit_template(scenarios, split, baseline, progress);
+    let (datasets, summaries) = tokenize(scenarios, baseline, &template, clock, progress);
     let stats = training_stats(&datasets, split, template);
     (datasets, stats, summaries)
 }
@@ -271,8 +261,7 @@ pub fn prepare_with_stats(
     clock: &ClockGraphConfig,
     progress: &mut dyn FnMut(&str),
 ) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
-    let runs = baselines(scenarios, baseline, progress);
-    tokenize(&runs, &stats.template(), clock, progress)
+    tokenize(scenarios, baseline, &stats.template(), clock, progress)
 }
 
 fn training_stats(datasets: &[Dataset], split: &Split, template: Cn0Template) -> Stats {
@@ -338,7 +327,7 @@ mod tests {
             velocity: [m(-0.335, 10.8), m(-0.33, 9.6), m(0.0, 0.4)],
             mp: [m(0.1, 1.0), m(0.2, 2.0), m(0.3, 3.0), m(0.4, 4.0), m(0.5, 5.0)],
             correction: m(0.8657635, 0.94264114),
-            cn0_template: FALLBACK_TEMPLATE,
+            cn0_template: Cn0Template::TYPICAL_U_BLOX_L1.cn0,
         }
     }
 

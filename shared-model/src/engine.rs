@@ -1,5 +1,5 @@
-//! The DLE-PVT engine, fed epoch by epoch: initial WLS ([`crate::baseline`]) → tokens →
-//! window → network → MAPA.
+//! The DLE-PVT engine, fed epoch by epoch: the epoch driver ([`crate::driver`]: clock-jump
+//! repair, base epoch, initial WLS, tokens) → window → network → MAPA.
 //!
 //! MAPA (the paper's section 6): each code observable whose token went through the network
 //! gets its correction subtracted and the predicted σ as its noise; every other observable
@@ -10,7 +10,8 @@
 //! *reference baseline* the evaluation compares against, as in the paper.
 
 use crate::atmosphere::Klobuchar;
-use crate::baseline::{solve_epoch_into, Base, BaselineError, BaselineFix, Mode};
+use crate::baseline::{BaselineError, BaselineFix, Mode};
+use crate::driver::{BaseCandidates, EpochDriver, EpochFailure};
 use crate::ephemeris::Ephemeris;
 use crate::inference::blob::{Blob, BlobError};
 use crate::inference::integer::{self, IntScratch};
@@ -19,7 +20,7 @@ use crate::inference::reference::{self, Scratch};
 use crate::inference::{HeadOutputs, Prediction, OUTPUTS};
 use crate::observables::{Measurement, ObsEpoch};
 use crate::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
-use crate::tokens::{Token, Tokenizer, EXCLUDED_SIGMA_M};
+use crate::tokens::{Cn0Template, Token, EXCLUDED_SIGMA_M, TEMPLATE_BINS};
 use crate::window::{Window, WindowTensors, WINDOW};
 use crate::MAX_SATS;
 use core::marker::PhantomData;
@@ -126,12 +127,21 @@ pub enum EngineError {
     NoBase,
 }
 
+impl From<EpochFailure> for EngineError {
+    fn from(f: EpochFailure) -> Self {
+        match f {
+            EpochFailure::NoBase => EngineError::NoBase,
+            EpochFailure::Initial(e) => EngineError::Initial(e),
+        }
+    }
+}
+
 impl EpochResult {
     /// Nothing yet (`const`, for a firmware `static`).
     const EMPTY: EpochResult = EpochResult { initial: BaselineFix::EMPTY, tokens: heapless::Vec::new(), predictions: heapless::Vec::new(), baseline: None, dle: Err(SolveError::NoConvergence) };
 }
 
-/// Everything large the engine keeps and works in: tokenizer and window state, the network
+/// Everything large the engine keeps and works in: the epoch driver and window state, the network
 /// and its tensors, and the last result (about 75 KiB with the integer
 /// network). Kept outside the engine so that firmware can place it in a
 /// `static` built at compile time; every epoch is computed in place, so the stack holds
@@ -140,7 +150,7 @@ impl EpochResult {
 pub struct Workspace<N> {
     network: N,
     head: HeadOutputs,
-    tokenizer: Tokenizer,
+    driver: EpochDriver,
     window: Window,
     tensors: WindowTensors,
     /// The MAPA fits' full output (per-measurement details included).
@@ -154,7 +164,8 @@ impl<N> Workspace<N> {
         Workspace {
             network,
             head: [[0.0; OUTPUTS]; WINDOW],
-            tokenizer: Tokenizer::new(),
+            // Configured by `Engine::new` with the engine's settings and the blob's template.
+            driver: EpochDriver::new(SolverConfig::DEFAULT, Cn0Template { cn0: [0.0; TEMPLATE_BINS] }),
             window: Window::new(),
             tensors: WindowTensors::new(),
             mapa: Pvt::EMPTY,
@@ -187,9 +198,9 @@ impl Profile {
 pub enum Stage {
     /// Stream decoding and output formatting (charged by the caller, see [`Engine::charge`]).
     Io = 0,
-    /// Measurements and the initial WLS.
+    /// Measurements, the initial WLS and its tokens (the epoch driver).
     Baseline = 1,
-    /// Tokens, window and its tensors.
+    /// The window and its tensors.
     Tokens = 2,
     /// The network.
     Model = 3,
@@ -200,22 +211,21 @@ pub enum Stage {
 /// Number of [`Stage`]s.
 pub const STAGES: usize = 5;
 
-/// The engine: its blob, configuration and solver seed; the state across epochs lives in
-/// its [`Workspace`].
+/// The engine: its blob and configuration; the state across epochs lives in its
+/// [`Workspace`].
 pub struct Engine<'a, N: Network> {
     blob: Blob<'a>,
     work: &'a mut Workspace<N>,
     config: EngineConfig,
-    previous: Option<crate::Vec3>,
     profile: Profile,
 }
 
 impl<'a, N: Network> Engine<'a, N> {
-    /// A fresh engine (empty window, rule counts zero) working in `work`.
+    /// A fresh engine (no epoch seen, empty window, rule counts zero) working in `work`.
     pub fn new(blob: Blob<'a>, work: &'a mut Workspace<N>, config: EngineConfig) -> Self {
-        work.tokenizer = Tokenizer::new();
-        work.window = Window::new();
-        Engine { blob, work, config, previous: None, profile: Profile { clock: None, last_mark: 0, ticks: [0; STAGES] } }
+        let mut engine = Engine { blob, work, config, profile: Profile { clock: None, last_mark: 0, ticks: [0; STAGES] } };
+        engine.reset();
+        engine
     }
 
     /// Profiles every step with `clock` (a monotonic counter, e.g. the MCU's SysTick).
@@ -234,32 +244,50 @@ impl<'a, N: Network> Engine<'a, N> {
         self.profile.ticks
     }
 
-    /// Forgets every earlier epoch (window, tokenizer, solver seed).
+    /// A fresh run: forgets every earlier epoch (clock repair, solver seed, tokenizer and its
+    /// counts, window).
     pub fn reset(&mut self) {
-        self.work.tokenizer.reset();
+        self.work.driver.restart(self.config.initial, self.blob.cn0_template());
         self.work.window = Window::new();
-        self.previous = None;
     }
 
     /// Tokens produced so far, by inclusion rule.
     pub fn rule_counts(&self) -> &crate::tokens::RuleCounts {
-        self.work.tokenizer.counts()
+        self.work.driver.rule_counts()
     }
 
-    /// Runs one rover epoch (SD against `base` when given, UD otherwise); the result stays
-    /// borrowed from the engine until the next step. Computed in place in the workspace.
+    /// Removes the rover's clock jumps from `rover` in place ([`EpochDriver::repair`]): call
+    /// it for every rover epoch, in arrival order, before [`Engine::step`] or
+    /// [`Engine::skip`] and before anything else reads the epoch's time.
+    pub fn repair(&mut self, rover: &mut ObsEpoch) -> Option<f64> {
+        self.work.driver.repair(rover)
+    }
+
+    /// Rover clock jumps repaired so far.
+    pub fn clock_jumps(&self) -> u32 {
+        self.work.driver.clock_jumps()
+    }
+
+    /// Advances over a repaired rover epoch that is not evaluated (outside the split being
+    /// run): the epoch driver sees it as every other path does, and the window's history
+    /// ends, as training windows end at a block boundary.
+    pub fn skip(&mut self, rover: &ObsEpoch, base: Option<&BaseCandidates<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) {
+        let Workspace { driver, window, result, .. } = &mut *self.work;
+        // The outcome is not evaluated; a failure has already cleared what it must.
+        let _ = driver.step_into(rover, base, ephemerides, klobuchar, &mut result.initial, &mut result.tokens);
+        *window = Window::new();
+    }
+
+    /// Runs one repaired rover epoch (SD against the nearest of `base`'s epochs when given,
+    /// UD otherwise); the result stays borrowed from the engine until the next step.
+    /// Computed in place in the workspace.
     // Kept out of line: callers' stack frames stay small on the MCU.
     #[inline(never)]
-    pub fn step(&mut self, rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<&EpochResult, EngineError> {
-        let Workspace { network, head, tokenizer, window, tensors, mapa: fit_output, result } = &mut *self.work;
-        if let Err(e) = solve_epoch_into(rover, base, ephemerides, klobuchar, &self.config.initial, self.previous, &mut result.initial) {
-            self.previous = None;
-            return Err(EngineError::Initial(e));
-        }
+    pub fn step(&mut self, rover: &ObsEpoch, base: Option<&BaseCandidates<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<&EpochResult, EngineError> {
+        let Workspace { network, head, driver, window, tensors, mapa: fit_output, result } = &mut *self.work;
+        driver.step_into(rover, base, ephemerides, klobuchar, &mut result.initial, &mut result.tokens)?;
         let initial = &result.initial;
-        self.previous = Some(initial.pvt.pos);
         self.profile.charge(Stage::Baseline);
-        tokenizer.tokens_into(initial, &self.blob.cn0_template(), &mut result.tokens);
         let taken = result.tokens.iter().filter(|t| window.push(**t)).count();
         if taken > 0 {
             window.tensors_into(&self.blob.feature_stats(), tensors);

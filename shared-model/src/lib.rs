@@ -24,6 +24,7 @@ pub mod atmosphere;
 pub mod baseline;
 pub mod clock_jump;
 pub mod crc32;
+pub mod driver;
 pub mod engine;
 pub mod ephemeris;
 pub mod framing;

@@ -76,18 +76,23 @@ pub struct SolverConfig {
     pub levenberg_marquardt: bool,
 }
 
+impl SolverConfig {
+    /// The initial WLS's settings (`const`, for a firmware `static`).
+    pub const DEFAULT: SolverConfig = SolverConfig {
+        code_sigma: 1.0,
+        rate_sigma: 0.1,
+        cn0_weighting: true,
+        elevation_weighting: true,
+        elevation_mask: 15f64.to_radians(),
+        robust: Robust::Huber { k: 2.0 },
+        max_iterations: 20,
+        levenberg_marquardt: false,
+    };
+}
+
 impl Default for SolverConfig {
     fn default() -> Self {
-        SolverConfig {
-            code_sigma: 1.0,
-            rate_sigma: 0.1,
-            cn0_weighting: true,
-            elevation_weighting: true,
-            elevation_mask: 15f64.to_radians(),
-            robust: Robust::Huber { k: 2.0 },
-            max_iterations: 20,
-            levenberg_marquardt: false,
-        }
+        SolverConfig::DEFAULT
     }
 }
 

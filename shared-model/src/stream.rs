@@ -6,11 +6,13 @@
 //!
 //! Order rule (deterministic): before a rover epoch at `t` is solved, the base stream is read
 //! until it has delivered a complete epoch at `t` or later (or ended); the base epoch used is
-//! the complete one nearest `t` within [`MAX_BASE_AGE_S`]. SD when the station position is
+//! the complete one nearest `t` within [`MAX_BASE_AGE_S`] (the epoch driver's choice among the
+//! latest two, [`crate::driver::BaseCandidates`]). SD when the station position is
 //! known, else UD with the Klobuchar coefficients of the rover's latest GPS ionosphere page
 //! (LNAV subframe 4 page 18; RTCM does not carry them), the default set before one arrives.
 //! Ephemerides: the latest received per satellite. Both receivers' millisecond clock jumps
-//! are repaired as in the host's baseline run.
+//! are repaired as in the host's runs: the rover's by the engine's epoch driver, the base's
+//! as each base epoch completes.
 //!
 //! Result frame (UBX framing, class [`RESULT_CLASS`], id [`RESULT_ID`]), little-endian:
 //! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference baseline fix (when
@@ -21,8 +23,8 @@
 //! network did not see the token).
 
 use crate::atmosphere::Klobuchar;
-use crate::baseline::Base;
 use crate::clock_jump::ClockJumpRepair;
+use crate::driver::BaseCandidates;
 use crate::engine::{Engine, EngineError, EpochResult, Network};
 use crate::ephemeris::Ephemeris;
 use crate::geometry::ecef_to_geodetic;
@@ -41,8 +43,7 @@ pub const ROVER_BUFFER: usize = 4096;
 pub const BASE_BUFFER: usize = 2 * rtcm::MAX_FRAME;
 /// Ephemerides held (one per satellite).
 pub const MAX_EPHEMERIDES: usize = 64;
-/// Largest rover−base epoch difference for single differencing (s).
-pub const MAX_BASE_AGE_S: f64 = 1.5;
+pub use crate::driver::MAX_BASE_AGE_S;
 /// UBX class and id of the result frame.
 pub const RESULT_CLASS: u8 = 0x7E;
 /// UBX id of the result frame.
@@ -142,13 +143,10 @@ impl BaseState {
         self.epoch(self.latest).map(|e| e.time)
     }
 
-    /// The complete base epoch nearest `t` within [`MAX_BASE_AGE_S`].
-    fn nearest(&self, t: GpsTime) -> Option<&ObsEpoch> {
-        [self.epoch(self.latest), self.epoch(self.previous)]
-            .into_iter()
-            .flatten()
-            .filter(|e| libm::fabs(e.time.diff(t)) <= MAX_BASE_AGE_S)
-            .min_by(|a, b| libm::fabs(a.time.diff(t)).total_cmp(&libm::fabs(b.time.diff(t))))
+    /// What a rover epoch may difference against: the latest two complete epochs, when the
+    /// station position is known.
+    fn candidates(&self) -> Option<BaseCandidates<'_>> {
+        self.station.map(|position| BaseCandidates { position, epochs: [self.epoch(self.previous), self.epoch(self.latest)] })
     }
 }
 
@@ -161,7 +159,6 @@ pub struct StreamState {
     state: BaseState,
     lnav: LnavAssembler,
     epoch: ObsEpoch,
-    rover_clock: ClockJumpRepair,
     /// From the rover's latest ionosphere page.
     klobuchar: Option<Klobuchar>,
 }
@@ -181,7 +178,6 @@ impl StreamState {
             state: BaseState::new(),
             lnav: LnavAssembler::new(),
             epoch: ObsEpoch::EMPTY,
-            rover_clock: ClockJumpRepair::new(),
             klobuchar: None,
         }
     }
@@ -195,7 +191,6 @@ impl StreamState {
         s.ephemerides.clear();
         (s.station, s.building, s.latest, s.previous, s.ended) = (None, None, None, None, false);
         s.clock = ClockJumpRepair::new();
-        self.rover_clock = ClockJumpRepair::new();
         self.klobuchar = None;
     }
 }
@@ -304,10 +299,11 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 
 /// Runs the engine over a rover stream and an optional base stream; writes one result frame
 /// and (for epochs with a fix) the NMEA sentences per rover epoch. Returns the counters.
-/// `streams` is reset first (a fresh run).
+/// `streams` and `engine` are reset first (a fresh run).
 pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
     streams.reset();
-    let StreamState { rover, base, state, lnav, epoch, rover_clock, klobuchar } = streams;
+    engine.reset();
+    let StreamState { rover, base, state, lnav, epoch, klobuchar } = streams;
     state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
     let mut chunk = [0u8; 256];
@@ -355,7 +351,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             break;
         }
         lnav.take_complete(epoch.time, |e| state.store_ephemeris(Ephemeris::Kepler(e)));
-        rover_clock.repair(epoch);
+        engine.repair(epoch);
         // The base stream up to this epoch.
         while !state.ended && state.latest_time().is_none_or(|t| t.diff(epoch.time) < 0.0) {
             if let Some(frame) = base.next_frame() {
@@ -386,22 +382,11 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
             }
             base_offset += base.push(chunk.get(base_offset..base_pending_len).unwrap_or(&[]));
         }
-        let base_epoch = state.station.and_then(|position| state.nearest(epoch.time).map(|e| Base { epoch: e, position }));
         engine.charge(crate::engine::Stage::Io);
-        let result = if state.station.is_some() && base_epoch.is_none() {
-            // SD receiver without a base epoch: no fix (as the baseline run does).
-            None
-        } else {
-            Some(engine.step(epoch, base_epoch.as_ref(), &state.ephemerides, &klobuchar.unwrap_or(Klobuchar::DEFAULT)))
-        };
+        let result = engine.step(epoch, state.candidates().as_ref(), &state.ephemerides, &klobuchar.unwrap_or(Klobuchar::DEFAULT));
         summary.epochs += 1;
-        let frame = match &result {
-            Some(Ok(r)) => result_frame(epoch.time, Ok(r)),
-            Some(Err(e)) => result_frame(epoch.time, Err(e)),
-            None => result_frame(epoch.time, Err(&EngineError::NoBase)),
-        };
-        write_all(out, &frame)?;
-        if let Some(Ok(r)) = &result {
+        write_all(out, &result_frame(epoch.time, result.as_ref().copied()))?;
+        if let Ok(r) = &result {
             let pos = r.dle.as_ref().map_or(r.initial.pvt.pos, |p| p.pos);
             summary.dle_fixes += u32::from(r.dle.is_ok());
             write_all(out, nmea(epoch.time, &pos, r.tokens.len()).as_bytes())?;

@@ -40,6 +40,10 @@ pub struct Cn0Template {
 }
 
 impl Cn0Template {
+    /// A typical u-blox L1 clear-sky curve (dB-Hz at 5°, 15°, ..., 85°): the template before
+    /// one is fitted, and for bins without training measurements.
+    pub const TYPICAL_U_BLOX_L1: Cn0Template = Cn0Template { cn0: [34.0, 38.0, 41.0, 43.0, 45.0, 46.0, 47.0, 48.0, 48.0] };
+
     /// Template C/N0 at elevation `el_deg`.
     pub fn at(&self, el_deg: f32) -> f32 {
         let x = (el_deg / 10.0 - 0.5).clamp(0.0, (TEMPLATE_BINS - 1) as f32);

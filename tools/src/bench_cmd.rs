@@ -3,7 +3,6 @@
 use clap::Args;
 use host_trainer::baseline_run::{run_baseline, BaselineOptions};
 use host_trainer::scenario::load_scenario;
-use shared_model::tokens::{Cn0Template, Tokenizer, TEMPLATE_BINS};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -46,8 +45,8 @@ pub struct BenchArgs {
 #[derive(Clone, Copy)]
 struct Sample {
     ingest: f64,
+    /// The epoch driver: initial fixes and tokens.
     baseline: f64,
-    tokenize: f64,
     epochs: usize,
     tokens: u64,
 }
@@ -174,9 +173,9 @@ fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs the subcommand on one thread: ingest (reading every file of the manifest), baseline
-/// and feature extraction (tokens from the baseline fixes), best of `repeat`; and the
-/// simulator with `--simulate`.
+/// Runs the subcommand on one thread: ingest (reading every file of the manifest) and the
+/// epoch driver over every rover epoch (initial fixes and their tokens), best of `repeat`;
+/// and the simulator with `--simulate`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if args.simulate {
         bench_simulator(args)?;
@@ -190,9 +189,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if args.manifests.is_empty() {
         return Ok(());
     }
-    let template = Cn0Template { cn0: [40.0; TEMPLATE_BINS] };
-    println!("| scenario | epochs | ingest (s) | baseline (s) | ingest + baseline (epochs/s) | tokens | feature extraction (tokens/s) |");
-    println!("|---|---:|---:|---:|---:|---:|---:|");
+    println!("| scenario | epochs | ingest (s) | initial fixes + tokens (s) | ingest + fixes + tokens (epochs/s) | tokens |");
+    println!("|---|---:|---:|---:|---:|---:|");
     for path in &args.manifests {
         let mut best: Option<Sample> = None;
         for _ in 0..args.repeat.max(1) {
@@ -201,22 +199,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             let t1 = Instant::now();
             let run = run_baseline(&scenario, &BaselineOptions::default(), &mut || {});
             let t2 = Instant::now();
-            let mut tokenizer = Tokenizer::new();
-            for e in &run.epochs {
-                match &e.result {
-                    Ok(fix) => drop(std::hint::black_box(tokenizer.tokens(fix, &template))),
-                    Err(_) => tokenizer.reset(),
-                }
-            }
-            let t3 = Instant::now();
-            let s = Sample {
-                ingest: (t1 - t0).as_secs_f64(),
-                baseline: (t2 - t1).as_secs_f64(),
-                tokenize: (t3 - t2).as_secs_f64(),
-                epochs: run.epochs.len(),
-                tokens: tokenizer.counts().tokens,
-            };
-            let better = |b: &Sample| s.ingest + s.baseline + s.tokenize < b.ingest + b.baseline + b.tokenize;
+            let s = Sample { ingest: (t1 - t0).as_secs_f64(), baseline: (t2 - t1).as_secs_f64(), epochs: run.epochs.len(), tokens: run.rule_counts.tokens };
+            let better = |b: &Sample| s.ingest + s.baseline < b.ingest + b.baseline;
             if best.as_ref().is_none_or(better) {
                 best = Some(s);
             }
@@ -224,13 +208,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         if let Some(s) = best {
             let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             println!(
-                "| {name} | {} | {:.3} | {:.3} | {:.0} | {} | {:.0} |",
+                "| {name} | {} | {:.3} | {:.3} | {:.0} | {} |",
                 s.epochs,
                 s.ingest,
                 s.baseline,
                 s.epochs as f64 / (s.ingest + s.baseline),
-                s.tokens,
-                s.tokens as f64 / s.tokenize
+                s.tokens
             );
         }
     }
