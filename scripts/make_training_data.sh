@@ -5,7 +5,8 @@
 # since the real test drives have no base. Then one `prepare` over all of it and the real sets
 # (split: config/split.toml, simulated scenarios by name prefix). Run from the repository root.
 set -euo pipefail
-DLEPVT="cargo run --release -q -p tools --bin dlepvt --"
+# DLEPVT: the command that runs dlepvt (default: cargo run of the release build).
+DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
 SIM=${SIM:-out/sim-training}
 OUT=${OUT:-out/prepared-all}
 manifests=()
