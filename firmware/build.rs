@@ -4,7 +4,7 @@
 //! model.dleb to int16 for the DSP kernel (`src/model.rs`): `wide_weights.bin` (every
 //! linear's weights in compute order, little-endian int16) and `wide_index.rs` (where each
 //! linear's weights lie in the blob and in that table).
-use shared_model::inference::blob::{Blob, INT8_LINEARS};
+use shared_model::learned::inference::blob::{Blob, INT8_LINEARS};
 use std::{env, fs, path::PathBuf};
 
 fn main() {

@@ -3,11 +3,11 @@
 //! four int8 row bytes is split into the matching sign-extended pairs (`SXTB16`, and
 //! `SXTB16 …, ROR #8` for the odd bytes) and multiply-accumulated two at a time (`SMLAD`).
 //! SMLAD's sum wraps like the reference kernel's, so the results equal
-//! [`shared_model::inference::kernels::dot_rows_reference`] for every input; [`self_test`]
+//! [`shared_model::learned::inference::kernels::dot_rows_reference`] for every input; [`self_test`]
 //! checks that on the MCU itself at every boot.
 
 use crate::model;
-use shared_model::inference::kernels::{dot_reference, dot_rows_reference, DotI8};
+use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, DotI8};
 
 /// The DSP kernel.
 #[derive(Clone, Copy, Debug, Default)]

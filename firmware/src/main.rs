@@ -4,7 +4,7 @@
 //! the host to compare) and the DSP dot-product kernel against the reference kernel
 //! ([`dsp::self_test`]). Then, when the host provides `rover.ubx` (and optionally
 //! `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
-//! ([`shared_model::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
+//! ([`shared_model::engine::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
 //! logs its counters, the SysTick ticks spent per engine stage and the stack high-water mark.
 //! Logging is `defmt` ([`log`]: frames in the host file `defmt.bin`). Static memory only;
 //! malformed bytes are counted and skipped, never a panic.
@@ -25,15 +25,15 @@ use defmt::{error, println};
 use dsp::DspDot;
 use host_io::HostFile;
 use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
-use shared_model::inference::blob::Blob;
-use shared_model::stream::StreamState;
+use shared_model::learned::inference::blob::Blob;
+use shared_model::engine::stream::StreamState;
 
 /// The engine's working memory and the stream decoders, built at compile time (no stack copy).
 static mut WORKSPACE: Workspace<IntegerNetwork<DspDot>> = Workspace::new(IntegerNetwork::with_kernel());
 static mut STREAMS: StreamState = StreamState::new();
 
 fn self_test() -> bool {
-    match shared_model::selftest::reference_state() {
+    match shared_model::gnss::selftest::reference_state() {
         Ok(s) => {
             println!("sat_pos_bits {=u64:016x} {=u64:016x} {=u64:016x}", s.pos.x.to_bits(), s.pos.y.to_bits(), s.pos.z.to_bits());
             println!("sat_vel_bits {=u64:016x} {=u64:016x} {=u64:016x}", s.vel.x.to_bits(), s.vel.y.to_bits(), s.vel.z.to_bits());
@@ -73,9 +73,20 @@ fn run_streams() -> bool {
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
-    match shared_model::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {
+    match shared_model::engine::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {
         Ok(s) => {
-            println!("epochs {} dle_fixes {} rover_frames {} rover_bad {} base_frames {} base_bad {} refused {}", s.epochs, s.dle_fixes, s.rover.frames, s.rover.bad_checksum, s.base.frames, s.base.bad_checksum, s.refused);
+            println!(
+                "epochs {} dle_fixes {} rover_frames {} rover_bad {} base_frames {} base_bad {} refused {} dropped_observations {} evicted_ephemerides {}",
+                s.epochs,
+                s.dle_fixes,
+                s.rover.frames,
+                s.rover.bad_checksum,
+                s.base.frames,
+                s.base.bad_checksum,
+                s.refused,
+                s.dropped_observations,
+                s.evicted_ephemerides
+            );
             let t = engine.stage_ticks();
             println!("stage_ticks io {} baseline {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
             println!("stack_high_water_bytes {}", stack::high_water_bytes());

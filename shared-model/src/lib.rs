@@ -4,11 +4,12 @@
 //! `Result`, capacities are compile-time constants ([`MAX_SATS`]), and all floating-point
 //! transcendental functions come from `libm` so that host and MCU give bit-identical results.
 //!
-//! The flow of one epoch (see `DESIGN.md`):
-//! [`observables::ObsEpoch`] → [`clock_jump::ClockJumpRepair`] → [`baseline::solve_epoch`]
-//! (satellite states from [`ephemeris`], geometry from [`geometry`], atmosphere from
-//! [`atmosphere`] in UD mode, single differences against a base in SD mode) →
-//! [`solver`] (weighted least squares for position/clocks and velocity/drift).
+//! The folders are the pipeline's layers, each using only those before it in this list
+//! (README.md beside this crate draws the data flow and states each folder's contract):
+//! [`gnss`] (time, satellites, ephemerides, geometry, atmosphere, observables, clock-jump
+//! repair) → [`wire`] (UBX, RTCM 3 and LNAV bytes to and from those types) → [`fix`] (the
+//! initial WLS, the solver) → [`learned`] (tokens, window, network) → [`engine`] (the one
+//! epoch driver, the DLE-PVT engine with MAPA, the co-processor's stream engine).
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(
@@ -20,27 +21,11 @@
 )]
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::indexing_slicing))]
 
-pub mod atmosphere;
-pub mod baseline;
-pub mod clock_jump;
-pub mod crc32;
-pub mod driver;
 pub mod engine;
-pub mod ephemeris;
-pub mod framing;
-pub mod geometry;
-pub mod inference;
-pub mod lnav;
-pub mod observables;
-pub mod rtcm;
-pub mod satellite;
-pub mod selftest;
-pub mod solver;
-pub mod stream;
-pub mod time;
-pub mod tokens;
-pub mod ubx;
-pub mod window;
+pub mod fix;
+pub mod gnss;
+pub mod learned;
+pub mod wire;
 
 /// Largest number of satellites tracked in one epoch (all constellations together).
 pub const MAX_SATS: usize = 64;

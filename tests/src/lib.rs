@@ -48,15 +48,15 @@ pub fn firmware_blob() -> Vec<u8> {
 
 /// Runs the host's stream engine with the firmware's blob and integer network over `rover`
 /// and `base` bytes: what the firmware writes to out.bin, and the counters.
-pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::stream::StreamSummary) {
+pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::engine::stream::StreamSummary) {
     use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
     let bytes = firmware_blob();
-    let blob = shared_model::inference::blob::Blob::parse(&bytes).expect("firmware blob");
+    let blob = shared_model::learned::inference::blob::Blob::parse(&bytes).expect("firmware blob");
     let mut work = Box::new(Workspace::new(IntegerNetwork::new()));
     let mut engine = Engine::new(blob, &mut work, EngineConfig::device());
     let mut out = Sink(Vec::new());
     let (mut r, mut b) = (rover, base);
-    let mut streams = Box::<shared_model::stream::StreamState>::default();
-    let summary = shared_model::stream::run(&mut streams, &mut r, Some(&mut b), &mut engine, &mut out).expect("host stream run");
+    let mut streams = Box::<shared_model::engine::stream::StreamState>::default();
+    let summary = shared_model::engine::stream::run(&mut streams, &mut r, Some(&mut b), &mut engine, &mut out).expect("host stream run");
     (out.0, summary)
 }

@@ -4,26 +4,26 @@
 //! jump; the DLE run is cut into adjacent split blocks so that epochs it does not evaluate
 //! are driven too.
 
-use host_trainer::baseline_run::BaselineOptions;
-use host_trainer::dataset::Dataset;
-use host_trainer::dle_run::{run_dle, DleEpoch};
-use host_trainer::labels::ClockGraphConfig;
-use host_trainer::prepare::{prepare_with_stats, Moments, Stats, STATS_VERSION};
-use host_trainer::replay::replay;
-use host_trainer::scenario::{load_scenario, Scenario};
-use host_trainer::split::{Block, Split, SplitName};
-use shared_model::clock_jump::MILLISECOND_RANGE;
+use host_gnss::baseline_run::BaselineOptions;
+use host_gnss::dataset::Dataset;
+use host_gnss::dle_run::{run_dle, DleEpoch};
+use host_gnss::labels::ClockGraphConfig;
+use host_gnss::prepare::{prepare_with_stats, Moments, Stats, STATS_VERSION};
+use host_gnss::replay::replay;
+use host_gnss::scenario::{load_scenario, Scenario};
+use host_gnss::split::{Block, Split, SplitName};
+use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Network, Workspace};
-use shared_model::inference::blob::{Blob, BlobError};
-use shared_model::inference::{HeadOutputs, OUTPUTS};
-use shared_model::ephemeris::Ephemeris;
-use shared_model::lnav;
-use shared_model::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
-use shared_model::satellite::Constellation;
-use shared_model::stream::RESULT_CLASS;
-use shared_model::tokens::Token;
-use shared_model::ubx::{self, Frame};
-use shared_model::window::{WindowTensors, WINDOW};
+use shared_model::learned::inference::blob::{Blob, BlobError};
+use shared_model::learned::inference::{HeadOutputs, OUTPUTS};
+use shared_model::gnss::ephemeris::Ephemeris;
+use shared_model::wire::lnav;
+use shared_model::wire::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
+use shared_model::gnss::satellite::Constellation;
+use shared_model::engine::stream::RESULT_CLASS;
+use shared_model::learned::tokens::Token;
+use shared_model::wire::ubx::{self, Frame};
+use shared_model::learned::window::{WindowTensors, WINDOW};
 use system_tests::{firmware_blob, host_stream_run, shared_manifest, shipped_manifest};
 
 /// The Berlin excerpt (dense urban, 5 Hz, UD) with epochs 40-44 removed (a 1.2 s gap),

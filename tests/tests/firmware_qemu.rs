@@ -6,9 +6,9 @@
 //! base). Needs the firmware ELF from `cargo xtask test` and qemu-system-arm; under the xtask
 //! these tests must run.
 
-use host_trainer::replay::replay;
-use host_trainer::scenario::{load_scenario, Scenario};
-use shared_model::rtcm::MsmKind;
+use host_gnss::replay::replay;
+use host_gnss::scenario::{load_scenario, Scenario};
+use shared_model::wire::rtcm::MsmKind;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -70,7 +70,7 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 fn host_lines() -> Vec<String> {
-    let s = shared_model::selftest::reference_state().unwrap();
+    let s = shared_model::gnss::selftest::reference_state().unwrap();
     vec![
         format!("sat_pos_bits {:016x} {:016x} {:016x}", s.pos.x.to_bits(), s.pos.y.to_bits(), s.pos.z.to_bits()),
         format!("sat_vel_bits {:016x} {:016x} {:016x}", s.vel.x.to_bits(), s.vel.y.to_bits(), s.vel.z.to_bits()),
@@ -126,7 +126,7 @@ fn a_real_scenario_is_bit_identical_on_the_firmware() {
 fn a_simulated_four_constellation_scenario_is_bit_identical_on_the_firmware() {
     use simulator::generate::{default_start, simulate, Preset, SimConfig};
     let nav_file = repo_root().join("data/matrtklib_static_nagoya/base.nav");
-    let nav = host_trainer::rinex::nav::read_nav(&nav_file).unwrap();
+    let nav = host_gnss::rinex::nav::read_nav(&nav_file).unwrap();
     let cfg = SimConfig { duration_s: 120.0, ..SimConfig::preset(Preset::Deep) };
     let sim = simulate(&cfg, &nav, default_start(&nav).unwrap(), 5);
     let dir = temp_dir("sim-scenario");

@@ -2,20 +2,20 @@
 //! on real windows of the shipped data.
 
 use burn::prelude::Device;
-use host_trainer::baseline_run::BaselineOptions;
-use host_trainer::labels::ClockGraphConfig;
-use host_trainer::model::batch::{Batch, Sequence, SequenceSet};
-use host_trainer::model::config::ModelConfig;
-use host_trainer::model::export::export_blob;
-use host_trainer::model::network::DleModel;
-use host_trainer::prepare::{prepare, Stats};
-use host_trainer::scenario::load_scenario;
-use host_trainer::split::{Split, SplitName};
-use shared_model::inference::blob::{Blob, BlobError, BLOB_BYTES, VERSION};
-use shared_model::inference::integer::{self, IntScratch};
-use shared_model::inference::reference::{self, Scratch};
-use shared_model::inference::{HeadOutputs, D_FF, D_MODEL, HEAD_HIDDEN, OUTPUTS};
-use shared_model::window::{MeanStd, WINDOW};
+use host_gnss::baseline_run::BaselineOptions;
+use host_gnss::labels::ClockGraphConfig;
+use host_trainer::batch::{Batch, Sequence, SequenceSet};
+use host_trainer::config::ModelConfig;
+use host_trainer::export::export_blob;
+use host_trainer::network::DleModel;
+use host_gnss::prepare::{prepare, Stats};
+use host_gnss::scenario::load_scenario;
+use host_gnss::split::{Split, SplitName};
+use shared_model::learned::inference::blob::{Blob, BlobError, BLOB_BYTES, VERSION};
+use shared_model::learned::inference::integer::{self, IntScratch};
+use shared_model::learned::inference::reference::{self, Scratch};
+use shared_model::learned::inference::{HeadOutputs, D_FF, D_MODEL, HEAD_HIDDEN, OUTPUTS};
+use shared_model::learned::window::{MeanStd, WINDOW};
 use system_tests::shipped_manifest;
 
 /// Windows of the shipped Berlin excerpt (urban, real multipath) and its statistics.
@@ -96,7 +96,7 @@ fn every_damaged_or_foreign_blob_is_refused() {
     };
     let reseal = |b: &mut Vec<u8>| {
         let n = b.len() - 4;
-        let crc = shared_model::crc32::crc32(&b[..n]);
+        let crc = shared_model::wire::crc32::crc32(&b[..n]);
         b[n..].copy_from_slice(&crc.to_le_bytes());
     };
     assert_eq!(with(&|b| b.truncate(10)), Some(BlobError::Truncated { found: 10 }));
@@ -107,7 +107,7 @@ fn every_damaged_or_foreign_blob_is_refused() {
     assert_eq!(with(&|b| b[12] ^= 1), Some(BlobError::Length { expected: BLOB_BYTES, found: BLOB_BYTES ^ 1 }));
     assert!(matches!(with(&|b| b[5000] ^= 0x10), Some(BlobError::Checksum { .. })));
     // A negative input scale in the first integer record, correctly sealed.
-    let int8_start = BLOB_BYTES - 4 - shared_model::inference::blob::INT8_BYTES;
+    let int8_start = BLOB_BYTES - 4 - shared_model::learned::inference::blob::INT8_BYTES;
     assert_eq!(
         with(&|b| {
             b[int8_start..int8_start + 4].copy_from_slice(&(-1.0f32).to_le_bytes());

@@ -1,12 +1,12 @@
 //! Labels, tokens and datasets on the shipped real data.
 
-use host_trainer::baseline_run::{run_baseline, BaselineOptions};
-use host_trainer::dataset::{decode, encode};
-use host_trainer::labels::{label_run, ClockGraphConfig};
-use host_trainer::prepare::{prepare, prepare_with_stats};
-use host_trainer::scenario::load_scenario;
-use host_trainer::split::Split;
-use shared_model::satellite::{Constellation, SatId};
+use host_gnss::baseline_run::{run_baseline, BaselineOptions};
+use host_gnss::dataset::{decode, encode};
+use host_gnss::labels::{label_run, ClockGraphConfig};
+use host_gnss::prepare::{prepare, prepare_with_stats};
+use host_gnss::scenario::load_scenario;
+use host_gnss::split::Split;
+use shared_model::gnss::satellite::{Constellation, SatId};
 use system_tests::shipped_manifest;
 
 #[test]
@@ -22,7 +22,7 @@ fn labels_recover_multipath_injected_into_real_data() {
     }
     let opts = BaselineOptions::default();
     let truth = clean.truth.as_ref().unwrap();
-    let label_of = |sc: &host_trainer::scenario::Scenario| {
+    let label_of = |sc: &host_gnss::scenario::Scenario| {
         let run = run_baseline(sc, &opts, &mut || {});
         let labels = label_run(&run, truth, &ClockGraphConfig::default());
         run.epochs

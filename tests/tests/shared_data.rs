@@ -2,11 +2,11 @@
 //! RTKLIB reference scores are rtklibexplorer demo5 2.5.1, L1, broadcast ephemeris,
 //! Klobuchar, Saastamoinen, 15° mask, forward.
 
-use host_trainer::baseline_run::{run_baseline, summarize, BaselineOptions, RunSummary};
-use host_trainer::orbit_check::compare_librsf;
-use host_trainer::rinex::nav::read_nav;
-use host_trainer::scenario::load_scenario;
-use shared_model::satellite::Constellation;
+use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions, RunSummary};
+use host_gnss::orbit_check::compare_librsf;
+use host_gnss::rinex::nav::read_nav;
+use host_gnss::scenario::load_scenario;
+use shared_model::gnss::satellite::Constellation;
 use system_tests::{repo_root, shared_manifest};
 
 fn baseline(name: &str, force_ud: bool) -> Option<RunSummary> {
@@ -91,7 +91,7 @@ fn every_shared_rinex_variant_parses() {
 
 #[test]
 fn gsdc_ground_truth_formats_are_read() {
-    use host_trainer::truth::{read_truth, Truth, TruthFormat};
+    use host_gnss::truth::{read_truth, Truth, TruthFormat};
     let Some(_) = shared_manifest("gsdc_smartphone_excerpts_gnss_lib_py") else { return };
     let d = repo_root().join("../shared/data/gsdc_smartphone_excerpts_gnss_lib_py");
     for (file, format, rows) in [
@@ -102,7 +102,7 @@ fn gsdc_ground_truth_formats_are_read() {
         let Truth::Track(s) = read_truth(&d.join(file), format, None, 0.0, false).unwrap() else { panic!("{file}") };
         assert_eq!(s.len(), rows, "{file}");
         // Mountain View / San Francisco Bay Area, near the surface.
-        let g = shared_model::geometry::ecef_to_geodetic(&s[0].pos);
+        let g = shared_model::gnss::geometry::ecef_to_geodetic(&s[0].pos);
         assert!((g.lat.to_degrees() - 37.5).abs() < 0.5 && g.height.abs() < 100.0, "{file}");
     }
 }

@@ -1,9 +1,9 @@
 //! The whole baseline on the real data shipped in `data/` (works on a fresh clone).
 
-use host_trainer::baseline_run::{run_baseline, summarize, BaselineOptions};
-use host_trainer::output::{csv_text, pos_text};
-use host_trainer::scenario::load_scenario;
-use shared_model::baseline::Mode;
+use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions};
+use host_gnss::output::{csv_text, pos_text};
+use host_gnss::scenario::load_scenario;
+use shared_model::fix::baseline::Mode;
 use system_tests::shipped_manifest;
 
 #[test]
@@ -48,15 +48,15 @@ fn berlin_excerpt_rinex2_dense_urban_is_solved_every_epoch() {
 
 #[test]
 fn beidou_geo_satellites_stay_over_one_longitude() {
-    use shared_model::ephemeris::{Ephemeris, KeplerEphemeris};
-    use shared_model::satellite::{Constellation, SatId};
+    use shared_model::gnss::ephemeris::{Ephemeris, KeplerEphemeris};
+    use shared_model::gnss::satellite::{Constellation, SatId};
     let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     let mut checked = 0;
     for eph in scenario.nav.ephemerides.iter().filter(|e| e.sat().is_beidou_geo()) {
         let Ephemeris::Kepler(k) = eph else { continue };
         let a = eph.state_at(k.toe).unwrap();
         let b = eph.state_at(k.toe.add_seconds(3600.0)).unwrap();
-        let g = shared_model::geometry::ecef_to_geodetic(&a.pos);
+        let g = shared_model::gnss::geometry::ecef_to_geodetic(&a.pos);
         // Geostationary: radius 42 164 km, near the equator, slow in the Earth-fixed frame
         // (an MEO moves ~3.5 km/s there; old GEOs drift at up to ~0.1 km/s).
         assert!((a.pos.norm() - 42_164e3).abs() < 100e3, "{:?}", k.sat);
@@ -72,7 +72,7 @@ fn beidou_geo_satellites_stay_over_one_longitude() {
 
 #[test]
 fn beidou_geo_residuals_are_as_small_as_the_others() {
-    use shared_model::satellite::Constellation;
+    use shared_model::gnss::satellite::Constellation;
     let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     for force_ud in [false, true] {
         let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
@@ -84,7 +84,7 @@ fn beidou_geo_residuals_are_as_small_as_the_others() {
                 }
             }
         }
-        let median = |v: &[f64]| host_trainer::evaluation::percentile(v, 50.0).unwrap();
+        let median = |v: &[f64]| host_gnss::evaluation::percentile(v, 50.0).unwrap();
         assert!(geo.len() > 500, "{} GEO residuals", geo.len());
         assert!(median(&geo) < 2.0 * median(&other) + 0.5);
     }
@@ -92,8 +92,8 @@ fn beidou_geo_residuals_are_as_small_as_the_others() {
 
 #[test]
 fn satellite_positions_match_the_smartloc_reference_on_the_excerpt() {
-    use host_trainer::orbit_check::compare_librsf;
-    use shared_model::satellite::Constellation;
+    use host_gnss::orbit_check::compare_librsf;
+    use shared_model::gnss::satellite::Constellation;
     let scenario = load_scenario(&shipped_manifest("smartloc_berlin_excerpt")).unwrap();
     let input = system_tests::repo_root().join("data/smartloc_berlin_excerpt/satellites.txt");
     let rows = compare_librsf(&input, &scenario, 126_641.7).unwrap();

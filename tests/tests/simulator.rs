@@ -1,10 +1,10 @@
 //! The simulator end to end: its files go through the ordinary readers, baseline and labels.
 
-use host_trainer::baseline_run::{run_baseline, summarize, BaselineOptions};
-use host_trainer::labels::{label_run, ClockGraphConfig};
-use host_trainer::rinex::nav::read_nav;
-use host_trainer::scenario::{load_scenario, Scenario};
-use shared_model::baseline::Mode;
+use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions};
+use host_gnss::labels::{label_run, ClockGraphConfig};
+use host_gnss::rinex::nav::read_nav;
+use host_gnss::scenario::{load_scenario, Scenario};
+use shared_model::fix::baseline::Mode;
 use simulator::generate::{default_start, simulate, Preset, SimConfig, Simulated};
 use simulator::output::write_scenario;
 use std::path::PathBuf;
@@ -67,7 +67,7 @@ fn readers_and_baseline_take_simulated_scenarios_in_both_modes() {
         }
         // All four constellations of the navigation file are simulated.
         let first = &scenario.rover.epochs[0];
-        for c in shared_model::satellite::Constellation::ALL {
+        for c in shared_model::gnss::satellite::Constellation::ALL {
             assert!(first.observations.iter().any(|o| o.sat.constellation == c), "{c:?}");
         }
     }
@@ -125,7 +125,7 @@ fn labels_recover_the_simulated_multipath_within_the_noise() {
         let errors: Vec<f64> = pairs.iter().map(|(l, e, ..)| (l - e).abs()).collect();
         let noise: Vec<f64> = pairs.iter().map(|p| p.3.abs()).collect();
         let big = pairs.iter().filter(|p| p.2.abs() > 5.0).count();
-        let pct = |v: &[f64]| host_trainer::evaluation::percentile(v, 95.0).unwrap();
+        let pct = |v: &[f64]| host_gnss::evaluation::percentile(v, 95.0).unwrap();
         assert!(errors.len() > 2000 && big > 20, "{} labels, {big} with > 5 m multipath", errors.len());
         // What remains is the clock estimate's error, smaller than the injected noise itself.
         assert!(pct(&errors) < pct(&noise), "ud={force_ud}: p95 |label − injected| {} vs p95 |noise| {}", pct(&errors), pct(&noise));

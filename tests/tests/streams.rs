@@ -2,13 +2,13 @@
 //! replay of a real scenario through the `shared-model` stream engine (against the RINEX
 //! pipeline), and faults (flipped bits, truncation, garbage) survived without panics.
 
-use host_trainer::replay::replay;
-use host_trainer::scenario::load_scenario;
-use shared_model::ephemeris::Ephemeris;
-use shared_model::observables::ObsEpoch;
-use shared_model::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
-use shared_model::stream::{StreamSummary, RESULT_CLASS};
-use shared_model::ubx::{self, Frame};
+use host_gnss::replay::replay;
+use host_gnss::scenario::load_scenario;
+use shared_model::gnss::ephemeris::Ephemeris;
+use shared_model::gnss::observables::ObsEpoch;
+use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
+use shared_model::engine::stream::{StreamSummary, RESULT_CLASS};
+use shared_model::wire::ubx::{self, Frame};
 use system_tests::{host_stream_run, shipped_manifest};
 
 fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
@@ -44,7 +44,7 @@ fn ephemerides_and_observations_survive_rtcm() {
     }
     assert!(checked.iter().all(|&n| n > 0), "every constellation: {checked:?}");
     let base = s.base.as_ref().unwrap();
-    let channel = |sat: shared_model::satellite::SatId| {
+    let channel = |sat: shared_model::gnss::satellite::SatId| {
         s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel())
     };
     // Every MSM kind: code to the field resolution, Doppler where the kind carries it.
@@ -81,7 +81,7 @@ fn msm_frames_read_back_by_rtcm_rs() {
     let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     let c = 299_792.458;
     let mut buf = vec![0u8; 8 * MAX_FRAME];
-    let channel = |sat: shared_model::satellite::SatId| s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel());
+    let channel = |sat: shared_model::gnss::satellite::SatId| s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel());
     let mut checked = 0;
     for epoch in s.base.as_ref().unwrap().obs.epochs.iter().take(5) {
         for kind in [MsmKind::MSM4, MsmKind::MSM7] {
@@ -252,14 +252,59 @@ fn damaged_streams_cost_only_the_damaged_frames() {
 }
 
 #[test]
+fn observations_beyond_an_epochs_capacity_are_counted_in_the_summary() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let streams = replay(&s, false, MsmKind::MSM7).unwrap();
+    // The first RXM-RAWX gets 64 more measurements (GPS and BeiDou PRNs 1-32, trkStat valid).
+    let mut rover = Vec::new();
+    let mut rest: &[u8] = &streams.rover;
+    let mut widened = None;
+    while rest.len() > 8 {
+        let len = 6 + u16::from_le_bytes([rest[4], rest[5]]) as usize + 2;
+        let (frame, tail) = rest.split_at(len);
+        rest = tail;
+        if (frame[2], frame[3]) != ubx::RXM_RAWX || widened.is_some() {
+            rover.extend_from_slice(frame);
+            continue;
+        }
+        let mut payload = frame[6..len - 2].to_vec();
+        let real = usize::from(payload[11]);
+        let mut satellites: std::collections::HashSet<(u8, u8)> = payload[16..].chunks(32).map(|m| (m[20], m[21])).collect();
+        for (gnss, prn) in (1..=32u8).flat_map(|p| [(0u8, p), (3u8, p)]) {
+            satellites.insert((gnss, prn));
+            let mut m = [0u8; 32];
+            m[..8].copy_from_slice(&2.2e7f64.to_le_bytes());
+            (m[20], m[21], m[26], m[30]) = (gnss, prn, 40, 1);
+            payload.extend_from_slice(&m);
+        }
+        payload[11] = (real + 64) as u8;
+        let mut body = vec![frame[2], frame[3]];
+        body.extend_from_slice(&(payload.len() as u16).to_le_bytes());
+        body.extend_from_slice(&payload);
+        rover.extend_from_slice(&ubx::SYNC);
+        rover.extend_from_slice(&body);
+        rover.extend_from_slice(&ubx::checksum(&body));
+        widened = Some(satellites.len());
+    }
+    let satellites = widened.unwrap();
+    assert!(satellites > 64, "{satellites}");
+    let (_, summary) = run_streams(&rover, &streams.base);
+    // The epoch keeps 64 satellites (an extra measurement of a real one replaces it); the
+    // others are dropped and counted.
+    assert_eq!(summary.dropped_observations as usize, satellites - 64, "{summary:?}");
+    assert_eq!(summary.evicted_ephemerides, 0);
+    assert_eq!(run_streams(&streams.rover, &streams.base).1.dropped_observations, 0);
+}
+
+#[test]
 fn gps_lnav_subframes_carry_the_ephemeris() {
-    use shared_model::lnav::{encode, LnavAssembler};
+    use shared_model::wire::lnav::{encode, LnavAssembler};
     let mut checked = 0;
     for name in ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"] {
         let s = load_scenario(&shipped_manifest(name)).unwrap();
         for e in &s.nav.ephemerides {
             let Ephemeris::Kepler(k) = e else { continue };
-            if k.sat.constellation != shared_model::satellite::Constellation::Gps {
+            if k.sat.constellation != shared_model::gnss::satellite::Constellation::Gps {
                 continue;
             }
             // Through UBX framing, subframes in reverse order, then decoded a day later.
@@ -291,7 +336,7 @@ fn gps_lnav_subframes_carry_the_ephemeris() {
     bad[0] = 0x12 << 22;
     a.push(1, &bad);
     let mut n = 0;
-    a.take_complete(shared_model::time::GpsTime::new(2300, 0.0), |_| n += 1);
+    a.take_complete(shared_model::gnss::time::GpsTime::new(2300, 0.0), |_| n += 1);
     assert_eq!(n, 0);
 }
 

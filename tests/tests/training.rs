@@ -3,17 +3,17 @@
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::prelude::{Device, Tensor};
-use host_trainer::baseline_run::BaselineOptions;
-use host_trainer::labels::ClockGraphConfig;
-use host_trainer::model::batch::{Batch, Sequence, SequenceSet};
-use host_trainer::model::config::{ModelConfig, StageConfig, TrainConfig};
-use host_trainer::model::network::{parameter_values, DleModel};
-use host_trainer::model::train::{batch_loss, step_gradients, train, validate, Route, RunFiles, TrainData, TrainProgress};
-use host_trainer::rng::Rng;
-use host_trainer::prepare::prepare;
-use host_trainer::scenario::load_scenario;
-use host_trainer::split::{Split, SplitName};
-use shared_model::window::MeanStd;
+use host_gnss::baseline_run::BaselineOptions;
+use host_gnss::labels::ClockGraphConfig;
+use host_trainer::batch::{Batch, Sequence, SequenceSet};
+use host_trainer::config::{ModelConfig, StageConfig, TrainConfig};
+use host_trainer::network::{parameter_values, DleModel};
+use host_trainer::train::{batch_loss, step_gradients, train, validate, Route, RunFiles, TrainData, TrainProgress};
+use host_gnss::rng::Rng;
+use host_gnss::prepare::prepare;
+use host_gnss::scenario::load_scenario;
+use host_gnss::split::{Split, SplitName};
+use shared_model::learned::window::MeanStd;
 use std::path::PathBuf;
 use system_tests::{repo_root, shipped_manifest};
 
@@ -210,8 +210,8 @@ fn validation_spreads_its_batches_over_workers_without_changing_the_metrics() {
     let out = supervised.valid().forward(&Batch::new(&refs, &dev).inputs, None).output.into_data().try_to_vec::<f32>().unwrap();
     let (mut sum, mut n) = (0.0, 0usize);
     for (s, seq) in set.sequences.iter().enumerate() {
-        for i in (0..shared_model::window::WINDOW).filter(|&i| seq.labelled[i]) {
-            sum += f64::from((seq.target[i] - out[(s * shared_model::window::WINDOW + i) * 2]).abs() * correction.std);
+        for i in (0..shared_model::learned::window::WINDOW).filter(|&i| seq.labelled[i]) {
+            sum += f64::from((seq.target[i] - out[(s * shared_model::learned::window::WINDOW + i) * 2]).abs() * correction.std);
             n += 1;
         }
     }

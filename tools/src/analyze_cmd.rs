@@ -4,17 +4,18 @@
 //! weighted range residual error per multipath bin, and with `--attention` the mean attention
 //! per layer in a relative sky plot.
 
-use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, Precision, Selection};
+use crate::eval_cmd::{evaluate_run, load_scenarios, Selection};
+use host_gnss::comparison::{engine_config, Precision};
 use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use clap::Args;
-use host_trainer::analysis::{feature_correlations, weighted_residuals, AttentionSky, ATTENTION_LAYERS, SKY_AZIMUTH_BINS};
-use host_trainer::dle_run::ScenarioEval;
-use shared_model::inference::blob::Blob;
-use shared_model::inference::reference::{forward_observed, Scratch};
-use shared_model::inference::OUTPUTS;
-use shared_model::window::{Window, WINDOW};
-use host_trainer::split::read_split;
+use host_gnss::analysis::{feature_correlations, weighted_residuals, AttentionSky, ATTENTION_LAYERS, SKY_AZIMUTH_BINS};
+use host_gnss::dle_run::ScenarioEval;
+use shared_model::learned::inference::blob::Blob;
+use shared_model::learned::inference::reference::{forward_observed, Scratch};
+use shared_model::learned::inference::OUTPUTS;
+use shared_model::learned::window::{Window, WINDOW};
+use host_gnss::split::read_split;
 use std::collections::{BTreeMap, HashMap};
 
 /// Arguments of `dlepvt analyze`.
@@ -57,7 +58,7 @@ fn attention_sky(blob: &Blob<'_>, scenarios: &[ScenarioEval]) -> anyhow::Result<
 const LAYER_NAMES: [&str; ATTENTION_LAYERS] = ["encoder 1", "encoder 2", "encoder 3", "encoder 4", "decoder 1 self", "decoder 1 cross", "decoder 2 self", "decoder 2 cross"];
 
 /// Key of a token: scenario, rover time tag (raw bits), satellite.
-type TokenKey = (String, i32, u64, shared_model::satellite::SatId);
+type TokenKey = (String, i32, u64, shared_model::gnss::satellite::SatId);
 
 /// Runs the subcommand.
 pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {

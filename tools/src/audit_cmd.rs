@@ -1,13 +1,14 @@
 //! `dlepvt audit`: the integer network against the f32 reference on the same epochs:
 //! per-token correction and σ differences, and the score change per category.
 
-use crate::eval_cmd::{engine_config, evaluate_run, load_scenarios, paired, Precision, RunEvaluation, Selection};
+use crate::eval_cmd::{evaluate_run, load_scenarios, Selection};
+use host_gnss::comparison::{engine_config, paired, Precision, RunEvaluation};
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::Args;
-use host_trainer::evaluation::{error_stats, percentile};
-use host_trainer::scenario::Category;
-use host_trainer::split::read_split;
+use host_gnss::evaluation::{error_stats, percentile};
+use host_gnss::scenario::Category;
+use host_gnss::split::read_split;
 use std::collections::BTreeMap;
 
 /// Arguments of `dlepvt audit`.

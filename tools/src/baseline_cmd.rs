@@ -3,12 +3,12 @@
 
 use anyhow::Context;
 use clap::Args;
-use host_trainer::baseline_run::{run_baseline, summarize, BaselineOptions, RunSummary};
-use host_trainer::output::{csv_text, pos_text};
-use host_trainer::scenario::load_scenario;
+use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions, RunSummary};
+use host_gnss::output::{csv_text, pos_text};
+use host_gnss::scenario::load_scenario;
 use indicatif::{ProgressBar, ProgressStyle};
-use shared_model::baseline::Mode;
-use shared_model::solver::{Robust, SolverConfig};
+use shared_model::fix::baseline::Mode;
+use shared_model::fix::solver::{Robust, SolverConfig};
 use std::path::PathBuf;
 
 /// Arguments of `dlepvt baseline`.

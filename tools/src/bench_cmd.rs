@@ -1,8 +1,8 @@
 //! `dlepvt bench`: speed measurements for docs/RESULTS.md.
 
 use clap::Args;
-use host_trainer::baseline_run::{run_baseline, BaselineOptions};
-use host_trainer::scenario::load_scenario;
+use host_gnss::baseline_run::{run_baseline, BaselineOptions};
+use host_gnss::scenario::load_scenario;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -54,7 +54,7 @@ struct Sample {
 /// Times one hour of 1 Hz deep-urban simulation, generation and file writing (best of `repeat`).
 fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
     use simulator::generate::{default_start, simulate, Preset, SimConfig};
-    let nav = host_trainer::rinex::nav::read_nav(&args.nav)?;
+    let nav = host_gnss::rinex::nav::read_nav(&args.nav)?;
     let start = default_start(&nav).ok_or_else(|| anyhow::anyhow!("no ephemeris in {}", args.nav.display()))?;
     let cfg = SimConfig { duration_s: 3600.0, ..SimConfig::preset(Preset::Deep) };
     let dir = std::env::temp_dir().join(format!("dlepvt-bench-sim-{}", std::process::id()));
@@ -78,9 +78,9 @@ fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
 }
 
 /// A full window of deterministic pseudo-random standardized features (seed `k`).
-fn random_window(k: usize) -> shared_model::window::WindowTensors {
-    use shared_model::window::{WindowTensors, WINDOW};
-    let mut rng = host_trainer::rng::Rng::new(k as u64 + 1);
+fn random_window(k: usize) -> shared_model::learned::window::WindowTensors {
+    use shared_model::learned::window::{WindowTensors, WINDOW};
+    let mut rng = host_gnss::rng::Rng::new(k as u64 + 1);
     let mut r = || rng.gauss() as f32;
     WindowTensors {
         len: WINDOW,
@@ -96,15 +96,15 @@ fn random_window(k: usize) -> shared_model::window::WindowTensors {
 
 /// Windows per second of the f32 and integer passes of `shared-model` on full windows, one core.
 fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<()> {
-    use shared_model::inference::blob::Blob;
-    use shared_model::inference::{integer, reference, HeadOutputs, OUTPUTS};
+    use shared_model::learned::inference::blob::Blob;
+    use shared_model::learned::inference::{integer, reference, HeadOutputs, OUTPUTS};
     let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let windows: Vec<_> = (0..16).map(random_window).collect();
-    let mut out: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; shared_model::window::WINDOW]);
+    let mut out: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; shared_model::learned::window::WINDOW]);
     let (mut f32_scratch, mut int_scratch) = (Box::new(reference::Scratch::new()), Box::new(integer::IntScratch::new()));
     let n = args.steps.max(1) * windows.len();
-    let mut time = |f: &mut dyn FnMut(&shared_model::window::WindowTensors, &mut HeadOutputs)| {
+    let mut time = |f: &mut dyn FnMut(&shared_model::learned::window::WindowTensors, &mut HeadOutputs)| {
         let mut best = f64::INFINITY;
         for _ in 0..args.repeat.max(1) {
             let t0 = Instant::now();
@@ -121,8 +121,8 @@ fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<(
     let int_rate = time(&mut |w, o| {
         let _ = integer::forward(&blob, w, &mut int_scratch, o);
     });
-    println!("shared-model f32 reference, full {}-token windows, one core: {f32_rate:.1} windows/s", shared_model::window::WINDOW);
-    println!("shared-model integer, full {}-token windows, one core: {int_rate:.1} windows/s", shared_model::window::WINDOW);
+    println!("shared-model f32 reference, full {}-token windows, one core: {f32_rate:.1} windows/s", shared_model::learned::window::WINDOW);
+    println!("shared-model integer, full {}-token windows, one core: {int_rate:.1} windows/s", shared_model::learned::window::WINDOW);
     Ok(())
 }
 
@@ -130,11 +130,11 @@ fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<(
 /// default configuration's workers) on random full windows (SSL: the sky spread over
 /// azimuth and elevation, so that the sector masks take about a fifth of the tokens).
 fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
-    use host_trainer::model::batch::Sequence;
-    use host_trainer::model::config::TrainConfig;
-    use host_trainer::model::network::DleModel;
-    use host_trainer::model::train::{step_gradients, Route};
-    use shared_model::window::WINDOW;
+    use host_trainer::batch::Sequence;
+    use host_trainer::config::TrainConfig;
+    use host_trainer::network::DleModel;
+    use host_trainer::train::{step_gradients, Route};
+    use shared_model::learned::window::WINDOW;
     let device = burn::prelude::Device::flex().autodiff();
     let mut cfg = TrainConfig::paper();
     cfg.workers = args.workers.unwrap_or(cfg.workers);
@@ -149,7 +149,7 @@ fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
         .map(|k| Sequence { tensors: random_window(k), target: std::array::from_fn(|i| random_window(k + 1).time[i]), labelled: [true; WINDOW], az_el: std::array::from_fn(|i| sky(k, i)) })
         .collect();
     let refs: Vec<&Sequence> = sequences.iter().collect();
-    let mut rng = host_trainer::rng::Rng::new(1);
+    let mut rng = host_gnss::rng::Rng::new(1);
     let mut step = |model: DleModel| -> anyhow::Result<DleModel> {
         let (_, grads) = step_gradients(route, &cfg, &model, &refs, &mut rng, 1, &device).map_err(anyhow::Error::msg)?;
         Ok(optim.step(3e-4, model, grads))

@@ -1,30 +1,36 @@
-//! `dlepvt eval`: the paper's Table 5 for our data. Every run's engine over the epochs of
-//! the chosen split of each scenario; per method and category, seeds and scenarios pooled
-//! before the percentiles; the reference baseline over the same epochs.
+//! `dlepvt eval`: the paper's Table 5 for our data (`host_gnss::comparison`): every run's
+//! engine over the epochs of the chosen split of each scenario, with progress bars, several
+//! runs at a time; the tables printed and written as JSON.
 
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use host_trainer::baseline_run::BaselineOptions;
-use host_trainer::dle_run::{run_dle, ScenarioEval};
-use host_trainer::evaluation::{error_stats, ErrorStats};
-use host_trainer::scenario::{load_scenario, Category, Scenario};
-use host_trainer::split::{read_split, Split, SplitName};
+use host_gnss::comparison::{engine_config, evaluate, markdown_by_category, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision, RunEvaluation, Setup};
+use host_gnss::scenario::{load_scenario, Scenario};
+use host_gnss::split::{read_split, Split, SplitName};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Workspace};
-use shared_model::inference::blob::Blob;
-use shared_model::solver::Robust;
-use std::collections::BTreeMap;
+use shared_model::engine::EngineConfig;
+use shared_model::learned::inference::blob::Blob;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which forward pass the engine runs.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Debug)]
-pub enum Precision {
+pub enum PrecisionArg {
     /// The f32 reference kernels.
     F32,
     /// The integer kernels (what the firmware runs).
     Integer,
+}
+
+impl PrecisionArg {
+    /// The precision it names.
+    pub fn precision(self) -> Precision {
+        match self {
+            PrecisionArg::F32 => Precision::F32,
+            PrecisionArg::Integer => Precision::Integer,
+        }
+    }
 }
 
 /// Which split's epochs are evaluated.
@@ -79,24 +85,7 @@ pub struct EvalArgs {
     selection: Selection,
     /// Network precision.
     #[arg(long, value_enum, default_value = "f32")]
-    precision: Precision,
-}
-
-/// The engine configuration: the default, or MAPA without the robust estimator.
-pub fn engine_config(plain: bool) -> EngineConfig {
-    let mut config = EngineConfig::default();
-    if plain {
-        config.mapa.robust = Robust::Plain;
-    }
-    config
-}
-
-/// The engine's evaluation of every scenario for one run.
-pub struct RunEvaluation {
-    /// Method name (SPRVO, SSL+FNT, or the run's label).
-    pub method: String,
-    /// Per scenario.
-    pub scenarios: Vec<ScenarioEval>,
+    precision: PrecisionArg,
 }
 
 /// Loads the manifests (with a clear error per file).
@@ -117,18 +106,9 @@ fn evaluate_run_in(run: &RunDir, scenarios: &[Scenario], split: &Split, which: S
     let bar = bars.add(ProgressBar::new(total as u64));
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{} {:?}", run.dir.display(), precision));
-    let opts = BaselineOptions::default();
-    let mut out = Vec::new();
-    let (mut f32_work, mut integer_work) = (Box::new(Workspace::new(F32Network::new())), Box::new(Workspace::new(IntegerNetwork::new())));
-    for s in scenarios {
-        let mut tick = || bar.inc(1);
-        out.push(match precision {
-            Precision::F32 => run_dle(s, split, which, Engine::new(blob, &mut f32_work, config), &opts, &mut tick),
-            Precision::Integer => run_dle(s, split, which, Engine::new(blob, &mut integer_work, config), &opts, &mut tick),
-        });
-    }
+    let evaluation = evaluate(run.method(), blob, scenarios, Setup { split, which, precision, config }, &mut || bar.inc(1));
     bar.finish_and_clear();
-    Ok(RunEvaluation { method: run.method(), scenarios: out })
+    Ok(evaluation)
 }
 
 /// [`evaluate_run`] of every run, as many at a time as the machine has cores; in run order.
@@ -158,140 +138,6 @@ pub fn evaluate_runs(runs: &[RunDir], scenarios: &[Scenario], split: &Split, whi
     done.into_iter().map(|(_, e)| e).collect()
 }
 
-/// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)
-/// of one scenario evaluation.
-pub fn paired(s: &ScenarioEval) -> impl Iterator<Item = (f64, f64)> + '_ {
-    s.epochs.iter().filter_map(|e| Some((e.baseline?, e.dle?)))
-}
-
-/// One row of the table: a method in a category.
-#[derive(serde::Serialize)]
-pub struct Row {
-    /// Method (baseline, SPRVO, SSL+FNT).
-    pub method: String,
-    /// Category (manifest name).
-    pub category: String,
-    /// Runs (seeds) pooled.
-    pub runs: usize,
-    /// Epochs behind the percentiles.
-    pub epochs: usize,
-    /// Network tokens behind them.
-    pub tokens: usize,
-    /// Median 3D error (m).
-    pub p50: f64,
-    /// 95th percentile (m).
-    pub p95: f64,
-    /// Score, mean of p50 and p95 (m).
-    pub score: f64,
-}
-
-fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: ErrorStats) -> Row {
-    Row { method: method.into(), category: category.manifest_name().into(), runs, epochs: stats.count, tokens, p50: stats.p50, p95: stats.p95, score: stats.score }
-}
-
-/// The paired errors per category: the baseline's (from the first run) and each method's,
-/// runs and scenarios pooled, with the runs and network tokens behind each method.
-pub struct PooledErrors<'a> {
-    /// Baseline errors per category.
-    pub baseline: BTreeMap<Category, Vec<f64>>,
-    /// Per (category, method): errors, runs, network tokens.
-    pub methods: BTreeMap<(Category, &'a str), (Vec<f64>, usize, usize)>,
-}
-
-/// Pools the evaluations' paired errors (see [`PooledErrors`]).
-pub fn pool(evaluations: &[RunEvaluation]) -> PooledErrors<'_> {
-    let mut methods: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
-    let mut baseline: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
-    for (k, e) in evaluations.iter().enumerate() {
-        for s in &e.scenarios {
-            let entry = methods.entry((s.category, e.method.as_str())).or_default();
-            entry.0.extend(paired(s).map(|(_, d)| d));
-            entry.2 += s.epochs.iter().flat_map(|x| &x.tokens).filter(|t| t.prediction.is_some()).count();
-            if k == 0 {
-                baseline.entry(s.category).or_default().extend(paired(s).map(|(b, _)| b));
-            }
-        }
-    }
-    for ((_, method), entry) in methods.iter_mut() {
-        entry.1 = evaluations.iter().filter(|e| e.method == *method).count();
-    }
-    PooledErrors { baseline, methods }
-}
-
-/// The table's rows, baseline first in each category.
-pub fn rows(pooled: &PooledErrors<'_>) -> Vec<Row> {
-    let mut rows = Vec::new();
-    for (category, errors) in &pooled.baseline {
-        if let Some(s) = error_stats(errors) {
-            rows.push(row("baseline", *category, 1, 0, s));
-        }
-    }
-    for ((category, method), (errors, n_runs, tokens)) in &pooled.methods {
-        if let Some(s) = error_stats(errors) {
-            rows.push(row(method, *category, *n_runs, *tokens, s));
-        }
-    }
-    rows.sort_by_key(|r| (r.category.clone(), r.method != "baseline", r.method.clone()));
-    rows
-}
-
-/// The table in Markdown, with each method's change against the baseline.
-pub fn markdown_table(rows: &[Row]) -> String {
-    let mut out = String::from("| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |\n|---|---|---|---|---|---|---|---|---|\n");
-    for r in rows {
-        let base = rows.iter().find(|b| b.method == "baseline" && b.category == r.category).map_or(f64::NAN, |b| b.score);
-        let change = if r.method == "baseline" { "-".to_string() } else { format!("{:+.1} %", 100.0 * (r.score - base) / base) };
-        out += &format!("| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n", r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change);
-    }
-    out
-}
-
-/// The scores in the paper's table layout: a row for the baseline, then one per method in
-/// the order of `methods`, a column per category, each cell the score (m) and its change
-/// against the baseline.
-pub fn markdown_by_category(rows: &[Row], methods: &[&str]) -> String {
-    let categories: Vec<Category> = [Category::InDistribution, Category::SlightOod, Category::HeavyOod].into_iter().filter(|c| rows.iter().any(|r| r.category == c.manifest_name())).collect();
-    let mut out = format!("| method | {} |\n|---|{}\n", categories.iter().map(|c| format!("{c} score (m)")).collect::<Vec<_>>().join(" | "), "---:|".repeat(categories.len()));
-    for &m in std::iter::once(&"baseline").chain(methods) {
-        let cells: Vec<String> = categories
-            .iter()
-            .map(|c| {
-                let find = |method: &str| rows.iter().find(|r| r.method == method && r.category == c.manifest_name()).map(|r| r.score);
-                match (find(m), find("baseline")) {
-                    (Some(score), Some(base)) if m != "baseline" => format!("{score:.2} ({:+.1} %)", 100.0 * (score - base) / base),
-                    (Some(score), _) => format!("{score:.2}"),
-                    (None, _) => "-".to_string(),
-                }
-            })
-            .collect();
-        out += &format!("| {m} | {} |\n", cells.join(" | "));
-    }
-    out
-}
-
-/// The methods of the evaluations, in order of first appearance.
-pub fn methods(evaluations: &[RunEvaluation]) -> Vec<&str> {
-    evaluations.iter().map(|e| e.method.as_str()).fold(Vec::new(), |mut v, m| {
-        if !v.contains(&m) {
-            v.push(m);
-        }
-        v
-    })
-}
-
-/// Per scenario: epochs in the split, paired epochs and the score of the baseline and of
-/// each method (its runs pooled), in Markdown.
-pub fn markdown_per_scenario(evaluations: &[RunEvaluation]) -> String {
-    let methods = methods(evaluations);
-    let mut out = format!("| scenario | category | mode | epochs in split | paired | baseline | {} |\n|---|---|---|---|---|---|{}\n", methods.join(" | "), "---|".repeat(methods.len()));
-    for (k, s) in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]).iter().enumerate() {
-        let score = |v: Vec<f64>| error_stats(&v).map_or("-".to_string(), |x| format!("{:.2}", x.score));
-        let per_method: Vec<String> = methods.iter().map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect())).collect();
-        out += &format!("| {} | {} | {:?} | {} | {} | {} | {} |\n", s.name, s.category, s.mode, s.epochs.len(), paired(s).count(), score(paired(s).map(|(b, _)| b).collect()), per_method.join(" | "));
-    }
-    out
-}
-
 /// Runs the subcommand.
 pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     let args = &eval.selection;
@@ -299,7 +145,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     let which = args.on.split();
     let scenarios = load_scenarios(&args.scenarios)?;
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open_named(m)).collect::<anyhow::Result<_>>()?;
-    let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision, engine_config(args.plain))?;
+    let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision.precision(), engine_config(args.plain))?;
     let rows = rows(&pool(&evaluations));
     print!("{}", markdown_table(&rows));
     println!("\nScores per category:\n");
@@ -312,7 +158,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
         });
         let json = serde_json::json!({
             "split": format!("{which:?}"),
-            "precision": format!("{:?}", eval.precision),
+            "precision": format!("{:?}", eval.precision.precision()),
             "mapa_plain": args.plain,
             "models": args.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
             "scenarios": scenario_list,
@@ -321,29 +167,4 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn at(method: &str, category: Category, score: f64) -> Row {
-        Row { method: method.into(), category: category.manifest_name().into(), runs: 1, epochs: 10, tokens: 0, p50: score, p95: score, score }
-    }
-
-    #[test]
-    fn scores_per_category_in_the_papers_layout() {
-        let rows = vec![
-            at("basis/mixed", Category::HeavyOod, 15.0),
-            at("baseline", Category::HeavyOod, 20.0),
-            at("baseline", Category::InDistribution, 2.0),
-            at("basis/mixed", Category::InDistribution, 2.5),
-        ];
-        let table = markdown_by_category(&rows, &["basis/mixed"]);
-        let lines: Vec<&str> = table.lines().collect();
-        assert_eq!(lines[0], format!("| method | {} score (m) | {} score (m) |", Category::InDistribution, Category::HeavyOod));
-        assert_eq!(lines[2], "| baseline | 2.00 | 20.00 |");
-        assert_eq!(lines[3], "| basis/mixed | 2.50 (+25.0 %) | 15.00 (-25.0 %) |");
-        assert_eq!(lines.len(), 4);
-    }
 }

@@ -4,11 +4,11 @@ use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use burn::module::Module;
 use clap::Args;
-use host_trainer::model::batch::SequenceSet;
-use host_trainer::model::export::export_blob;
-use host_trainer::model::network::DleModel;
-use host_trainer::split::{read_split, SplitName};
-use shared_model::inference::blob::BLOB_BYTES;
+use host_trainer::batch::SequenceSet;
+use host_trainer::export::export_blob;
+use host_trainer::network::DleModel;
+use host_gnss::split::{read_split, SplitName};
+use shared_model::learned::inference::blob::BLOB_BYTES;
 use std::path::PathBuf;
 
 /// Arguments of `dlepvt export`.

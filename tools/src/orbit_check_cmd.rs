@@ -1,8 +1,8 @@
 //! `dlepvt orbit-check`: our satellite positions against the smartLoc libRSF input file.
 
 use clap::Args;
-use host_trainer::orbit_check::compare_librsf;
-use host_trainer::scenario::load_scenario;
+use host_gnss::orbit_check::compare_librsf;
+use host_gnss::scenario::load_scenario;
 use std::path::PathBuf;
 
 /// Arguments of `dlepvt orbit-check`.

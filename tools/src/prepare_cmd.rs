@@ -2,15 +2,15 @@
 
 use anyhow::Context;
 use clap::Args;
-use host_trainer::baseline_run::BaselineOptions;
-use host_trainer::dataset::write_dataset;
-use host_trainer::labels::ClockGraphConfig;
-use host_trainer::prepare::{prepare, prepare_with_stats, ScenarioSummary, Stats};
-use host_trainer::scenario::load_scenario;
-use host_trainer::split::read_split;
+use host_gnss::baseline_run::BaselineOptions;
+use host_gnss::dataset::write_dataset;
+use host_gnss::labels::ClockGraphConfig;
+use host_gnss::prepare::{prepare, prepare_with_stats, ScenarioSummary, Stats};
+use host_gnss::scenario::load_scenario;
+use host_gnss::split::read_split;
 use indicatif::{ProgressBar, ProgressStyle};
-use shared_model::baseline::Mode;
-use shared_model::tokens::Exclusion;
+use shared_model::fix::baseline::Mode;
+use shared_model::learned::tokens::Exclusion;
 use std::path::PathBuf;
 
 /// Arguments of `dlepvt prepare`.

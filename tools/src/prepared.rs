@@ -2,10 +2,10 @@
 //! subcommands that need it.
 
 use anyhow::{bail, Context};
-use host_trainer::dataset::{read_dataset, Dataset};
-use host_trainer::model::config::TrainConfig;
-use host_trainer::model::train::{Route, TrainOutcome};
-use host_trainer::prepare::Stats;
+use host_gnss::dataset::{read_dataset, Dataset};
+use host_trainer::config::TrainConfig;
+use host_trainer::train::{Route, TrainOutcome};
+use host_gnss::prepare::Stats;
 use std::path::{Path, PathBuf};
 
 /// A prepared-data folder: the statistics (and their JSON text) and every dataset, by name.
@@ -113,10 +113,10 @@ impl RunDir {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use host_trainer::dataset::write_dataset;
-    use host_trainer::scenario::Category;
-    use shared_model::baseline::Mode;
-    use shared_model::time::GpsTime;
+    use host_gnss::dataset::write_dataset;
+    use host_gnss::scenario::Category;
+    use shared_model::fix::baseline::Mode;
+    use shared_model::gnss::time::GpsTime;
 
     fn folder(name: &str, stats: &str, scenarios: &[&str]) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("dlepvt-prepared-{}-{name}", std::process::id()));

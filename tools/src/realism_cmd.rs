@@ -2,9 +2,9 @@
 
 use anyhow::Context;
 use clap::Args;
-use host_trainer::baseline_run::{run_baseline, BaselineOptions};
-use host_trainer::realism::{realism, Realism, ELEVATION_BINS, NLOS_LIKE_M};
-use host_trainer::scenario::load_scenario;
+use host_gnss::baseline_run::{run_baseline, BaselineOptions};
+use host_gnss::realism::{realism, Realism, ELEVATION_BINS, NLOS_LIKE_M};
+use host_gnss::scenario::load_scenario;
 use plotters::prelude::*;
 use std::path::PathBuf;
 

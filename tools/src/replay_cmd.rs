@@ -1,11 +1,11 @@
 //! `dlepvt replay`: a scenario's RINEX files as the UBX and RTCM 3 byte streams the firmware
-//! reads (host_trainer::replay documents the stream layout).
+//! reads (host_gnss::replay documents the stream layout).
 
 use anyhow::Context;
 use clap::Args;
-use host_trainer::replay::replay;
-use host_trainer::scenario::load_scenario;
-use shared_model::rtcm::MsmKind;
+use host_gnss::replay::replay;
+use host_gnss::scenario::load_scenario;
+use shared_model::wire::rtcm::MsmKind;
 use std::path::PathBuf;
 
 /// Arguments of `dlepvt replay`.

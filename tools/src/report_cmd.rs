@@ -3,14 +3,16 @@
 //! 3D error over time per scenario), the trajectories as GeoJSON and KML, and the tables the
 //! other commands left in the report's folder (audit, analyses).
 
-use crate::eval_cmd::{engine_config, evaluate_runs, load_scenarios, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
+use crate::eval_cmd::{evaluate_runs, load_scenarios};
+use host_gnss::comparison::{engine_config, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
 use crate::figures::{empirical_cdf, heatmaps_png, lines_png, Heatmap, Series};
 use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
 use anyhow::Context;
 use clap::Args;
-use host_trainer::dle_run::ScenarioEval;
-use host_trainer::split::{read_split, SplitName};
+use host_gnss::dle_run::ScenarioEval;
+use host_gnss::evaluation::percentile;
+use host_gnss::split::{read_split, SplitName};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -43,15 +45,9 @@ const INCLUDED: [(&str, &str); 6] = [
     ("attention.md", "Attention per layer (`dlepvt analyze --attention`)"),
 ];
 
-/// The value below which `share` of the values lie (0 for none).
-fn quantile(values: &[f64], share: f64) -> f64 {
-    let cdf = empirical_cdf(values);
-    cdf.iter().find(|(_, p)| *p >= share).or(cdf.last()).map_or(0.0, |(v, _)| *v)
-}
-
 /// Upper end of an error axis: the largest 99th percentile of the series, at least 1 m.
 fn error_axis(series: &[&[f64]]) -> f64 {
-    series.iter().map(|s| quantile(s, 0.99)).fold(1.0, f64::max) * 1.05
+    series.iter().filter_map(|s| percentile(s, 99.0)).fold(1.0, f64::max) * 1.05
 }
 
 /// A file-name-safe form of a scenario name.
@@ -86,7 +82,7 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
     let runs = first_runs(evaluations, k);
     let Some((_, first)) = runs.first() else { return Ok(None) };
     let Some(start) = first.epochs.first().map(|e| e.tag) else { return Ok(None) };
-    let seconds = |e: &host_trainer::dle_run::DleEpoch| e.tag.diff(start);
+    let seconds = |e: &host_gnss::dle_run::DleEpoch| e.tag.diff(start);
     let mut series = vec![Series { label: "baseline".into(), points: first.epochs.iter().filter_map(|e| Some((seconds(e), e.baseline?))).collect() }];
     series.extend(runs.iter().map(|(m, s)| Series { label: (*m).into(), points: s.epochs.iter().filter_map(|e| Some((seconds(e), e.dle?))).collect() }));
     let errors: Vec<Vec<f64>> = series.iter().map(|s| s.points.iter().map(|p| p.1).collect()).collect();
@@ -247,10 +243,8 @@ mod tests {
     #[test]
     fn quantiles_and_axes() {
         let v: Vec<f64> = (1..=100).map(f64::from).collect();
-        assert_eq!(quantile(&v, 0.5), 50.0);
-        assert_eq!(quantile(&v, 0.99), 99.0);
-        assert_eq!(quantile(&[], 0.5), 0.0);
-        assert!((error_axis(&[&v, &[0.5]]) - 99.0 * 1.05).abs() < 1e-9);
+        assert!((error_axis(&[&v, &[0.5]]) - 99.01 * 1.05).abs() < 1e-9);
+        assert_eq!(error_axis(&[&[], &[0.5]]), 1.05);
         assert_eq!(file_stem("a b/c-d_e"), "a_b_c-d_e");
     }
 

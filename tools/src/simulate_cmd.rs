@@ -3,9 +3,9 @@
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use host_trainer::rinex::nav::{read_nav, NavData};
-use shared_model::geometry::Geodetic;
-use shared_model::time::GpsTime;
+use host_gnss::rinex::nav::{read_nav, NavData};
+use shared_model::gnss::geometry::Geodetic;
+use shared_model::gnss::time::GpsTime;
 use simulator::generate::{default_start, simulate, Preset, SimConfig};
 use simulator::output::write_scenario;
 use std::path::PathBuf;

@@ -3,11 +3,11 @@
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use crate::prepared::{read_prepared_folders, Prepared};
-use host_trainer::model::batch::SequenceSet;
-use host_trainer::model::config::TrainConfig;
-use host_trainer::model::network::DleModel;
-use host_trainer::model::train::{train, EpochMetrics, Route, TrainData, TrainProgress};
-use host_trainer::split::{read_split, SplitName};
+use host_trainer::batch::SequenceSet;
+use host_trainer::config::TrainConfig;
+use host_trainer::network::DleModel;
+use host_trainer::train::{train, EpochMetrics, Route, TrainData, TrainProgress};
+use host_gnss::split::{read_split, SplitName};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
@@ -99,8 +99,7 @@ fn device(d: DeviceArg) -> anyhow::Result<burn::prelude::Device> {
 
 /// Runs the subcommand.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&args.config).with_context(|| format!("cannot read {}", args.config.display()))?;
-    let mut cfg: TrainConfig = toml::from_str(&text).with_context(|| format!("{}", args.config.display()))?;
+    let mut cfg = TrainConfig::read(&args.config).map_err(anyhow::Error::msg)?;
     let route = args.route.route();
     if let Some(e) = args.epochs {
         match route {

@@ -2,7 +2,7 @@
 //! coordinates longitude, latitude, height in WGS-84 degrees and metres) and KML 2.2 (one
 //! Placemark per track).
 
-use shared_model::geometry::ecef_to_geodetic;
+use shared_model::gnss::geometry::ecef_to_geodetic;
 use shared_model::Vec3;
 
 /// One named track of ECEF positions (m).
@@ -55,7 +55,7 @@ pub fn kml(document: &str, tracks: &[Track]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_model::geometry::{geodetic_to_ecef, Geodetic};
+    use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
 
     fn track() -> Track {
         let at = |lat: f64, lon: f64| geodetic_to_ecef(&Geodetic { lat: lat.to_radians(), lon: lon.to_radians(), height: 40.0 });

@@ -4,7 +4,7 @@
 //! foliage path length, knife-edge diffraction over roofs, and single-bounce facade reflections
 //! by the image method.
 
-use host_trainer::rng::Rng;
+use host_gnss::rng::Rng;
 use shared_model::Vec3;
 
 /// A box building `[x0, x1] × [y0, y1] × [0, height]`.

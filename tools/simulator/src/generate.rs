@@ -12,17 +12,17 @@
 //! by both receivers, `m` the multipath error of the tracked signal, `n` thermal noise from C/N0.
 
 use crate::city::{City, CityParams};
-use host_trainer::rng::Rng;
+use host_gnss::rng::Rng;
 use crate::signal::{clear_sky_cn0, code_noise_sigma, dll_error_chips, knife_edge_loss_db, range_rate_noise_sigma};
 use crate::trajectory::{drive, DriveParams};
-use host_trainer::rinex::nav::NavData;
-use host_trainer::scenario::Category;
-use shared_model::atmosphere::{saastamoinen, Klobuchar};
-use shared_model::ephemeris::select;
-use shared_model::geometry::{azimuth_elevation, ecef_to_geodetic, enu_rotation, geodetic_to_ecef, range_with_sagnac, Geodetic};
-use shared_model::observables::{ObsEpoch, Observation};
-use shared_model::satellite::{carrier_frequency, Constellation, SatId};
-use shared_model::time::GpsTime;
+use host_gnss::rinex::nav::NavData;
+use host_gnss::scenario::Category;
+use shared_model::gnss::atmosphere::{saastamoinen, Klobuchar};
+use shared_model::gnss::ephemeris::select;
+use shared_model::gnss::geometry::{azimuth_elevation, ecef_to_geodetic, enu_rotation, geodetic_to_ecef, range_with_sagnac, Geodetic};
+use shared_model::gnss::observables::{ObsEpoch, Observation};
+use shared_model::gnss::satellite::{carrier_frequency, Constellation, SatId};
+use shared_model::gnss::time::GpsTime;
 use shared_model::{Vec3, SPEED_OF_LIGHT};
 
 /// The presets, mirroring the paper's categories.

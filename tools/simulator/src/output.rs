@@ -3,8 +3,8 @@
 //! observation, and a scenario manifest.
 
 use crate::generate::{SignalKind, Simulated};
-use host_trainer::rinex::write::obs_text;
-use host_trainer::scenario::Category;
+use host_gnss::rinex::write::obs_text;
+use host_gnss::scenario::Category;
 use std::fmt::Write as _;
 use std::io;
 use std::path::{Path, PathBuf};

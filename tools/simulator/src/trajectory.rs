@@ -3,7 +3,7 @@
 //! slowing for turns and stopping at some intersections (traffic lights).
 
 use crate::city::City;
-use host_trainer::rng::Rng;
+use host_gnss::rng::Rng;
 use shared_model::Vec3;
 
 /// Parameters of the drive.

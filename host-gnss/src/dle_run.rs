@@ -1,0 +1,98 @@
+//! DLE-PVT over a whole scenario: the `shared-model` engine fed every rover epoch in order,
+//! evaluated on the epochs of one split. Epochs of other splits go through the engine's epoch
+//! driver only ([`Engine::skip`]): clock repair, fixes and tokens are those of `prepare` and
+//! of the co-processor, and the window's history ends at every block boundary, as training
+//! windows do. Gives the 3D errors of the reference baseline and of DLE-PVT against truth.
+
+use crate::baseline_run::{error_against, BaselineOptions, ReceiverStreams};
+use crate::scenario::{Category, Scenario};
+use crate::split::{Split, SplitName};
+use shared_model::fix::baseline::Mode;
+use shared_model::engine::{Engine, Network};
+use shared_model::learned::inference::Prediction;
+use shared_model::learned::tokens::Token;
+use shared_model::gnss::time::GpsTime;
+use shared_model::Vec3;
+
+/// The network's output for one token of an epoch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TokenOutput {
+    /// The token (satellite, angles, velocity, multipath indicators).
+    pub token: Token,
+    /// Correction and σ, for tokens the network saw.
+    pub prediction: Option<Prediction>,
+}
+
+/// One evaluated epoch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DleEpoch {
+    /// Rover time tag.
+    pub tag: GpsTime,
+    /// 3D error (m) of the reference baseline, when it has a fix and truth exists.
+    pub baseline: Option<f64>,
+    /// 3D error (m) of DLE-PVT.
+    pub dle: Option<f64>,
+    /// ECEF positions (m) of the reference baseline, DLE-PVT and the ground truth, where
+    /// each exists.
+    pub positions: Positions,
+    /// Per measurement of the initial fix.
+    pub tokens: Vec<TokenOutput>,
+}
+
+/// The positions of one evaluated epoch (trajectories).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Positions {
+    /// Reference baseline fix.
+    pub baseline: Option<Vec3>,
+    /// DLE-PVT fix.
+    pub dle: Option<Vec3>,
+    /// Ground truth at the epoch.
+    pub truth: Option<Vec3>,
+}
+
+/// A scenario's evaluation.
+#[derive(Debug, Clone)]
+pub struct ScenarioEval {
+    /// Scenario name.
+    pub name: String,
+    /// Category.
+    pub category: Category,
+    /// SD or UD.
+    pub mode: Mode,
+    /// Epochs of the split (with or without a fix).
+    pub epochs: Vec<DleEpoch>,
+}
+
+/// Runs a fresh `engine` over the epochs of `scenario` that `split` puts in `which`
+/// (`opts`: UD forcing and base epoch matching).
+pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName, mut engine: Engine<'_, N>, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> ScenarioEval {
+    let streams = ReceiverStreams::new(scenario, opts);
+    let name = &scenario.manifest.name;
+    let start = streams.rover.first().map_or(GpsTime::new(0, 0.0), |e| e.time);
+    let mut eval = ScenarioEval { name: name.clone(), category: scenario.manifest.category, mode: streams.mode(), epochs: Vec::new() };
+    let nav = &scenario.nav.ephemerides;
+    for raw in streams.rover {
+        progress();
+        let mut epoch = raw.clone();
+        engine.repair(&mut epoch);
+        let base = streams.base_for(epoch.time);
+        if split.of(name, epoch.time.diff(start)) != Some(which) {
+            engine.skip(&epoch, base.as_ref(), nav, &streams.klobuchar);
+            continue;
+        }
+        let mut out = DleEpoch { tag: epoch.time, baseline: None, dle: None, positions: Positions::default(), tokens: Vec::new() };
+        if let Ok(r) = engine.step(&epoch, base.as_ref(), nav, &streams.klobuchar) {
+            let t = r.initial.time;
+            out.positions = Positions {
+                baseline: r.baseline.as_ref().and_then(|b| b.as_ref().ok()).map(|p| p.pos),
+                dle: r.dle.as_ref().ok().map(|p| p.pos),
+                truth: scenario.truth.as_ref().and_then(|truth| truth.at(t)),
+            };
+            let error = |pos: Option<Vec3>| Some(error_against(&pos?, &out.positions.truth?).d3);
+            (out.baseline, out.dle) = (error(out.positions.baseline), error(out.positions.dle));
+            out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { token: *t, prediction: *p }).collect();
+        }
+        eval.epochs.push(out);
+    }
+    eval
+}

@@ -1,0 +1,26 @@
+//! The host's GNSS side of DLE-PVT, without the trainer: RINEX, ground truth and scenario
+//! manifests read into `shared-model` types, splits, the initial-fix and DLE runs over whole
+//! scenarios (both on `shared_model::engine::driver`), reference-multipath labels, dataset
+//! files and their preparation, stream replay, evaluation statistics and output files. The
+//! simulator and every `dlepvt` command but training and export need nothing else; burn lives
+//! in `host-trainer` only.
+
+pub mod analysis;
+pub mod baseline_run;
+pub mod comparison;
+pub mod dataset;
+pub mod dle_run;
+pub mod error;
+pub mod evaluation;
+pub mod labels;
+pub mod orbit_check;
+pub mod output;
+pub mod prepare;
+pub mod realism;
+pub mod replay;
+pub mod rinex;
+pub mod rng;
+pub mod scenario;
+pub mod split;
+pub mod text;
+pub mod truth;

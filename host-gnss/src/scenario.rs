@@ -1,0 +1,232 @@
+//! Scenario manifests (TOML) and loading everything a scenario names.
+//!
+//! ```toml
+//! name = "ucr_riverside_dgnss_20200712"
+//! category = "in_distribution"        # in_distribution | slight_ood | heavy_ood
+//! rover = "path/to/rover.obs.gz"      # paths are relative to the manifest's folder
+//! navigation = ["path/to/file.nav"]
+//!
+//! [base]                              # optional: enables single differencing
+//! observations = "path/to/base.obs"
+//! position_ecef = [-2430697.636, -4704189.056, 3544329.070]
+//! # or position_llh = [lat_deg, lon_deg, h_m], or position_file = "lat lon h" file
+//!
+//! [truth]                             # optional: needed for errors and labels
+//! format = "ucr_csv"                  # see truth::TruthFormat
+//! path = "groundtruth.csv"
+//! week = 2114                         # for formats that carry seconds of week only
+//! time_offset_s = 0.0                 # added to the file's times
+//! static = false                      # average the file into one surveyed point
+//! ```
+//!
+//! `undifferenced = true` at the top level processes the scenario in UD mode although it has a
+//! base (for example simulated drives meant to look like base-less ones).
+
+use crate::error::IngestError;
+use crate::rinex::nav::{read_nav, NavData};
+use crate::rinex::obs::{read_obs, ObsFile};
+use crate::text::read_text;
+use crate::truth::{read_truth, Truth, TruthFormat};
+use serde::Deserialize;
+use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
+use shared_model::Vec3;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The paper's scenario categories.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Category {
+    /// Like the training environments.
+    InDistribution,
+    /// Somewhat harder or different.
+    SlightOod,
+    /// Harsh urban canyons, unlike training.
+    HeavyOod,
+}
+
+impl Category {
+    /// The manifest spelling (`category = "..."`), the inverse of its deserialization.
+    pub fn manifest_name(self) -> &'static str {
+        match self {
+            Category::InDistribution => "in_distribution",
+            Category::SlightOod => "slight_ood",
+            Category::HeavyOod => "heavy_ood",
+        }
+    }
+}
+
+impl fmt::Display for Category {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Category::InDistribution => "in-distribution",
+            Category::SlightOod => "slight OOD",
+            Category::HeavyOod => "heavy OOD",
+        })
+    }
+}
+
+/// `[base]` of a manifest.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseSpec {
+    /// Base observation file.
+    pub observations: PathBuf,
+    /// Surveyed ECEF position (m).
+    pub position_ecef: Option<[f64; 3]>,
+    /// Surveyed latitude (deg), longitude (deg), ellipsoidal height (m).
+    pub position_llh: Option<[f64; 3]>,
+    /// File holding `lat lon h` of the base.
+    pub position_file: Option<PathBuf>,
+}
+
+/// `[truth]` of a manifest.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthSpec {
+    /// File format.
+    pub format: TruthFormat,
+    /// Truth file.
+    pub path: PathBuf,
+    /// GPS week for formats with seconds of week only.
+    pub week: Option<i32>,
+    /// Seconds added to the file's times.
+    #[serde(default)]
+    pub time_offset_s: f64,
+    /// Average the samples into one static point.
+    #[serde(default, rename = "static")]
+    pub is_static: bool,
+}
+
+/// A scenario manifest as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Unique scenario name (used for output files and splits).
+    pub name: String,
+    /// Evaluation category.
+    pub category: Category,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Rover observation file.
+    pub rover: PathBuf,
+    /// Navigation files.
+    pub navigation: Vec<PathBuf>,
+    /// Optional base station.
+    pub base: Option<BaseSpec>,
+    /// Optional ground truth.
+    pub truth: Option<TruthSpec>,
+    /// Process in UD mode even though a base is given (the mode is a property of the scenario).
+    #[serde(default)]
+    pub undifferenced: bool,
+}
+
+/// A loaded base station.
+#[derive(Debug, Clone)]
+pub struct BaseStation {
+    /// Its observations.
+    pub obs: ObsFile,
+    /// Surveyed position (m, ECEF).
+    pub position: Vec3,
+}
+
+/// Everything a manifest names, read and checked.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The manifest.
+    pub manifest: Manifest,
+    /// Where the manifest is.
+    pub manifest_path: PathBuf,
+    /// Rover observations.
+    pub rover: ObsFile,
+    /// Base station, if any.
+    pub base: Option<BaseStation>,
+    /// Navigation data of all files.
+    pub nav: NavData,
+    /// Ground truth, if any.
+    pub truth: Option<Truth>,
+}
+
+/// Reads a manifest file (without loading what it names).
+pub fn read_manifest(path: &Path) -> Result<Manifest, IngestError> {
+    let text = read_text(path)?;
+    toml::from_str(&text).map_err(|e| {
+        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        IngestError { path: path.to_path_buf(), line, problem: e.message().to_string() }
+    })
+}
+
+fn llh_point(v: [f64; 3]) -> Vec3 {
+    geodetic_to_ecef(&Geodetic { lat: v[0].to_radians(), lon: v[1].to_radians(), height: v[2] })
+}
+
+/// Reads a manifest and everything it names.
+pub fn load_scenario(path: &Path) -> Result<Scenario, IngestError> {
+    let manifest = read_manifest(path)?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let rel = |p: &Path| dir.join(p);
+    let rover = read_obs(&rel(&manifest.rover))?;
+    if rover.epochs.is_empty() {
+        return Err(IngestError::file(&rel(&manifest.rover), "no observation epochs"));
+    }
+    let mut nav = NavData::default();
+    for n in &manifest.navigation {
+        nav.merge(read_nav(&rel(n))?);
+    }
+    if nav.ephemerides.is_empty() {
+        return Err(IngestError::file(path, "the navigation files hold no usable ephemeris"));
+    }
+    let base = match &manifest.base {
+        None => None,
+        Some(b) => {
+            let position = match (b.position_ecef, b.position_llh, &b.position_file) {
+                (Some(xyz), None, None) => Vec3::new(xyz[0], xyz[1], xyz[2]),
+                (None, Some(llh), None) => llh_point(llh),
+                (None, None, Some(f)) => match read_truth(&rel(f), TruthFormat::LlhPoint, None, 0.0, true)? {
+                    Truth::Static(p) => p,
+                    Truth::Track(_) => return Err(IngestError::file(&rel(f), "expected one point")),
+                },
+                _ => {
+                    return Err(IngestError::file(
+                        path,
+                        "[base] needs exactly one of position_ecef, position_llh, position_file",
+                    ))
+                }
+            };
+            Some(BaseStation { obs: read_obs(&rel(&b.observations))?, position })
+        }
+    };
+    let truth = match &manifest.truth {
+        None => None,
+        Some(t) => Some(read_truth(&rel(&t.path), t.format, t.week, t.time_offset_s, t.is_static)?),
+    };
+    Ok(Scenario { manifest, manifest_path: path.to_path_buf(), rover, base, nav, truth })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn category_names_round_trip() {
+        for c in [Category::InDistribution, Category::SlightOod, Category::HeavyOod] {
+            let back: Category = toml::from_str::<toml::Value>(&format!("c = \"{}\"", c.manifest_name())).unwrap()["c"].clone().try_into().unwrap();
+            assert_eq!(back, c);
+        }
+    }
+
+    #[test]
+    fn manifest_errors_name_the_line() {
+        let dir = std::env::temp_dir().join(format!("dlepvt-manifest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.toml");
+        std::fs::write(&p, "name = \"x\"\ncategory = \"downtown\"\nrover = \"r\"\nnavigation = []\n").unwrap();
+        let e = read_manifest(&p).unwrap_err();
+        assert_eq!(e.line, Some(2), "{e}");
+        std::fs::write(&p, "name = \"x\"\ncategory = \"heavy_ood\"\nrover = \"r.obs\"\nnavigation = []\ncolour = 1\n").unwrap();
+        assert!(read_manifest(&p).unwrap_err().problem.contains("colour"));
+        std::fs::write(&p, "name = \"x\"\ncategory = \"heavy_ood\"\nrover = \"missing.obs\"\nnavigation = []\n").unwrap();
+        assert!(load_scenario(&p).unwrap_err().path.ends_with("missing.obs"));
+    }
+}

@@ -1,0 +1,6 @@
+//! One epoch's least-squares fix: the initial WLS of an epoch's measurements ([`baseline`])
+//! on the fixed-dimension WLS / Levenberg-Marquardt solver ([`solver`]). No state across
+//! epochs: the solver's seed is an argument.
+
+pub mod baseline;
+pub mod solver;

@@ -1,0 +1,802 @@
+//! Fixed-dimension weighted least squares for one epoch: Gauss-Newton on code for position +
+//! one clock per constellation (7 states), then a linear fit on range rates for velocity +
+//! clock drift (4 states).
+//!
+//! Weights follow goGPS (Herrera et al. 2016): σ² = σ0² · q(C/N0) / sin²(el), with the goGPS
+//! C/N0 function q (1 at 50 dB-Hz and above, 30 at 10 dB-Hz). A measurement may carry its own
+//! σ instead (tokens outside the network at 500 m, MAPA's predicted σ).
+//!
+//! [`Robust::Huber`] re-weights measurements whose normalised residual exceeds `k` times a
+//! robust (MAD) scale, by iteratively re-weighted least squares; [`Robust::Plain`] is the
+//! paper's plain WLS.
+
+use crate::gnss::atmosphere::{Klobuchar, Troposphere};
+use crate::gnss::geometry::{azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
+use crate::gnss::observables::Measurement;
+use crate::gnss::satellite::CONSTELLATIONS;
+use crate::{Vec3, MAX_SATS};
+use nalgebra::{SMatrix, SVector};
+
+/// Position states: ECEF x, y, z and one clock (m) per constellation.
+pub const POSITION_STATES: usize = 3 + CONSTELLATIONS;
+type PosVec = SVector<f64, POSITION_STATES>;
+type PosMat = SMatrix<f64, POSITION_STATES, POSITION_STATES>;
+
+/// Receiver positions closer than this to the Earth's centre are "unknown" (first iteration):
+/// no elevation mask, no atmosphere, zenith weights.
+const KNOWN_POSITION_RADIUS: f64 = 6.0e6;
+const CONVERGED_STEP_M: f64 = 1e-4;
+
+/// Why an epoch has no solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveError {
+    /// Fewer usable measurements than unknowns.
+    TooFewSatellites {
+        /// Measurements that passed the mask.
+        used: u8,
+        /// Unknowns of the fit.
+        needed: u8,
+    },
+    /// The normal matrix is not positive definite (degenerate geometry).
+    SingularGeometry,
+    /// Gauss-Newton did not converge within the iteration limit.
+    NoConvergence,
+}
+
+/// Robust estimation mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Robust {
+    /// Plain weighted least squares.
+    Plain,
+    /// Huber M-estimator: weight `k·s/|u|` beyond `k·s`, `u` normalised residual, `s` MAD scale.
+    Huber {
+        /// Threshold in robust standard deviations.
+        k: f64,
+    },
+}
+
+/// Noise model and fit options.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolverConfig {
+    /// Code noise at zenith and high C/N0 (m).
+    pub code_sigma: f64,
+    /// Range-rate noise at zenith and high C/N0 (m/s).
+    pub rate_sigma: f64,
+    /// Scale σ with C/N0 (goGPS function).
+    pub cn0_weighting: bool,
+    /// Scale σ with 1/sin(el).
+    pub elevation_weighting: bool,
+    /// Measurements below this elevation (rad) are left out of the fit.
+    pub elevation_mask: f64,
+    /// Robust estimation.
+    pub robust: Robust,
+    /// Gauss-Newton iteration limit.
+    pub max_iterations: u8,
+    /// Damp the position fit's steps (Levenberg-Marquardt) instead of plain Gauss-Newton.
+    pub levenberg_marquardt: bool,
+}
+
+impl SolverConfig {
+    /// The initial WLS's settings (`const`, for a firmware `static`).
+    pub const DEFAULT: SolverConfig = SolverConfig {
+        code_sigma: 1.0,
+        rate_sigma: 0.1,
+        cn0_weighting: true,
+        elevation_weighting: true,
+        elevation_mask: 15f64.to_radians(),
+        robust: Robust::Huber { k: 2.0 },
+        max_iterations: 20,
+        levenberg_marquardt: false,
+    };
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig::DEFAULT
+    }
+}
+
+/// What the atmosphere model needs in UD mode; `None` in SD mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Atmosphere {
+    /// Broadcast ionosphere.
+    pub klobuchar: Klobuchar,
+    /// GPS seconds of week of the epoch.
+    pub tow: f64,
+}
+
+/// Fit details of one measurement, aligned with the input slice.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SatFit {
+    /// Azimuth (rad) at the solution.
+    pub az: f64,
+    /// Elevation (rad) at the solution.
+    pub el: f64,
+    /// Code residual: observed − modelled (m).
+    pub code_residual: f64,
+    /// Range-rate residual (m/s), when a range rate exists and the velocity was solved.
+    pub rate_residual: Option<f64>,
+    /// Code σ used (m), before robust down-weighting.
+    pub code_sigma: f64,
+    /// Modelled ionosphere + troposphere (m), UD mode.
+    pub atmosphere: f64,
+    /// In the position fit (above the mask).
+    pub used: bool,
+    /// Final robust weight multiplier (1 = full weight).
+    pub robust_weight: f64,
+}
+
+/// Position, clocks, velocity and per-measurement fit of one epoch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pvt {
+    /// ECEF position (m).
+    pub pos: Vec3,
+    /// Receiver clock (m) per constellation, `None` where no measurement of it was used.
+    pub clocks: [Option<f64>; CONSTELLATIONS],
+    /// ECEF velocity (m/s) and clock drift (m/s), when enough range rates exist.
+    pub velocity: Option<(Vec3, f64)>,
+    /// Gauss-Newton iterations of the last fit.
+    pub iterations: u8,
+    /// Formal ECEF position covariance (m²) of the weighted fit.
+    pub pos_covariance: nalgebra::Matrix3<f64>,
+    /// Per measurement, same order as the input.
+    pub sats: heapless::Vec<SatFit, MAX_SATS>,
+}
+
+/// goGPS C/N0 variance factor: 1 at ≥ 50 dB-Hz, 30 at 10 dB-Hz.
+pub fn cn0_variance_factor(cn0: f64) -> f64 {
+    const S1: f64 = 50.0;
+    const S0: f64 = 10.0;
+    const A: f64 = 30.0;
+    const SLOPE: f64 = 20.0;
+    /// 10^((S1 − S0) / SLOPE), exactly.
+    const AT_S0: f64 = 100.0;
+    let s = cn0.clamp(0.0, S1);
+    libm::pow(10.0, -(s - S1) / SLOPE) * ((A / AT_S0 - 1.0) / (S0 - S1) * (s - S1) + 1.0)
+}
+
+impl SolverConfig {
+    /// The modelled code σ (m) of a measurement at elevation `el` (rad).
+    pub fn modelled_code_sigma(&self, m: &Measurement, el: f64) -> f64 {
+        self.code_sigma_with(m, self.cn0_factor(m.cn0), libm::sin(el))
+    }
+
+    /// The C/N0 part `q` of the variance factor (computed once per measurement and fit: it
+    /// does not change with the iterate).
+    fn cn0_factor(&self, cn0: Option<f64>) -> f64 {
+        if self.cn0_weighting {
+            cn0.map_or(cn0_variance_factor(30.0), cn0_variance_factor)
+        } else {
+            1.0
+        }
+    }
+
+    /// [`Self::modelled_code_sigma`] with the measurement's C/N0 factor `q` and the sine of
+    /// the elevation given.
+    fn code_sigma_with(&self, m: &Measurement, q: f64, sin_el: f64) -> f64 {
+        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(q, sin_el)))
+    }
+
+    /// The goGPS variance factor from the C/N0 part `q` and the sine of the elevation.
+    fn variance_factor(&self, q: f64, sin_el: f64) -> f64 {
+        let mut f = 1.0;
+        if self.cn0_weighting {
+            f *= q;
+        }
+        if self.elevation_weighting {
+            let s = sin_el.max(0.05);
+            f /= s * s;
+        }
+        f
+    }
+}
+
+/// One measurement's geometry at one state. The elevation enters the fit as its sine (the
+/// line of sight's up component: the mask test and the weights), so no `atan2` or `sin` runs
+/// inside the iterations; the elevation itself is computed for the reported satellites and
+/// the UD atmosphere only.
+#[derive(Clone, Copy, Debug)]
+struct Geometry {
+    los: Vec3,
+    sin_el: f64,
+    atmosphere: f64,
+    predicted: f64,
+    /// The code σ at this elevation ([`SolverConfig::code_sigma_with`]).
+    sigma: f64,
+}
+
+impl Geometry {
+    const EMPTY: Geometry = Geometry { los: Vec3::new(0.0, 0.0, 0.0), sin_el: 0.0, atmosphere: 0.0, predicted: 0.0, sigma: 0.0 };
+}
+
+/// The geometry of every measurement of one fit problem at one state. The Huber loop's
+/// residuals, the next fit's first linearization and the reported satellites all come back
+/// to the state the last fit ended at: each state's geometry is computed once.
+struct GeometryAt {
+    /// Bits of the state the entries belong to; `None` before the first.
+    state: Option<[u64; POSITION_STATES]>,
+    /// The receiver site of that state ([`site_of`]).
+    site: Option<Site>,
+    entries: [Geometry; MAX_SATS],
+}
+
+impl GeometryAt {
+    fn new() -> Self {
+        GeometryAt { state: None, site: None, entries: [Geometry::EMPTY; MAX_SATS] }
+    }
+
+    /// The geometry of each measurement of `p` at `state` (the same values, bit for bit, as
+    /// computing it afresh).
+    fn of(&mut self, p: &Problem<'_>, state: &PosVec) -> &[Geometry] {
+        self.with_site(p, state).1
+    }
+
+    /// [`Self::of`] with the receiver site of `state`.
+    fn with_site(&mut self, p: &Problem<'_>, state: &PosVec) -> (Option<&Site>, &[Geometry]) {
+        let bits: [u64; POSITION_STATES] = core::array::from_fn(|i| state.get(i).map_or(0, |v| v.to_bits()));
+        if self.state != Some(bits) {
+            self.site = site_of(state);
+            let troposphere = p.atmosphere.and(self.site.as_ref()).map(|s| Troposphere::at(&s.geodetic));
+            let atmosphere = p.atmosphere.zip(troposphere.as_ref());
+            for ((e, m), q) in self.entries.iter_mut().zip(p.meas).zip(p.cn0_factors) {
+                *e = geometry(m, state, self.site.as_ref(), atmosphere, p.cfg, *q);
+            }
+            self.state = Some(bits);
+        }
+        (self.site.as_ref(), self.entries.get(..p.meas.len()).unwrap_or(&[]))
+    }
+}
+
+fn position_of(state: &PosVec) -> Vec3 {
+    state.fixed_rows::<3>(0).into_owned()
+}
+
+fn clock_of(state: &PosVec, k: usize) -> f64 {
+    state.get(3 + k).copied().unwrap_or(0.0)
+}
+
+/// The receiver site of a state, `None` while the position is still unknown (near the
+/// Earth's centre).
+fn site_of(state: &PosVec) -> Option<Site> {
+    let pos = position_of(state);
+    (pos.norm() >= KNOWN_POSITION_RADIUS).then(|| Site::at(&pos))
+}
+
+/// One measurement's geometry at `state`, whose site is `site` ([`site_of`], computed once
+/// per state for all measurements, as the troposphere there in UD mode); `q` is its C/N0
+/// factor.
+fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<(&Atmosphere, &Troposphere)>, cfg: &SolverConfig, q: f64) -> Geometry {
+    let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
+    let k = m.sat.constellation.index();
+    let Some(site) = site else {
+        // At the zenith while the position is unknown.
+        return Geometry { los, sin_el: 1.0, atmosphere: 0.0, predicted: range + clock_of(state, k), sigma: cfg.code_sigma_with(m, q, 1.0) };
+    };
+    let sin_el = site.up(&los);
+    let g = &site.geodetic;
+    let delay = atmosphere.map_or(0.0, |(a, t)| {
+        let enu = site.to_enu(&los);
+        let el = elevation_of_enu(&enu);
+        a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + t.slant_delay(el)
+    });
+    Geometry { los, sin_el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, sin_el) }
+}
+
+fn solve_normal<const N: usize>(
+    normal: &SMatrix<f64, N, N>,
+    rhs: &SVector<f64, N>,
+) -> Result<SVector<f64, N>, SolveError> {
+    let chol = nalgebra::linalg::Cholesky::new(*normal).ok_or(SolveError::SingularGeometry)?;
+    let x = chol.solve(rhs);
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err(SolveError::SingularGeometry)
+    }
+}
+
+/// Median of the first `n` values of `buf` (sorted in place); 0 for an empty set.
+fn median(buf: &mut [f64]) -> f64 {
+    buf.sort_unstable_by(|a, b| a.total_cmp(b));
+    let n = buf.len();
+    match n {
+        0 => 0.0,
+        _ if n % 2 == 1 => buf.get(n / 2).copied().unwrap_or(0.0),
+        _ => (buf.get(n / 2 - 1).copied().unwrap_or(0.0) + buf.get(n / 2).copied().unwrap_or(0.0)) / 2.0,
+    }
+}
+
+/// Huber weights from normalised residuals of the used measurements; returns whether any
+/// weight changed by more than 1 %.
+fn update_huber(k: f64, normalized: &[f64], used: &[bool], weights: &mut [f64]) -> bool {
+    let mut abs = [0.0; MAX_SATS];
+    let mut n = 0;
+    for (u, _) in normalized.iter().zip(used).filter(|(_, &used)| used) {
+        if let Some(slot) = abs.get_mut(n) {
+            *slot = libm::fabs(*u);
+            n += 1;
+        }
+    }
+    let scale = (1.4826 * median(abs.get_mut(..n).unwrap_or(&mut []))).max(1.0);
+    let mut changed = false;
+    for ((u, w), _) in normalized.iter().zip(weights.iter_mut()).zip(used) {
+        let a = libm::fabs(*u);
+        let new = if a <= k * scale { 1.0 } else { k * scale / a };
+        changed |= libm::fabs(new - *w) > 0.01;
+        *w = new;
+    }
+    changed
+}
+
+/// Gauss-Newton from `state` with fixed robust weights; returns the state and iterations.
+/// The normal equations of the code fit at one state.
+struct Linearization {
+    normal: PosMat,
+    rhs: PosVec,
+    /// Weighted sum of squared residuals.
+    cost: f64,
+}
+
+/// What every iterate of one fit shares: the measurements with their C/N0 factors, the
+/// atmosphere model and the configuration.
+struct Problem<'a> {
+    meas: &'a [Measurement],
+    cn0_factors: &'a [f64],
+    atmosphere: Option<&'a Atmosphere>,
+    cfg: &'a SolverConfig,
+    /// Sine of the elevation mask (a measurement is used when its elevation's sine reaches it).
+    sin_mask: f64,
+}
+
+fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state: &PosVec) -> Result<Linearization, SolveError> {
+    let mut sums = NormalSums::default();
+    let mut cost = 0.0;
+    let mut present = [false; CONSTELLATIONS];
+    let mut used: u8 = 0;
+    for ((m, w), g) in p.meas.iter().zip(robust_weights).zip(at.of(p, state)) {
+        if g.sin_el < p.sin_mask || *w <= 0.0 {
+            continue;
+        }
+        let weight = w / (g.sigma * g.sigma);
+        let k = m.sat.constellation.index();
+        if let Some(p) = present.get_mut(k) {
+            *p = true;
+        }
+        let residual = m.code - g.predicted;
+        sums.add_row(&g.los, k, weight, residual);
+        cost += weight * residual * residual;
+        used = used.saturating_add(1);
+    }
+    let clocks = present.iter().filter(|p| **p).count() as u8;
+    if used < 3 + clocks || clocks == 0 {
+        return Err(SolveError::TooFewSatellites { used, needed: 3 + clocks.max(1) });
+    }
+    let mut lin = Linearization { normal: sums.normal(), rhs: sums.rhs(), cost };
+    for (k, p) in present.iter().enumerate() {
+        if !p {
+            if let Some(d) = lin.normal.get_mut((3 + k, 3 + k)) {
+                *d = 1.0;
+            }
+        }
+    }
+    Ok(lin)
+}
+
+/// The sums of the normal equations `N = Σ h hᵀ·weight`, `b = Σ h·(weight·residual)` over the
+/// measurements' rows `h` (position part −los, 1 at the clock `3 + k`), accumulated in `f32`
+/// (the Cortex-M4F's FPU; the residuals themselves stay `f64`): the step's relative error is
+/// about 1e-7 — micrometres at convergence, far below the 0.1 mm convergence threshold —
+/// and the fixed point, where the residuals balance, is the same. Only the upper triangle's
+/// non-zero entries are summed.
+#[derive(Default)]
+struct NormalSums {
+    normal: [[f32; POSITION_STATES]; POSITION_STATES],
+    rhs: [f32; POSITION_STATES],
+}
+
+impl NormalSums {
+    fn add_row(&mut self, los: &Vec3, k: usize, weight: f64, residual: f64) {
+        let clock = 3 + k;
+        let h = [-los.x as f32, -los.y as f32, -los.z as f32];
+        let (weight, weighted_residual) = (weight as f32, (weight * residual) as f32);
+        for (i, hi) in h.iter().enumerate() {
+            if let Some(row) = self.normal.get_mut(i) {
+                for (n, hj) in row.iter_mut().skip(i).zip(h.iter().skip(i)) {
+                    *n += hi * hj * weight;
+                }
+                if let Some(n) = row.get_mut(clock) {
+                    *n += hi * weight;
+                }
+            }
+            if let Some(b) = self.rhs.get_mut(i) {
+                *b += hi * weighted_residual;
+            }
+        }
+        if let Some(n) = self.normal.get_mut(clock).and_then(|row| row.get_mut(clock)) {
+            *n += weight;
+        }
+        if let Some(b) = self.rhs.get_mut(clock) {
+            *b += weighted_residual;
+        }
+    }
+
+    /// `N` (symmetric, in `f64`).
+    fn normal(&self) -> PosMat {
+        let entry = |i: usize, j: usize| self.normal.get(i.min(j)).and_then(|row| row.get(i.max(j))).copied().unwrap_or(0.0);
+        PosMat::from_fn(|i, j| f64::from(entry(i, j)))
+    }
+
+    /// `b` (in `f64`).
+    fn rhs(&self) -> PosVec {
+        PosVec::from_fn(|i, _| f64::from(self.rhs.get(i).copied().unwrap_or(0.0)))
+    }
+}
+
+/// Initial Levenberg-Marquardt damping, and its bounds.
+const LM_INITIAL_DAMPING: f64 = 1e-3;
+const LM_MIN_DAMPING: f64 = 1e-12;
+const LM_MAX_DAMPING: f64 = 1e12;
+
+/// Iterates the code fit from `state`: Gauss-Newton, or Levenberg-Marquardt (diagonal
+/// damping `(1 + λ)·diag(N)`, λ ÷10 on a cost decrease, ×10 and retry on an increase) when
+/// configured. Returns the state, the iterations and the normal matrix at the state.
+fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mut state: PosVec) -> Result<(PosVec, u8, PosMat), SolveError> {
+    let cfg = p.cfg;
+    let mut damping = cfg.levenberg_marquardt.then_some(LM_INITIAL_DAMPING);
+    let mut lin = linearize(p, at, robust_weights, &state)?;
+    for iteration in 1..=cfg.max_iterations {
+        let mut normal = lin.normal;
+        if let Some(l) = damping {
+            for i in 0..POSITION_STATES {
+                if let Some(d) = normal.get_mut((i, i)) {
+                    *d *= 1.0 + l;
+                }
+            }
+        }
+        let step = solve_normal(&normal, &lin.rhs)?;
+        let candidate = state + step;
+        let converged = step.norm() < CONVERGED_STEP_M;
+        if !converged && iteration == cfg.max_iterations {
+            break;
+        }
+        let next = linearize(p, at, robust_weights, &candidate);
+        let next = match damping.as_mut() {
+            None => next?,
+            Some(l) => match next {
+                // A step that raises the cost or loses the geometry is retried, more damped.
+                Ok(n) if n.cost <= lin.cost || converged => {
+                    *l = (*l / 10.0).max(LM_MIN_DAMPING);
+                    n
+                }
+                _ => {
+                    *l = (*l * 10.0).min(LM_MAX_DAMPING);
+                    continue;
+                }
+            },
+        };
+        state = candidate;
+        lin = next;
+        if converged {
+            return Ok((state, iteration, lin.normal));
+        }
+    }
+    Err(SolveError::NoConvergence)
+}
+
+/// A fit's solution without the per-measurement details (what MAPA reports).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solution {
+    /// ECEF position (m).
+    pub pos: Vec3,
+    /// Receiver clock (m) per constellation, `None` where no measurement of it was used.
+    pub clocks: [Option<f64>; CONSTELLATIONS],
+    /// ECEF velocity (m/s) and clock drift (m/s), when enough range rates exist.
+    pub velocity: Option<(Vec3, f64)>,
+    /// Gauss-Newton iterations of the last fit.
+    pub iterations: u8,
+    /// Formal ECEF position covariance (m²) of the weighted fit.
+    pub pos_covariance: nalgebra::Matrix3<f64>,
+}
+
+impl Pvt {
+    /// The solution without the per-measurement details.
+    pub fn solution(&self) -> Solution {
+        Solution { pos: self.pos, clocks: self.clocks, velocity: self.velocity, iterations: self.iterations, pos_covariance: self.pos_covariance }
+    }
+
+    /// No solution (origin, no clocks, no satellites; `const`, for a firmware `static`).
+    pub const EMPTY: Pvt = Pvt {
+        pos: Vec3::new(0.0, 0.0, 0.0),
+        clocks: [None; CONSTELLATIONS],
+        velocity: None,
+        iterations: 0,
+        pos_covariance: nalgebra::Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        sats: heapless::Vec::new(),
+    };
+}
+
+/// Solves position, clocks and (when range rates allow) velocity for one epoch.
+///
+/// `initial` seeds Gauss-Newton (the previous epoch's position, or `None` for the Earth's
+/// centre). `atmosphere` is `Some` in UD mode. Measurements beyond [`MAX_SATS`] are ignored.
+pub fn solve(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, initial: Option<Vec3>) -> Result<Pvt, SolveError> {
+    let mut pvt = Pvt::EMPTY;
+    solve_into(meas, atmosphere, cfg, initial, &mut pvt).map(|()| pvt)
+}
+
+/// [`solve`] writing the solution into `out` (no stack copy on the MCU); `out` holds no
+/// meaningful solution after an error.
+pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, initial: Option<Vec3>, out: &mut Pvt) -> Result<(), SolveError> {
+    let meas = meas.get(..meas.len().min(MAX_SATS)).unwrap_or(&[]);
+    let n = meas.len();
+    let mut weights = [1.0; MAX_SATS];
+    let weights = weights.get_mut(..n).unwrap_or(&mut []);
+    let mut state = PosVec::zeros();
+    if let Some(p) = initial {
+        state.fixed_rows_mut::<3>(0).copy_from(&p);
+    }
+    let mut cn0_factors = [1.0; MAX_SATS];
+    for (q, m) in cn0_factors.iter_mut().zip(meas) {
+        *q = cfg.cn0_factor(m.cn0);
+    }
+    let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
+    let problem = Problem { meas, cn0_factors, atmosphere, cfg, sin_mask: libm::sin(cfg.elevation_mask) };
+    let mut at = GeometryAt::new();
+    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, &mut at, weights, state)?;
+    if let Robust::Huber { k } = cfg.robust {
+        for _ in 0..10 {
+            let mut normalized = [0.0; MAX_SATS];
+            let mut used = [false; MAX_SATS];
+            for (((m, g), u), flag) in meas.iter().zip(at.of(&problem, &state)).zip(normalized.iter_mut()).zip(used.iter_mut()) {
+                *u = (m.code - g.predicted) / g.sigma;
+                *flag = g.sin_el >= problem.sin_mask;
+            }
+            if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
+                break;
+            }
+            (state, iterations, normal) = gauss_newton(&problem, &mut at, weights, state)?;
+        }
+    }
+    let pos = position_of(&state);
+    let sats = &mut out.sats;
+    sats.clear();
+    let mut clocks = [None; CONSTELLATIONS];
+    let (site, geometries) = at.with_site(&problem, &state);
+    for ((m, w), g) in meas.iter().zip(weights.iter()).zip(geometries) {
+        let used = g.sin_el >= problem.sin_mask;
+        let k = m.sat.constellation.index();
+        if used {
+            if let Some(c) = clocks.get_mut(k) {
+                *c = Some(clock_of(&state, k));
+            }
+        }
+        // Capacity equals the input bound, so this push cannot fail.
+        let (az, el) = site.map_or((0.0, core::f64::consts::FRAC_PI_2), |s| {
+            let enu = s.to_enu(&g.los);
+            (azimuth_of_enu(&enu), elevation_of_enu(&enu))
+        });
+        let _ = sats.push(SatFit {
+            az,
+            el,
+            code_residual: m.code - g.predicted,
+            rate_residual: None,
+            code_sigma: g.sigma,
+            atmosphere: g.atmosphere,
+            used,
+            robust_weight: *w,
+        });
+    }
+    out.velocity = solve_velocity(&problem, geometries, sats);
+    let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
+    out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
+    (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
+    Ok(())
+}
+
+/// Adds one range-rate row `h = (−los, 1)` to the upper triangle of the velocity fit's normal
+/// equations, `N += (h hᵀ)·weight`, and to `b += h·(weight·y)`: each entry the same product,
+/// added to the same sum, as the dense update (products commute exactly, a factor 1 is
+/// exact), so with the triangle mirrored the equations are the dense ones bit for bit.
+fn add_rate_row(normal: &mut SMatrix<f64, 4, 4>, rhs: &mut SVector<f64, 4>, los: &Vec3, weight: f64, y: f64) {
+    let h = [-los.x, -los.y, -los.z];
+    let weighted = weight * y;
+    for (i, hi) in h.iter().enumerate() {
+        for (j, hj) in h.iter().enumerate().skip(i) {
+            if let Some(n) = normal.get_mut((i, j)) {
+                *n += hi * hj * weight;
+            }
+        }
+        if let Some(n) = normal.get_mut((i, 3)) {
+            *n += hi * weight;
+        }
+        if let Some(b) = rhs.get_mut(i) {
+            *b += hi * weighted;
+        }
+    }
+    if let Some(n) = normal.get_mut((3, 3)) {
+        *n += weight;
+    }
+    if let Some(b) = rhs.get_mut(3) {
+        *b += weighted;
+    }
+}
+
+/// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
+/// the range-rate residuals of every measurement with a range rate (also those below the
+/// mask). `geometries`: each measurement's geometry at the fitted position (its line of
+/// sight). `None` with fewer than 5 range rates (no redundancy).
+fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
+    type V4 = SVector<f64, 4>;
+    let Problem { meas, cn0_factors, cfg, .. } = *p;
+    // Each measurement's range-rate observation — minus the satellite's velocity along the
+    // line of sight — and its σ, the same in every pass: computed once (0 without a range
+    // rate).
+    let (mut observed, mut sigmas) = ([0.0; MAX_SATS], [0.0; MAX_SATS]);
+    for ((((y, sigma), m), q), g) in observed.iter_mut().zip(sigmas.iter_mut()).zip(meas).zip(cn0_factors).zip(geometries) {
+        if let Some(rr) = m.range_rate {
+            (*y, *sigma) = (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, g.sin_el)));
+        }
+    }
+    let row = |g: &Geometry| V4::new(-g.los.x, -g.los.y, -g.los.z, 1.0);
+    let observations = || meas.iter().zip(observed.iter().zip(&sigmas)).map(|(m, (y, sigma))| m.range_rate.map(|_| (*y, *sigma)));
+    let mut weights = [1.0; MAX_SATS];
+    let mut x = V4::zeros();
+    for _ in 0..10 {
+        let mut normal = SMatrix::<f64, 4, 4>::zeros();
+        let mut rhs = V4::zeros();
+        let mut count = 0;
+        for (((o, s), g), w) in observations().zip(sats.iter()).zip(geometries).zip(weights.iter()) {
+            if let Some((y, sigma)) = o.filter(|_| s.used) {
+                add_rate_row(&mut normal, &mut rhs, &g.los, w / (sigma * sigma), y);
+                count += 1;
+            }
+        }
+        if count < 5 {
+            return None;
+        }
+        normal.fill_lower_triangle_with_upper_triangle();
+        x = solve_normal(&normal, &rhs).ok()?;
+        let Robust::Huber { k } = cfg.robust else { break };
+        let mut normalized = [0.0; MAX_SATS];
+        let mut has = [false; MAX_SATS];
+        for ((((o, s), g), u), f) in observations().zip(sats.iter()).zip(geometries).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+            if let Some((y, sigma)) = o.filter(|_| s.used) {
+                *u = (y - row(g).dot(&x)) / sigma;
+                *f = true;
+            }
+        }
+        let n = meas.len().min(MAX_SATS);
+        let w = weights.get_mut(..n).unwrap_or(&mut []);
+        if !update_huber(k, normalized.get(..n).unwrap_or(&[]), has.get(..n).unwrap_or(&[]), w) {
+            break;
+        }
+    }
+    for ((o, s), g) in observations().zip(sats.iter_mut()).zip(geometries) {
+        s.rate_residual = o.map(|(y, _)| y - row(g).dot(&x));
+    }
+    Some((Vec3::new(x.x, x.y, x.z), x.w))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gnss::geometry::{ecef_to_geodetic, geodetic_to_ecef, Geodetic};
+    use crate::gnss::satellite::{Constellation, SatId};
+
+    /// Satellites on a sky grid around `rx`, with exact codes for clocks `clk` and velocity `v`.
+    fn synthetic(rx: &Vec3, clk: [f64; 4], v: &Vec3, drift: f64, n: usize) -> heapless::Vec<Measurement, MAX_SATS> {
+        let g = ecef_to_geodetic(rx);
+        let mut out = heapless::Vec::new();
+        for i in 0..n {
+            let az = (i as f64) * 2.399; // golden-angle spread
+            let el = (20.0 + 60.0 * ((i * 7 % n) as f64) / n as f64).to_radians();
+            let enu = Vec3::new(el.cos() * az.sin(), el.cos() * az.cos(), el.sin());
+            let (sl, cl, sp, cp) = (g.lon.sin(), g.lon.cos(), g.lat.sin(), g.lat.cos());
+            let dir = Vec3::new(
+                -sl * enu.x - sp * cl * enu.y + cp * cl * enu.z,
+                cl * enu.x - sp * sl * enu.y + cp * sl * enu.z,
+                cp * enu.y + sp * enu.z,
+            );
+            let sat_pos = rx + dir * 2.2e7;
+            let sat_vel = Vec3::new(-dir.y, dir.x, 0.3) * 3000.0;
+            let constellation = Constellation::ALL[i % 3];
+            let sat = SatId { constellation, prn: (i + 1) as u8 };
+            let (range, los) = range_with_sagnac(&sat_pos, rx);
+            let m = Measurement {
+                sat,
+                sat_pos,
+                sat_vel,
+                code: range + clk[constellation.index()],
+                range_rate: Some(los.dot(&(sat_vel - v)) + drift),
+                cn0: Some(45.0),
+                base_cn0: None,
+                frequency: 1.57542e9,
+                code_sigma: None,
+                base_offset: 0.0,
+            };
+            let _ = out.push(m);
+        }
+        out
+    }
+
+    fn receiver() -> Vec3 {
+        geodetic_to_ecef(&Geodetic { lat: 0.593, lon: -2.048, height: 300.0 })
+    }
+
+    #[test]
+    fn exact_measurements_give_the_exact_solution_from_the_earth_centre() {
+        let rx = receiver();
+        let v = Vec3::new(10.0, -5.0, 1.0);
+        let clk = [1.2e5, 1.2e5 + 30.0, 1.2e5 - 12.0, 0.0];
+        let meas = synthetic(&rx, clk, &v, 77.0, 12);
+        for (robust, levenberg_marquardt) in [(Robust::Plain, false), (Robust::Huber { k: 2.0 }, false), (Robust::Plain, true), (Robust::Huber { k: 2.0 }, true)] {
+            let cfg = SolverConfig { robust, levenberg_marquardt, ..SolverConfig::default() };
+            let pvt = solve(&meas, None, &cfg, None).unwrap();
+            assert!((pvt.pos - rx).norm() < 1e-3, "{}", (pvt.pos - rx).norm());
+            assert!((pvt.clocks[1].unwrap() - clk[1]).abs() < 1e-3);
+            assert_eq!(pvt.clocks[3], None);
+            let (vel, drift) = pvt.velocity.unwrap();
+            assert!((vel - v).norm() < 1e-6 && (drift - 77.0).abs() < 1e-6);
+            assert!(pvt.sats.iter().all(|s| s.code_residual.abs() < 1e-3 && s.used));
+        }
+    }
+
+    #[test]
+    fn huber_resists_one_gross_error_that_plain_wls_absorbs() {
+        let rx = receiver();
+        let mut meas = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 14);
+        meas[4].code += 80.0;
+        let plain = solve(&meas, None, &SolverConfig { robust: Robust::Plain, ..Default::default() }, None).unwrap();
+        let huber = solve(&meas, None, &SolverConfig::default(), None).unwrap();
+        let (e_plain, e_huber) = ((plain.pos - rx).norm(), (huber.pos - rx).norm());
+        assert!(e_huber < e_plain / 3.0, "plain {e_plain} huber {e_huber}");
+        assert!(huber.sats[4].robust_weight < 0.2);
+        assert!(huber.sats[4].code_residual > 60.0);
+    }
+
+    #[test]
+    fn error_cases_are_reported() {
+        let rx = receiver();
+        let meas = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 12);
+        let cfg = SolverConfig::default();
+        // Three constellations need 6 measurements.
+        assert_eq!(
+            solve(&meas[..5], None, &cfg, None),
+            Err(SolveError::TooFewSatellites { used: 5, needed: 6 })
+        );
+        assert!(matches!(solve(&[], None, &cfg, None), Err(SolveError::TooFewSatellites { .. })));
+        // All satellites in one direction: singular.
+        let mut same = meas.clone();
+        for m in same.iter_mut() {
+            m.sat_pos = meas[0].sat_pos;
+            m.code = meas[0].code;
+        }
+        assert!(matches!(
+            solve(&same, None, &cfg, Some(rx)),
+            Err(SolveError::SingularGeometry | SolveError::NoConvergence)
+        ));
+        // Nonsense codes: no convergence within one iteration.
+        let mut wild = meas.clone();
+        for (i, m) in wild.iter_mut().enumerate() {
+            m.code += 1e7 * (i as f64 - 6.0);
+        }
+        let once = SolverConfig { max_iterations: 1, ..cfg };
+        assert_eq!(solve(&wild, None, &once, None), Err(SolveError::NoConvergence));
+    }
+
+    #[test]
+    fn goggps_weights_are_monotone_and_pinned() {
+        assert!((cn0_variance_factor(50.0) - 1.0).abs() < 1e-12);
+        assert!((cn0_variance_factor(10.0) - 30.0).abs() < 1e-9);
+        assert!(cn0_variance_factor(20.0) > cn0_variance_factor(30.0));
+        assert_eq!(cn0_variance_factor(60.0), 1.0);
+        let cfg = SolverConfig::default();
+        let rx = receiver();
+        let m = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 6)[0];
+        let high = cfg.modelled_code_sigma(&m, 1.5);
+        let low = cfg.modelled_code_sigma(&m, 0.3);
+        assert!(low > 3.0 * high);
+        let fixed = Measurement { code_sigma: Some(500.0), ..m };
+        assert_eq!(cfg.modelled_code_sigma(&fixed, 0.3), 500.0);
+    }
+}

@@ -1,0 +1,181 @@
+//! The integer forward pass: every linear of the attention, feed-forward and head layers in
+//! int8 × int8 → int32 (the small MLP head stays f32) with per-channel requantization
+//! ([`super::requant`]); attention scores from int8 queries and keys, probabilities quantized
+//! to `round(p · 32767)` (15 bits: with a hundred tokens most weights are near 1 %, too fine
+//! for 8 bits) and multiplied with int8 values in int32 (at most 32767 · 127 · 100 < 2³¹).
+//! Every integer product runs on the dot kernel `K` ([`DotI8`]). The softmax takes the
+//! exponentials of the integer distances to the row's largest score from the tables of
+//! [`ExpTable`] and does one division per row. The token embedding, residual sums and
+//! LayerNorm stay in f32, computed in a fixed order with `libm`, hence deterministic across
+//! machines.
+//! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
+
+use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
+use core::ops::Range;
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, widen, DotI8, ExpTable, ReferenceDot};
+use super::reference::{embed, head};
+use super::requant::requantize;
+use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
+use crate::learned::window::{WindowTensors, WINDOW};
+
+/// Quantized probability of weight 1.
+pub const PROBABILITY_ONE: f32 = 32767.0;
+
+/// One int8 row.
+type RowI8 = [i8; D_MODEL];
+
+/// The keys of one attention block, `[head][token][dim]`, and its values transposed,
+/// `[head · HEAD_DIM + dim][token]`: int8 stored as bytes, laid out as the rows the dot kernel
+/// runs over (a query head against every key; a probability row against every value dim).
+#[derive(Clone, Debug)]
+struct KeysValues {
+    keys: [[[u8; HEAD_DIM]; WINDOW]; HEADS],
+    values: [[u8; WINDOW]; D_MODEL],
+}
+
+/// Working memory of the integer forward pass.
+#[derive(Clone, Debug)]
+pub struct IntScratch {
+    embedded: Activations,
+    x: Activations,
+    kv: KeysValues,
+}
+
+impl Default for IntScratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl IntScratch {
+    /// Zeroed scratch (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        IntScratch { embedded: [[0.0; D_MODEL]; WINDOW], x: [[0.0; D_MODEL]; WINDOW], kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; WINDOW]; D_MODEL] } }
+    }
+}
+
+/// The blob's two sections, read in compute order.
+struct Readers<'a, 'b> {
+    blob: &'b Blob<'a>,
+    floats: Cursor<'a>,
+    ints: Cursor<'a>,
+    linear: usize,
+    attention: usize,
+}
+
+impl<'a> Readers<'a, '_> {
+    fn next_linear(&mut self) -> Result<super::blob::LinearI8<'a>, BlobError> {
+        let (out, inputs) = INT8_LINEARS.get(self.linear).ok_or(BlobError::Truncated { found: 0 })?.shape();
+        self.linear += 1;
+        // The float copy of the same layer is not used here.
+        self.floats.linear(out, inputs)?;
+        self.ints.linear_i8(out, inputs)
+    }
+}
+
+fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, kv: &mut KeysValues) -> Result<(), BlobError> {
+    let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
+    let norm = r.floats.norm()?;
+    let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);
+    r.attention += 1;
+    {
+        let memory: &Activations = memory.unwrap_or(x);
+        let (mut q8, mut projected): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
+        for (token, m) in memory.iter().enumerate().take(len) {
+            quantize_row(m, wk.in_scale, &mut q8);
+            linear_i8_requantized::<K>(&wk, &q8, &mut projected, false);
+            for (head_keys, key) in kv.keys.iter_mut().zip(projected.chunks_exact(HEAD_DIM)) {
+                for (slot, k) in head_keys.get_mut(token).into_iter().flatten().zip(key) {
+                    *slot = *k as u8;
+                }
+            }
+            // Keys and values take the same input, calibrated to the same scale: quantized once.
+            if wv.in_scale.to_bits() != wk.in_scale.to_bits() {
+                quantize_row(m, wv.in_scale, &mut q8);
+            }
+            linear_i8_requantized::<K>(&wv, &q8, &mut projected, false);
+            for (dim_values, v) in kv.values.iter_mut().zip(projected) {
+                if let Some(slot) = dim_values.get_mut(token) {
+                    *slot = v as u8;
+                }
+            }
+        }
+    }
+    let exp = ExpTable::new(wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32));
+    let (mut exponentials, mut products) = ([0.0f32; WINDOW], [0i32; WINDOW]);
+    let mut probabilities = [0i16; WINDOW];
+    for row in x.iter_mut().take(rows.end).skip(rows.start) {
+        let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
+        quantize_row(row, wq.in_scale, &mut x8);
+        linear_i8_requantized::<K>(&wq, &x8, &mut q, false);
+        let mut attended: RowI8 = [0; D_MODEL];
+        let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.chunks_exact(HEAD_DIM)).zip(attended.chunks_exact_mut(HEAD_DIM));
+        for (((head_keys, head_values), qh), out) in heads {
+            let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.get_mut(..len)) else { continue };
+            let mut query = [0i16; HEAD_DIM];
+            widen(qh, &mut query);
+            let max = K::dot_rows_max(head_keys.as_flattened(), HEAD_DIM, &query, products);
+            softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
+            let mut acc = [0i32; HEAD_DIM];
+            K::dot_rows(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
+            for (a, o) in acc.iter().zip(out.iter_mut()) {
+                *o = requantize(*a, av_multiplier, av_shift);
+            }
+        }
+        let mut projected: Row = [0.0; D_MODEL];
+        linear_i8_dequantized::<K>(&wo, &attended, &mut projected);
+        for (r, p) in row.iter_mut().zip(projected) {
+            *r += p;
+        }
+        layer_norm(&norm, row);
+    }
+    Ok(())
+}
+
+fn feed_forward_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
+    let (inner, outer) = (r.next_linear()?, r.next_linear()?);
+    let norm = r.floats.norm()?;
+    for row in x.iter_mut().take(rows.end).skip(rows.start) {
+        let mut x8: RowI8 = [0; D_MODEL];
+        quantize_row(row, inner.in_scale, &mut x8);
+        let mut hidden = [0i8; D_FF];
+        linear_i8_requantized::<K>(&inner, &x8, &mut hidden, true);
+        let mut f: Row = [0.0; D_MODEL];
+        linear_i8_dequantized::<K>(&outer, &hidden, &mut f);
+        for (r, v) in row.iter_mut().zip(f) {
+            *r += v;
+        }
+        layer_norm(&norm, row);
+    }
+    Ok(())
+}
+
+/// Head outputs for every position of `t` (zeros on padding), integer path.
+pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    forward_from(blob, t, 0, s, out)
+}
+
+/// Head outputs for positions `first..` only (as [`super::reference::forward_from`]).
+pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    forward_from_with::<ReferenceDot>(blob, t, first, s, out)
+}
+
+/// [`forward_from`] with the integer linears on dot-product kernel `K` (the same outputs
+/// for any kernel that equals the reference).
+pub fn forward_from_with<K: DotI8>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
+    let len = t.len.min(WINDOW);
+    embed(&mut r.floats, t, &mut s.embedded)?;
+    s.x = s.embedded;
+    for _ in 0..ENCODER_BLOCKS {
+        attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.kv)?;
+        feed_forward_block::<K>(&mut r, &mut s.x, 0..len)?;
+    }
+    for block in 0..DECODER_BLOCKS {
+        let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
+        attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.kv)?;
+        attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.kv)?;
+        feed_forward_block::<K>(&mut r, &mut s.embedded, rows)?;
+    }
+    head(&mut r.floats, &s.embedded, first.min(len)..len, out)
+}

@@ -1,0 +1,350 @@
+//! The reference kernels: float and integer building blocks of both forward passes, written
+//! for clarity (sequential sums in index order, `libm` transcendental functions) so that host
+//! and MCU give bit-identical results.
+
+use super::blob::{LinearF32, LinearI8, NormF32};
+use super::requant::{quantize, requantize};
+use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
+
+/// `y = W x + b`; `y.len()` outputs (at most the layer's), `x` of the layer's input width.
+pub fn linear(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
+    for (o, out) in y.iter_mut().enumerate() {
+        let row = l.weight.slice(o * l.inputs, l.inputs);
+        *out = row.iter().zip(x).fold(l.bias.get(o), |acc, (w, v)| acc + w * v);
+    }
+}
+
+/// LayerNorm over one row: `(x − mean) / sqrt(var + ε) · γ + β`, biased variance.
+pub fn layer_norm(n: &NormF32<'_>, x: &mut [f32; D_MODEL]) {
+    let mean = x.iter().sum::<f32>() / D_MODEL as f32;
+    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / D_MODEL as f32;
+    let inv = 1.0 / libm::sqrtf(var + LAYER_NORM_EPSILON);
+    for (i, v) in x.iter_mut().enumerate() {
+        *v = (*v - mean) * inv * n.gamma.get(i) + n.beta.get(i);
+    }
+}
+
+/// Softmax in place (max subtracted first); an empty slice stays empty.
+pub fn softmax(scores: &mut [f32]) {
+    let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for s in scores.iter_mut() {
+        *s = libm::expf(*s - max);
+        sum += *s;
+    }
+    for s in scores.iter_mut() {
+        *s /= sum;
+    }
+}
+
+/// `e^x` for `x ≤ 0` in f32 arithmetic alone (relative error below 2·10⁻⁶ + 10⁻⁷·|x|, the
+/// second term from rounding `x·log₂e`; 0 below −87 and for NaN; positive `x` is taken as 0): `2^(x·log₂e)` split into an
+/// exponent `2^k` set in the float's bits and `2^f`, `f ∈ [0, 1)`, from the degree-7 Taylor
+/// series of `e^(f·ln 2)`. Only additions and multiplications in a fixed order: the same bits
+/// on every IEEE-754 machine, and a fraction of `libm::expf`'s cost on the MCU.
+pub fn exp_nonpositive(x: f32) -> f32 {
+    if x.is_nan() || x <= -87.0 {
+        return 0.0;
+    }
+    let t = x.min(0.0) * core::f32::consts::LOG2_E;
+    let truncated = t as i32;
+    let k = if truncated as f32 > t { truncated - 1 } else { truncated };
+    let y = (t - k as f32) * core::f32::consts::LN_2;
+    let series = 1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (1.0 / 720.0 + y * (1.0 / 5040.0)))))));
+    // k ∈ [−126, 0]: a normal power of two.
+    series * f32::from_bits(((k + 127) as u32) << 23)
+}
+
+/// Entries of the fine and coarse tables of [`ExpTable`].
+const EXP_FINE: usize = 64;
+const EXP_COARSE: usize = 128;
+
+/// `e^(−d·factor)` for integer `d ≥ 0` from two tables, `e^(−(d mod 64)·factor)` ·
+/// `e^(−64·⌊d/64⌋·factor)`, each entry from [`exp_nonpositive`] (so within about 4·10⁻⁶
+/// relative of the exponential); past the coarse table [`exp_nonpositive`] itself. The integer
+/// attention's exponential: its scores are integer products times one factor per block, so
+/// the max-subtracted score is an integer times that factor.
+#[derive(Clone, Debug)]
+pub struct ExpTable {
+    factor: f32,
+    fine: [f32; EXP_FINE],
+    coarse: [f32; EXP_COARSE],
+}
+
+impl ExpTable {
+    /// The tables of `factor` (positive).
+    pub fn new(factor: f32) -> Self {
+        let entry = |steps: usize| exp_nonpositive(-(steps as f32) * factor);
+        ExpTable { factor, fine: core::array::from_fn(entry), coarse: core::array::from_fn(|j| entry(j * EXP_FINE)) }
+    }
+
+    /// `e^(−d·factor)`.
+    #[inline]
+    pub fn exp(&self, d: u32) -> f32 {
+        let fine = self.fine.get(d as usize % EXP_FINE).copied().unwrap_or(0.0);
+        match self.coarse.get(d as usize / EXP_FINE) {
+            Some(coarse) => coarse * fine,
+            None => exp_nonpositive(-(d as f32) * self.factor),
+        }
+    }
+}
+
+/// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
+/// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
+/// probabilities, the exponentials of the integer distances to the largest product `max`
+/// (which the score kernel returns, [`DotI8::dot_rows_max`]) from `table` (kept in `work`),
+/// one division per row.
+pub fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
+    let mut sum = 0.0;
+    for (e, p) in work.iter_mut().zip(products) {
+        // max − p ≥ 0 and below 2³² (|p| < 2³¹).
+        *e = table.exp(max.wrapping_sub(*p) as u32);
+        sum += *e;
+    }
+    let scale = one / sum;
+    for (q, e) in out.iter_mut().zip(work.iter()) {
+        // At most 32767.5 (e ≤ sum): the i32 conversion (one instruction) then the
+        // narrowing lose nothing.
+        *q = (e * scale + 0.5) as i32 as i16;
+    }
+}
+
+/// ReLU in place.
+pub fn relu(x: &mut [f32]) {
+    for v in x {
+        *v = v.max(0.0);
+    }
+}
+
+/// Every element of `x` quantized with `scale`.
+pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
+    for (out, v) in q.iter_mut().zip(x) {
+        *out = quantize(*v, scale);
+    }
+}
+
+/// The int8 rows × int16 vector products the integer network runs on: weights times widened
+/// int8 activations in the linears, keys times a query head in the attention scores, and values
+/// times quantized probabilities. [`ReferenceDot`] here; a target may bring a faster kernel
+/// (the firmware's DSP kernel), which must return [`dot_rows_reference`]'s values for every
+/// input — integer sums wrap the same in any order, so this is a testable equality, not an
+/// approximation. The linears pass their weight matrix whole as `rows` (stride = its input
+/// width = `x.len()`) and a word-aligned `x`.
+pub trait DotI8 {
+    /// [`dot_rows_reference`].
+    fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
+
+    /// [`Self::dot_rows`] and the largest value of `out` (`i32::MIN` for an empty `out`): the
+    /// attention scores with the maximum their softmax starts from.
+    fn dot_rows_max(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
+        Self::dot_rows(rows, stride, x, out);
+        out.iter().copied().max().unwrap_or(i32::MIN)
+    }
+}
+
+/// For each `r < out.len()`: `out[r] = Σⱼ rows[r·stride + j] · x[j]` over `j < x.len()`, the
+/// bytes read as int8, wrapping on overflow; 0 where row `r` does not lie whole in `rows` or
+/// `stride < x.len()`.
+pub fn dot_rows_reference(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
+    let n = x.len();
+    for (r, o) in out.iter_mut().enumerate() {
+        let row = if stride >= n { rows.get(r * stride..r * stride + n) } else { None };
+        *o = row.map_or(0, |row| dot_reference(row, x));
+    }
+}
+
+/// `Σⱼ row[j] · x[j]` over the common length, the bytes read as int8, wrapping on overflow.
+#[inline]
+pub fn dot_reference(row: &[u8], x: &[i16]) -> i32 {
+    row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
+}
+
+/// `row` widened to int16 (the dot kernel's vector type) into `wide`, over the common length.
+#[inline]
+pub fn widen(row: &[i8], wide: &mut [i16]) {
+    for (w, v) in wide.iter_mut().zip(row) {
+        *w = i16::from(*v);
+    }
+}
+
+/// The reference kernel, [`dot_rows_reference`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReferenceDot;
+
+impl DotI8 for ReferenceDot {
+    fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
+        dot_rows_reference(rows, stride, x, out);
+    }
+}
+
+/// A word-aligned value: the linears' widened input, which a target's kernel may load in
+/// 32-bit halfword pairs.
+#[repr(align(4))]
+struct WordAligned<T>(T);
+
+/// Widest layer input of the network (the feed-forward's hidden width).
+const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
+
+/// `epilogue` of the accumulators of the first `outputs` outputs of `l`: bias plus the
+/// integer dot product of its weight row with `x` (zero-padded or cut to the layer's input
+/// width), in buffers of `W` entries; nothing for a layer wider than `W`, which the blob never
+/// holds.
+fn accumulate<K: DotI8, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+    let mut wide = WordAligned([0i16; W]);
+    let mut acc = [0i32; W];
+    let (Some(wide), Some(acc)) = (wide.0.get_mut(..l.inputs), acc.get_mut(..outputs)) else { return };
+    widen(x, wide);
+    K::dot_rows(l.weight, l.inputs, wide, acc);
+    for (a, b) in acc.iter_mut().zip(l.bias.iter()) {
+        *a = a.wrapping_add(b);
+    }
+    epilogue(acc);
+}
+
+/// [`accumulate`] with the smaller of the network's widths that holds the layer (the
+/// buffers are zeroed per call, which costs on the MCU).
+fn with_accumulators<K: DotI8>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+    if l.inputs.max(outputs) <= D_MODEL {
+        accumulate::<K, D_MODEL>(l, x, outputs, epilogue);
+    } else {
+        accumulate::<K, MAX_INPUTS>(l, x, outputs, epilogue);
+    }
+}
+
+/// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
+/// (clamped at 0) when `relu` is set.
+pub fn linear_i8_requantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
+    with_accumulators::<K>(l, x, y.len(), |acc| {
+        let outputs = y.iter_mut().zip(acc).zip(l.multiplier.iter().zip(l.shift.iter()));
+        if relu {
+            for ((out, a), (m, s)) in outputs {
+                *out = requantize(*a, m, s).max(0);
+            }
+        } else {
+            for ((out, a), (m, s)) in outputs {
+                *out = requantize(*a, m, s);
+            }
+        }
+    });
+}
+
+/// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
+pub fn linear_i8_dequantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
+    with_accumulators::<K>(l, x, y.len(), |acc| {
+        for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
+            *out = *a as f32 * d;
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learned::inference::blob::{F32s, I32s};
+    use crate::learned::inference::requant::{multiplier_and_shift, quantize};
+    use proptest::prelude::*;
+
+    fn bytes_f32(v: &[f32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+    fn bytes_i32(v: &[i32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    proptest! {
+        /// The integer linear against the f32 reference kernel: within the bound that the
+        /// rounding of weights, inputs and bias allows, for both output kinds.
+        #[test]
+        fn integer_linear_follows_the_reference(
+            (inputs, outputs, w, b, x) in (1usize..40, 1usize..8).prop_flat_map(|(i, o)| (
+                Just(i), Just(o),
+                proptest::collection::vec(-2.0f32..2.0, i * o),
+                proptest::collection::vec(-1.0f32..1.0, o),
+                proptest::collection::vec(-4.0f32..4.0, i),
+            ))
+        ) {
+            let (wb, bb) = (bytes_f32(&w), bytes_f32(&b));
+            let reference_layer = LinearF32 { weight: F32s::new(&wb), bias: F32s::new(&bb), inputs };
+            let mut expected = vec![0.0f32; outputs];
+            linear(&reference_layer, &x, &mut expected);
+            let s_x = x.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3) / 127.0;
+            let s_w: Vec<f32> = w.chunks(inputs).map(|r| r.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3) / 127.0).collect();
+            let qw: Vec<u8> = w.chunks(inputs).zip(&s_w).flat_map(|(r, s)| r.iter().map(move |v| quantize(*v, *s) as u8)).collect();
+            let acc_scale: Vec<f32> = s_w.iter().map(|s| s * s_x).collect();
+            let qb: Vec<i32> = b.iter().zip(&acc_scale).map(|(v, a)| libm::roundf(v / a) as i32).collect();
+            let s_out = 8.0 / 127.0;
+            let requant: Vec<(i32, i32)> = acc_scale.iter().map(|a| multiplier_and_shift(f64::from(*a) / f64::from(s_out)).unwrap()).collect();
+            let (mb, sb) = (bytes_i32(&requant.iter().map(|r| r.0).collect::<Vec<_>>()), bytes_i32(&requant.iter().map(|r| r.1).collect::<Vec<_>>()));
+            let (qbb, db) = (bytes_i32(&qb), bytes_f32(&acc_scale));
+            let layer = LinearI8 { in_scale: s_x, out_scale: s_out, weight: &qw, bias: I32s::new(&qbb), multiplier: I32s::new(&mb), shift: I32s::new(&sb), dequant: F32s::new(&db), inputs };
+            let mut xq = vec![0i8; inputs];
+            quantize_row(&x, s_x, &mut xq);
+            let mut deq = vec![0.0f32; outputs];
+            linear_i8_dequantized::<ReferenceDot>(&layer, &xq, &mut deq);
+            let mut req = vec![0i8; outputs];
+            linear_i8_requantized::<ReferenceDot>(&layer, &xq, &mut req, false);
+            let mut relu_q = vec![0i8; outputs];
+            linear_i8_requantized::<ReferenceDot>(&layer, &xq, &mut relu_q, true);
+            for o in 0..outputs {
+                let row = &w[o * inputs..(o + 1) * inputs];
+                let bound: f32 = row.iter().zip(&x).map(|(wi, xi)| wi.abs() * s_x / 2.0 + xi.abs() * s_w[o] / 2.0 + s_w[o] * s_x / 4.0).sum::<f32>() + acc_scale[o] / 2.0 + 1e-4;
+                prop_assert!((deq[o] - expected[o]).abs() <= bound, "output {o}: {} vs {} (bound {bound})", deq[o], expected[o]);
+                let clipped = expected[o].clamp(-127.0 * s_out, 127.0 * s_out);
+                prop_assert!((f32::from(req[o]) * s_out - clipped).abs() <= bound + s_out / 2.0 + 1e-4);
+                prop_assert_eq!(relu_q[o], req[o].max(0));
+            }
+        }
+    }
+
+    proptest! {
+        /// The f32-only exponential against libm's, the table exponential against the
+        /// exponential, and the quantized softmax against the exact softmax rounded: within
+        /// one step.
+        #[test]
+        fn quantized_softmax_follows_the_float_softmax(products in proptest::collection::vec(-129_032i32..129_032, 1..100), factor in 1e-5f32..0.01, x in -86.0f32..0.0, d in 0u32..300_000) {
+            let exact = libm::exp(f64::from(x));
+            prop_assert!((f64::from(exp_nonpositive(x)) - exact).abs() <= (2e-6 + 1e-7 * f64::from(x.abs())) * exact);
+            let table = ExpTable::new(factor);
+            let exact = libm::exp(-f64::from(d) * f64::from(factor));
+            prop_assert!((f64::from(table.exp(d)) - exact).abs() <= 5e-6 * exact + 1e-30, "e^(-{d}·{factor}): {} vs {exact}", table.exp(d));
+            // The reference in f64 from the exact integer distances (an f32 softmax of the
+            // products times the factor loses up to 2·10⁻⁴ of a weight to the rounding of
+            // large scores), and the f32 softmax (which the float network runs) within 3 steps.
+            let max = *products.iter().max().unwrap();
+            let exponentials: Vec<f64> = products.iter().map(|p| libm::exp(-f64::from(max - p) * f64::from(factor))).collect();
+            let sum: f64 = exponentials.iter().sum();
+            let mut float: Vec<f32> = products.iter().map(|p| *p as f32 * factor).collect();
+            softmax(&mut float);
+            let (mut work, mut q) = (vec![0.0f32; products.len()], vec![0i16; products.len()]);
+            softmax_quantized(&products, max, &table, 32767.0, &mut work, &mut q);
+            for ((e, f), qi) in exponentials.iter().zip(&float).zip(&q) {
+                prop_assert!((e / sum * 32767.0 - f64::from(*qi)).abs() <= 1.0, "{} vs {qi}", e / sum);
+                prop_assert!((f * 32767.0 - f32::from(*qi)).abs() <= 3.0, "{f} vs {qi}");
+            }
+        }
+    }
+
+    #[test]
+    fn exponential_edge_cases() {
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(-100.0), 0.0);
+        assert_eq!(exp_nonpositive(f32::NAN), 0.0);
+        assert_eq!(exp_nonpositive(5.0), 1.0);
+        assert!((exp_nonpositive(-1.0) - core::f32::consts::E.recip()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn softmax_and_layer_norm_are_normalized() {
+        let mut s = [1.0f32, 2.0, 3.0];
+        softmax(&mut s);
+        assert!((s.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert!(s[2] > s[1] && s[1] > s[0]);
+        let mut out = [7i32; 3];
+        dot_rows_reference(&[0xFF, 2, 5, 1, 0x80, 3], 2, &[3, -4], &mut out);
+        assert_eq!(out, [-3 - 8, 15 - 4, -384 - 12]);
+        dot_rows_reference(&[1, 2, 3], 2, &[1, 1], &mut out);
+        assert_eq!(out, [3, 0, 0], "a row not whole in the bytes is 0");
+        dot_rows_reference(&[1, 2, 3], 1, &[1, 1], &mut out);
+        assert_eq!(out, [0, 0, 0], "a stride below the length gives 0");
+    }
+}
