@@ -20,7 +20,7 @@ use shared_model::gnss::ephemeris::Ephemeris;
 use shared_model::wire::lnav;
 use shared_model::wire::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
 use shared_model::gnss::satellite::Constellation;
-use shared_model::engine::stream::RESULT_CLASS;
+use shared_model::engine::frames::RESULT_CLASS;
 use shared_model::learned::tokens::Token;
 use shared_model::wire::ubx::{self, Frame};
 use shared_model::learned::window::{WindowTensors, WINDOW};

@@ -7,7 +7,8 @@ use host_gnss::scenario::load_scenario;
 use shared_model::gnss::ephemeris::Ephemeris;
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
-use shared_model::engine::stream::{StreamSummary, RESULT_CLASS};
+use shared_model::engine::frames::RESULT_CLASS;
+use shared_model::engine::stream::StreamSummary;
 use shared_model::wire::ubx::{self, Frame};
 use system_tests::{host_stream_run, shipped_manifest};
 

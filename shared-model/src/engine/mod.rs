@@ -9,7 +9,9 @@
 //! outputs (network tokens with the C/N0-elevation model, the others at 500 m) is the
 //! *reference baseline* the evaluation compares against, as in the paper.
 
+pub mod base_epochs;
 pub mod driver;
+pub mod frames;
 pub mod stream;
 
 use crate::gnss::atmosphere::Klobuchar;

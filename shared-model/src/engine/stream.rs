@@ -14,148 +14,27 @@
 //! are repaired as in the host's runs: the rover's by the engine's epoch driver, the base's
 //! as each base epoch completes.
 //!
-//! Result frame (UBX framing, class [`RESULT_CLASS`], id [`RESULT_ID`]), little-endian:
-//! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference baseline fix (when
-//! configured),
-//! 2 DLE fix, 3 single-differenced), tokens `u8`, then three ECEF positions (initial,
-//! baseline, DLE) as 3 × `f64` raw bits (NaN when absent), then per token: constellation
-//! index `u8`, PRN `u8`, network flag `u8`, 0 `u8`, correction `f32`, sigma `f32` (NaN when the
-//! network did not see the token).
+//! The result frame and the NMEA sentences are written by [`crate::engine::frames`]; the
+//! base epochs are kept by [`crate::engine::base_epochs`].
 
+use crate::engine::base_epochs::BaseState;
+use crate::engine::frames::{nmea, result_frame};
+use crate::engine::{Engine, Network};
 use crate::gnss::atmosphere::Klobuchar;
-use crate::gnss::clock_jump::ClockJumpRepair;
-use crate::engine::driver::BaseCandidates;
-use crate::engine::{Engine, EngineError, EpochResult, Network};
 use crate::gnss::ephemeris::Ephemeris;
-use crate::gnss::geometry::ecef_to_geodetic;
-use crate::wire::lnav::LnavAssembler;
 use crate::gnss::observables::ObsEpoch;
-use crate::wire::rtcm::{self, msm, BaseMessage, MsmHeader};
-use crate::gnss::time::GpsTime;
+use crate::wire::framing::{FrameDecoder, Protocol};
+use crate::wire::lnav::LnavAssembler;
+use crate::wire::rtcm::{self, BaseMessage};
 use crate::wire::ubx::{self, Frame};
-use crate::{Vec3, MAX_SATS};
-use core::fmt::Write as _;
 use embedded_io::{Read, Write};
 
 /// Rover decoder buffer (a RAWX frame of 64 measurements is 2 072 bytes).
 pub const ROVER_BUFFER: usize = 4096;
 /// Base decoder buffer (one RTCM frame is at most 1 029 bytes).
 pub const BASE_BUFFER: usize = 2 * rtcm::MAX_FRAME;
-/// Ephemerides held (one per satellite).
-pub const MAX_EPHEMERIDES: usize = 64;
 pub use crate::engine::driver::MAX_BASE_AGE_S;
-/// UBX class and id of the result frame.
-pub const RESULT_CLASS: u8 = 0x7E;
-/// UBX id of the result frame.
-pub const RESULT_ID: u8 = 0x01;
-/// Bytes per token in the result frame.
-const TOKEN_BYTES: usize = 12;
-/// Largest result frame.
-pub const MAX_RESULT_FRAME: usize = 6 + 12 + 72 + MAX_SATS * TOKEN_BYTES + 2;
 
-/// Base epochs held: the one being built and the two latest complete ones.
-const BASE_SLOTS: usize = 3;
-
-/// What the base stream delivered so far. Base epochs live in fixed slots and are built in
-/// place (no epoch is copied on the MCU's stack).
-#[derive(Debug)]
-struct BaseState {
-    ephemerides: heapless::Vec<Ephemeris, MAX_EPHEMERIDES>,
-    station: Option<Vec3>,
-    slots: [ObsEpoch; BASE_SLOTS],
-    /// Slot indices: the epoch being built, the latest and the previous complete epoch.
-    building: Option<usize>,
-    latest: Option<usize>,
-    previous: Option<usize>,
-    ended: bool,
-    clock: ClockJumpRepair,
-    /// Observations of completed base epochs that did not fit.
-    dropped_observations: u32,
-    /// Ephemerides that gave way to newer ones of other satellites (table full).
-    evicted_ephemerides: u32,
-}
-
-impl BaseState {
-    const fn new() -> Self {
-        BaseState {
-            ephemerides: heapless::Vec::new(),
-            station: None,
-            slots: [ObsEpoch::EMPTY, ObsEpoch::EMPTY, ObsEpoch::EMPTY],
-            building: None,
-            latest: None,
-            previous: None,
-            ended: false,
-            clock: ClockJumpRepair::new(),
-            dropped_observations: 0,
-            evicted_ephemerides: 0,
-        }
-    }
-
-    fn store_ephemeris(&mut self, e: Ephemeris) {
-        if let Some(slot) = self.ephemerides.iter_mut().find(|x| x.sat() == e.sat()) {
-            *slot = e;
-        } else if self.ephemerides.push(e).is_err() {
-            // Full: the oldest entry gives way (counted).
-            if !self.ephemerides.is_empty() {
-                self.ephemerides.remove(0);
-                self.evicted_ephemerides = self.evicted_ephemerides.saturating_add(1);
-            }
-            let _ = self.ephemerides.push(e);
-        }
-    }
-
-    /// The epoch being built becomes the latest complete one.
-    fn complete(&mut self) {
-        let Some(b) = self.building.take() else { return };
-        if let Some(epoch) = self.slots.get_mut(b) {
-            self.clock.repair(epoch);
-            self.dropped_observations = self.dropped_observations.saturating_add(u32::from(epoch.dropped));
-        }
-        self.previous = self.latest.replace(b);
-    }
-
-    /// Places the observations of the MSM in `frame` (its `header` decoded) in the epoch of
-    /// its time; the epoch is complete when the message says it is the last one.
-    // Kept out of line: callers' stack frames stay small on the MCU.
-    #[inline(never)]
-    fn add_observations(&mut self, header: &MsmHeader, frame: &[u8]) -> Result<(), rtcm::RtcmError> {
-        // A new epoch before the old one said "last message": the old one is complete.
-        if self.building.and_then(|b| self.slots.get(b)).is_some_and(|e| e.time != header.time) {
-            self.complete();
-        }
-        let b = match self.building {
-            Some(b) => b,
-            None => {
-                let free = (0..BASE_SLOTS).find(|k| Some(*k) != self.latest && Some(*k) != self.previous).unwrap_or(0);
-                if let Some(e) = self.slots.get_mut(free) {
-                    e.restart(header.time);
-                }
-                self.building = Some(free);
-                free
-            }
-        };
-        let epoch = self.slots.get_mut(b).ok_or(rtcm::RtcmError::Malformed)?;
-        msm::read_observations(frame, header, epoch)?;
-        if !header.more {
-            self.complete();
-        }
-        Ok(())
-    }
-
-    fn epoch(&self, slot: Option<usize>) -> Option<&ObsEpoch> {
-        slot.and_then(|k| self.slots.get(k))
-    }
-
-    fn latest_time(&self) -> Option<GpsTime> {
-        self.epoch(self.latest).map(|e| e.time)
-    }
-
-    /// What a rover epoch may difference against: the latest two complete epochs, when the
-    /// station position is known.
-    fn candidates(&self) -> Option<BaseCandidates<'_>> {
-        self.station.map(|position| BaseCandidates { position, epochs: [self.epoch(self.previous), self.epoch(self.latest)] })
-    }
-}
 
 /// The decoders, the rover's current epoch and the base state of a run (about 40 KiB:
 /// firmware keeps it in a static).
@@ -194,11 +73,7 @@ impl StreamState {
         self.rover.reset();
         self.base.reset();
         self.lnav = LnavAssembler::new();
-        let s = &mut self.state;
-        s.ephemerides.clear();
-        (s.station, s.building, s.latest, s.previous, s.ended) = (None, None, None, None, false);
-        (s.dropped_observations, s.evicted_ephemerides) = (0, 0);
-        s.clock = ClockJumpRepair::new();
+        self.state.reset();
         self.klobuchar = None;
     }
 }
@@ -216,9 +91,10 @@ pub struct StreamSummary {
     pub base: crate::wire::framing::DecoderStats,
     /// Verified frames whose content was refused (RAWX or RTCM).
     pub refused: u32,
-    /// Observations beyond an epoch's [`MAX_SATS`] satellites, rover and base, not used.
+    /// Observations beyond an epoch's [`crate::MAX_SATS`] satellites, rover and base, not used.
     pub dropped_observations: u32,
-    /// Ephemerides evicted from the full table ([`MAX_EPHEMERIDES`]) by other satellites'.
+    /// Ephemerides evicted from the full table
+    /// ([`crate::engine::base_epochs::MAX_EPHEMERIDES`]) by other satellites'.
     pub evicted_ephemerides: u32,
 }
 
@@ -231,78 +107,33 @@ pub enum StreamError {
     Write,
 }
 
-fn put(out: &mut heapless::Vec<u8, MAX_RESULT_FRAME>, bytes: &[u8]) {
-    let _ = out.extend_from_slice(bytes);
+/// Bytes read from one input and not yet handed to its frame decoder.
+struct Pending {
+    buf: [u8; 256],
+    len: usize,
+    offset: usize,
+    ended: bool,
 }
 
-/// The result frame of one epoch.
-// Kept out of line: callers' stack frames stay small on the MCU.
-#[inline(never)]
-pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heapless::Vec<u8, MAX_RESULT_FRAME> {
-    let mut f: heapless::Vec<u8, MAX_RESULT_FRAME> = heapless::Vec::new();
-    put(&mut f, &ubx::SYNC);
-    put(&mut f, &[RESULT_CLASS, RESULT_ID, 0, 0]);
-    put(&mut f, &(tag.week().clamp(0, i32::from(u16::MAX)) as u16).to_le_bytes());
-    put(&mut f, &tag.tow().to_le_bytes());
-    let nan = Vec3::new(f64::NAN, f64::NAN, f64::NAN);
-    let (flags, n, positions) = match r {
-        Ok(e) => {
-            let sd = e.initial.epoch.mode == crate::fix::baseline::Mode::SingleDifferenced;
-            let baseline = e.baseline.as_ref().and_then(|b| b.as_ref().ok());
-            let flags = 1 | u8::from(baseline.is_some()) << 1 | u8::from(e.dle.is_ok()) << 2 | u8::from(sd) << 3;
-            (flags, e.tokens.len(), [e.initial.pvt.pos, baseline.map_or(nan, |p| p.pos), e.dle.as_ref().map_or(nan, |p| p.pos)])
-        }
-        Err(_) => (0, 0, [nan; 3]),
-    };
-    put(&mut f, &[flags, n as u8]);
-    for p in positions {
-        for v in [p.x, p.y, p.z] {
-            put(&mut f, &v.to_le_bytes());
-        }
+impl Pending {
+    const fn new() -> Self {
+        Pending { buf: [0; 256], len: 0, offset: 0, ended: false }
     }
-    if let Ok(e) = r {
-        for (t, p) in e.tokens.iter().zip(&e.predictions) {
-            put(&mut f, &[t.sat.constellation as u8, t.sat.prn, u8::from(p.is_some()), 0]);
-            put(&mut f, &p.map_or(f32::NAN, |p| p.correction_m).to_le_bytes());
-            put(&mut f, &p.map_or(f32::NAN, |p| p.sigma_m).to_le_bytes());
-        }
-    }
-    let length = (f.len() - 6) as u16;
-    if let Some(len) = f.get_mut(4..6) {
-        len.copy_from_slice(&length.to_le_bytes());
-    }
-    let ck = ubx::checksum(f.get(2..).unwrap_or(&[]));
-    put(&mut f, &ck);
-    f
-}
 
-/// NMEA `$GPGGA` and `$GPRMC` sentences of a position at `tag` (UTC from GPS time).
-// Kept out of line: callers' stack frames stay small on the MCU.
-#[inline(never)]
-pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize) -> heapless::String<256> {
-    let mut s: heapless::String<256> = heapless::String::new();
-    let utc = tag.add_seconds(-f64::from(tag.leap_seconds())).to_calendar();
-    let g = ecef_to_geodetic(pos);
-    let (lat, lon) = (g.lat.to_degrees(), g.lon.to_degrees());
-    let angle = |v: f64, width: usize| {
-        let a = libm::fabs(v);
-        let deg = libm::floor(a);
-        (deg as u32, (a - deg) * 60.0, width)
-    };
-    let (ld, lm, _) = angle(lat, 2);
-    let (od, om, _) = angle(lon, 3);
-    let (ns, ew) = (if lat >= 0.0 { 'N' } else { 'S' }, if lon >= 0.0 { 'E' } else { 'W' });
-    let time = (utc.hour, utc.minute, utc.second);
-    let mut sentence = |body: &dyn Fn(&mut heapless::String<128>) -> core::fmt::Result| {
-        let mut b: heapless::String<128> = heapless::String::new();
-        if body(&mut b).is_ok() {
-            let ck = b.bytes().fold(0u8, |c, x| c ^ x);
-            let _ = write!(s, "${b}*{ck:02X}\r\n");
+    /// Hands `decoder` more bytes, reading `input` when none are left; `Ok(false)` once the
+    /// input has ended and every byte has been handed over.
+    fn feed<R: Read, P: Protocol, const N: usize>(&mut self, input: &mut R, decoder: &mut FrameDecoder<P, N>) -> Result<bool, StreamError> {
+        if self.offset >= self.len {
+            if self.ended {
+                return Ok(false);
+            }
+            self.len = input.read(&mut self.buf).map_err(|_| StreamError::Read)?;
+            self.offset = 0;
+            self.ended = self.len == 0;
         }
-    };
-    sentence(&|b| write!(b, "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},1.0,{:.2},M,0.0,M,,", time.0, time.1, time.2, g.height));
-    sentence(&|b| write!(b, "GPRMC,{:02}{:02}{:05.2},A,{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},0.0,0.0,{:02}{:02}{:02},,,A", time.0, time.1, time.2, utc.day, utc.month, utc.year.rem_euclid(100)));
-    s
+        self.offset += decoder.push(self.buf.get(self.offset..self.len).unwrap_or(&[]));
+        Ok(true)
+    }
 }
 
 fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
@@ -318,12 +149,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
     let StreamState { rover, base, state, lnav, epoch, klobuchar } = streams;
     state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
-    let mut chunk = [0u8; 256];
-    let mut rover_buf = [0u8; 256];
-    let (mut rover_len, mut rover_offset) = (0usize, 0usize);
-    let mut rover_ended = false;
-    let mut base_pending_len = 0usize;
-    let mut base_offset = 0usize;
+    let (mut rover_pending, mut base_pending) = (Pending::new(), Pending::new());
     loop {
         // The next rover epoch.
         let found = loop {
@@ -349,18 +175,9 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
                 }
                 continue;
             }
-            if rover_offset >= rover_len {
-                if rover_ended {
-                    break false;
-                }
-                rover_len = rover_in.read(&mut rover_buf).map_err(|_| StreamError::Read)?;
-                rover_offset = 0;
-                if rover_len == 0 {
-                    rover_ended = true;
-                    continue;
-                }
+            if !rover_pending.feed(rover_in, rover)? {
+                break false;
             }
-            rover_offset += rover.push(rover_buf.get(rover_offset..rover_len).unwrap_or(&[]));
         };
         if !found {
             break;
@@ -385,17 +202,12 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
                 summary.refused += u32::from(used.is_err());
                 continue;
             }
-            if base_offset >= base_pending_len {
-                let Some(input) = base_in.as_deref_mut() else { break };
-                base_pending_len = input.read(&mut chunk).map_err(|_| StreamError::Read)?;
-                base_offset = 0;
-                if base_pending_len == 0 {
-                    state.ended = true;
-                    state.complete();
-                    break;
-                }
+            let Some(input) = base_in.as_deref_mut() else { break };
+            if !base_pending.feed(input, base)? {
+                state.ended = true;
+                state.complete();
+                break;
             }
-            base_offset += base.push(chunk.get(base_offset..base_pending_len).unwrap_or(&[]));
         }
         engine.charge(crate::engine::Stage::Io);
         let result = engine.step(epoch, state.candidates().as_ref(), &state.ephemerides, &klobuchar.unwrap_or(Klobuchar::DEFAULT));
