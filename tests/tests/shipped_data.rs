@@ -105,3 +105,25 @@ fn satellite_positions_match_the_smartloc_reference_on_the_excerpt() {
         assert!(r.rotated.0 > 50.0);
     }
 }
+
+/// Share of fixes that pass the validity check, and the median HDOP.
+fn validity_of(name: &str, force_ud: bool) -> (f64, f64) {
+    let scenario = load_scenario(&shipped_manifest(name)).unwrap();
+    let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+    let fixes: Vec<_> = run.epochs.iter().filter_map(|e| e.result.as_ref().ok()).map(|f| f.pvt.validity).collect();
+    let valid = fixes.iter().filter(|v| v.valid).count() as f64 / fixes.len() as f64;
+    let mut hdop: Vec<f64> = fixes.iter().filter_map(|v| v.dops.map(|d| d.hdop)).collect();
+    hdop.sort_by(f64::total_cmp);
+    eprintln!("{name} (UD {force_ud}): {:.1} % of {} fixes valid, median HDOP {:.2}", 100.0 * valid, fixes.len(), hdop[hdop.len() / 2]);
+    (valid, hdop[hdop.len() / 2])
+}
+
+#[test]
+fn fixes_carry_dops_and_the_chi_square_test_flags_the_city() {
+    // Open sky, short baseline: the noise model holds, the geometry is good.
+    let (open_valid, open_hdop) = validity_of("matrtklib_static_nagoya", false);
+    assert!(open_valid > 0.9 && (0.3..2.0).contains(&open_hdop), "{open_valid} {open_hdop}");
+    // Dense urban: multipath far beyond the noise model on many epochs, a narrower sky.
+    let (city_valid, city_hdop) = validity_of("smartloc_berlin_excerpt", false);
+    assert!(city_valid < open_valid && city_hdop > open_hdop, "{city_valid} {city_hdop}");
+}

@@ -69,10 +69,23 @@ pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heap
     f
 }
 
-/// NMEA `$GPGGA` and `$GPRMC` sentences of a position at `tag` (UTC from GPS time).
+/// A DOP as NMEA writes it: one decimal, empty when unknown, at most 99.9.
+struct Dop(Option<f64>);
+
+impl core::fmt::Display for Dop {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.0 {
+            Some(d) if d.is_finite() => write!(f, "{:.1}", d.clamp(0.0, 99.9)),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// NMEA `$GPGGA` and `$GPRMC` sentences of a position at `tag` (UTC from GPS time), with the
+/// fix's HDOP (an empty field without one).
 // Kept out of line: callers' stack frames stay small on the MCU.
 #[inline(never)]
-pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize) -> heapless::String<256> {
+pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize, hdop: Option<f64>) -> heapless::String<256> {
     let mut s: heapless::String<256> = heapless::String::new();
     let utc = tag.add_seconds(-f64::from(tag.leap_seconds())).to_calendar();
     let g = ecef_to_geodetic(pos);
@@ -93,7 +106,7 @@ pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize) -> heapless::String<256
             let _ = write!(s, "${b}*{ck:02X}\r\n");
         }
     };
-    sentence(&|b| write!(b, "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},1.0,{:.2},M,0.0,M,,", time.0, time.1, time.2, g.height));
+    sentence(&|b| write!(b, "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},{},{:.2},M,0.0,M,,", time.0, time.1, time.2, Dop(hdop), g.height));
     sentence(&|b| write!(b, "GPRMC,{:02}{:02}{:05.2},A,{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},0.0,0.0,{:02}{:02}{:02},,,A", time.0, time.1, time.2, utc.day, utc.month, utc.year.rem_euclid(100)));
     s
 }

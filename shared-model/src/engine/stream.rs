@@ -214,9 +214,9 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, ro
         summary.epochs += 1;
         write_all(out, &result_frame(epoch.time, result.as_ref().copied()))?;
         if let Ok(r) = &result {
-            let pos = r.dle.as_ref().map_or(r.initial.pvt.pos, |p| p.pos);
+            let (pos, validity) = r.dle.as_ref().map_or((r.initial.pvt.pos, r.initial.pvt.validity), |p| (p.pos, p.validity));
             summary.dle_fixes += u32::from(r.dle.is_ok());
-            write_all(out, nmea(epoch.time, &pos, r.tokens.len()).as_bytes())?;
+            write_all(out, nmea(epoch.time, &pos, r.tokens.len(), validity.dops.map(|d| d.hdop)).as_bytes())?;
         }
     }
     summary.rover = rover.stats();

@@ -10,6 +10,7 @@
 //! robust (MAD) scale, by iteratively re-weighted least squares; [`Robust::Plain`] is the
 //! paper's plain WLS.
 
+use crate::fix::validity::{validity, Validity};
 use crate::gnss::atmosphere::{Klobuchar, Troposphere};
 use crate::gnss::geometry::{azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
 use crate::gnss::observables::Measurement;
@@ -139,6 +140,8 @@ pub struct Pvt {
     pub iterations: u8,
     /// Formal ECEF position covariance (m²) of the weighted fit.
     pub pos_covariance: nalgebra::Matrix3<f64>,
+    /// Geometry and residual consistency of the fit.
+    pub validity: Validity,
     /// Per measurement, same order as the input.
     pub sats: heapless::Vec<SatFit, MAX_SATS>,
 }
@@ -496,12 +499,14 @@ pub struct Solution {
     pub iterations: u8,
     /// Formal ECEF position covariance (m²) of the weighted fit.
     pub pos_covariance: nalgebra::Matrix3<f64>,
+    /// Geometry and residual consistency of the fit.
+    pub validity: Validity,
 }
 
 impl Pvt {
     /// The solution without the per-measurement details.
     pub fn solution(&self) -> Solution {
-        Solution { pos: self.pos, clocks: self.clocks, velocity: self.velocity, iterations: self.iterations, pos_covariance: self.pos_covariance }
+        Solution { pos: self.pos, clocks: self.clocks, velocity: self.velocity, iterations: self.iterations, pos_covariance: self.pos_covariance, validity: self.validity }
     }
 
     /// No solution (origin, no clocks, no satellites; `const`, for a firmware `static`).
@@ -511,6 +516,7 @@ impl Pvt {
         velocity: None,
         iterations: 0,
         pos_covariance: nalgebra::Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        validity: Validity::NONE,
         sats: heapless::Vec::new(),
     };
 }
@@ -589,6 +595,7 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
     out.velocity = solve_velocity(&problem, geometries, sats);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
+    out.validity = validity(meas, sats);
     (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
     Ok(())
 }

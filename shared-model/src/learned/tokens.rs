@@ -313,6 +313,7 @@ mod tests {
                 velocity: Some((Vec3::new(0.0, 0.0, 10.0), 0.0)),
                 iterations: 3,
                 pos_covariance: Mat3::identity(),
+                validity: crate::fix::validity::Validity::NONE,
                 sats: fits.iter().copied().collect(),
             },
             time: t,

@@ -266,7 +266,9 @@ mod tests {
                 e.push(Observation { sat: SatId::new(c, prn).unwrap(), code: 2.2e7, doppler: Some(-100.0), cn0: Some(40.0) }).unwrap();
             }
         }
-        let bytes = frame_of(&e);
+        let mut buf = [0u8; 4096];
+        let n = encode_rawx(&e, &|_| 1, &mut buf).unwrap();
+        let bytes = &buf[..n];
         let mut payload = bytes[6..bytes.len() - 2].to_vec();
         let block = payload[RAWX_HEADER..RAWX_HEADER + RAWX_MEAS].to_vec();
         for prn in 1..=6 {

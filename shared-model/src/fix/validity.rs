@@ -1,0 +1,165 @@
+//! Validity of a fix, as RTKLIB's `valsol` judges a single-point solution: the geometry
+//! (dilution of precision of the used measurements, GDOP at most [`MAX_GDOP`]) and the
+//! consistency of the residuals with the noise model (the weighted sum of squared normalized
+//! code residuals against the χ² quantile at 1 − [`FALSE_ALARM`] for its degrees of freedom).
+//!
+//! Both are reported with every fix and never remove one: in dense cities the code errors
+//! exceed the open-sky noise model on most epochs (that is what the network learns to
+//! correct): of the initial fixes of the shipped Berlin excerpt 1 in 150 passes, of the
+//! open-sky Nagoya pair all 301 (tests/tests/shipped_data.rs).
+
+use crate::fix::solver::SatFit;
+use crate::gnss::observables::Measurement;
+use crate::gnss::satellite::CONSTELLATIONS;
+use crate::MAX_SATS;
+use nalgebra::SMatrix;
+
+/// Largest GDOP of a valid fix (RTKLIB's default `maxgdop`).
+pub const MAX_GDOP: f64 = 30.0;
+/// False-alarm probability of the χ² test (RTKLIB's).
+pub const FALSE_ALARM: f64 = 0.001;
+
+/// χ² quantiles at 1 − [`FALSE_ALARM`] for 1 ... 60 degrees of freedom (the most a fix of
+/// [`MAX_SATS`] measurements has: 64 − 3 position − 1 clock), to three decimals, from the
+/// regularized incomplete gamma function.
+const CHI_SQUARE_999: [f64; MAX_SATS - 4] = [
+    10.828, 13.816, 16.266, 18.467, 20.515, 22.458, 24.322, 26.124, 27.877, 29.588, 31.264, 32.909, 34.528, 36.123, 37.697, 39.252, 40.790, 42.312, 43.820,
+    45.315, 46.797, 48.268, 49.728, 51.179, 52.620, 54.052, 55.476, 56.892, 58.301, 59.703, 61.098, 62.487, 63.870, 65.247, 66.619, 67.985, 69.346, 70.703,
+    72.055, 73.402, 74.745, 76.084, 77.419, 78.750, 80.077, 81.400, 82.720, 84.037, 85.351, 86.661, 87.968, 89.272, 90.573, 91.872, 93.168, 94.461, 95.751,
+    97.039, 98.324, 99.607,
+];
+
+/// Dilutions of precision of the used measurements' geometry (unweighted, local east, north,
+/// up and one clock per constellation used).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dops {
+    /// Geometric: position and every clock.
+    pub gdop: f64,
+    /// Position.
+    pub pdop: f64,
+    /// Horizontal (east, north).
+    pub hdop: f64,
+    /// Vertical.
+    pub vdop: f64,
+}
+
+/// How far a fix can be trusted (module documentation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Validity {
+    /// `None` when the used geometry is singular.
+    pub dops: Option<Dops>,
+    /// Σ robust weight · (code residual / σ)² over the used measurements.
+    pub chi_square: f64,
+    /// Used measurements minus estimated states (3 + one clock per constellation used).
+    pub dof: u8,
+    /// GDOP within [`MAX_GDOP`] and χ² below its quantile (with no redundancy the χ² test
+    /// cannot fail).
+    pub valid: bool,
+}
+
+impl Validity {
+    /// Of no fix (`const`, for a firmware `static`).
+    pub const NONE: Validity = Validity { dops: None, chi_square: 0.0, dof: 0, valid: false };
+}
+
+/// The validity of the fit whose per-measurement results are `sats` (aligned with `meas`).
+pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
+    const STATES: usize = 3 + CONSTELLATIONS;
+    let mut normal = SMatrix::<f64, STATES, STATES>::zeros();
+    let mut clock_used = [false; CONSTELLATIONS];
+    let (mut chi_square, mut used) = (0.0, 0usize);
+    for (m, s) in meas.iter().zip(sats).filter(|(_, s)| s.used) {
+        let k = m.sat.constellation.index();
+        if let Some(u) = clock_used.get_mut(k) {
+            *u = true;
+        }
+        let (sin_el, cos_el) = (libm::sin(s.el), libm::cos(s.el));
+        let mut h = [0.0; STATES];
+        h[0] = -cos_el * libm::sin(s.az);
+        h[1] = -cos_el * libm::cos(s.az);
+        h[2] = -sin_el;
+        if let Some(c) = h.get_mut(3 + k) {
+            *c = 1.0;
+        }
+        for (i, hi) in h.iter().enumerate() {
+            for (j, hj) in h.iter().enumerate() {
+                if let Some(n) = normal.get_mut((i, j)) {
+                    *n += hi * hj;
+                }
+            }
+        }
+        let normalized = s.code_residual / s.code_sigma;
+        chi_square += s.robust_weight * normalized * normalized;
+        used += 1;
+    }
+    let clocks = clock_used.iter().filter(|u| **u).count();
+    // Constellations without a measurement have no clock to estimate.
+    for (k, u) in clock_used.iter().enumerate() {
+        if let (false, Some(n)) = (*u, normal.get_mut((3 + k, 3 + k))) {
+            *n = 1.0;
+        }
+    }
+    let dops = nalgebra::linalg::Cholesky::new(normal).map(|c| c.inverse()).map(|q| {
+        let d = |i: usize| q.get((i, i)).copied().unwrap_or(0.0);
+        let clock_sum: f64 = (0..CONSTELLATIONS).filter(|k| clock_used.get(*k).copied().unwrap_or(false)).map(|k| d(3 + k)).sum();
+        Dops { gdop: libm::sqrt(d(0) + d(1) + d(2) + clock_sum), pdop: libm::sqrt(d(0) + d(1) + d(2)), hdop: libm::sqrt(d(0) + d(1)), vdop: libm::sqrt(d(2)) }
+    });
+    let dof = used.saturating_sub(3 + clocks);
+    let consistent = dof == 0 || CHI_SQUARE_999.get(dof - 1).is_none_or(|limit| chi_square <= *limit);
+    let geometry = dops.is_some_and(|d| d.gdop > 0.0 && d.gdop <= MAX_GDOP);
+    Validity { dops, chi_square, dof: dof.min(usize::from(u8::MAX)) as u8, valid: geometry && consistent }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gnss::satellite::{Constellation, SatId};
+    use crate::Vec3;
+
+    fn measurement(prn: u8) -> Measurement {
+        Measurement {
+            sat: SatId::new(Constellation::Gps, prn).unwrap(),
+            sat_pos: Vec3::zeros(),
+            sat_vel: Vec3::zeros(),
+            code: 0.0,
+            range_rate: None,
+            cn0: None,
+            base_cn0: None,
+            frequency: 1_575.42e6,
+            code_sigma: None,
+            base_offset: 0.0,
+        }
+    }
+
+    fn fit(az_deg: f64, el_deg: f64, residual: f64) -> SatFit {
+        SatFit { az: az_deg.to_radians(), el: el_deg.to_radians(), code_residual: residual, rate_residual: None, code_sigma: 1.0, atmosphere: 0.0, used: true, robust_weight: 1.0 }
+    }
+
+    #[test]
+    fn dops_of_a_known_geometry_and_the_chi_square_test() {
+        // Zenith and three satellites at 0° elevation 120° apart: H = [[0,0,-1,1], [-sin a, -cos a, 0, 1] ...].
+        // HᵀH = diag(1.5, 1.5, 1, 4) with (2,3) = (3,2) = −1: east/north variance 2/3 each,
+        // up and clock from [[1, −1], [−1, 4]]⁻¹ = [[4, 1], [1, 1]] / 3.
+        let meas = [measurement(1), measurement(2), measurement(3), measurement(4)];
+        let sats = [fit(0.0, 90.0, 0.0), fit(0.0, 0.0, 0.0), fit(120.0, 0.0, 0.0), fit(240.0, 0.0, 0.0)];
+        let v = validity(&meas, &sats);
+        let d = v.dops.unwrap();
+        assert!((d.hdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-9, "{d:?}");
+        assert!((d.vdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-9, "{d:?}");
+        assert!((d.gdop - (4.0f64 / 3.0 + 4.0 / 3.0 + 1.0 / 3.0).sqrt()).abs() < 1e-9, "{d:?}");
+        assert_eq!((v.dof, v.valid), (0, true));
+        // Two more satellites give two degrees of freedom: residuals of 3σ pass (χ² 18 > 13.8 fails).
+        let meas = [measurement(1), measurement(2), measurement(3), measurement(4), measurement(5), measurement(6)];
+        let mut sats = [fit(0.0, 90.0, 0.0), fit(0.0, 0.0, 0.0), fit(120.0, 0.0, 0.0), fit(240.0, 0.0, 0.0), fit(60.0, 45.0, 2.0), fit(300.0, 30.0, 2.0)];
+        let v = validity(&meas, &sats);
+        assert_eq!((v.dof, v.chi_square, v.valid), (2, 8.0, true));
+        sats[5].code_residual = 3.7;
+        assert!(!validity(&meas, &sats).valid);
+        // A down-weighted outlier counts with its robust weight.
+        sats[5].robust_weight = 0.25;
+        assert!(validity(&meas, &sats).valid);
+        // Three satellites cannot give a position and a clock: not valid.
+        let three = validity(&meas[..3], &sats[..3]);
+        assert!(!three.valid && three.dops.is_none_or(|d| d.gdop > MAX_GDOP), "{three:?}");
+    }
+}
