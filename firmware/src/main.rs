@@ -24,9 +24,9 @@ use cortex_m_semihosting::debug;
 use defmt::{error, println};
 use dsp::DspDot;
 use host_io::HostFile;
+use shared_model::engine::stream::StreamState;
 use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
 use shared_model::learned::inference::blob::Blob;
-use shared_model::engine::stream::StreamState;
 
 /// The engine's working memory and the stream decoders, built at compile time (no stack copy).
 static mut WORKSPACE: Workspace<IntegerNetwork<DspDot>> = Workspace::new(IntegerNetwork::with_kernel());

@@ -23,7 +23,19 @@ pub fn pearson(pairs: &[(f64, f64)]) -> Option<f64> {
 }
 
 /// The token features the correlations are taken with, by name.
-pub const FEATURES: [&str; 11] = ["elevation", "sin azimuth", "cos azimuth", "velocity east", "velocity north", "velocity up", "C/N0", "C/N0 ratio", "range-rate consistency", "Doppler residual", "code residual"];
+pub const FEATURES: [&str; 11] = [
+    "elevation",
+    "sin azimuth",
+    "cos azimuth",
+    "velocity east",
+    "velocity north",
+    "velocity up",
+    "C/N0",
+    "C/N0 ratio",
+    "range-rate consistency",
+    "Doppler residual",
+    "code residual",
+];
 
 fn features(t: &Token) -> [f64; 11] {
     let az = f64::from(t.azimuth).to_radians();
@@ -34,16 +46,14 @@ fn features(t: &Token) -> [f64; 11] {
 
 /// Per feature: correlation with the predicted correction and with log σ.
 pub fn feature_correlations(samples: &[(Token, Prediction)]) -> Vec<(&'static str, Option<f64>, Option<f64>)> {
-    let rows: Vec<([f64; 11], f64, f64)> = samples
-        .iter()
-        .filter(|(_, p)| p.sigma_m > 0.0)
-        .map(|(t, p)| (features(t), f64::from(p.correction_m), f64::from(p.sigma_m).ln()))
-        .collect();
+    let rows: Vec<([f64; 11], f64, f64)> =
+        samples.iter().filter(|(_, p)| p.sigma_m > 0.0).map(|(t, p)| (features(t), f64::from(p.correction_m), f64::from(p.sigma_m).ln())).collect();
     FEATURES
         .iter()
         .enumerate()
         .map(|(k, name)| {
-            let with = |pick: fn(&([f64; 11], f64, f64)) -> f64| pearson(&rows.iter().filter(|r| r.0[k].is_finite()).map(|r| (r.0[k], pick(r))).collect::<Vec<_>>());
+            let with =
+                |pick: fn(&([f64; 11], f64, f64)) -> f64| pearson(&rows.iter().filter(|r| r.0[k].is_finite()).map(|r| (r.0[k], pick(r))).collect::<Vec<_>>());
             (*name, with(|r| r.1), with(|r| r.2))
         })
         .collect()

@@ -5,13 +5,13 @@
 
 use crate::evaluation::{error_stats, ErrorStats};
 use crate::scenario::{Category, Scenario};
-use shared_model::gnss::atmosphere::Klobuchar;
-use shared_model::fix::baseline::{BaselineFix, Mode, Rejections};
-use shared_model::gnss::clock_jump::ClockJumpRepair;
 use shared_model::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
+use shared_model::fix::baseline::{BaselineFix, Mode, Rejections};
+use shared_model::fix::solver::SolverConfig;
+use shared_model::gnss::atmosphere::Klobuchar;
+use shared_model::gnss::clock_jump::ClockJumpRepair;
 use shared_model::gnss::geometry::{ecef_to_enu, ecef_to_geodetic};
 use shared_model::gnss::observables::ObsEpoch;
-use shared_model::fix::solver::SolverConfig;
 use shared_model::gnss::time::GpsTime;
 use shared_model::learned::tokens::{Cn0Template, RuleCounts, Token};
 use shared_model::Vec3;

@@ -96,7 +96,16 @@ pub struct Row {
 }
 
 fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: ErrorStats) -> Row {
-    Row { method: method.into(), category: category.manifest_name().into(), runs, epochs: stats.count, tokens, p50: stats.p50, p95: stats.p95, score: stats.score }
+    Row {
+        method: method.into(),
+        category: category.manifest_name().into(),
+        runs,
+        epochs: stats.count,
+        tokens,
+        p50: stats.p50,
+        p95: stats.p95,
+        score: stats.score,
+    }
 }
 
 /// The paired errors per category: the baseline's (from the first run) and each method's,
@@ -147,11 +156,16 @@ pub fn rows(pooled: &PooledErrors<'_>) -> Vec<Row> {
 
 /// The table in Markdown, with each method's change against the baseline.
 pub fn markdown_table(rows: &[Row]) -> String {
-    let mut out = String::from("| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut out = String::from(
+        "| method | category | runs | epochs | network tokens | p50 (m) | p95 (m) | score (m) | vs baseline |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
     for r in rows {
         let base = rows.iter().find(|b| b.method == "baseline" && b.category == r.category).map_or(f64::NAN, |b| b.score);
         let change = if r.method == "baseline" { "-".to_string() } else { format!("{:+.1} %", 100.0 * (r.score - base) / base) };
-        out += &format!("| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n", r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change);
+        out += &format!(
+            "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n",
+            r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change
+        );
     }
     out
 }
@@ -160,8 +174,15 @@ pub fn markdown_table(rows: &[Row]) -> String {
 /// the order of `methods`, a column per category, each cell the score (m) and its change
 /// against the baseline.
 pub fn markdown_by_category(rows: &[Row], methods: &[&str]) -> String {
-    let categories: Vec<Category> = [Category::InDistribution, Category::SlightOod, Category::HeavyOod].into_iter().filter(|c| rows.iter().any(|r| r.category == c.manifest_name())).collect();
-    let mut out = format!("| method | {} |\n|---|{}\n", categories.iter().map(|c| format!("{c} score (m)")).collect::<Vec<_>>().join(" | "), "---:|".repeat(categories.len()));
+    let categories: Vec<Category> = [Category::InDistribution, Category::SlightOod, Category::HeavyOod]
+        .into_iter()
+        .filter(|c| rows.iter().any(|r| r.category == c.manifest_name()))
+        .collect();
+    let mut out = format!(
+        "| method | {} |\n|---|{}\n",
+        categories.iter().map(|c| format!("{c} score (m)")).collect::<Vec<_>>().join(" | "),
+        "---:|".repeat(categories.len())
+    );
     for &m in std::iter::once(&"baseline").chain(methods) {
         let cells: Vec<String> = categories
             .iter()
@@ -193,11 +214,27 @@ pub fn methods(evaluations: &[RunEvaluation]) -> Vec<&str> {
 /// each method (its runs pooled), in Markdown.
 pub fn markdown_per_scenario(evaluations: &[RunEvaluation]) -> String {
     let methods = methods(evaluations);
-    let mut out = format!("| scenario | category | mode | epochs in split | paired | baseline | {} |\n|---|---|---|---|---|---|{}\n", methods.join(" | "), "---|".repeat(methods.len()));
+    let mut out = format!(
+        "| scenario | category | mode | epochs in split | paired | baseline | {} |\n|---|---|---|---|---|---|{}\n",
+        methods.join(" | "),
+        "---|".repeat(methods.len())
+    );
     for (k, s) in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]).iter().enumerate() {
         let score = |v: Vec<f64>| error_stats(&v).map_or("-".to_string(), |x| format!("{:.2}", x.score));
-        let per_method: Vec<String> = methods.iter().map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect())).collect();
-        out += &format!("| {} | {} | {:?} | {} | {} | {} | {} |\n", s.name, s.category, s.mode, s.epochs.len(), paired(s).count(), score(paired(s).map(|(b, _)| b).collect()), per_method.join(" | "));
+        let per_method: Vec<String> = methods
+            .iter()
+            .map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect()))
+            .collect();
+        out += &format!(
+            "| {} | {} | {:?} | {} | {} | {} | {} |\n",
+            s.name,
+            s.category,
+            s.mode,
+            s.epochs.len(),
+            paired(s).count(),
+            score(paired(s).map(|(b, _)| b).collect()),
+            per_method.join(" | ")
+        );
     }
     out
 }

@@ -13,10 +13,10 @@
 use crate::error::IngestError;
 use crate::scenario::Category;
 use shared_model::fix::baseline::Mode;
-use shared_model::wire::crc32::crc32;
 use shared_model::gnss::satellite::{Constellation, SatId};
 use shared_model::gnss::time::GpsTime;
 use shared_model::learned::tokens::{Exclusion, Token, MP_INDICATORS};
+use shared_model::wire::crc32::crc32;
 use std::path::Path;
 
 /// File magic.

@@ -7,11 +7,11 @@
 use crate::baseline_run::{error_against, BaselineOptions, ReceiverStreams};
 use crate::scenario::{Category, Scenario};
 use crate::split::{Split, SplitName};
-use shared_model::fix::baseline::Mode;
 use shared_model::engine::{Engine, Network};
+use shared_model::fix::baseline::Mode;
+use shared_model::gnss::time::GpsTime;
 use shared_model::learned::inference::Prediction;
 use shared_model::learned::tokens::Token;
-use shared_model::gnss::time::GpsTime;
 use shared_model::Vec3;
 
 /// The network's output for one token of an epoch.
@@ -65,7 +65,14 @@ pub struct ScenarioEval {
 
 /// Runs a fresh `engine` over the epochs of `scenario` that `split` puts in `which`
 /// (`opts`: UD forcing and base epoch matching).
-pub fn run_dle<N: Network>(scenario: &Scenario, split: &Split, which: SplitName, mut engine: Engine<'_, N>, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> ScenarioEval {
+pub fn run_dle<N: Network>(
+    scenario: &Scenario,
+    split: &Split,
+    which: SplitName,
+    mut engine: Engine<'_, N>,
+    opts: &BaselineOptions,
+    progress: &mut dyn FnMut(),
+) -> ScenarioEval {
     let streams = ReceiverStreams::new(scenario, opts);
     let name = &scenario.manifest.name;
     let start = streams.rover.first().map_or(GpsTime::new(0, 0.0), |e| e.time);

@@ -58,12 +58,7 @@ fn transition(dt: f64) -> Matrix2<f64> {
 
 fn process_noise(dt: f64, cfg: &ClockGraphConfig) -> Matrix2<f64> {
     let dt = dt.max(1e-3);
-    Matrix2::new(
-        cfg.q_clock * dt + cfg.q_drift * dt.powi(3) / 3.0,
-        cfg.q_drift * dt * dt / 2.0,
-        cfg.q_drift * dt * dt / 2.0,
-        cfg.q_drift * dt,
-    )
+    Matrix2::new(cfg.q_clock * dt + cfg.q_drift * dt.powi(3) / 3.0, cfg.q_drift * dt * dt / 2.0, cfg.q_drift * dt * dt / 2.0, cfg.q_drift * dt)
 }
 
 /// Solves the normal equations of a chain: `diag[k]` blocks, `upper[k]` between k and k+1.
@@ -158,13 +153,7 @@ pub fn label_run(run: &BaselineRun, truth: &Truth, cfg: &ClockGraphConfig) -> Ve
     for (k, e) in run.epochs.iter().enumerate() {
         let Ok(fix) = &e.result else { continue };
         let Some(pos) = truth.at(fix.time) else { continue };
-        let y = fix
-            .epoch
-            .measurements
-            .iter()
-            .zip(&fix.pvt.sats)
-            .map(|(m, s)| m.code - range_with_sagnac(&m.sat_pos, &pos).0 - s.atmosphere)
-            .collect();
+        let y = fix.epoch.measurements.iter().zip(&fix.pvt.sats).map(|(m, s)| m.code - range_with_sagnac(&m.sat_pos, &pos).0 - s.atmosphere).collect();
         residuals[k] = Some(y);
     }
     for c in Constellation::ALL.iter().take(CONSTELLATIONS) {
@@ -264,10 +253,7 @@ mod tests {
     #[test]
     fn epochs_without_observations_are_bridged() {
         let times = [0.0, 1.0, 2.0, 3.0, 4.0];
-        let obs: Vec<ClockObservation> = [0usize, 1, 3, 4]
-            .iter()
-            .map(|&k| ClockObservation { epoch: k, value: 10.0 + 2.0 * k as f64, sigma: 0.5 })
-            .collect();
+        let obs: Vec<ClockObservation> = [0usize, 1, 3, 4].iter().map(|&k| ClockObservation { epoch: k, value: 10.0 + 2.0 * k as f64, sigma: 0.5 }).collect();
         let est = solve_clock_chain(&times, &obs, &ClockGraphConfig::default()).unwrap();
         assert!((est[2] - 14.0).abs() < 0.05, "{est:?}");
         assert!(solve_clock_chain(&times, &[], &ClockGraphConfig::default()).is_none());

@@ -5,8 +5,8 @@ use crate::baseline_run::BaselineRun;
 use shared_model::engine::driver::EpochFailure;
 use shared_model::fix::baseline::Mode;
 use shared_model::gnss::geometry::{ecef_to_geodetic, enu_rotation, Geodetic};
-use shared_model::Mat3;
 use shared_model::gnss::time::GpsTime;
+use shared_model::Mat3;
 use std::fmt::Write as _;
 
 fn gpst(t: GpsTime) -> String {
@@ -116,15 +116,7 @@ mod tests {
 
     #[test]
     fn gpst_text_rounds_into_the_next_minute() {
-        let t = GpsTime::from_calendar(shared_model::gnss::time::Calendar {
-            year: 2020,
-            month: 7,
-            day: 12,
-            hour: 1,
-            minute: 36,
-            second: 59.999_6,
-        })
-        .unwrap();
+        let t = GpsTime::from_calendar(shared_model::gnss::time::Calendar { year: 2020, month: 7, day: 12, hour: 1, minute: 36, second: 59.999_6 }).unwrap();
         assert_eq!(gpst(t), "2020/07/12 01:37:00.000");
     }
 }

@@ -103,7 +103,12 @@ impl Stats {
         if !close(self.train_tokens as f64, other.train_tokens as f64, self.train_tokens.max(other.train_tokens) as f64) {
             return Err(format!("{} training tokens against {}", self.train_tokens, other.train_tokens));
         }
-        let moments = |s: &Stats| [("time", s.time), ("correction", s.correction)].into_iter().chain(s.velocity.map(|m| ("velocity", m))).chain(s.mp.map(|m| ("multipath indicator", m)));
+        let moments = |s: &Stats| {
+            [("time", s.time), ("correction", s.correction)]
+                .into_iter()
+                .chain(s.velocity.map(|m| ("velocity", m)))
+                .chain(s.mp.map(|m| ("multipath indicator", m)))
+        };
         for ((name, a), (_, b)) in moments(self).zip(moments(other)) {
             let spread = f64::from(a.std.max(b.std));
             if !close(a.mean.into(), b.mean.into(), spread) || !close(a.std.into(), b.std.into(), spread) {
@@ -198,7 +203,13 @@ fn fit_template(scenarios: &[Scenario], split: &Split, baseline: &BaselineOption
 
 /// Runs, labels and tokenizes every scenario with `template`: one dataset and one summary
 /// per scenario.
-fn tokenize(scenarios: &[Scenario], baseline: &BaselineOptions, template: &Cn0Template, clock: &ClockGraphConfig, progress: &mut dyn FnMut(&str)) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
+fn tokenize(
+    scenarios: &[Scenario],
+    baseline: &BaselineOptions,
+    template: &Cn0Template,
+    clock: &ClockGraphConfig,
+    progress: &mut dyn FnMut(&str),
+) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
     let mut datasets = Vec::new();
     let mut summaries = Vec::new();
     let options = BaselineOptions { template: *template, ..*baseline };

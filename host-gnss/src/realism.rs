@@ -58,7 +58,11 @@ pub fn realism(scenario: &Scenario, run: &BaselineRun) -> Realism {
     Realism {
         name: scenario.manifest.name.clone(),
         cn0_by_elevation: std::array::from_fn(|i| percentile(&bins[i], 50.0)),
-        nlos_like_share: if abs_residuals.is_empty() { 0.0 } else { abs_residuals.iter().filter(|r| **r > NLOS_LIKE_M).count() as f64 / abs_residuals.len() as f64 },
+        nlos_like_share: if abs_residuals.is_empty() {
+            0.0
+        } else {
+            abs_residuals.iter().filter(|r| **r > NLOS_LIKE_M).count() as f64 / abs_residuals.len() as f64
+        },
         residual_percentiles: [pct(5.0), pct(50.0), pct(95.0)],
         abs_residuals,
         sats_per_epoch: if fixes == 0 { 0.0 } else { sats as f64 / fixes as f64 },

@@ -15,9 +15,9 @@
 use crate::scenario::Scenario;
 use shared_model::gnss::ephemeris::{select, Ephemeris};
 use shared_model::gnss::observables::ObsEpoch;
-use shared_model::wire::rtcm::{encode_ephemeris, encode_observations, encode_station, encode_time_marker, MsmKind, MAX_FRAME};
-use shared_model::wire::lnav;
 use shared_model::gnss::satellite::{Constellation, SatId};
+use shared_model::wire::lnav;
+use shared_model::wire::rtcm::{encode_ephemeris, encode_observations, encode_station, encode_time_marker, MsmKind, MAX_FRAME};
 use shared_model::wire::ubx::{encode_gps_sfrbx, encode_rawx};
 use std::collections::HashMap;
 

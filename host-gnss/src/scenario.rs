@@ -187,12 +187,7 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, IngestError> {
                     Truth::Static(p) => p,
                     Truth::Track(_) => return Err(IngestError::file(&rel(f), "expected one point")),
                 },
-                _ => {
-                    return Err(IngestError::file(
-                        path,
-                        "[base] needs exactly one of position_ecef, position_llh, position_file",
-                    ))
-                }
+                _ => return Err(IngestError::file(path, "[base] needs exactly one of position_ecef, position_llh, position_file")),
             };
             Some(BaseStation { obs: read_obs(&rel(&b.observations))?, position })
         }

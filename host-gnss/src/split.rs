@@ -109,7 +109,11 @@ impl Split {
     /// Checks that no scenario is listed twice and that blocks do not overlap.
     fn validate(&self) -> Result<(), String> {
         let prefixes: Vec<&String> = self.train_prefixes.iter().chain(&self.validation_prefixes).chain(&self.test_prefixes).collect();
-        if let Some((a, b)) = prefixes.iter().enumerate().find_map(|(i, a)| prefixes[i + 1..].iter().find(|b| a.starts_with(b.as_str()) || b.starts_with(a.as_str())).map(|b| (a, b))) {
+        if let Some((a, b)) = prefixes
+            .iter()
+            .enumerate()
+            .find_map(|(i, a)| prefixes[i + 1..].iter().find(|b| a.starts_with(b.as_str()) || b.starts_with(a.as_str())).map(|b| (a, b)))
+        {
             return Err(format!("name prefixes '{a}' and '{b}' overlap"));
         }
         let mut names: Vec<&String> = self.train.iter().chain(&self.validation).chain(&self.test).collect();

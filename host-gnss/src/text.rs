@@ -10,9 +10,7 @@ pub fn read_text(path: &Path) -> Result<String, IngestError> {
     let bytes = std::fs::read(path).map_err(|e| IngestError::file(path, format!("cannot read: {e}")))?;
     let bytes = if bytes.starts_with(&[0x1f, 0x8b]) {
         let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(bytes.as_slice())
-            .read_to_end(&mut out)
-            .map_err(|e| IngestError::file(path, format!("corrupt gzip data: {e}")))?;
+        flate2::read::MultiGzDecoder::new(bytes.as_slice()).read_to_end(&mut out).map_err(|e| IngestError::file(path, format!("corrupt gzip data: {e}")))?;
         out
     } else {
         bytes
@@ -33,12 +31,7 @@ pub fn parse_real(field: &str) -> Result<Option<f64>, String> {
         return Ok(None);
     }
     let normalised = t.replace(['D', 'd'], "E");
-    normalised
-        .parse::<f64>()
-        .ok()
-        .filter(|v| v.is_finite())
-        .map(Some)
-        .ok_or_else(|| format!("'{t}' is not a number"))
+    normalised.parse::<f64>().ok().filter(|v| v.is_finite()).map(Some).ok_or_else(|| format!("'{t}' is not a number"))
 }
 
 /// A blank-or-integer field.

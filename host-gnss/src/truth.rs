@@ -100,10 +100,7 @@ pub fn read_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offs
     let need_week = || week.ok_or_else(|| IngestError::file(path, "this truth format needs `week` in the manifest"));
     let mut samples = Vec::new();
     let numbers = |line: &str, i: usize, sep: &dyn Fn(char) -> bool| -> Result<Vec<f64>, IngestError> {
-        line.split(sep)
-            .filter(|f| !f.trim().is_empty())
-            .map(|f| parse_real(f).map(|v| v.unwrap_or(0.0)).map_err(|p| IngestError::at(path, i + 1, p)))
-            .collect()
+        line.split(sep).filter(|f| !f.trim().is_empty()).map(|f| parse_real(f).map(|v| v.unwrap_or(0.0)).map_err(|p| IngestError::at(path, i + 1, p))).collect()
     };
     let comma = |c: char| c == ',';
     let space = |c: char| c.is_whitespace();
@@ -267,7 +264,8 @@ mod tests {
     #[test]
     fn gsdc_time_scales() {
         // 2021: GPS milliseconds; 1273529463442 ms = week 2105, TOW 425 463.442 s (2105 × 604800 = 1273104000).
-        let p = write("g.csv", "collectionName,phoneName,millisSinceGpsEpoch,latDeg,lngDeg,heightAboveWgs84EllipsoidM\nc,p,1273529463442,37.42,-122.09,33.21\n");
+        let p =
+            write("g.csv", "collectionName,phoneName,millisSinceGpsEpoch,latDeg,lngDeg,heightAboveWgs84EllipsoidM\nc,p,1273529463442,37.42,-122.09,33.21\n");
         let Truth::Track(s) = read_truth(&p, TruthFormat::Gsdc2021, None, 0.0, false).unwrap() else { panic!() };
         assert_eq!(s[0].time.week(), 2105);
         assert!((s[0].time.tow() - 425_463.442).abs() < 1e-6, "{}", s[0].time.tow());

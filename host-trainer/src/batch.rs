@@ -1,11 +1,11 @@
 //! Training sequences: windows cut from the prepared datasets at epoch boundaries, built with
 //! the very `shared_model::learned::window::Window` the engine uses, and their batching into tensors.
 
-use host_gnss::dataset::Dataset;
 use crate::network::Inputs;
-use host_gnss::split::{Split, SplitName};
 use burn::prelude::*;
 use burn::tensor::{Bool, Int, TensorData};
+use host_gnss::dataset::Dataset;
+use host_gnss::split::{Split, SplitName};
 use shared_model::learned::tokens::{Token, MP_INDICATORS};
 use shared_model::learned::window::{FeatureStats, MeanStd, Window, WindowTensors, WINDOW};
 

@@ -52,8 +52,18 @@ impl ModelConfig {
     /// differs.
     pub fn check_against_network(&self) -> Result<(), String> {
         let network = ModelConfig::default();
-        let dims = |m: &ModelConfig| [("d_model", m.d_model), ("heads", m.heads), ("d_ff", m.d_ff), ("encoder_blocks", m.encoder_blocks), ("decoder_blocks", m.decoder_blocks), ("head_hidden", m.head_hidden)];
-        let differ: Vec<String> = dims(self).iter().zip(dims(&network)).filter(|(a, b)| a.1 != b.1).map(|((name, a), (_, b))| format!("{name} {a} (the network has {b})")).collect();
+        let dims = |m: &ModelConfig| {
+            [
+                ("d_model", m.d_model),
+                ("heads", m.heads),
+                ("d_ff", m.d_ff),
+                ("encoder_blocks", m.encoder_blocks),
+                ("decoder_blocks", m.decoder_blocks),
+                ("head_hidden", m.head_hidden),
+            ]
+        };
+        let differ: Vec<String> =
+            dims(self).iter().zip(dims(&network)).filter(|(a, b)| a.1 != b.1).map(|((name, a), (_, b))| format!("{name} {a} (the network has {b})")).collect();
         if differ.is_empty() {
             return Ok(());
         }

@@ -8,10 +8,10 @@
 //! meaning); only the forward pass is this one. Each training step seeds the stream of the
 //! thread that runs it ([`seed`]), so a run is reproducible and resumable.
 
-use host_gnss::rng::Rng;
 use burn::nn::Dropout;
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use host_gnss::rng::Rng;
 use std::cell::RefCell;
 
 thread_local! {

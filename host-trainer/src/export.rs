@@ -4,15 +4,15 @@
 //! calibrated by running the f32 reference pass of `shared-model` over training windows.
 
 use crate::network::DleModel;
-use host_gnss::prepare::Stats;
 use burn::module::{Module, ModuleVisitor, Param};
-use shared_model::wire::crc32::crc32;
+use host_gnss::prepare::Stats;
 use shared_model::learned::inference::blob::{Blob, Role, ATTENTIONS, BLOB_BYTES, DIMENSIONS, INT8_LINEARS, MAGIC, VERSION};
 use shared_model::learned::inference::integer::PROBABILITY_ONE;
 use shared_model::learned::inference::reference::{forward_observed, Observer, Scratch};
 use shared_model::learned::inference::requant::{multiplier_and_shift, quantize, QMAX};
-use shared_model::learned::inference::{DECODER_BLOCKS, ENCODER_BLOCKS, HeadOutputs, OUTPUTS};
+use shared_model::learned::inference::{HeadOutputs, DECODER_BLOCKS, ENCODER_BLOCKS, OUTPUTS};
 use shared_model::learned::window::WindowTensors;
+use shared_model::wire::crc32::crc32;
 use std::collections::BTreeMap;
 
 /// Share of calibration values inside the quantization range of each activation.
@@ -243,16 +243,16 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
 /// Appends the integer record of `l` with input scale `s_in` and output scale `s_out`
 /// (0: dequantized output).
 fn integer_record(blob: &mut Vec<u8>, l: &LinearParams, s_in: f32, s_out: f32) {
-    let weight_scales: Vec<f32> = (0..l.out)
-        .map(|o| (l.weight[o * l.inputs..(o + 1) * l.inputs].iter().fold(0.0f32, |m, w| m.max(w.abs())) / QMAX as f32).max(1e-12))
-        .collect();
+    let weight_scales: Vec<f32> =
+        (0..l.out).map(|o| (l.weight[o * l.inputs..(o + 1) * l.inputs].iter().fold(0.0f32, |m, w| m.max(w.abs())) / QMAX as f32).max(1e-12)).collect();
     put_f32s(blob, [s_in, s_out]);
     for (row, &scale) in l.weight.chunks(l.inputs).zip(&weight_scales) {
         blob.extend(row.iter().map(|&w| quantize(w, scale) as u8));
     }
     let accumulator_scale: Vec<f64> = weight_scales.iter().map(|&w| f64::from(s_in) * f64::from(w)).collect();
     put_i32s(blob, l.bias.iter().zip(&accumulator_scale).map(|(b, a)| (f64::from(*b) / a).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32));
-    let requant: Vec<(i32, i32)> = accumulator_scale.iter().map(|a| if s_out > 0.0 { multiplier_and_shift(a / f64::from(s_out)).unwrap_or((1 << 30, 62)) } else { (0, 0) }).collect();
+    let requant: Vec<(i32, i32)> =
+        accumulator_scale.iter().map(|a| if s_out > 0.0 { multiplier_and_shift(a / f64::from(s_out)).unwrap_or((1 << 30, 62)) } else { (0, 0) }).collect();
     put_i32s(blob, requant.iter().map(|r| r.0));
     put_i32s(blob, requant.iter().map(|r| r.1));
     put_f32s(blob, accumulator_scale.iter().map(|&a| a as f32));

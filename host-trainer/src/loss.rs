@@ -9,9 +9,9 @@
 //!   times; the covariance is therefore taken over one sample per (sequence, satellite), the
 //!   mean of its tokens, so that pairs of the same satellite in a sequence do not enter it.
 
-use host_gnss::rng::Rng;
 use burn::prelude::*;
 use burn::tensor::{Bool, IndexingUpdateOp, Int, TensorData};
+use host_gnss::rng::Rng;
 use shared_model::learned::window::WINDOW;
 
 /// Mean Laplace negative log-likelihood (up to log 2) of the labelled positions:

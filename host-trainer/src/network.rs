@@ -231,7 +231,10 @@ pub struct Encoder {
 impl Encoder {
     /// A new encoder.
     pub fn new(c: &ModelConfig, device: &Device) -> Self {
-        Encoder { embedding: TokenEmbedding::new(c.d_model, device), blocks: (0..c.encoder_blocks).map(|_| EncoderBlock::new(c, c.encoder_dropout, device)).collect() }
+        Encoder {
+            embedding: TokenEmbedding::new(c.d_model, device),
+            blocks: (0..c.encoder_blocks).map(|_| EncoderBlock::new(c, c.encoder_dropout, device)).collect(),
+        }
     }
 
     /// Token embedding and the encoder's last output (both `[b, n, d]`), and the attention

@@ -19,10 +19,10 @@ use crate::config::{learning_rate, StageConfig, TrainConfig};
 use crate::dropout;
 use crate::loss::{covariance_term, gather_rows, laplace_nll, laplace_nll_sum, mask_tensor, satellite_means, sector_mask, variance_term};
 use crate::network::{Decoder, DleModel};
-use host_gnss::rng::Rng;
 use burn::module::{Module, ModuleMapper, Param, ParamGroup};
 use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
+use host_gnss::rng::Rng;
 use serde::{Deserialize, Serialize};
 use shared_model::learned::window::{MeanStd, WINDOW};
 use std::path::{Path, PathBuf};
@@ -133,10 +133,7 @@ pub struct TrainData {
 fn optimizer(stage: &StageConfig) -> ModuleOptimizer {
     // No weight decay on the embedding tables (`*_embedding`) and LayerNorms (`norm_*`).
     let no_decay = ParamGroup::from_any_predicates(vec!["_embedding", "norm_"]);
-    AdamWConfig::new()
-        .with_weight_decay(stage.weight_decay as f32)
-        .init()
-        .with_group(no_decay, AdamWConfig::new().with_weight_decay(0.0).build(), None)
+    AdamWConfig::new().with_weight_decay(stage.weight_decay as f32).init().with_group(no_decay, AdamWConfig::new().with_weight_decay(0.0).build(), None)
 }
 
 /// Where a run keeps its files.
@@ -217,11 +214,8 @@ pub fn batch_loss(route: Route, cfg: &TrainConfig, model: &DleModel, batch: &Bat
         }
         Route::Ssl => {
             let device = batch.target.device();
-            let masks: Vec<[bool; WINDOW]> = az_el
-                .iter()
-                .zip(&batch.valid)
-                .map(|(ae, v)| sector_mask(ae, v, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng))
-                .collect();
+            let masks: Vec<[bool; WINDOW]> =
+                az_el.iter().zip(&batch.valid).map(|(ae, v)| sector_mask(ae, v, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng)).collect();
             let (_, target, _) = model.encoder.forward(&batch.inputs, None);
             let predicted = model.forward(&batch.inputs, Some(mask_tensor(&masks, &device))).output;
             let masked = flat_positions(&masks);
@@ -250,14 +244,23 @@ fn invariance_scale(cfg: &TrainConfig, masked: usize) -> f64 {
 /// The weighted VICReg variance and covariance terms of the target representations `z`
 /// (`[b, n, d]`) of the batch's sequences.
 fn vicreg_spread(cfg: &TrainConfig, z: Tensor<3>, satellite: &[[u8; WINDOW]], valid: &[[bool; WINDOW]]) -> Tensor<1> {
-    variance_term(gather_rows(z.clone(), &flat_positions(valid))) * cfg.ssl.variance + covariance_term(satellite_means(z, satellite, valid)) * cfg.ssl.covariance
+    variance_term(gather_rows(z.clone(), &flat_positions(valid))) * cfg.ssl.variance
+        + covariance_term(satellite_means(z, satellite, valid)) * cfg.ssl.covariance
 }
 
 /// Loss and gradients of one training step on `picks`, data-parallel: the sequences are split
 /// over `cfg.workers` threads, each with its own autodiff graph, and the gradients add up to
 /// the whole batch's (in a fixed order: the result depends on the worker count only through
 /// rounding). Worker `w` seeds its dropout stream from `step_seed` and `w`.
-pub fn step_gradients(route: Route, cfg: &TrainConfig, model: &DleModel, picks: &[&Sequence], rng: &mut Rng, step_seed: u64, device: &Device) -> Result<(f64, GradientsParams), String> {
+pub fn step_gradients(
+    route: Route,
+    cfg: &TrainConfig,
+    model: &DleModel,
+    picks: &[&Sequence],
+    rng: &mut Rng,
+    step_seed: u64,
+    device: &Device,
+) -> Result<(f64, GradientsParams), String> {
     let share = picks.len().div_ceil(cfg.workers.max(1)).max(1);
     let worker_seed = |w: usize| step_seed ^ (w as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
     let parts = match route {
@@ -285,7 +288,13 @@ fn on_workers<I: Send, R: Send>(items: Vec<I>, work: impl Fn(usize, I) -> R + Sy
 
 /// Supervised shares: each worker's part of the Laplace sum divided by the whole batch's
 /// labelled count.
-fn supervised_parts(model: &DleModel, picks: &[&Sequence], share: usize, worker_seed: &(dyn Fn(usize) -> u64 + Sync), device: &Device) -> Result<Vec<(f64, GradientsParams)>, String> {
+fn supervised_parts(
+    model: &DleModel,
+    picks: &[&Sequence],
+    share: usize,
+    worker_seed: &(dyn Fn(usize) -> u64 + Sync),
+    device: &Device,
+) -> Result<Vec<(f64, GradientsParams)>, String> {
     let labelled = picks.iter().map(|s| s.labelled.iter().filter(|&&l| l).count()).sum::<usize>().max(1) as f64;
     on_workers(picks.chunks(share).collect(), |w, chunk| {
         dropout::seed(worker_seed(w));
@@ -311,8 +320,17 @@ struct SslBranches {
 /// its rows `g` of that gradient through its own graph as `sum(target · g)`, which gives the
 /// whole batch's gradients. The masks are drawn from `rng` in sequence order, as in
 /// [`batch_loss`].
-fn ssl_parts(cfg: &TrainConfig, model: &DleModel, picks: &[&Sequence], share: usize, rng: &mut Rng, worker_seed: &(dyn Fn(usize) -> u64 + Sync), device: &Device) -> Result<Vec<(f64, GradientsParams)>, String> {
-    let masks: Vec<[bool; WINDOW]> = picks.iter().map(|s| sector_mask(&s.az_el, &s.tensors.valid, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng)).collect();
+fn ssl_parts(
+    cfg: &TrainConfig,
+    model: &DleModel,
+    picks: &[&Sequence],
+    share: usize,
+    rng: &mut Rng,
+    worker_seed: &(dyn Fn(usize) -> u64 + Sync),
+    device: &Device,
+) -> Result<Vec<(f64, GradientsParams)>, String> {
+    let masks: Vec<[bool; WINDOW]> =
+        picks.iter().map(|s| sector_mask(&s.az_el, &s.tensors.valid, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng)).collect();
     let scale = invariance_scale(cfg, flat_positions(&masks).len());
     let branches = on_workers(picks.chunks(share).zip(masks.chunks(share)).collect(), |w, (chunk, chunk_masks)| {
         dropout::seed(worker_seed(w));
@@ -449,10 +467,16 @@ pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &Sequenc
     for (k, chunk) in set.sequences.chunks(VALIDATION_BATCH).enumerate() {
         shares[k % workers].push((k, chunk));
     }
-    let parts = on_workers(shares, |_, share| share.into_iter().fold(ValidationSums::default(), |sums, (k, chunk)| sums.add(validation_batch(route, cfg, model, k, chunk, correction, device))))?;
+    let parts = on_workers(shares, |_, share| {
+        share.into_iter().fold(ValidationSums::default(), |sums, (k, chunk)| sums.add(validation_batch(route, cfg, model, k, chunk, correction, device)))
+    })?;
     let total = parts.into_iter().fold(ValidationSums::default(), ValidationSums::add);
     let labelled = (total.labelled > 0).then_some(total.labelled as f64);
-    Ok(Validation { loss: Some(total.loss / total.batches.max(1) as f64), mae_m: labelled.map(|n| total.abs_err_m / n), sigma_coverage: labelled.map(|n| total.inside as f64 / n) })
+    Ok(Validation {
+        loss: Some(total.loss / total.batches.max(1) as f64),
+        mae_m: labelled.map(|n| total.abs_err_m / n),
+        sigma_coverage: labelled.map(|n| total.inside as f64 / n),
+    })
 }
 
 /// Trains `route`; resumes from the checkpoint in `dir` when `resume` is set and one exists.
@@ -512,11 +536,27 @@ pub fn train(
             model = optim.step(lr, model, grads);
             state.steps_done += 1;
             let elapsed = start.elapsed().as_secs_f64().max(1e-9);
-            progress(TrainProgress::Step(StepProgress { epoch, epochs: stage.epochs, step, steps: steps_per_epoch, loss: loss_sum / step as f64, learning_rate: lr, tokens_per_s: tokens as f64 / elapsed }));
+            progress(TrainProgress::Step(StepProgress {
+                epoch,
+                epochs: stage.epochs,
+                step,
+                steps: steps_per_epoch,
+                loss: loss_sum / step as f64,
+                learning_rate: lr,
+                tokens_per_s: tokens as f64 / elapsed,
+            }));
         }
         let tokens_per_s = tokens as f64 / start.elapsed().as_secs_f64().max(1e-9);
         let val = validate(route, cfg, &model, &data.validation, correction, device)?;
-        let metrics = EpochMetrics { epoch, train_loss: loss_sum / steps_per_epoch as f64, learning_rate: lr, tokens_per_s, val_loss: val.loss, val_mae_m: val.mae_m, val_sigma_coverage: val.sigma_coverage };
+        let metrics = EpochMetrics {
+            epoch,
+            train_loss: loss_sum / steps_per_epoch as f64,
+            learning_rate: lr,
+            tokens_per_s,
+            val_loss: val.loss,
+            val_mae_m: val.mae_m,
+            val_sigma_coverage: val.sigma_coverage,
+        };
         state.history.push(metrics);
         state.epochs_done = epoch;
         save_checkpoint(&files, &model, &optim, &state)?;
@@ -536,7 +576,16 @@ pub fn train(
         let mut csv = String::from("epoch,train_loss,learning_rate,tokens_per_s,val_loss,val_mae_m,val_sigma_coverage\n");
         let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
         for h in &outcome.history {
-            csv += &format!("{},{:.6},{:.3e},{:.0},{},{},{}\n", h.epoch, h.train_loss, h.learning_rate, h.tokens_per_s, opt(h.val_loss), opt(h.val_mae_m), opt(h.val_sigma_coverage));
+            csv += &format!(
+                "{},{:.6},{:.3e},{:.0},{},{},{}\n",
+                h.epoch,
+                h.train_loss,
+                h.learning_rate,
+                h.tokens_per_s,
+                opt(h.val_loss),
+                opt(h.val_mae_m),
+                opt(h.val_sigma_coverage)
+            );
         }
         std::fs::write(files.curve(), csv).map_err(|e| io(e, &files.curve()))?;
     }

@@ -12,18 +12,18 @@ use host_gnss::prepare::{prepare_with_stats, Moments, Stats, STATS_VERSION};
 use host_gnss::replay::replay;
 use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{Block, Split, SplitName};
-use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
+use shared_model::engine::frames::RESULT_CLASS;
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Network, Workspace};
+use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
+use shared_model::gnss::ephemeris::Ephemeris;
+use shared_model::gnss::satellite::Constellation;
 use shared_model::learned::inference::blob::{Blob, BlobError};
 use shared_model::learned::inference::{HeadOutputs, OUTPUTS};
-use shared_model::gnss::ephemeris::Ephemeris;
+use shared_model::learned::tokens::Token;
+use shared_model::learned::window::{WindowTensors, WINDOW};
 use shared_model::wire::lnav;
 use shared_model::wire::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
-use shared_model::gnss::satellite::Constellation;
-use shared_model::engine::frames::RESULT_CLASS;
-use shared_model::learned::tokens::Token;
 use shared_model::wire::ubx::{self, Frame};
-use shared_model::learned::window::{WindowTensors, WINDOW};
 use system_tests::{firmware_blob, host_stream_run, shared_manifest, shipped_manifest};
 
 /// The Berlin excerpt (dense urban, 5 Hz, UD) with epochs 40-44 removed (a 1.2 s gap),
@@ -204,7 +204,9 @@ fn the_engine_tokenizes_every_shared_real_set_as_prepare_does() {
     let blob = Blob::parse(&bytes).unwrap();
     let opts = BaselineOptions::default();
     let stats = stats_with_template_of(&blob);
-    for name in ["matrtklib_static", "matrtklib_static_2018", "smartloc_berlin_potsdamer_platz", "ucr_riverside_dgnss_20200712", "urbannav_hk_tst_static_20200603"] {
+    for name in
+        ["matrtklib_static", "matrtklib_static_2018", "smartloc_berlin_potsdamer_platz", "ucr_riverside_dgnss_20200712", "urbannav_hk_tst_static_20200603"]
+    {
         let Some(manifest) = shared_manifest(name) else { continue };
         let s = load_scenario(&manifest).unwrap();
         let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats, &opts, &ClockGraphConfig::default(), &mut |_| {});

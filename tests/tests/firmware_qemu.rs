@@ -105,11 +105,18 @@ fn bit_identical(scenario: &Scenario, msm: MsmKind, name: &str) {
     let (host, summary) = host_stream_run(&streams.rover, &streams.base);
     let log = qemu("netduinoplus2", &elf, &dir, Duration::from_secs(900));
     let firmware_out = std::fs::read(dir.join("out.bin")).unwrap();
-    eprintln!("{name}: {} epochs, {} DLE fixes, {} output bytes; firmware: {}", summary.epochs, summary.dle_fixes, host.len(), log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; "));
+    eprintln!(
+        "{name}: {} epochs, {} DLE fixes, {} output bytes; firmware: {}",
+        summary.epochs,
+        summary.dle_fixes,
+        host.len(),
+        log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; ")
+    );
     assert!(summary.epochs as usize == streams.epochs && summary.dle_fixes as f64 > 0.9 * summary.epochs as f64, "{summary:?}");
     let stack: u64 = log.lines().find_map(|l| l.strip_prefix("stack_high_water_bytes ")).and_then(|v| v.trim().parse().ok()).expect("stack high-water line");
     let snapshot = std::fs::read_to_string(repo_root().join("firmware/size-snapshot.txt")).unwrap();
-    let limit: u64 = snapshot.lines().find_map(|l| l.strip_prefix("stack_high_water ")).and_then(|v| v.trim().parse().ok()).expect("stack_high_water in the snapshot");
+    let limit: u64 =
+        snapshot.lines().find_map(|l| l.strip_prefix("stack_high_water ")).and_then(|v| v.trim().parse().ok()).expect("stack_high_water in the snapshot");
     assert!(stack <= limit, "stack high-water {stack} bytes grew past the snapshot's {limit}: explain it and update firmware/size-snapshot.txt");
     let first_difference = host.iter().zip(&firmware_out).position(|(a, b)| a != b);
     assert_eq!((first_difference, firmware_out.len()), (None, host.len()), "firmware output differs from the host's");

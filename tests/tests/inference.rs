@@ -4,13 +4,13 @@
 use burn::prelude::Device;
 use host_gnss::baseline_run::BaselineOptions;
 use host_gnss::labels::ClockGraphConfig;
+use host_gnss::prepare::{prepare, Stats};
+use host_gnss::scenario::load_scenario;
+use host_gnss::split::{Split, SplitName};
 use host_trainer::batch::{Batch, Sequence, SequenceSet};
 use host_trainer::config::ModelConfig;
 use host_trainer::export::export_blob;
 use host_trainer::network::DleModel;
-use host_gnss::prepare::{prepare, Stats};
-use host_gnss::scenario::load_scenario;
-use host_gnss::split::{Split, SplitName};
 use shared_model::learned::inference::blob::{Blob, BlobError, BLOB_BYTES, VERSION};
 use shared_model::learned::inference::integer::{self, IntScratch};
 use shared_model::learned::inference::reference::{self, Scratch};
@@ -77,7 +77,11 @@ fn f32_and_integer_passes_follow_the_burn_model_on_real_windows() {
             assert_eq!(out[i], [0.0; OUTPUTS]);
         }
     }
-    eprintln!("{compared} outputs: worst relative f32 difference {worst:e}; integer mean |error| {:.4} vs mean |output| {:.4}", int_err / compared as f64, spread / compared as f64);
+    eprintln!(
+        "{compared} outputs: worst relative f32 difference {worst:e}; integer mean |error| {:.4} vs mean |output| {:.4}",
+        int_err / compared as f64,
+        spread / compared as f64
+    );
     assert!(compared > 1000);
     assert!(worst <= 1e-5, "f32 pass differs from burn by {worst:e} (relative)");
     assert!(int_err < 0.1 * spread, "integer pass error {int_err} vs output magnitude {spread}");

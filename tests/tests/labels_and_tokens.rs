@@ -48,10 +48,7 @@ fn labels_recover_multipath_injected_into_real_data() {
 
 #[test]
 fn prepared_shipped_data_has_small_static_labels_and_heavy_urban_tails() {
-    let scenarios: Vec<_> = ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"]
-        .iter()
-        .map(|n| load_scenario(&shipped_manifest(n)).unwrap())
-        .collect();
+    let scenarios: Vec<_> = ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"].iter().map(|n| load_scenario(&shipped_manifest(n)).unwrap()).collect();
     let split = Split { train: vec!["matrtklib_static_nagoya".into()], test: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
     let (datasets, stats, summaries) = prepare(&scenarios, &split, &BaselineOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
     let (nagoya, berlin) = (summaries[0].labels.unwrap(), summaries[1].labels.unwrap());

@@ -40,7 +40,9 @@ fn berlin_ud_beats_rtklib_single_point() {
 fn static_sets_are_solved() {
     let Some(sd) = baseline("matrtklib_static", false) else { return };
     assert!(sd.d3.unwrap().p50 < 1.5);
-    for (name, ud) in [("matrtklib_static", true), ("matrtklib_static_2018", false), ("matrtklib_static_2018", true), ("urbannav_hk_tst_static_20200603", false)] {
+    for (name, ud) in
+        [("matrtklib_static", true), ("matrtklib_static_2018", false), ("matrtklib_static_2018", true), ("urbannav_hk_tst_static_20200603", false)]
+    {
         let s = baseline(name, ud).unwrap();
         assert!(s.availability() > 0.99, "{name}");
         assert!(s.d3.unwrap().p50 < 10.0, "{name} {:?}", s.d3);
@@ -77,7 +79,9 @@ fn every_shared_rinex_variant_parses() {
     assert!(mixed.klobuchar.is_some());
     let ucr = read_nav(&d.join("ucr_riverside_dgnss_20200712/unpacked_gz/COM3_200712.nav.gz")).unwrap();
     assert_eq!(ucr.ephemerides.len(), 25 + 39 + 12);
-    for name in ["matrtklib_static", "matrtklib_static_2018", "urbannav_hk_tst_static_20200603", "ucr_riverside_dgnss_20200712", "smartloc_berlin_potsdamer_platz"] {
+    for name in
+        ["matrtklib_static", "matrtklib_static_2018", "urbannav_hk_tst_static_20200603", "ucr_riverside_dgnss_20200712", "smartloc_berlin_potsdamer_platz"]
+    {
         let s = load_scenario(&shared_manifest(name).unwrap()).unwrap();
         let per_constellation = |c: Constellation| s.rover.epochs.iter().flat_map(|e| e.observations.iter()).filter(|o| o.sat.constellation == c).count();
         assert!(per_constellation(Constellation::Gps) > 0, "{name}");

@@ -80,7 +80,11 @@ fn beidou_geo_residuals_are_as_small_as_the_others() {
         for fix in run.epochs.iter().filter_map(|e| e.result.as_ref().ok()) {
             for (m, s) in fix.epoch.measurements.iter().zip(&fix.pvt.sats) {
                 if s.used && m.sat.constellation == Constellation::BeiDou {
-                    if m.sat.is_beidou_geo() { geo.push(s.code_residual.abs()) } else { other.push(s.code_residual.abs()) }
+                    if m.sat.is_beidou_geo() {
+                        geo.push(s.code_residual.abs())
+                    } else {
+                        other.push(s.code_residual.abs())
+                    }
                 }
             }
         }

@@ -4,11 +4,11 @@
 
 use host_gnss::replay::replay;
 use host_gnss::scenario::load_scenario;
+use shared_model::engine::frames::RESULT_CLASS;
+use shared_model::engine::stream::StreamSummary;
 use shared_model::gnss::ephemeris::Ephemeris;
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
-use shared_model::engine::frames::RESULT_CLASS;
-use shared_model::engine::stream::StreamSummary;
 use shared_model::wire::ubx::{self, Frame};
 use system_tests::{host_stream_run, shipped_manifest};
 
@@ -45,9 +45,7 @@ fn ephemerides_and_observations_survive_rtcm() {
     }
     assert!(checked.iter().all(|&n| n > 0), "every constellation: {checked:?}");
     let base = s.base.as_ref().unwrap();
-    let channel = |sat: shared_model::gnss::satellite::SatId| {
-        s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel())
-    };
+    let channel = |sat: shared_model::gnss::satellite::SatId| s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel());
     // Every MSM kind: code to the field resolution, Doppler where the kind carries it.
     for (k, code_step, cn0_step) in [(4, 2f64.powi(-24), 1.0), (5, 2f64.powi(-24), 1.0), (6, 2f64.powi(-29), 1.0 / 16.0), (7, 2f64.powi(-29), 1.0 / 16.0)] {
         let kind = MsmKind::new(k).unwrap();
@@ -98,7 +96,10 @@ fn msm_frames_read_back_by_rtcm_rs() {
                         assert_eq!(m.reference_station_id, 7);
                         for sig in m.data_segment.signal_data.iter() {
                             let sat = m.data_segment.satellite_data.iter().find(|d| d.satellite_id == sig.satellite_id).unwrap();
-                            let code = (f64::from(sat.gnss_satellite_rough_range_integer_ms.unwrap()) + sat.gnss_satellite_rough_range_mod1ms_ms + sig.gnss_signal_fine_pseudorange_ext_ms.unwrap()) * c;
+                            let code = (f64::from(sat.gnss_satellite_rough_range_integer_ms.unwrap())
+                                + sat.gnss_satellite_rough_range_mod1ms_ms
+                                + sig.gnss_signal_fine_pseudorange_ext_ms.unwrap())
+                                * c;
                             let o = find(sig.satellite_id);
                             assert!((code - o.code).abs() < 1e-6, "{code} vs {}", o.code);
                             assert_eq!(sig.gnss_signal_cnr_ext_dbhz, o.cn0);
@@ -111,7 +112,10 @@ fn msm_frames_read_back_by_rtcm_rs() {
                     Message::Msg1074(m) => {
                         for sig in m.data_segment.signal_data.iter() {
                             let sat = m.data_segment.satellite_data.iter().find(|d| d.satellite_id == sig.satellite_id).unwrap();
-                            let code = (f64::from(sat.gnss_satellite_rough_range_integer_ms.unwrap()) + sat.gnss_satellite_rough_range_mod1ms_ms + sig.gnss_signal_fine_pseudorange_ms.unwrap()) * c;
+                            let code = (f64::from(sat.gnss_satellite_rough_range_integer_ms.unwrap())
+                                + sat.gnss_satellite_rough_range_mod1ms_ms
+                                + sig.gnss_signal_fine_pseudorange_ms.unwrap())
+                                * c;
                             let o = find(sig.satellite_id);
                             assert!((code - o.code).abs() < 1e-6, "{code} vs {}", o.code);
                             assert_eq!(sig.gnss_signal_cnr_dbhz.map(f64::from), o.cn0);
@@ -173,7 +177,11 @@ fn a_replayed_real_scenario_runs_through_the_stream_engine() {
     assert_eq!(frames.len(), s.rover.epochs.len());
     // SD fixes near the surveyed rover (static, 1 m baseline).
     let truth = s.truth.as_ref().unwrap().at(s.rover.epochs[10].time).unwrap();
-    let errors: Vec<f64> = frames.iter().filter_map(|f| dle_position(f)).map(|p| ((p[0] - truth.x).powi(2) + (p[1] - truth.y).powi(2) + (p[2] - truth.z).powi(2)).sqrt()).collect();
+    let errors: Vec<f64> = frames
+        .iter()
+        .filter_map(|f| dle_position(f))
+        .map(|p| ((p[0] - truth.x).powi(2) + (p[1] - truth.y).powi(2) + (p[2] - truth.z).powi(2)).sqrt())
+        .collect();
     assert!(errors.len() as f64 > 0.95 * frames.len() as f64, "{} DLE fixes", errors.len());
     let mut sorted = errors.clone();
     sorted.sort_by(f64::total_cmp);

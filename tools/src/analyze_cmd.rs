@@ -5,17 +5,17 @@
 //! per layer in a relative sky plot.
 
 use crate::eval_cmd::{evaluate_run, load_scenarios, Selection};
-use host_gnss::comparison::{engine_config, Precision};
 use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use clap::Args;
 use host_gnss::analysis::{feature_correlations, weighted_residuals, AttentionSky, ATTENTION_LAYERS, SKY_AZIMUTH_BINS};
+use host_gnss::comparison::{engine_config, Precision};
 use host_gnss::dle_run::ScenarioEval;
+use host_gnss::split::read_split;
 use shared_model::learned::inference::blob::Blob;
 use shared_model::learned::inference::reference::{forward_observed, Scratch};
 use shared_model::learned::inference::OUTPUTS;
 use shared_model::learned::window::{Window, WINDOW};
-use host_gnss::split::read_split;
 use std::collections::{BTreeMap, HashMap};
 
 /// Arguments of `dlepvt analyze`.
@@ -55,7 +55,8 @@ fn attention_sky(blob: &Blob<'_>, scenarios: &[ScenarioEval]) -> anyhow::Result<
 }
 
 /// Names of the attention layers in compute order.
-const LAYER_NAMES: [&str; ATTENTION_LAYERS] = ["encoder 1", "encoder 2", "encoder 3", "encoder 4", "decoder 1 self", "decoder 1 cross", "decoder 2 self", "decoder 2 cross"];
+const LAYER_NAMES: [&str; ATTENTION_LAYERS] =
+    ["encoder 1", "encoder 2", "encoder 3", "encoder 4", "decoder 1 self", "decoder 1 cross", "decoder 2 self", "decoder 2 cross"];
 
 /// Key of a token: scenario, rover time tag (raw bits), satellite.
 type TokenKey = (String, i32, u64, shared_model::gnss::satellite::SatId);
@@ -70,7 +71,9 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
         Some(dir) => read_prepared(dir)?
             .datasets
             .iter()
-            .flat_map(|d| d.tokens.iter().filter_map(|r| Some(((d.scenario.clone(), r.token.time.week(), r.token.time.tow().to_bits(), r.token.sat), r.label?))))
+            .flat_map(|d| {
+                d.tokens.iter().filter_map(|r| Some(((d.scenario.clone(), r.token.time.week(), r.token.time.tow().to_bits(), r.token.sat), r.label?)))
+            })
             .collect(),
     };
     let mut json = serde_json::Map::new();
@@ -87,10 +90,18 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
             let mut layers = Vec::new();
             for (name, cells) in LAYER_NAMES.iter().zip(sky.means()) {
                 println!("\n{name}\n");
-                println!("| elevation of the attending token | {} |", (0..SKY_AZIMUTH_BINS).map(|k| format!("Δaz {}–{}°", 30 * k, 30 * k + 30)).collect::<Vec<_>>().join(" | "));
+                println!(
+                    "| elevation of the attending token | {} |",
+                    (0..SKY_AZIMUTH_BINS).map(|k| format!("Δaz {}–{}°", 30 * k, 30 * k + 30)).collect::<Vec<_>>().join(" | ")
+                );
                 println!("|---|{}", "---:|".repeat(SKY_AZIMUTH_BINS));
                 for (k, row) in cells.iter().enumerate() {
-                    println!("| {}–{}° | {} |", 15 * k, 15 * k + 15, row.iter().map(|v| v.map_or("-".into(), |x| format!("{x:.2}"))).collect::<Vec<_>>().join(" | "));
+                    println!(
+                        "| {}–{}° | {} |",
+                        15 * k,
+                        15 * k + 15,
+                        row.iter().map(|v| v.map_or("-".into(), |x| format!("{x:.2}"))).collect::<Vec<_>>().join(" | ")
+                    );
                 }
                 layers.push(serde_json::json!({"layer": name, "elevation_bins_deg": 15, "azimuth_bins_deg": 30, "mean_relative_attention": cells}));
             }
@@ -125,8 +136,14 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
         let mut bins = Vec::new();
         for b in weighted_residuals(pooled) {
             let [a, q1, m, q3, z] = b.percentiles;
-            println!("| {low}–{} | {} | {a:+.2} | {q1:+.2} | {m:+.2} | {q3:+.2} | {z:+.2} |", if b.up_to_m.is_finite() { b.up_to_m.to_string() } else { "∞".into() }, b.tokens);
-            bins.push(serde_json::json!({"from_m": low, "to_m": b.up_to_m.is_finite().then_some(b.up_to_m), "tokens": b.tokens, "p5_p25_p50_p75_p95": b.percentiles}));
+            println!(
+                "| {low}–{} | {} | {a:+.2} | {q1:+.2} | {m:+.2} | {q3:+.2} | {z:+.2} |",
+                if b.up_to_m.is_finite() { b.up_to_m.to_string() } else { "∞".into() },
+                b.tokens
+            );
+            bins.push(
+                serde_json::json!({"from_m": low, "to_m": b.up_to_m.is_finite().then_some(b.up_to_m), "tokens": b.tokens, "p5_p25_p50_p75_p95": b.percentiles}),
+            );
             low = b.up_to_m;
         }
         json.insert(format!("{method} weighted residuals"), serde_json::Value::Array(bins));

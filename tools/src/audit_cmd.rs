@@ -2,10 +2,10 @@
 //! per-token correction and σ differences, and the score change per category.
 
 use crate::eval_cmd::{evaluate_run, load_scenarios, Selection};
-use host_gnss::comparison::{engine_config, paired, Precision, RunEvaluation};
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::Args;
+use host_gnss::comparison::{engine_config, paired, Precision, RunEvaluation};
 use host_gnss::evaluation::{error_stats, percentile};
 use host_gnss::scenario::Category;
 use host_gnss::split::read_split;

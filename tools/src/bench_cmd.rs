@@ -146,7 +146,12 @@ fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     let mut optim = burn::optim::AdamWConfig::new().with_weight_decay(0.01).init();
     let sky = |k: usize, i: usize| (((k * 37 + i * 101) % 360) as f32, ((k * 13 + i * 7) % 90) as f32);
     let sequences: Vec<Sequence> = (0..args.batch)
-        .map(|k| Sequence { tensors: random_window(k), target: std::array::from_fn(|i| random_window(k + 1).time[i]), labelled: [true; WINDOW], az_el: std::array::from_fn(|i| sky(k, i)) })
+        .map(|k| Sequence {
+            tensors: random_window(k),
+            target: std::array::from_fn(|i| random_window(k + 1).time[i]),
+            labelled: [true; WINDOW],
+            az_el: std::array::from_fn(|i| sky(k, i)),
+        })
         .collect();
     let refs: Vec<&Sequence> = sequences.iter().collect();
     let mut rng = host_gnss::rng::Rng::new(1);
@@ -207,14 +212,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
         if let Some(s) = best {
             let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            println!(
-                "| {name} | {} | {:.3} | {:.3} | {:.0} | {} |",
-                s.epochs,
-                s.ingest,
-                s.baseline,
-                s.epochs as f64 / (s.ingest + s.baseline),
-                s.tokens
-            );
+            println!("| {name} | {} | {:.3} | {:.3} | {:.0} | {} |", s.epochs, s.ingest, s.baseline, s.epochs as f64 / (s.ingest + s.baseline), s.tokens);
         }
     }
     Ok(())

@@ -61,8 +61,14 @@ pub fn run(args: &CurvesArgs) -> anyhow::Result<()> {
             .y_label_area_size(45)
             .build_cartesian_2d(1f64..epochs.max(2.0), (lo - pad)..(hi + pad))?;
         chart.configure_mesh().x_desc("epoch").draw()?;
-        chart.draw_series(LineSeries::new(c.train.clone(), BLUE.stroke_width(2)))?.label("train").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE));
-        chart.draw_series(LineSeries::new(c.val.clone(), RED.stroke_width(2)))?.label("validation").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED));
+        chart
+            .draw_series(LineSeries::new(c.train.clone(), BLUE.stroke_width(2)))?
+            .label("train")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE));
+        chart
+            .draw_series(LineSeries::new(c.val.clone(), RED.stroke_width(2)))?
+            .label("validation")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED));
         chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     }
     root.present()?;

@@ -5,7 +5,9 @@
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use host_gnss::comparison::{engine_config, evaluate, markdown_by_category, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision, RunEvaluation, Setup};
+use host_gnss::comparison::{
+    engine_config, evaluate, markdown_by_category, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision, RunEvaluation, Setup,
+};
 use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{read_split, Split, SplitName};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -94,12 +96,27 @@ pub fn load_scenarios(paths: &[PathBuf]) -> anyhow::Result<Vec<Scenario>> {
 }
 
 /// Runs the engine of `run` (its blob, `precision`) over `scenarios`, with a progress bar.
-pub fn evaluate_run(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig) -> anyhow::Result<RunEvaluation> {
+pub fn evaluate_run(
+    run: &RunDir,
+    scenarios: &[Scenario],
+    split: &Split,
+    which: SplitName,
+    precision: Precision,
+    config: EngineConfig,
+) -> anyhow::Result<RunEvaluation> {
     evaluate_run_in(run, scenarios, split, which, precision, config, &MultiProgress::new())
 }
 
 /// [`evaluate_run`] with its progress bar in `bars`.
-fn evaluate_run_in(run: &RunDir, scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig, bars: &MultiProgress) -> anyhow::Result<RunEvaluation> {
+fn evaluate_run_in(
+    run: &RunDir,
+    scenarios: &[Scenario],
+    split: &Split,
+    which: SplitName,
+    precision: Precision,
+    config: EngineConfig,
+    bars: &MultiProgress,
+) -> anyhow::Result<RunEvaluation> {
     let bytes = run.read_blob()?;
     let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", run.blob_path().display()))?;
     let total: usize = scenarios.iter().map(|s| s.rover.epochs.len()).sum();
@@ -112,7 +129,14 @@ fn evaluate_run_in(run: &RunDir, scenarios: &[Scenario], split: &Split, which: S
 }
 
 /// [`evaluate_run`] of every run, as many at a time as the machine has cores; in run order.
-pub fn evaluate_runs(runs: &[RunDir], scenarios: &[Scenario], split: &Split, which: SplitName, precision: Precision, config: EngineConfig) -> anyhow::Result<Vec<RunEvaluation>> {
+pub fn evaluate_runs(
+    runs: &[RunDir],
+    scenarios: &[Scenario],
+    split: &Split,
+    which: SplitName,
+    precision: Precision,
+    config: EngineConfig,
+) -> anyhow::Result<Vec<RunEvaluation>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, runs.len().max(1));
     let bars = MultiProgress::new();
     let next = AtomicUsize::new(0);
@@ -154,7 +178,10 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     print!("{}", markdown_per_scenario(&evaluations));
     if let Some(path) = &args.json {
         let scenario_list: Vec<serde_json::Value> = evaluations.first().map_or(vec![], |e| {
-            e.scenarios.iter().map(|s| serde_json::json!({"name": s.name, "category": s.category.manifest_name(), "epochs": s.epochs.len(), "paired": paired(s).count()})).collect()
+            e.scenarios
+                .iter()
+                .map(|s| serde_json::json!({"name": s.name, "category": s.category.manifest_name(), "epochs": s.epochs.len(), "paired": paired(s).count()}))
+                .collect()
         });
         let json = serde_json::json!({
             "split": format!("{which:?}"),

@@ -4,10 +4,10 @@ use crate::prepared::{read_prepared, RunDir};
 use anyhow::Context;
 use burn::module::Module;
 use clap::Args;
+use host_gnss::split::{read_split, SplitName};
 use host_trainer::batch::SequenceSet;
 use host_trainer::export::export_blob;
 use host_trainer::network::DleModel;
-use host_gnss::split::{read_split, SplitName};
 use shared_model::learned::inference::blob::BLOB_BYTES;
 use std::path::PathBuf;
 

@@ -34,7 +34,8 @@ pub fn embedded_font() {
     });
 }
 
-const COLORS: [RGBColor; 6] = [RGBColor(90, 90, 90), RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14)];
+const COLORS: [RGBColor; 6] =
+    [RGBColor(90, 90, 90), RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14)];
 
 /// Draws `series` as lines on `x_range` × `y_range` into the PNG `path` (800 × 480 pixels),
 /// with a legend; the first series is grey (the baseline by convention). Points outside the
@@ -56,9 +57,18 @@ pub fn lines_png(path: &Path, title: &str, x_label: &str, y_label: &str, x_range
     for (s, color) in series.iter().zip(COLORS.iter().cycle()) {
         let color = *color;
         let clamped = s.points.iter().map(|(x, y)| (x.clamp(x_range.0, x_range.1), y.clamp(y_range.0, y_range.1)));
-        chart.draw_series(LineSeries::new(clamped, color.stroke_width(1)))?.label(s.label.as_str()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
+        chart
+            .draw_series(LineSeries::new(clamped, color.stroke_width(1)))?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
     }
-    chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).label_font(("sans-serif", 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     Ok(())
 }
@@ -86,7 +96,17 @@ fn diverging(v: f64, (lo, hi): (f64, f64)) -> RGBColor {
 /// the PNG `path`, cells coloured on the diverging scale over `range` (stated in the title)
 /// and labelled by `x_names` / `y_names` at their centres.
 #[allow(clippy::too_many_arguments)]
-pub fn heatmaps_png(path: &Path, title: &str, panels: &[Heatmap], (per_row, panel): (usize, (u32, u32)), x_names: &[String], y_names: &[String], x_label: &str, y_label: &str, range: (f64, f64)) -> anyhow::Result<()> {
+pub fn heatmaps_png(
+    path: &Path,
+    title: &str,
+    panels: &[Heatmap],
+    (per_row, panel): (usize, (u32, u32)),
+    x_names: &[String],
+    y_names: &[String],
+    x_label: &str,
+    y_label: &str,
+    range: (f64, f64),
+) -> anyhow::Result<()> {
     embedded_font();
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
@@ -123,7 +143,10 @@ pub fn heatmaps_png(path: &Path, title: &str, panels: &[Heatmap], (per_row, pane
         let cells = panel.values.iter().enumerate().flat_map(|(r, row)| {
             row.iter().enumerate().map(move |(c, v)| {
                 let (c, r) = (c as u32, r as u32);
-                Rectangle::new([(SegmentValue::Exact(c), SegmentValue::Exact(r)), (SegmentValue::Exact(c + 1), SegmentValue::Exact(r + 1))], diverging(*v, range).filled())
+                Rectangle::new(
+                    [(SegmentValue::Exact(c), SegmentValue::Exact(r)), (SegmentValue::Exact(c + 1), SegmentValue::Exact(r + 1))],
+                    diverging(*v, range).filled(),
+                )
             })
         });
         chart.draw_series(cells)?;

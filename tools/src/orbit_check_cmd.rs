@@ -25,10 +25,7 @@ pub fn run(args: &OrbitCheckArgs) -> anyhow::Result<()> {
     println!("| constellation | records | median (m), ECEF at transmission | max (m) | median (m), rotated to reception | max (m) | unmatched |");
     println!("|---|---:|---:|---:|---:|---:|---:|");
     for r in rows {
-        println!(
-            "| {:?} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",
-            r.constellation, r.count, r.plain.0, r.plain.1, r.rotated.0, r.rotated.1, r.unmatched
-        );
+        println!("| {:?} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {} |", r.constellation, r.count, r.plain.0, r.plain.1, r.rotated.0, r.rotated.1, r.unmatched);
     }
     Ok(())
 }

@@ -3,9 +3,9 @@
 
 use anyhow::{bail, Context};
 use host_gnss::dataset::{read_dataset, Dataset};
+use host_gnss::prepare::Stats;
 use host_trainer::config::TrainConfig;
 use host_trainer::train::{Route, TrainOutcome};
-use host_gnss::prepare::Stats;
 use std::path::{Path, PathBuf};
 
 /// A prepared-data folder: the statistics (and their JSON text) and every dataset, by name.
@@ -42,7 +42,13 @@ pub fn read_prepared_folders(dirs: &[PathBuf]) -> anyhow::Result<Prepared> {
     for dir in rest {
         let more = read_prepared(dir)?;
         if more.stats != all.stats {
-            bail!("{} and {} were prepared with different statistics: prepare {} with `--stats {}`", first.display(), dir.display(), dir.display(), first.join("stats.json").display());
+            bail!(
+                "{} and {} were prepared with different statistics: prepare {} with `--stats {}`",
+                first.display(),
+                dir.display(),
+                dir.display(),
+                first.join("stats.json").display()
+            );
         }
         all.datasets.extend(more.datasets);
     }
@@ -80,7 +86,10 @@ impl RunDir {
 
     /// Reads `metrics.json`, `train.toml` and `stats.json` of a finished run.
     pub fn open(dir: &Path) -> anyhow::Result<RunDir> {
-        let read = |name: &str| std::fs::read_to_string(dir.join(name)).with_context(|| format!("cannot read {} (is {} a finished training run?)", dir.join(name).display(), dir.display()));
+        let read = |name: &str| {
+            std::fs::read_to_string(dir.join(name))
+                .with_context(|| format!("cannot read {} (is {} a finished training run?)", dir.join(name).display(), dir.display()))
+        };
         let outcome: TrainOutcome = serde_json::from_str(&read("metrics.json")?).with_context(|| format!("{}/metrics.json", dir.display()))?;
         let config: TrainConfig = toml::from_str(&read("train.toml")?).with_context(|| format!("{}/train.toml", dir.display()))?;
         let stats: Stats = serde_json::from_str(&read("stats.json")?).with_context(|| format!("{}/stats.json", dir.display()))?;
@@ -106,7 +115,8 @@ impl RunDir {
 
     /// The run's weights blob bytes.
     pub fn read_blob(&self) -> anyhow::Result<Vec<u8>> {
-        std::fs::read(self.blob_path()).with_context(|| format!("cannot read {} (run `dlepvt export --run {}` first)", self.blob_path().display(), self.dir.display()))
+        std::fs::read(self.blob_path())
+            .with_context(|| format!("cannot read {} (run `dlepvt export --run {}` first)", self.blob_path().display(), self.dir.display()))
     }
 }
 
@@ -124,7 +134,14 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("stats.json"), stats).unwrap();
         for s in scenarios {
-            let d = Dataset { scenario: s.to_string(), category: Category::InDistribution, mode: Mode::Undifferenced, epochs: 0, start: GpsTime::new(2000, 0.0), tokens: Vec::new() };
+            let d = Dataset {
+                scenario: s.to_string(),
+                category: Category::InDistribution,
+                mode: Mode::Undifferenced,
+                epochs: 0,
+                start: GpsTime::new(2000, 0.0),
+                tokens: Vec::new(),
+            };
             write_dataset(&dir.join(format!("{s}.dleds")), &d).unwrap();
         }
         dir

@@ -69,7 +69,9 @@ fn plot(rows: &[Realism], path: &PathBuf) -> anyhow::Result<()> {
     for (k, r) in rows.iter().enumerate() {
         let color = Palette99::pick(k).to_rgba();
         let curve: Vec<(f64, f64)> = r.cn0_by_elevation.iter().enumerate().filter_map(|(i, c)| c.map(|c| (10.0 * i as f64 + 5.0, c))).collect();
-        a.draw_series(LineSeries::new(curve, color.stroke_width(2)))?.label(r.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        a.draw_series(LineSeries::new(curve, color.stroke_width(2)))?
+            .label(r.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
         let n = r.abs_residuals.len().max(1) as f64;
         let step = (r.abs_residuals.len() / 400).max(1);
         let cdf: Vec<(f64, f64)> = r.abs_residuals.iter().enumerate().step_by(step).map(|(i, v)| (v.min(100.0), (i + 1) as f64 / n)).collect();

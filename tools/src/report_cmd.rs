@@ -4,12 +4,12 @@
 //! other commands left in the report's folder (audit, analyses).
 
 use crate::eval_cmd::{evaluate_runs, load_scenarios};
-use host_gnss::comparison::{engine_config, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
 use crate::figures::{empirical_cdf, heatmaps_png, lines_png, Heatmap, Series};
 use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
 use anyhow::Context;
 use clap::Args;
+use host_gnss::comparison::{engine_config, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
 use host_gnss::dle_run::ScenarioEval;
 use host_gnss::evaluation::percentile;
 use host_gnss::split::{read_split, SplitName};
@@ -66,11 +66,25 @@ fn cdf_figures(evaluations: &[RunEvaluation], folder: &Path) -> anyhow::Result<V
     let mut written = Vec::new();
     for (category, baseline) in &pooled.baseline {
         let mut data: Vec<(String, &[f64])> = vec![("baseline".into(), baseline)];
-        data.extend(pooled.methods.iter().filter(|((c, _), _)| c == category).map(|((_, m), (errors, runs, _))| (format!("{m} ({runs} run{})", if *runs == 1 { "" } else { "s" }), &errors[..])));
+        data.extend(
+            pooled
+                .methods
+                .iter()
+                .filter(|((c, _), _)| c == category)
+                .map(|((_, m), (errors, runs, _))| (format!("{m} ({runs} run{})", if *runs == 1 { "" } else { "s" }), &errors[..])),
+        );
         let x_max = error_axis(&data.iter().map(|(_, e)| *e).collect::<Vec<_>>());
         let series: Vec<Series> = data.iter().map(|(label, e)| Series { label: label.clone(), points: empirical_cdf(e) }).collect();
         let name = format!("figures/report/cdf_{}.png", category.manifest_name());
-        lines_png(&folder.join(&name), &format!("3D error CDF, {} (test split)", category.manifest_name()), "3D error (m)", "share of epochs", (0.0, x_max), (0.0, 1.0), &series)?;
+        lines_png(
+            &folder.join(&name),
+            &format!("3D error CDF, {} (test split)", category.manifest_name()),
+            "3D error (m)",
+            "share of epochs",
+            (0.0, x_max),
+            (0.0, 1.0),
+            &series,
+        )?;
         written.push(name);
     }
     Ok(written)
@@ -90,7 +104,15 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
     let x_max = first.epochs.last().map_or(1.0, seconds).max(1.0);
     let stem = file_stem(&first.name);
     let name = format!("figures/report/error_{stem}.png");
-    lines_png(&folder.join(&name), &format!("3D error over time, {} ({})", first.name, first.category.manifest_name()), "time since the first test epoch (s)", "3D error (m)", (0.0, x_max), (0.0, y_max), &series)?;
+    lines_png(
+        &folder.join(&name),
+        &format!("3D error over time, {} ({})", first.name, first.category.manifest_name()),
+        "time since the first test epoch (s)",
+        "3D error (m)",
+        (0.0, x_max),
+        (0.0, y_max),
+        &series,
+    )?;
     let mut tracks = vec![Track { name: "truth".into(), positions: first.epochs.iter().filter_map(|e| e.positions.truth).collect() }];
     tracks.push(Track { name: "baseline".into(), positions: first.epochs.iter().filter_map(|e| e.positions.baseline).collect() });
     tracks.extend(runs.iter().map(|(m, s)| Track { name: (*m).into(), positions: s.epochs.iter().filter_map(|e| e.positions.dle).collect() }));
@@ -132,7 +154,15 @@ fn weighted_residual_figure(folder: &Path) -> anyhow::Result<Option<(String, Str
     let (lo, hi) = values.iter().fold((0.0f64, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
     let bins_count = series.iter().map(|s| s.points.len()).max().unwrap_or(1) as f64;
     let name = "figures/report/weighted_residuals.png".to_string();
-    lines_png(&folder.join(&name), "(label − correction) / σ per reference-multipath bin, heavy OOD", "bin of |reference multipath| (index)", "weighted residual", (0.0, (bins_count - 1.0).max(1.0)), (lo - 0.5, hi + 0.5), &series)?;
+    lines_png(
+        &folder.join(&name),
+        "(label − correction) / σ per reference-multipath bin, heavy OOD",
+        "bin of |reference multipath| (index)",
+        "weighted residual",
+        (0.0, (bins_count - 1.0).max(1.0)),
+        (lo - 0.5, hi + 0.5),
+        &series,
+    )?;
     Ok(Some((name, bins)))
 }
 
@@ -146,7 +176,8 @@ fn read_json(folder: &Path, file: &str) -> anyhow::Result<Option<serde_json::Val
 /// per route, as one heatmap from `analysis.json`; returns the figure's path.
 fn correlation_figure(folder: &Path) -> anyhow::Result<Option<String>> {
     let Some(json) = read_json(folder, "analysis.json")? else { return Ok(None) };
-    let routes: Vec<(&String, &Vec<serde_json::Value>)> = json.as_object().into_iter().flatten().filter_map(|(k, v)| Some((k, v["rows"].as_array()?))).collect();
+    let routes: Vec<(&String, &Vec<serde_json::Value>)> =
+        json.as_object().into_iter().flatten().filter_map(|(k, v)| Some((k, v["rows"].as_array()?))).collect();
     let Some((_, first)) = routes.first() else { return Ok(None) };
     let features: Vec<String> = first.iter().map(|r| r["feature"].as_str().unwrap_or("?").to_string()).collect();
     let columns: Vec<String> = routes.iter().flat_map(|(route, _)| [format!("{route} correction"), format!("{route} log σ")]).collect();
@@ -155,7 +186,17 @@ fn correlation_figure(folder: &Path) -> anyhow::Result<Option<String>> {
         .collect();
     let name = "figures/report/correlations.png".to_string();
     let panels = [Heatmap { title: "Pearson correlation with each feature".into(), values }];
-    heatmaps_png(&folder.join(&name), "Correction and log σ against the features, heavy OOD", &panels, (1, (900, 520)), &columns, &features, "", "", (-1.0, 1.0))?;
+    heatmaps_png(
+        &folder.join(&name),
+        "Correction and log σ against the features, heavy OOD",
+        &panels,
+        (1, (900, 520)),
+        &columns,
+        &features,
+        "",
+        "",
+        (-1.0, 1.0),
+    )?;
     Ok(Some(name))
 }
 
@@ -170,7 +211,12 @@ fn attention_figures(folder: &Path) -> anyhow::Result<Vec<String>> {
             .iter()
             .map(|l| Heatmap {
                 title: l["layer"].as_str().unwrap_or("?").to_string(),
-                values: l["mean_relative_attention"].as_array().into_iter().flatten().map(|row| row.as_array().into_iter().flatten().filter_map(|v| v.as_f64()).collect()).collect(),
+                values: l["mean_relative_attention"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .map(|row| row.as_array().into_iter().flatten().filter_map(|v| v.as_f64()).collect())
+                    .collect(),
             })
             .collect();
         let bin = |k: &str| layers.first().and_then(|l| l[k].as_f64()).unwrap_or(1.0);
@@ -181,7 +227,17 @@ fn attention_figures(folder: &Path) -> anyhow::Result<Vec<String>> {
         let x_names: Vec<String> = (0..columns).map(|i| format!("{:.0}", (i as f64 + 0.5) * az_bin)).collect();
         let spread = panels.iter().flat_map(|p| p.values.iter().flatten()).fold(0.1f64, |m, v| m.max((v - 1.0).abs()));
         let name = format!("figures/report/attention_{}.png", file_stem(route));
-        heatmaps_png(&folder.join(&name), &format!("{route}: mean attention relative to uniform, heads averaged"), &panels, (4, (380, 320)), &x_names, &y_names, "Δ azimuth (°, bin centre)", "elevation of the attending token", (1.0 - spread, 1.0 + spread))?;
+        heatmaps_png(
+            &folder.join(&name),
+            &format!("{route}: mean attention relative to uniform, heads averaged"),
+            &panels,
+            (4, (380, 320)),
+            &x_names,
+            &y_names,
+            "Δ azimuth (°, bin centre)",
+            "elevation of the attending token",
+            (1.0 - spread, 1.0 + spread),
+        )?;
         written.push(name);
     }
     Ok(written)

@@ -150,7 +150,8 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     }
     let sim = simulate(&cfg, &nav, start, args.seed);
     let name = args.name.clone().unwrap_or_else(|| format!("sim_{}_{}", preset.name(), args.seed));
-    let description = format!("simulated {} preset, seed {}, {} s at {} Hz{}", preset.name(), args.seed, args.duration, args.rate, if args.ideal { ", ideal" } else { "" });
+    let description =
+        format!("simulated {} preset, seed {}, {} s at {} Hz{}", preset.name(), args.seed, args.duration, args.rate, if args.ideal { ", ideal" } else { "" });
     let manifest = write_scenario(&args.out, &name, preset.category(), &description, &sim, &args.nav, args.ud)?;
     let kinds = |k| sim.observations.iter().filter(|o| o.rover && o.kind == k).count();
     use simulator::generate::SignalKind::*;

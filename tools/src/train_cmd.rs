@@ -1,13 +1,13 @@
 //! `dlepvt train`: SPRVO, SSL or FNT training on prepared datasets.
 
+use crate::prepared::{read_prepared_folders, Prepared};
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use crate::prepared::{read_prepared_folders, Prepared};
+use host_gnss::split::{read_split, SplitName};
 use host_trainer::batch::SequenceSet;
 use host_trainer::config::TrainConfig;
 use host_trainer::network::DleModel;
 use host_trainer::train::{train, EpochMetrics, Route, TrainData, TrainProgress};
-use host_gnss::split::{read_split, SplitName};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
@@ -120,7 +120,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         validation: SequenceSet::build(&datasets, &split, SplitName::Validation, &features, &correction, need_labels),
     };
     if data.train.sequences.is_empty() {
-        bail!("no training sequences in {} for split {}", args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "), args.split.display());
+        bail!(
+            "no training sequences in {} for split {}",
+            args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "),
+            args.split.display()
+        );
     }
     let device = device(args.device)?;
     let parameters = burn::module::Module::num_params(&DleModel::supervised(&cfg.model, &device));

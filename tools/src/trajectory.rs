@@ -44,10 +44,17 @@ fn xml_escape(s: &str) -> String {
 
 /// The tracks as a KML document, `document` its name.
 pub fn kml(document: &str, tracks: &[Track]) -> String {
-    let mut out = format!("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<kml xmlns=\"http://www.opengis.net/kml/2.2\">\n<Document>\n<name>{}</name>\n", xml_escape(document));
+    let mut out = format!(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<kml xmlns=\"http://www.opengis.net/kml/2.2\">\n<Document>\n<name>{}</name>\n",
+        xml_escape(document)
+    );
     for t in tracks {
         let coords: Vec<String> = coordinates(t).into_iter().map(|(lon, lat, h)| format!("{lon:.9},{lat:.9},{h:.3}")).collect();
-        out += &format!("<Placemark>\n<name>{}</name>\n<LineString>\n<altitudeMode>absolute</altitudeMode>\n<coordinates>{}</coordinates>\n</LineString>\n</Placemark>\n", xml_escape(&t.name), coords.join(" "));
+        out += &format!(
+            "<Placemark>\n<name>{}</name>\n<LineString>\n<altitudeMode>absolute</altitudeMode>\n<coordinates>{}</coordinates>\n</LineString>\n</Placemark>\n",
+            xml_escape(&t.name),
+            coords.join(" ")
+        );
     }
     out + "</Document>\n</kml>\n"
 }

@@ -166,7 +166,13 @@ mod tests {
             Some(r) => assert_eq!(r, exact, "{:e} + {:e}", f64::from_bits(a), f64::from_bits(b)),
             None => {
                 let normal = |x: u64| normal_exponent(x).is_some();
-                assert!(!normal(a) || !normal(b) || !normal(exact), "fast path refused {:e} + {:e} = {:e}", f64::from_bits(a), f64::from_bits(b), f64::from_bits(exact));
+                assert!(
+                    !normal(a) || !normal(b) || !normal(exact),
+                    "fast path refused {:e} + {:e} = {:e}",
+                    f64::from_bits(a),
+                    f64::from_bits(b),
+                    f64::from_bits(exact)
+                );
             }
         }
         let exact = (f64::from_bits(a) - f64::from_bits(b)).to_bits();
@@ -192,10 +198,12 @@ mod tests {
     /// Bit patterns with the exponent drawn near `centre` and the fraction's ends often all
     /// ones or zeros (carries, ties and cancellations).
     fn near(centre: u64) -> impl Strategy<Value = u64> {
-        (any::<bool>(), 0u64..8, prop_oneof![Just(0u64), Just(FRACTION), Just(FRACTION - 1), Just(1u64), any::<u64>()], any::<u64>()).prop_map(move |(s, d, f, mix)| {
-            let fraction = (f ^ (mix & 0x00F0_0000_000F)) & FRACTION;
-            (u64::from(s) << 63) | ((centre + d).min(u64::from(EXPONENT_SPECIAL)) << 52) | fraction
-        })
+        (any::<bool>(), 0u64..8, prop_oneof![Just(0u64), Just(FRACTION), Just(FRACTION - 1), Just(1u64), any::<u64>()], any::<u64>()).prop_map(
+            move |(s, d, f, mix)| {
+                let fraction = (f ^ (mix & 0x00F0_0000_000F)) & FRACTION;
+                (u64::from(s) << 63) | ((centre + d).min(u64::from(EXPONENT_SPECIAL)) << 52) | fraction
+            },
+        )
     }
 
     proptest! {
@@ -235,10 +243,42 @@ mod tests {
 
     #[test]
     fn ties_carries_and_edges_match_the_hardware() {
-        let values = [1.0f64, -1.0, 1.5, 0.1, 3.0, f64::MAX, -f64::MAX, f64::MIN_POSITIVE, 2.0 * f64::MIN_POSITIVE, 1.0 + f64::EPSILON, 1.0 - f64::EPSILON / 2.0, 2f64.powi(53), 2f64.powi(-1022), 0.0, -0.0, f64::INFINITY, f64::NAN, 5e-324, 6.0e6, 2.6e7, 299_792_458.0];
+        let values = [
+            1.0f64,
+            -1.0,
+            1.5,
+            0.1,
+            3.0,
+            f64::MAX,
+            -f64::MAX,
+            f64::MIN_POSITIVE,
+            2.0 * f64::MIN_POSITIVE,
+            1.0 + f64::EPSILON,
+            1.0 - f64::EPSILON / 2.0,
+            2f64.powi(53),
+            2f64.powi(-1022),
+            0.0,
+            -0.0,
+            f64::INFINITY,
+            f64::NAN,
+            5e-324,
+            6.0e6,
+            2.6e7,
+            299_792_458.0,
+        ];
         for &x in &values {
             for &y in &values {
-                for (a, b) in [(x, y), (x, y * (1.0 + f64::EPSILON)), (x, y / 3.0), (x, -x * (1.0 + f64::EPSILON)), (x, x * 2f64.powi(-53)), (x, x * 2f64.powi(-54)), (x, -x * 2f64.powi(-54)), (x, x * 2f64.powi(-61)), (x, -x * 2f64.powi(-62))] {
+                for (a, b) in [
+                    (x, y),
+                    (x, y * (1.0 + f64::EPSILON)),
+                    (x, y / 3.0),
+                    (x, -x * (1.0 + f64::EPSILON)),
+                    (x, x * 2f64.powi(-53)),
+                    (x, x * 2f64.powi(-54)),
+                    (x, -x * 2f64.powi(-54)),
+                    (x, x * 2f64.powi(-61)),
+                    (x, -x * 2f64.powi(-62)),
+                ] {
                     check_add(a.to_bits(), b.to_bits());
                     check_mul(a.to_bits(), b.to_bits());
                 }

@@ -32,9 +32,7 @@ pub fn epoch_calendar(text: &str, year_digits: usize, scale: TimeScale) -> Resul
     if year_digits == 2 || year < 100 {
         year += if year >= 80 { 1900 } else { 2000 };
     }
-    let small = |v: &str| -> Result<u8, String> {
-        u8::try_from(int(v)?).map_err(|_| format!("'{v}' out of range in date '{}'", text.trim()))
-    };
+    let small = |v: &str| -> Result<u8, String> { u8::try_from(int(v)?).map_err(|_| format!("'{v}' out of range in date '{}'", text.trim())) };
     let second = s.parse::<f64>().map_err(|_| format!("'{s}' is not a number of seconds"))?;
     let cal = Calendar { year, month: small(mo)?, day: small(d)?, hour: small(h)?, minute: small(mi)?, second };
     let t = match scale {

@@ -84,10 +84,7 @@ pub fn read_nav(path: &Path) -> Result<NavData, IngestError> {
     }
     let layout = layout.ok_or_else(|| IngestError::file(path, "no RINEX VERSION / TYPE line"))?;
     let start = body.ok_or_else(|| IngestError::file(path, "no END OF HEADER line"))?;
-    let mut out = NavData {
-        klobuchar: alpha.zip(beta).map(|(alpha, beta)| Klobuchar { alpha, beta }),
-        ..NavData::default()
-    };
+    let mut out = NavData { klobuchar: alpha.zip(beta).map(|(alpha, beta)| Klobuchar { alpha, beta }), ..NavData::default() };
     let v3 = layout.version >= 3.0;
     let is_start = |l: &str| {
         if v3 {
@@ -255,10 +252,8 @@ mod tests {
 
     #[test]
     fn v2_glonass_record_and_klobuchar_header() {
-        let body = header(
-            "     2.01           GLONASS NAV DATA",
-            "",
-        ) + " 1 16  6  6  0 15  0.0-0.142809003591D-03 0.000000000000D+00 0.300000000000D+02
+        let body = header("     2.01           GLONASS NAV DATA", "")
+            + " 1 16  6  6  0 15  0.0-0.142809003591D-03 0.000000000000D+00 0.300000000000D+02
    -0.655342626953D+04-0.518354415894D+00-0.931322574616D-09 0.000000000000D+00
     0.226091289062D+05 0.124916648865D+01-0.279396772385D-08 0.100000000000D+01
     0.985101660156D+04-0.321309471130D+01 0.000000000000D+00 0.000000000000D+00
@@ -269,7 +264,8 @@ mod tests {
         assert_eq!(r.pos.x, -0.655342626953e7);
         // 00:15:00 UTC + 17 leap seconds.
         assert_eq!((r.toe.week(), r.toe.tow()), (1900, 86_400.0 + 900.0 + 17.0));
-        let ion = "    0.6519D-08  0.2235D-07 -0.5960D-07 -0.1192D-06          ION ALPHA\n    0.8602D+05  0.9830D+05 -0.6554D+05 -0.5243D+06          ION BETA\n";
+        let ion =
+            "    0.6519D-08  0.2235D-07 -0.5960D-07 -0.1192D-06          ION ALPHA\n    0.8602D+05  0.9830D+05 -0.6554D+05 -0.5243D+06          ION BETA\n";
         let body = header("     2              NAVIGATION DATA", ion);
         let k = read_nav(&write("c.n", &body)).unwrap().klobuchar.unwrap();
         assert_eq!(k.alpha[0], 0.6519e-8);

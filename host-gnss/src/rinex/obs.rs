@@ -40,9 +40,7 @@ struct Signals {
 }
 
 fn main_signals(system: Constellation, types: &[String]) -> Signals {
-    let find = |kind: char, candidates: &[&str]| {
-        candidates.iter().find_map(|c| types.iter().position(|t| *t == format!("{kind}{c}")))
-    };
+    let find = |kind: char, candidates: &[&str]| candidates.iter().find_map(|c| types.iter().position(|t| *t == format!("{kind}{c}")));
     let bands: &[&str] = match system {
         Constellation::Gps | Constellation::Glonass => &["1C"],
         Constellation::Galileo => &["1C", "1X", "1B"],
@@ -148,15 +146,7 @@ fn parse_header(path: &Path, lines: &[&str]) -> Result<Header, IngestError> {
                         }
                     }
                 }
-                return Ok(Header {
-                    version,
-                    signals,
-                    ntypes,
-                    v2_ntypes: v2_count,
-                    scale,
-                    approx_position,
-                    body_start: i + 1,
-                });
+                return Ok(Header { version, signals, ntypes, v2_ntypes: v2_count, scale, approx_position, body_start: i + 1 });
             }
             _ => {}
         }
@@ -184,11 +174,7 @@ pub fn read_obs(path: &Path) -> Result<ObsFile, IngestError> {
             i += 1;
             continue;
         }
-        i = if header.version >= 3.0 {
-            read_epoch_v3(path, &lines, i, &header, &mut out)?
-        } else {
-            read_epoch_v2(path, &lines, i, &header, &mut out)?
-        };
+        i = if header.version >= 3.0 { read_epoch_v3(path, &lines, i, &header, &mut out)? } else { read_epoch_v2(path, &lines, i, &header, &mut out)? };
     }
     Ok(out)
 }

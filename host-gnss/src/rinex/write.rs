@@ -43,28 +43,10 @@ pub fn obs_text(epochs: &[ObsEpoch], program: &str, marker: &str, approx: &Vec3)
         // Round to the 0.1 µs of the format before splitting into calendar fields.
         let t = shared_model::gnss::time::GpsTime::new(e.time.week(), (e.time.tow() * 1e7).round() / 1e7);
         let c = t.to_calendar();
-        let _ = writeln!(
-            s,
-            "> {:04} {:02} {:02} {:02} {:02} {:10.7}  0{:3}",
-            c.year,
-            c.month,
-            c.day,
-            c.hour,
-            c.minute,
-            c.second,
-            e.observations.len()
-        );
+        let _ = writeln!(s, "> {:04} {:02} {:02} {:02} {:02} {:10.7}  0{:3}", c.year, c.month, c.day, c.hour, c.minute, c.second, e.observations.len());
         for o in &e.observations {
             let field = |v: Option<f64>| v.map_or_else(|| " ".repeat(16), |x| format!("{x:14.3}  "));
-            let _ = writeln!(
-                s,
-                "{}{:02}{}{}{}",
-                o.sat.constellation.letter(),
-                o.sat.prn,
-                field(Some(o.code)),
-                field(o.doppler),
-                field(o.cn0)
-            );
+            let _ = writeln!(s, "{}{:02}{}{}{}", o.sat.constellation.letter(), o.sat.prn, field(Some(o.code)), field(o.doppler), field(o.cn0));
         }
     }
     s

@@ -15,12 +15,12 @@
 //! epoch's range-rate consistency is missing and its solver starts cold. Nothing else resets
 //! the driver within a run.
 
-use crate::gnss::atmosphere::Klobuchar;
 use crate::fix::baseline::{solve_epoch_into, Base, BaselineError, BaselineFix};
+use crate::fix::solver::SolverConfig;
+use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::clock_jump::ClockJumpRepair;
 use crate::gnss::ephemeris::Ephemeris;
 use crate::gnss::observables::ObsEpoch;
-use crate::fix::solver::SolverConfig;
 use crate::gnss::time::GpsTime;
 use crate::learned::tokens::{Cn0Template, RuleCounts, Token, Tokenizer};
 use crate::{Vec3, MAX_SATS};

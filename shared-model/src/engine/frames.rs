@@ -106,7 +106,28 @@ pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize, hdop: Option<f64>) -> h
             let _ = write!(s, "${b}*{ck:02X}\r\n");
         }
     };
-    sentence(&|b| write!(b, "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},{},{:.2},M,0.0,M,,", time.0, time.1, time.2, Dop(hdop), g.height));
-    sentence(&|b| write!(b, "GPRMC,{:02}{:02}{:05.2},A,{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},0.0,0.0,{:02}{:02}{:02},,,A", time.0, time.1, time.2, utc.day, utc.month, utc.year.rem_euclid(100)));
+    sentence(&|b| {
+        write!(
+            b,
+            "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},{},{:.2},M,0.0,M,,",
+            time.0,
+            time.1,
+            time.2,
+            Dop(hdop),
+            g.height
+        )
+    });
+    sentence(&|b| {
+        write!(
+            b,
+            "GPRMC,{:02}{:02}{:05.2},A,{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},0.0,0.0,{:02}{:02}{:02},,,A",
+            time.0,
+            time.1,
+            time.2,
+            utc.day,
+            utc.month,
+            utc.year.rem_euclid(100)
+        )
+    });
     s
 }

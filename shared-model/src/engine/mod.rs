@@ -14,17 +14,17 @@ pub mod driver;
 pub mod frames;
 pub mod stream;
 
-use crate::gnss::atmosphere::Klobuchar;
-use crate::fix::baseline::{BaselineError, BaselineFix, Mode};
 use crate::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
+use crate::fix::baseline::{BaselineError, BaselineFix, Mode};
+use crate::fix::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
+use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::ephemeris::Ephemeris;
+use crate::gnss::observables::{Measurement, ObsEpoch};
 use crate::learned::inference::blob::{Blob, BlobError};
 use crate::learned::inference::integer::{self, IntScratch};
 use crate::learned::inference::kernels::{DotI8, ReferenceDot};
 use crate::learned::inference::reference::{self, Scratch};
 use crate::learned::inference::{HeadOutputs, Prediction, OUTPUTS};
-use crate::gnss::observables::{Measurement, ObsEpoch};
-use crate::fix::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
 use crate::learned::tokens::{Cn0Template, Token, EXCLUDED_SIGMA_M, TEMPLATE_BINS};
 use crate::learned::window::{Window, WindowTensors, WINDOW};
 use crate::MAX_SATS;
@@ -143,7 +143,13 @@ impl From<EpochFailure> for EngineError {
 
 impl EpochResult {
     /// Nothing yet (`const`, for a firmware `static`).
-    const EMPTY: EpochResult = EpochResult { initial: BaselineFix::EMPTY, tokens: heapless::Vec::new(), predictions: heapless::Vec::new(), baseline: None, dle: Err(SolveError::NoConvergence) };
+    const EMPTY: EpochResult = EpochResult {
+        initial: BaselineFix::EMPTY,
+        tokens: heapless::Vec::new(),
+        predictions: heapless::Vec::new(),
+        baseline: None,
+        dle: Err(SolveError::NoConvergence),
+    };
 }
 
 /// Everything large the engine keeps and works in: the epoch driver and window state, the network
@@ -288,7 +294,13 @@ impl<'a, N: Network> Engine<'a, N> {
     /// Computed in place in the workspace.
     // Kept out of line: callers' stack frames stay small on the MCU.
     #[inline(never)]
-    pub fn step(&mut self, rover: &ObsEpoch, base: Option<&BaseCandidates<'_>>, ephemerides: &[Ephemeris], klobuchar: &Klobuchar) -> Result<&EpochResult, EngineError> {
+    pub fn step(
+        &mut self,
+        rover: &ObsEpoch,
+        base: Option<&BaseCandidates<'_>>,
+        ephemerides: &[Ephemeris],
+        klobuchar: &Klobuchar,
+    ) -> Result<&EpochResult, EngineError> {
         let Workspace { network, head, driver, window, tensors, mapa: fit_output, result } = &mut *self.work;
         driver.step_into(rover, base, ephemerides, klobuchar, &mut result.initial, &mut result.tokens)?;
         let initial = &result.initial;

@@ -35,7 +35,6 @@ pub const ROVER_BUFFER: usize = 4096;
 pub const BASE_BUFFER: usize = 2 * rtcm::MAX_FRAME;
 pub use crate::engine::driver::MAX_BASE_AGE_S;
 
-
 /// The decoders, the rover's current epoch and the base state of a run (about 40 KiB:
 /// firmware keeps it in a static).
 #[derive(Debug)]
@@ -143,7 +142,13 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 /// Runs the engine over a rover stream and an optional base stream; writes one result frame
 /// and (for epochs with a fix) the NMEA sentences per rover epoch. Returns the counters.
 /// `streams` and `engine` are reset first (a fresh run).
-pub fn run<R: Read, B: Read, W: Write, N: Network>(streams: &mut StreamState, rover_in: &mut R, mut base_in: Option<&mut B>, engine: &mut Engine<'_, N>, out: &mut W) -> Result<StreamSummary, StreamError> {
+pub fn run<R: Read, B: Read, W: Write, N: Network>(
+    streams: &mut StreamState,
+    rover_in: &mut R,
+    mut base_in: Option<&mut B>,
+    engine: &mut Engine<'_, N>,
+    out: &mut W,
+) -> Result<StreamSummary, StreamError> {
     streams.reset();
     engine.reset();
     let StreamState { rover, base, state, lnav, epoch, klobuchar } = streams;

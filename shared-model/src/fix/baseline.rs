@@ -2,11 +2,11 @@
 //! weighted least squares. This is the paper's "initial WLS"; its residuals become the
 //! multipath indicators of the tokens.
 
+use crate::fix::solver::{solve_into, Atmosphere, Pvt, SolveError, SolverConfig};
 use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::ephemeris::{select, Ephemeris, EphemerisError};
 use crate::gnss::observables::{single_differenced, undifferenced, Measurement, MeasurementError, ObsEpoch};
 use crate::gnss::satellite::CONSTELLATIONS;
-use crate::fix::solver::{solve_into, Atmosphere, Pvt, SolveError, SolverConfig};
 use crate::gnss::time::GpsTime;
 use crate::{Vec3, MAX_SATS, SPEED_OF_LIGHT};
 
@@ -102,15 +102,13 @@ pub fn measurements_into(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides:
     out.measurements.clear();
     out.rejections = Rejections::default();
     for obs in &rover.observations {
-        let result = select(ephemerides, obs.sat, rover.time)
-            .map_err(MeasurementError::from)
-            .and_then(|eph| match base {
-                None => undifferenced(obs, rover.time, eph),
-                Some(b) => {
-                    let base_obs = b.epoch.find(obs.sat).ok_or(MeasurementError::NoBaseObservation)?;
-                    single_differenced(obs, rover.time, base_obs, b.epoch.time, &b.position, eph)
-                }
-            });
+        let result = select(ephemerides, obs.sat, rover.time).map_err(MeasurementError::from).and_then(|eph| match base {
+            None => undifferenced(obs, rover.time, eph),
+            Some(b) => {
+                let base_obs = b.epoch.find(obs.sat).ok_or(MeasurementError::NoBaseObservation)?;
+                single_differenced(obs, rover.time, base_obs, b.epoch.time, &b.position, eph)
+            }
+        });
         match result {
             // Capacity equals the rover epoch's, so this push cannot fail.
             Ok(m) => {

@@ -285,10 +285,7 @@ fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Op
     Geometry { los, sin_el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, sin_el) }
 }
 
-fn solve_normal<const N: usize>(
-    normal: &SMatrix<f64, N, N>,
-    rhs: &SVector<f64, N>,
-) -> Result<SVector<f64, N>, SolveError> {
+fn solve_normal<const N: usize>(normal: &SMatrix<f64, N, N>, rhs: &SVector<f64, N>) -> Result<SVector<f64, N>, SolveError> {
     let chol = nalgebra::linalg::Cholesky::new(*normal).ok_or(SolveError::SingularGeometry)?;
     let x = chol.solve(rhs);
     if x.iter().all(|v| v.is_finite()) {
@@ -506,7 +503,14 @@ pub struct Solution {
 impl Pvt {
     /// The solution without the per-measurement details.
     pub fn solution(&self) -> Solution {
-        Solution { pos: self.pos, clocks: self.clocks, velocity: self.velocity, iterations: self.iterations, pos_covariance: self.pos_covariance, validity: self.validity }
+        Solution {
+            pos: self.pos,
+            clocks: self.clocks,
+            velocity: self.velocity,
+            iterations: self.iterations,
+            pos_covariance: self.pos_covariance,
+            validity: self.validity,
+        }
     }
 
     /// No solution (origin, no clocks, no satellites; `const`, for a firmware `static`).
@@ -699,11 +703,7 @@ mod tests {
             let el = (20.0 + 60.0 * ((i * 7 % n) as f64) / n as f64).to_radians();
             let enu = Vec3::new(el.cos() * az.sin(), el.cos() * az.cos(), el.sin());
             let (sl, cl, sp, cp) = (g.lon.sin(), g.lon.cos(), g.lat.sin(), g.lat.cos());
-            let dir = Vec3::new(
-                -sl * enu.x - sp * cl * enu.y + cp * cl * enu.z,
-                cl * enu.x - sp * sl * enu.y + cp * sl * enu.z,
-                cp * enu.y + sp * enu.z,
-            );
+            let dir = Vec3::new(-sl * enu.x - sp * cl * enu.y + cp * cl * enu.z, cl * enu.x - sp * sl * enu.y + cp * sl * enu.z, cp * enu.y + sp * enu.z);
             let sat_pos = rx + dir * 2.2e7;
             let sat_vel = Vec3::new(-dir.y, dir.x, 0.3) * 3000.0;
             let constellation = Constellation::ALL[i % 3];
@@ -736,7 +736,9 @@ mod tests {
         let v = Vec3::new(10.0, -5.0, 1.0);
         let clk = [1.2e5, 1.2e5 + 30.0, 1.2e5 - 12.0, 0.0];
         let meas = synthetic(&rx, clk, &v, 77.0, 12);
-        for (robust, levenberg_marquardt) in [(Robust::Plain, false), (Robust::Huber { k: 2.0 }, false), (Robust::Plain, true), (Robust::Huber { k: 2.0 }, true)] {
+        for (robust, levenberg_marquardt) in
+            [(Robust::Plain, false), (Robust::Huber { k: 2.0 }, false), (Robust::Plain, true), (Robust::Huber { k: 2.0 }, true)]
+        {
             let cfg = SolverConfig { robust, levenberg_marquardt, ..SolverConfig::default() };
             let pvt = solve(&meas, None, &cfg, None).unwrap();
             assert!((pvt.pos - rx).norm() < 1e-3, "{}", (pvt.pos - rx).norm());
@@ -767,10 +769,7 @@ mod tests {
         let meas = synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 12);
         let cfg = SolverConfig::default();
         // Three constellations need 6 measurements.
-        assert_eq!(
-            solve(&meas[..5], None, &cfg, None),
-            Err(SolveError::TooFewSatellites { used: 5, needed: 6 })
-        );
+        assert_eq!(solve(&meas[..5], None, &cfg, None), Err(SolveError::TooFewSatellites { used: 5, needed: 6 }));
         assert!(matches!(solve(&[], None, &cfg, None), Err(SolveError::TooFewSatellites { .. })));
         // All satellites in one direction: singular.
         let mut same = meas.clone();
@@ -778,10 +777,7 @@ mod tests {
             m.sat_pos = meas[0].sat_pos;
             m.code = meas[0].code;
         }
-        assert!(matches!(
-            solve(&same, None, &cfg, Some(rx)),
-            Err(SolveError::SingularGeometry | SolveError::NoConvergence)
-        ));
+        assert!(matches!(solve(&same, None, &cfg, Some(rx)), Err(SolveError::SingularGeometry | SolveError::NoConvergence)));
         // Nonsense codes: no convergence within one iteration.
         let mut wild = meas.clone();
         for (i, m) in wild.iter_mut().enumerate() {

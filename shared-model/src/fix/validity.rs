@@ -132,7 +132,16 @@ mod tests {
     }
 
     fn fit(az_deg: f64, el_deg: f64, residual: f64) -> SatFit {
-        SatFit { az: az_deg.to_radians(), el: el_deg.to_radians(), code_residual: residual, rate_residual: None, code_sigma: 1.0, atmosphere: 0.0, used: true, robust_weight: 1.0 }
+        SatFit {
+            az: az_deg.to_radians(),
+            el: el_deg.to_radians(),
+            code_residual: residual,
+            rate_residual: None,
+            code_sigma: 1.0,
+            atmosphere: 0.0,
+            used: true,
+            robust_weight: 1.0,
+        }
     }
 
     #[test]

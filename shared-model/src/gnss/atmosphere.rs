@@ -18,10 +18,8 @@ pub struct Klobuchar {
 
 impl Klobuchar {
     /// Coefficients used when a navigation file carries none (RTKLIB's default set, 2004/1/1).
-    pub const DEFAULT: Klobuchar = Klobuchar {
-        alpha: [0.1118e-07, -0.7451e-08, -0.5961e-07, 0.1192e-06],
-        beta: [0.1167e+06, -0.2294e+06, -0.1311e+06, 0.1049e+07],
-    };
+    pub const DEFAULT: Klobuchar =
+        Klobuchar { alpha: [0.1118e-07, -0.7451e-08, -0.5961e-07, 0.1192e-06], beta: [0.1167e+06, -0.2294e+06, -0.1311e+06, 0.1049e+07] };
 
     /// Ionospheric delay (m) on GPS L1 for a receiver at `rx`, satellite azimuth / elevation
     /// (rad), at GPS seconds of week `tow`. Zero below the horizon or deep underground.
@@ -42,11 +40,7 @@ impl Klobuchar {
         let amp = (a0 + phi_m * (a1 + phi_m * (a2 + phi_m * a3))).max(0.0);
         let per = (b0 + phi_m * (b1 + phi_m * (b2 + phi_m * b3))).max(72_000.0);
         let x = 2.0 * PI * (local - 50_400.0) / per;
-        let vertical = if libm::fabs(x) < 1.57 {
-            5e-9 + amp * (1.0 + x * x * (-0.5 + x * x / 24.0))
-        } else {
-            5e-9
-        };
+        let vertical = if libm::fabs(x) < 1.57 { 5e-9 + amp * (1.0 + x * x * (-0.5 + x * x / 24.0)) } else { 5e-9 };
         SPEED_OF_LIGHT * slant * vertical
     }
 

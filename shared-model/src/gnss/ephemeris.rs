@@ -317,11 +317,7 @@ impl KeplerEphemeris {
             let yg = x * sin_o + y * cos_i * cos_o;
             let zg = y * sin_i;
             let (s, c) = (libm::sin(omega_e * tk), libm::cos(omega_e * tk));
-            Vec3::new(
-                xg * c + yg * s * COS_M5 + zg * s * SIN_M5,
-                -xg * s + yg * c * COS_M5 + zg * c * SIN_M5,
-                -yg * SIN_M5 + zg * COS_M5,
-            )
+            Vec3::new(xg * c + yg * s * COS_M5 + zg * s * SIN_M5, -xg * s + yg * c * COS_M5 + zg * c * SIN_M5, -yg * SIN_M5 + zg * COS_M5)
         } else {
             let o = self.omega0 + (self.omega_dot - omega_e) * tk - omega_e * self.toe_sow;
             let (sin_o, cos_o) = (libm::sin(o), libm::cos(o));
@@ -382,12 +378,7 @@ impl KeplerEphemeris {
         let pos = self.position(&orbit)?;
         let vel = self.velocity(t, &orbit, &pos)?;
         let dt = t.diff(self.toc);
-        Ok(SatState {
-            pos,
-            vel,
-            clock_bias: self.clock_bias(t, orbit.sin_e),
-            clock_drift: self.af[1] + 2.0 * self.af[2] * dt,
-        })
+        Ok(SatState { pos, vel, clock_bias: self.clock_bias(t, orbit.sin_e), clock_drift: self.af[1] + 2.0 * self.af[2] * dt })
     }
 }
 
@@ -400,14 +391,7 @@ fn glonass_derivative(s: &[f64; 6], acc: &Vec3) -> [f64; 6] {
     let a = 1.5 * GLO_J2 * GLO_MU * GLO_RE * GLO_RE / (r2 * r3);
     let b = 5.0 * z * z / r2;
     let c = -GLO_MU / r3 - a * (1.0 - b);
-    [
-        vx,
-        vy,
-        vz,
-        (c + w2) * x + 2.0 * GLO_OMEGA_E * vy + acc.x,
-        (c + w2) * y - 2.0 * GLO_OMEGA_E * vx + acc.y,
-        (c - 2.0 * a) * z + acc.z,
-    ]
+    [vx, vy, vz, (c + w2) * x + 2.0 * GLO_OMEGA_E * vy + acc.x, (c + w2) * y - 2.0 * GLO_OMEGA_E * vx + acc.y, (c - 2.0 * a) * z + acc.z]
 }
 
 fn axpy(s: &[f64; 6], k: &[f64; 6], h: f64) -> [f64; 6] {
@@ -446,12 +430,7 @@ impl GlonassEphemeris {
             remaining -= h;
         }
         let [x, y, z, vx, vy, vz] = s;
-        Ok(SatState {
-            pos: Vec3::new(x, y, z),
-            vel: Vec3::new(vx, vy, vz),
-            clock_bias: self.clock_bias(t),
-            clock_drift: self.relative_frequency_bias,
-        })
+        Ok(SatState { pos: Vec3::new(x, y, z), vel: Vec3::new(vx, vy, vz), clock_bias: self.clock_bias(t), clock_drift: self.relative_frequency_bias })
     }
 }
 
@@ -560,26 +539,17 @@ mod tests {
         eph.healthy = false;
         let list = [Ephemeris::Kepler(eph)];
         assert_eq!(select(&list, sat, GpsTime::new(2114, 7200.0)), Err(EphemerisError::Unhealthy));
-        assert_eq!(
-            Ephemeris::Kepler(eph).state_at(GpsTime::new(2114, 30_000.0)),
-            Err(EphemerisError::Stale)
-        );
+        assert_eq!(Ephemeris::Kepler(eph).state_at(GpsTime::new(2114, 30_000.0)), Err(EphemerisError::Stale));
     }
 
     #[test]
     fn invalid_elements_are_refused() {
         let mut eph = ucr_g21();
         eph.e = 1.5;
-        assert_eq!(
-            Ephemeris::Kepler(eph).state_at(eph.toe),
-            Err(EphemerisError::InvalidElements)
-        );
+        assert_eq!(Ephemeris::Kepler(eph).state_at(eph.toe), Err(EphemerisError::InvalidElements));
         eph.e = 0.01;
         eph.sqrt_a = f64::NAN;
-        assert_eq!(
-            Ephemeris::Kepler(eph).state_at(eph.toe),
-            Err(EphemerisError::InvalidElements)
-        );
+        assert_eq!(Ephemeris::Kepler(eph).state_at(eph.toe), Err(EphemerisError::InvalidElements));
     }
 
     #[test]

@@ -56,11 +56,7 @@ pub fn geodetic_to_ecef(g: &Geodetic) -> Vec3 {
     let (sinp, cosp) = (libm::sin(g.lat), libm::cos(g.lat));
     let (sinl, cosl) = (libm::sin(g.lon), libm::cos(g.lon));
     let v = WGS84_A / libm::sqrt(1.0 - WGS84_E2 * sinp * sinp);
-    Vec3::new(
-        (v + g.height) * cosp * cosl,
-        (v + g.height) * cosp * sinl,
-        (v * (1.0 - WGS84_E2) + g.height) * sinp,
-    )
+    Vec3::new((v + g.height) * cosp * cosl, (v + g.height) * cosp * sinl, (v * (1.0 - WGS84_E2) + g.height) * sinp)
 }
 
 /// The rotation from ECEF to the local East-North-Up frame at `at` (rows: E, N, U).

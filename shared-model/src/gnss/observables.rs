@@ -166,9 +166,7 @@ fn transmission_near(eph: &Ephemeris, near: &SatState, t_near: GpsTime, t_rx: Gp
 }
 
 fn range_rate(obs: &Observation, frequency: f64, state: &SatState) -> Option<f64> {
-    obs.doppler
-        .filter(|d| d.is_finite())
-        .map(|d| -d * SPEED_OF_LIGHT / frequency + SPEED_OF_LIGHT * state.clock_drift)
+    obs.doppler.filter(|d| d.is_finite()).map(|d| -d * SPEED_OF_LIGHT / frequency + SPEED_OF_LIGHT * state.clock_drift)
 }
 
 /// Undifferenced measurement of one rover observation.
@@ -211,28 +209,17 @@ pub fn single_differenced(
     let (base_range, base_los) = range_with_sagnac(&base_ud.sat_pos, base_pos);
     let base_rate = base_ud.range_rate.map(|rr| rr - base_los.dot(&base_ud.sat_vel));
     let base_offset = base_ud.code - base_range;
-    Ok(Measurement {
-        code: ud.code - base_offset,
-        base_offset,
-        range_rate: ud.range_rate.zip(base_rate).map(|(r, b)| r - b),
-        base_cn0: base.cn0,
-        ..ud
-    })
+    Ok(Measurement { code: ud.code - base_offset, base_offset, range_rate: ud.range_rate.zip(base_rate).map(|(r, b)| r - b), base_cn0: base.cn0, ..ud })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gnss::selftest::reference_ephemeris as ucr_g21;
     use crate::gnss::satellite::Constellation;
+    use crate::gnss::selftest::reference_ephemeris as ucr_g21;
 
     fn obs(code: f64) -> Observation {
-        Observation {
-            sat: SatId { constellation: Constellation::Gps, prn: 21 },
-            code,
-            doppler: Some(-798.468),
-            cn0: Some(46.0),
-        }
+        Observation { sat: SatId { constellation: Constellation::Gps, prn: 21 }, code, doppler: Some(-798.468), cn0: Some(46.0) }
     }
 
     #[test]
@@ -294,9 +281,6 @@ mod tests {
             assert_eq!(undifferenced(&obs(bad), t, &eph), Err(MeasurementError::ImplausibleCode));
         }
         let late = GpsTime::new(2114, 50_000.0);
-        assert_eq!(
-            undifferenced(&obs(2e7), late, &eph),
-            Err(MeasurementError::Ephemeris(EphemerisError::Stale))
-        );
+        assert_eq!(undifferenced(&obs(2e7), late, &eph), Err(MeasurementError::Ephemeris(EphemerisError::Stale)));
     }
 }

@@ -27,12 +27,7 @@ pub const FREQ_GLO_L1_STEP: f64 = 0.5625e6;
 
 impl Constellation {
     /// All constellations in clock-index order.
-    pub const ALL: [Constellation; CONSTELLATIONS] = [
-        Constellation::Gps,
-        Constellation::Galileo,
-        Constellation::BeiDou,
-        Constellation::Glonass,
-    ];
+    pub const ALL: [Constellation; CONSTELLATIONS] = [Constellation::Gps, Constellation::Galileo, Constellation::BeiDou, Constellation::Glonass];
 
     /// Index of this constellation's clock bias in the solution state (0..4).
     pub const fn index(self) -> usize {

@@ -3,7 +3,7 @@
 //! printed by the firmware under QEMU with the host's (bit-exactness of the core on both
 //! targets).
 
-use crate::gnss::ephemeris::{EphemerisError, KeplerEphemeris, SatState, Ephemeris};
+use crate::gnss::ephemeris::{Ephemeris, EphemerisError, KeplerEphemeris, SatState};
 use crate::gnss::satellite::{Constellation, SatId};
 use crate::gnss::time::GpsTime;
 

@@ -174,10 +174,7 @@ impl GpsTime {
             return Err(TimeError::BeforeGpsEpoch);
         }
         let week = (days / 7) as i32;
-        let tow = (days % 7) as f64 * SECONDS_PER_DAY
-            + f64::from(cal.hour) * 3600.0
-            + f64::from(cal.minute) * 60.0
-            + cal.second;
+        let tow = (days % 7) as f64 * SECONDS_PER_DAY + f64::from(cal.hour) * 3600.0 + f64::from(cal.minute) * 60.0 + cal.second;
         Ok(GpsTime::new(week, tow))
     }
 
@@ -189,14 +186,7 @@ impl GpsTime {
         let sod = self.tow - day_of_week * SECONDS_PER_DAY;
         let hour = libm::floor(sod / 3600.0);
         let minute = libm::floor((sod - hour * 3600.0) / 60.0);
-        Calendar {
-            year,
-            month,
-            day,
-            hour: hour as u8,
-            minute: minute as u8,
-            second: sod - hour * 3600.0 - minute * 60.0,
-        }
+        Calendar { year, month, day, hour: hour as u8, minute: minute as u8, second: sod - hour * 3600.0 - minute * 60.0 }
     }
 
     /// A GPS-time instant from a UTC calendar date (leap seconds applied).
@@ -211,9 +201,7 @@ impl GpsTime {
     pub fn from_glonass(cal: Calendar) -> Result<GpsTime, TimeError> {
         cal.validate()?;
         let as_if_gps = GpsTime::from_calendar(cal)?.add_seconds(-GLONASS_UTC_OFFSET_S);
-        let utc_day = i64::from(as_if_gps.week) * 7
-            + libm::floor(as_if_gps.tow / SECONDS_PER_DAY) as i64
-            + GPS_EPOCH_UNIX_DAYS;
+        let utc_day = i64::from(as_if_gps.week) * 7 + libm::floor(as_if_gps.tow / SECONDS_PER_DAY) as i64 + GPS_EPOCH_UNIX_DAYS;
         Ok(as_if_gps.add_seconds(f64::from(leap_seconds_at_utc_day(utc_day))))
     }
 
@@ -236,20 +224,14 @@ impl GpsTime {
     /// GPST − UTC (leap seconds) in force at this instant.
     pub fn leap_seconds(self) -> i32 {
         // Leap seconds change at UTC midnight; a few seconds of ambiguity on that day only.
-        let day = i64::from(self.week) * 7
-            + libm::floor(self.tow / SECONDS_PER_DAY) as i64
-            + GPS_EPOCH_UNIX_DAYS;
+        let day = i64::from(self.week) * 7 + libm::floor(self.tow / SECONDS_PER_DAY) as i64 + GPS_EPOCH_UNIX_DAYS;
         leap_seconds_at_utc_day(day)
     }
 }
 
 /// GPST − UTC on a UTC day given as days since 1970-01-01.
 fn leap_seconds_at_utc_day(day: i64) -> i32 {
-    LEAP_SECONDS
-        .iter()
-        .rev()
-        .find(|(from, _)| day >= *from)
-        .map_or(0, |(_, leap)| *leap)
+    LEAP_SECONDS.iter().rev().find(|(from, _)| day >= *from).map_or(0, |(_, leap)| *leap)
 }
 
 /// The full week number congruent to `truncated_week` modulo `modulus` (1024 for the GPS
@@ -261,10 +243,7 @@ pub fn resolve_week_rollover(truncated_week: u16, modulus: u16, reference_week: 
     }
     let m = i32::from(modulus);
     let base = reference_week - reference_week.rem_euclid(m) + i32::from(truncated_week) % m;
-    [base - m, base, base + m]
-        .into_iter()
-        .min_by_key(|w| (w - reference_week).abs())
-        .unwrap_or(base)
+    [base - m, base, base + m].into_iter().min_by_key(|w| (w - reference_week).abs()).unwrap_or(base)
 }
 
 #[cfg(test)]

@@ -77,8 +77,7 @@ impl Exclusion {
     /// Number of rules.
     pub const RULES: usize = 7;
     /// Rule names, in bit order.
-    pub const NAMES: [&'static str; Self::RULES] =
-        ["azimuth", "elevation", "cn0", "range_rate", "doppler_residual", "code_residual", "missing"];
+    pub const NAMES: [&'static str; Self::RULES] = ["azimuth", "elevation", "cn0", "range_rate", "doppler_residual", "code_residual", "missing"];
 
     /// Whether the token goes to the network.
     pub fn included(self) -> bool {
@@ -263,9 +262,9 @@ impl Tokenizer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fix::solver::{Pvt, SatFit};
     use crate::gnss::observables::Measurement;
     use crate::gnss::satellite::Constellation;
-    use crate::fix::solver::{Pvt, SatFit};
     use crate::{Mat3, Vec3};
 
     const TEMPLATE: Cn0Template = Cn0Template { cn0: [30.0, 35.0, 38.0, 41.0, 43.0, 45.0, 46.0, 47.0, 48.0] };
@@ -302,11 +301,7 @@ mod tests {
     fn fix(tow: f64, mode: Mode, meas: &[Measurement], fits: &[SatFit]) -> BaselineFix {
         let t = GpsTime::new(2114, tow);
         BaselineFix {
-            epoch: crate::fix::baseline::EpochMeasurements {
-                mode,
-                measurements: meas.iter().copied().collect(),
-                rejections: Default::default(),
-            },
+            epoch: crate::fix::baseline::EpochMeasurements { mode, measurements: meas.iter().copied().collect(), rejections: Default::default() },
             pvt: Pvt {
                 pos: Vec3::new(-2_430_550.0, -4_703_759.0, 3_544_971.0),
                 clocks: [Some(0.0), None, None, None],

@@ -51,7 +51,13 @@ impl<P: Protocol, const N: usize> Default for FrameDecoder<P, N> {
 impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
     /// An empty decoder (`const`, for a firmware `static`).
     pub const fn new() -> Self {
-        FrameDecoder { buf: [0; N], len: 0, consumed: 0, stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, skipped_bytes: 0 }, protocol: PhantomData }
+        FrameDecoder {
+            buf: [0; N],
+            len: 0,
+            consumed: 0,
+            stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, skipped_bytes: 0 },
+            protocol: PhantomData,
+        }
     }
 
     /// Forgets every byte and counter (in place).

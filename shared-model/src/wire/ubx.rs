@@ -6,10 +6,10 @@
 //! [`crate::wire::framing::FrameDecoder`] (resynchronization after garbage, corrupt or truncated
 //! frames; never panics).
 
-use crate::wire::framing::{self, Protocol};
 use crate::gnss::observables::{ObsEpoch, Observation};
 use crate::gnss::satellite::{Constellation, SatId};
 use crate::gnss::time::GpsTime;
+use crate::wire::framing::{self, Protocol};
 
 /// UBX sync characters.
 pub const SYNC: [u8; 2] = [0xB5, 0x62];
@@ -92,10 +92,10 @@ fn f32_at(p: &[u8], at: usize) -> Option<f32> {
 /// UBX gnssId and the main-signal sigIds DLE-PVT uses.
 fn main_signal(gnss_id: u8, sig_id: u8) -> Option<Constellation> {
     match (gnss_id, sig_id) {
-        (0, 0) => Some(Constellation::Gps),            // L1 C/A
+        (0, 0) => Some(Constellation::Gps),              // L1 C/A
         (2, 0) | (2, 1) => Some(Constellation::Galileo), // E1 C / E1 B
         (3, 0) | (3, 1) => Some(Constellation::BeiDou),  // B1I D1 / D2
-        (6, 0) => Some(Constellation::Glonass),        // L1OF
+        (6, 0) => Some(Constellation::Glonass),          // L1OF
         _ => None,
     }
 }
@@ -221,7 +221,9 @@ mod tests {
 
     fn epoch() -> ObsEpoch {
         let mut e = ObsEpoch::new(GpsTime::new(2114, 5783.994));
-        for (c, prn, cn0) in [(Constellation::Gps, 24, 40.0), (Constellation::BeiDou, 20, 50.0), (Constellation::Glonass, 7, 33.0), (Constellation::Galileo, 3, 45.0)] {
+        for (c, prn, cn0) in
+            [(Constellation::Gps, 24, 40.0), (Constellation::BeiDou, 20, 50.0), (Constellation::Glonass, 7, 33.0), (Constellation::Galileo, 3, 45.0)]
+        {
             let sat = SatId::new(c, prn).unwrap();
             e.push(Observation { sat, code: 21_710_986.981 + f64::from(prn), doppler: Some(-1528.782), cn0: Some(cn0) }).unwrap();
         }

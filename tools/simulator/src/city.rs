@@ -179,13 +179,13 @@ impl City {
             lo..=hi
         };
         let (xs, ys) = (span(px), span(py));
-        xs.flat_map(move |i| ys.clone().map(move |j| (i * n + j) as usize))
-            .flat_map(move |c| self.cells[c].iter().map(move |&k| &self.buildings[k]))
-            .filter(move |b| {
+        xs.flat_map(move |i| ys.clone().map(move |j| (i * n + j) as usize)).flat_map(move |c| self.cells[c].iter().map(move |&k| &self.buildings[k])).filter(
+            move |b| {
                 let dx = (b.x0 - px).max(px - b.x1).max(0.0);
                 let dy = (b.y0 - py).max(py - b.y1).max(0.0);
                 dx * dx + dy * dy <= reach * reach
-            })
+            },
+        )
     }
 
     /// Horizontal distance a ray from `from` in direction `dir` (unit) travels before it is
@@ -217,11 +217,7 @@ impl City {
 
     /// Metres of tree crown the ray crosses.
     pub fn foliage_m(&self, from: &Vec3, dir: &Vec3) -> f64 {
-        self.trees
-            .iter()
-            .filter_map(|t| ray_box(from, dir, [t.x0, t.y0, t.z0], [t.x1, t.y1, t.z1]))
-            .map(|(t0, t1)| (t1 - t0).max(0.0))
-            .sum()
+        self.trees.iter().filter_map(|t| ray_box(from, dir, [t.x0, t.y0, t.z0], [t.x1, t.y1, t.z1])).map(|(t0, t1)| (t1 - t0).max(0.0)).sum()
     }
 
     /// Knife-edge clearance of a blocked ray over the roof of the first building it enters:
@@ -254,9 +250,7 @@ impl City {
                 let mirrored = dir - n * (2.0 * cos);
                 let t = d / cos;
                 let p = from + mirrored * t;
-                let on_facade = p.z >= 0.0
-                    && p.z <= b.height
-                    && if n.x != 0.0 { p.y >= b.y0 && p.y <= b.y1 } else { p.x >= b.x0 && p.x <= b.x1 };
+                let on_facade = p.z >= 0.0 && p.z <= b.height && if n.x != 0.0 { p.y >= b.y0 && p.y <= b.y1 } else { p.x >= b.x0 && p.x <= b.x1 };
                 if !on_facade {
                     continue;
                 }

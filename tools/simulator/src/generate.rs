@@ -12,10 +12,10 @@
 //! by both receivers, `m` the multipath error of the tracked signal, `n` thermal noise from C/N0.
 
 use crate::city::{City, CityParams};
-use host_gnss::rng::Rng;
 use crate::signal::{clear_sky_cn0, code_noise_sigma, dll_error_chips, knife_edge_loss_db, range_rate_noise_sigma};
 use crate::trajectory::{drive, DriveParams};
 use host_gnss::rinex::nav::NavData;
+use host_gnss::rng::Rng;
 use host_gnss::scenario::Category;
 use shared_model::gnss::atmosphere::{saastamoinen, Klobuchar};
 use shared_model::gnss::ephemeris::select;
@@ -97,13 +97,27 @@ impl SimConfig {
     /// The configuration of a preset (duration 600 s at 1 Hz; change the fields to vary it).
     pub fn preset(p: Preset) -> SimConfig {
         let (city, cruise, turn, stops) = match p {
-            Preset::Open => (CityParams { blocks: 6, block_m: 300.0, street_m: 40.0, fill: 0.08, height_m: (3.0, 10.0), tree_probability: 0.2 }, 25.0, 8.0, 0.05),
-            Preset::Medium => (CityParams { blocks: 10, block_m: 100.0, street_m: 25.0, fill: 0.75, height_m: (8.0, 25.0), tree_probability: 0.5 }, 12.0, 5.0, 0.25),
-            Preset::Deep => (CityParams { blocks: 12, block_m: 70.0, street_m: 25.0, fill: 0.85, height_m: (25.0, 110.0), tree_probability: 0.3 }, 8.0, 4.0, 0.35),
+            Preset::Open => {
+                (CityParams { blocks: 6, block_m: 300.0, street_m: 40.0, fill: 0.08, height_m: (3.0, 10.0), tree_probability: 0.2 }, 25.0, 8.0, 0.05)
+            }
+            Preset::Medium => {
+                (CityParams { blocks: 10, block_m: 100.0, street_m: 25.0, fill: 0.75, height_m: (8.0, 25.0), tree_probability: 0.5 }, 12.0, 5.0, 0.25)
+            }
+            Preset::Deep => {
+                (CityParams { blocks: 12, block_m: 70.0, street_m: 25.0, fill: 0.85, height_m: (25.0, 110.0), tree_probability: 0.3 }, 8.0, 4.0, 0.35)
+            }
         };
         SimConfig {
             city,
-            drive: DriveParams { cruise_mps: cruise, turn_mps: turn, accel_mps2: 2.0, stop_probability: stops, stop_s: (5.0, 30.0), lane_offset_m: 3.0, antenna_m: 1.5 },
+            drive: DriveParams {
+                cruise_mps: cruise,
+                turn_mps: turn,
+                accel_mps2: 2.0,
+                stop_probability: stops,
+                stop_s: (5.0, 30.0),
+                lane_offset_m: 3.0,
+                antenna_m: 1.5,
+            },
             rate_hz: 1.0,
             duration_s: 600.0,
             origin: Geodetic { lat: 52.5f64.to_radians(), lon: 13.4f64.to_radians(), height: 40.0 },
@@ -304,10 +318,9 @@ pub fn simulate(cfg: &SimConfig, nav: &NavData, start: GpsTime, seed: u64) -> Si
         }
         let rover_ecef = origin_ecef + to_ecef * pose.pos;
         out.truth.push((t, rover_ecef));
-        for (is_rover, pos, local, vel_local, clock) in [
-            (true, rover_ecef, pose.pos, pose.vel, &rover_clock),
-            (false, base_position, base_local, Vec3::zeros(), &base_clock),
-        ] {
+        for (is_rover, pos, local, vel_local, clock) in
+            [(true, rover_ecef, pose.pos, pose.vel, &rover_clock), (false, base_position, base_local, Vec3::zeros(), &base_clock)]
+        {
             let tag = t.add_seconds(clock.bias / SPEED_OF_LIGHT);
             let mut epoch = ObsEpoch::new(tag);
             let geo = ecef_to_geodetic(&pos);
@@ -353,9 +366,23 @@ pub fn simulate(cfg: &SimConfig, nav: &NavData, start: GpsTime, seed: u64) -> Si
                 let rate = los.dot(&(state.vel - vel)) + clock.drift - SPEED_OF_LIGHT * state.clock_drift + extra_rate + rate_noise;
                 let cn0_reported = cn0.round();
                 let _ = epoch.push(Observation { sat: *sat, code, doppler: Some(-rate / lambda), cn0: Some(cn0_reported) });
-                out.observations.push(ObservationTruth { tag, rover: is_rover, sat: *sat, kind, multipath_m: multipath, noise_m: code_noise, atmosphere_m: atmosphere, model_error_m: model_error, cn0: cn0_reported });
+                out.observations.push(ObservationTruth {
+                    tag,
+                    rover: is_rover,
+                    sat: *sat,
+                    kind,
+                    multipath_m: multipath,
+                    noise_m: code_noise,
+                    atmosphere_m: atmosphere,
+                    model_error_m: model_error,
+                    cn0: cn0_reported,
+                });
             }
-            if is_rover { out.rover.push(epoch) } else { out.base.push(epoch) }
+            if is_rover {
+                out.rover.push(epoch)
+            } else {
+                out.base.push(epoch)
+            }
         }
     }
     out
@@ -371,8 +398,12 @@ pub fn default_start(nav: &NavData) -> Option<GpsTime> {
     candidates.sort_by(|a, b| a.diff(*b).total_cmp(&0.0));
     candidates.dedup();
     let visible = |t: GpsTime| sats.iter().filter(|s| select(&nav.ephemerides, **s, t).is_ok()).count();
-    candidates.into_iter().map(|t| (visible(t), t)).fold(None, |best: Option<(usize, GpsTime)>, (n, t)| match best {
-        Some((b, _)) if b >= n => best,
-        _ => Some((n, t)),
-    }).map(|(_, t)| t)
+    candidates
+        .into_iter()
+        .map(|t| (visible(t), t))
+        .fold(None, |best: Option<(usize, GpsTime)>, (n, t)| match best {
+            Some((b, _)) if b >= n => best,
+            _ => Some((n, t)),
+        })
+        .map(|(_, t)| t)
 }

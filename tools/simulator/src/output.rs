@@ -11,7 +11,15 @@ use std::path::{Path, PathBuf};
 
 /// Writes the scenario `name` into `dir` (created if needed); returns the manifest's path.
 /// With `undifferenced`, the manifest asks for UD processing (the base files are still written).
-pub fn write_scenario(dir: &Path, name: &str, category: Category, description: &str, sim: &Simulated, nav_files: &[PathBuf], undifferenced: bool) -> io::Result<PathBuf> {
+pub fn write_scenario(
+    dir: &Path,
+    name: &str,
+    category: Category,
+    description: &str,
+    sim: &Simulated,
+    nav_files: &[PathBuf],
+    undifferenced: bool,
+) -> io::Result<PathBuf> {
     std::fs::create_dir_all(dir)?;
     let approx = sim.truth.first().map(|t| t.1).unwrap_or_default();
     std::fs::write(dir.join("rover.obs"), obs_text(&sim.rover, "dlepvt simulate", "SIM ROVER", &approx))?;

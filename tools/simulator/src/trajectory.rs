@@ -58,7 +58,13 @@ fn plan(city: &City, p: &DriveParams, legs_needed: usize, rng: &mut Rng) -> Vec<
     while legs.len() < legs_needed {
         // Prefer straight on; turn when the grid ends or at random.
         let r = rng.uniform();
-        let mut options = if r < 0.6 { vec![0, 1, 3] } else if r < 0.8 { vec![1, 0, 3] } else { vec![3, 0, 1] };
+        let mut options = if r < 0.6 {
+            vec![0, 1, 3]
+        } else if r < 0.8 {
+            vec![1, 0, 3]
+        } else {
+            vec![3, 0, 1]
+        };
         options.push(2);
         let turn = options
             .into_iter()
@@ -75,13 +81,7 @@ fn plan(city: &City, p: &DriveParams, legs_needed: usize, rng: &mut Rng) -> Vec<
         heading = new_heading;
         let (di, dj) = dirs[heading];
         let stop_after = if rng.chance(p.stop_probability) { rng.range(p.stop_s.0, p.stop_s.1) } else { 0.0 };
-        legs.push(Leg {
-            start: (i as f64 * pitch, j as f64 * pitch),
-            dir: (di as f64, dj as f64),
-            length: pitch,
-            turn_after: false,
-            stop_after,
-        });
+        legs.push(Leg { start: (i as f64 * pitch, j as f64 * pitch), dir: (di as f64, dj as f64), length: pitch, turn_after: false, stop_after });
         i += di;
         j += dj;
     }
@@ -100,7 +100,13 @@ pub fn drive(city: &City, p: &DriveParams, duration_s: f64, rate_hz: f64, rng: &
     while next_sample < samples {
         let l = &legs[leg.min(legs.len() - 1)];
         let to_end = l.length - s;
-        let end_speed = if l.stop_after > 0.0 { 0.0 } else if l.turn_after { p.turn_mps } else { p.cruise_mps };
+        let end_speed = if l.stop_after > 0.0 {
+            0.0
+        } else if l.turn_after {
+            p.turn_mps
+        } else {
+            p.cruise_mps
+        };
         let target = p.cruise_mps.min((end_speed * end_speed + 2.0 * p.accel_mps2 * to_end.max(0.0)).sqrt());
         let moving = wait <= 0.0;
         let accel = if !moving { -v / STEP_S } else { ((target - v) / STEP_S).clamp(-p.accel_mps2, p.accel_mps2) };
@@ -142,7 +148,8 @@ mod tests {
     fn the_drive_stays_on_streets_with_bounded_speed() {
         let params = CityParams { blocks: 5, block_m: 80.0, street_m: 20.0, fill: 0.9, height_m: (10.0, 50.0), tree_probability: 0.0 };
         let city = City::generate(params, &mut Rng::new(1));
-        let p = DriveParams { cruise_mps: 12.0, turn_mps: 4.0, accel_mps2: 2.0, stop_probability: 0.3, stop_s: (5.0, 20.0), lane_offset_m: 3.0, antenna_m: 1.5 };
+        let p =
+            DriveParams { cruise_mps: 12.0, turn_mps: 4.0, accel_mps2: 2.0, stop_probability: 0.3, stop_s: (5.0, 20.0), lane_offset_m: 3.0, antenna_m: 1.5 };
         let poses = drive(&city, &p, 600.0, 1.0, &mut Rng::new(2));
         assert_eq!(poses.len(), 600);
         let pitch = city.pitch();

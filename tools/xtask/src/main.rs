@@ -1,7 +1,8 @@
 //! `cargo xtask <task>`: project automation.
 //!
 //! `test`: installs what is missing (the thumbv7em target, qemu-system-arm when apt-get is
-//! available, defmt-print with `cargo install`), builds and clippy-checks `shared-model` and the firmware for the Cortex-M4F,
+//! available, defmt-print with `cargo install`), checks the formatting (`cargo fmt --check`,
+//! `rustfmt.toml`), builds and clippy-checks `shared-model` and the firmware for the Cortex-M4F,
 //! checks the firmware's size snapshot, runs the firmware under QEMU and compares its output
 //! with the host's (the system tests), and runs every
 //! workspace test, then the blob and forward-pass tests once more with shared-model's
@@ -60,6 +61,7 @@ fn ensure_qemu() -> bool {
 
 fn test() -> Result<(), String> {
     ensure_target()?;
+    run(cargo().args(["fmt", "--all", "--check"]))?;
     run(cargo().args(["clippy", "-p", "shared-model", "--target", TARGET, "--", "-D", "warnings"]))?;
     // The STM32F405 link (QEMU netduinoplus2), copied to firmware-netduinoplus2 for the
     // system tests (bench/firmware_instructions.sh links its own mps2-an386 build).
@@ -108,9 +110,8 @@ fn run_counting(cmd: &mut Command, passed: &mut u64, failed: &mut u64) -> Result
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             println!("{line}");
             if let Some(rest) = line.strip_prefix("test result: ") {
-                let count = |word: &str| {
-                    rest.split(';').find_map(|part| part.trim().strip_suffix(word).and_then(|n| n.trim().rsplit(' ').next()?.parse::<u64>().ok()))
-                };
+                let count =
+                    |word: &str| rest.split(';').find_map(|part| part.trim().strip_suffix(word).and_then(|n| n.trim().rsplit(' ').next()?.parse::<u64>().ok()));
                 *passed += count("passed").unwrap_or(0);
                 *failed += count("failed").unwrap_or(0);
             }
@@ -131,7 +132,8 @@ fn ensure_defmt_print() -> bool {
     if present() {
         return true;
     }
-    let home = std::env::var_os("CARGO_HOME").map(std::path::PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".cargo")));
+    let home =
+        std::env::var_os("CARGO_HOME").map(std::path::PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".cargo")));
     if let Some(bin) = home.map(|h| h.join("bin")) {
         let path = std::env::var_os("PATH").unwrap_or_default();
         let joined = std::env::join_paths(std::iter::once(bin).chain(std::env::split_paths(&path))).unwrap_or(path);

@@ -21,9 +21,9 @@
 //! - CRC-32 of everything before it.
 
 use super::{CONSTELLATIONS, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_HIDDEN, OUTPUTS};
-use crate::wire::crc32::crc32;
 use crate::learned::tokens::{Cn0Template, MP_INDICATORS, TEMPLATE_BINS};
 use crate::learned::window::{FeatureStats, MeanStd, WINDOW};
+use crate::wire::crc32::crc32;
 
 /// First eight bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"DLEPVTWB";
@@ -42,7 +42,8 @@ const fn linear(out: usize, inp: usize) -> usize {
 const NORM: usize = 2 * D_MODEL;
 const ATTENTION: usize = 4 * linear(D_MODEL, D_MODEL);
 const FEED_FORWARD: usize = linear(D_FF, D_MODEL) + linear(D_MODEL, D_FF);
-const EMBEDDING: usize = CONSTELLATIONS * D_MODEL + WINDOW * D_MODEL + linear(D_MODEL, 1) + linear(D_MODEL, 3) + linear(D_MODEL, 4) + linear(D_MODEL, MP_INDICATORS);
+const EMBEDDING: usize =
+    CONSTELLATIONS * D_MODEL + WINDOW * D_MODEL + linear(D_MODEL, 1) + linear(D_MODEL, 3) + linear(D_MODEL, 4) + linear(D_MODEL, MP_INDICATORS);
 const ENCODER_BLOCK: usize = ATTENTION + NORM + FEED_FORWARD + NORM;
 const DECODER_BLOCK: usize = 2 * ATTENTION + 3 * NORM + FEED_FORWARD;
 const HEAD: usize = linear(HEAD_HIDDEN, D_MODEL) + linear(OUTPUTS, HEAD_HIDDEN);
@@ -187,7 +188,9 @@ impl core::fmt::Display for BlobError {
             BlobError::Truncated { found } => write!(f, "weights blob truncated ({found} bytes)"),
             BlobError::BadMagic => write!(f, "not a DLE-PVT weights blob (bad magic)"),
             BlobError::Version { found } => write!(f, "weights blob version {found}, this build reads version {VERSION}"),
-            BlobError::Dimensions { found } => write!(f, "weights blob for dimensions {found:?}, this build is {DIMENSIONS:?} (d_model, heads, d_ff, encoder, decoder, head hidden, window)"),
+            BlobError::Dimensions { found } => {
+                write!(f, "weights blob for dimensions {found:?}, this build is {DIMENSIONS:?} (d_model, heads, d_ff, encoder, decoder, head hidden, window)")
+            }
             BlobError::Length { expected, found } => write!(f, "weights blob length {found}, version {VERSION} needs {expected}"),
             BlobError::Checksum { stored, computed } => write!(f, "weights blob damaged: CRC-32 {computed:#010x}, stored {stored:#010x}"),
             BlobError::Quantization { record } => write!(f, "weights blob: invalid quantization parameters in integer record {record}"),
@@ -438,11 +441,7 @@ impl<'a> Blob<'a> {
 
     /// Feature standardization of the training split.
     pub fn feature_stats(&self) -> FeatureStats {
-        FeatureStats {
-            time: self.moments(0),
-            velocity: [self.moments(1), self.moments(2), self.moments(3)],
-            mp: core::array::from_fn(|i| self.moments(4 + i)),
-        }
+        FeatureStats { time: self.moments(0), velocity: [self.moments(1), self.moments(2), self.moments(3)], mp: core::array::from_fn(|i| self.moments(4 + i)) }
     }
 
     /// Correction standardization of the training split.

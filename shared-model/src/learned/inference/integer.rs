@@ -11,12 +11,12 @@
 //! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
-use core::ops::Range;
 use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, widen, DotI8, ExpTable, ReferenceDot};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
 use crate::learned::window::{WindowTensors, WINDOW};
+use core::ops::Range;
 
 /// Quantized probability of weight 1.
 pub const PROBABILITY_ONE: f32 = 32767.0;
@@ -50,7 +50,11 @@ impl Default for IntScratch {
 impl IntScratch {
     /// Zeroed scratch (`const`, for a firmware `static`).
     pub const fn new() -> Self {
-        IntScratch { embedded: [[0.0; D_MODEL]; WINDOW], x: [[0.0; D_MODEL]; WINDOW], kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; WINDOW]; D_MODEL] } }
+        IntScratch {
+            embedded: [[0.0; D_MODEL]; WINDOW],
+            x: [[0.0; D_MODEL]; WINDOW],
+            kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; WINDOW]; D_MODEL] },
+        }
     }
 }
 
@@ -73,7 +77,14 @@ impl<'a> Readers<'a, '_> {
     }
 }
 
-fn attention_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, kv: &mut KeysValues) -> Result<(), BlobError> {
+fn attention_block<K: DotI8>(
+    r: &mut Readers<'_, '_>,
+    x: &mut Activations,
+    memory: Option<&Activations>,
+    len: usize,
+    rows: Range<usize>,
+    kv: &mut KeysValues,
+) -> Result<(), BlobError> {
     let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);

@@ -3,11 +3,11 @@
 //! `window × window × heads` tensor), and keys/values of padding are never computed.
 
 use super::blob::{Blob, BlobError, Cursor, LinearF32};
-use core::ops::Range;
 use super::kernels::{layer_norm, linear, relu, softmax};
 use super::{Activations, HeadOutputs, Row, CONSTELLATIONS, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM, HEAD_HIDDEN, OUTPUTS};
 use crate::learned::tokens::MP_INDICATORS;
 use crate::learned::window::{WindowTensors, WINDOW};
+use core::ops::Range;
 
 /// Working memory of a forward pass (4 × window × d_model f32, 51 KiB): the token embedding
 /// (later the decoder stream), the encoder stream, and the keys and values of one attention.
@@ -106,8 +106,17 @@ impl<'a, O: Observer> Pass<'a, '_, O> {
 
 /// `x[i] = LN(x[i] + Attention(x[i], memory))` for the query `rows`, keys and values from the
 /// first `len` rows of `memory` (or `x`); `k`, `v` scratch.
-fn attention_block<O: Observer>(p: &mut Pass<'_, '_, O>, x: &mut Activations, memory: Option<&Activations>, len: usize, rows: Range<usize>, k: &mut Activations, v: &mut Activations) -> Result<(), BlobError> {
-    let ((iq, wq), (ik, wk), (iv, wv), (io, wo)) = (p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?);
+fn attention_block<O: Observer>(
+    p: &mut Pass<'_, '_, O>,
+    x: &mut Activations,
+    memory: Option<&Activations>,
+    len: usize,
+    rows: Range<usize>,
+    k: &mut Activations,
+    v: &mut Activations,
+) -> Result<(), BlobError> {
+    let ((iq, wq), (ik, wk), (iv, wv), (io, wo)) =
+        (p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?, p.linear(D_MODEL, D_MODEL)?);
     let norm = p.c.norm()?;
     let layer = p.attention;
     p.attention += 1;
@@ -189,7 +198,14 @@ pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut Sc
 }
 
 /// [`forward_from`], showing `observer` the values at the integer path's quantization points.
-pub fn forward_observed<O: Observer>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut Scratch, out: &mut HeadOutputs, observer: &mut O) -> Result<(), BlobError> {
+pub fn forward_observed<O: Observer>(
+    blob: &Blob<'_>,
+    t: &WindowTensors,
+    first: usize,
+    s: &mut Scratch,
+    out: &mut HeadOutputs,
+    observer: &mut O,
+) -> Result<(), BlobError> {
     let mut p = Pass { c: blob.f32_cursor(), observer, linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut p.c, t, &mut s.embedded)?;

@@ -8,10 +8,10 @@
 //! times resolved against a reference time. Malformed bytes give errors, never panics.
 
 use crate::gnss::ephemeris::{Ephemeris, GlonassEphemeris, KeplerEphemeris};
-use crate::wire::framing::{self, Protocol};
 use crate::gnss::observables::ObsEpoch;
 use crate::gnss::satellite::{Constellation, SatId};
 use crate::gnss::time::{resolve_week_rollover, GpsTime, SECONDS_PER_WEEK};
+use crate::wire::framing::{self, Protocol};
 use crate::{Vec3, SPEED_OF_LIGHT};
 use core::f64::consts::PI;
 use rtcm_rs::msg::{Msg1005T, Msg1019T, Msg1020T, Msg1042T, Msg1046T};
@@ -115,8 +115,12 @@ pub fn decode(frame: &[u8], reference: GpsTime) -> Result<BaseMessage, RtcmError
     }
     let message = MessageFrame::new(frame).map_err(|_| RtcmError::Malformed)?.get_message();
     match message {
-        Message::Msg1005(m) => Ok(BaseMessage::StationPosition(Vec3::new(m.antenna_ref_point_ecef_x_m, m.antenna_ref_point_ecef_y_m, m.antenna_ref_point_ecef_z_m))),
-        Message::Msg1006(m) => Ok(BaseMessage::StationPosition(Vec3::new(m.antenna_ref_point_ecef_x_m, m.antenna_ref_point_ecef_y_m, m.antenna_ref_point_ecef_z_m))),
+        Message::Msg1005(m) => {
+            Ok(BaseMessage::StationPosition(Vec3::new(m.antenna_ref_point_ecef_x_m, m.antenna_ref_point_ecef_y_m, m.antenna_ref_point_ecef_z_m)))
+        }
+        Message::Msg1006(m) => {
+            Ok(BaseMessage::StationPosition(Vec3::new(m.antenna_ref_point_ecef_x_m, m.antenna_ref_point_ecef_y_m, m.antenna_ref_point_ecef_z_m)))
+        }
         Message::Msg1019(m) => gps_ephemeris(&m, reference).map(BaseMessage::Ephemeris),
         Message::Msg1020(m) => glonass_ephemeris(&m, reference).map(BaseMessage::Ephemeris),
         Message::Msg1042(m) => beidou_ephemeris(&m, reference).map(BaseMessage::Ephemeris),
@@ -369,7 +373,8 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
 /// with the multiple-message flag clear; `glonass_channel` gives the GLONASS frequency
 /// channels. Returns the bytes written.
 pub fn encode_observations(epoch: &ObsEpoch, kind: MsmKind, station: u16, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
-    let present: heapless::Vec<Constellation, 4> = Constellation::ALL.iter().copied().filter(|c| epoch.observations.iter().any(|o| o.sat.constellation == *c)).collect();
+    let present: heapless::Vec<Constellation, 4> =
+        Constellation::ALL.iter().copied().filter(|c| epoch.observations.iter().any(|o| o.sat.constellation == *c)).collect();
     let mut written = 0;
     for (k, c) in present.iter().enumerate() {
         let more = k + 1 < present.len();

@@ -261,7 +261,11 @@ fn read(frame: &[u8], c: Constellation, kind: MsmKind, reference: GpsTime, emit:
         let Some(cell) = cell else { continue };
         let at = |offset: usize, width: usize, signed: bool| {
             let mut field = BitReader { data: frame, at: field_at(offset, width, cell) };
-            if signed { field.signed(width) } else { field.unsigned(width).map(|v| v as i64) }
+            if signed {
+                field.signed(width)
+            } else {
+                field.unsigned(width).map(|v| v as i64)
+            }
         };
         let fine = at(0, f.code_bits, true)?;
         let cn0 = at(cn0_at, f.cn0_bits, false)?;
@@ -286,7 +290,15 @@ fn read(frame: &[u8], c: Constellation, kind: MsmKind, reference: GpsTime, emit:
 /// The MSM frame (`kind`) of `epoch`'s observations of constellation `c` into `out`, the
 /// multiple-message flag set when `more`; `glonass_channel` gives the GLONASS channels.
 /// Returns the frame length; `None` when `out` is too small or more than 64 satellites.
-pub fn encode(c: Constellation, kind: MsmKind, epoch: &ObsEpoch, station: u16, more: bool, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
+pub fn encode(
+    c: Constellation,
+    kind: MsmKind,
+    epoch: &ObsEpoch,
+    station: u16,
+    more: bool,
+    glonass_channel: &dyn Fn(SatId) -> i8,
+    out: &mut [u8],
+) -> Option<usize> {
     let mut obs: heapless::Vec<&Observation, MAX_SATS> = epoch.observations.iter().filter(|o| o.sat.constellation == c).collect();
     // Satellite data in mask order (an epoch holds each satellite once).
     obs.sort_unstable_by_key(|o| o.sat.prn);
