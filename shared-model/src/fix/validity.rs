@@ -63,6 +63,8 @@ impl Validity {
 }
 
 /// The validity of the fit whose per-measurement results are `sats` (aligned with `meas`).
+// Kept out of line: its matrices stay out of the solver's stack frame on the MCU.
+#[inline(never)]
 pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
     const STATES: usize = 3 + CONSTELLATIONS;
     let mut normal = SMatrix::<f64, STATES, STATES>::zeros();
