@@ -7,7 +7,8 @@
 # Run from the repository root; needs qemu-system-arm and defmt-print (`cargo xtask test`
 # installs both).
 set -euo pipefail
-DLEPVT="cargo run --release -q -p tools --bin dlepvt --"
+# DLEPVT: the command that runs dlepvt (default: cargo run of the release build).
+DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
 cargo build -q -p firmware --release --target thumbv7em-none-eabihf --features board-mps2
 ELF=${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/firmware
 WORK=$(mktemp -d)

@@ -155,6 +155,11 @@ pub fn heatmaps_png(
     Ok(())
 }
 
+/// A file-name-safe form of a scenario name.
+pub fn file_stem(name: &str) -> String {
+    name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

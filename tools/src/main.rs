@@ -1,5 +1,6 @@
 //! `dlepvt`: the DLE-PVT command line.
 
+mod analysis_figures;
 mod analyze_cmd;
 mod audit_cmd;
 mod baseline_cmd;
