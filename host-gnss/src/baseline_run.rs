@@ -130,9 +130,9 @@ impl<'s> ReceiverStreams<'s> {
         let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
             let mut epochs = b.obs.epochs.clone();
             let mut repair = ClockJumpRepair::new();
-            for e in epochs.iter_mut() {
-                repair.repair(e);
-            }
+            // Base epochs with an inconsistent clock (damaged data) are left out, as the stream
+            // engine leaves them out.
+            epochs.retain_mut(|e| repair.repair(e).is_ok());
             base_clock_jumps = repair.jumps();
             epochs.sort_by(|x, y| x.time.diff(y.time).total_cmp(&0.0));
             (epochs, b.position)
@@ -181,12 +181,13 @@ pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut 
     let (mut fix, mut tokens) = (BaselineFix::EMPTY, heapless::Vec::new());
     for raw in streams.rover {
         let mut epoch = raw.clone();
-        driver.repair(&mut epoch);
+        // An inconsistent epoch fails its step (EpochFailure::InconsistentClock).
+        let _ = driver.repair(&mut epoch);
         let result = driver.step_into(&epoch, streams.base_for(epoch.time).as_ref(), &scenario.nav.ephemerides, &streams.klobuchar, &mut fix, &mut tokens);
         match &result {
             Ok(()) => run.rejections.add(&fix.epoch.rejections),
             Err(EpochFailure::Initial(e)) => run.rejections.add(&e.rejections),
-            Err(EpochFailure::NoBase) => {}
+            Err(EpochFailure::NoBase | EpochFailure::InconsistentClock) => {}
         }
         let result = result.map(|()| fix.clone());
         let error = result.as_ref().ok().and_then(|fix| error_at(scenario, fix.time, &fix.pvt.pos));

@@ -81,7 +81,8 @@ pub fn run_dle<N: Network>(
     for raw in streams.rover {
         progress();
         let mut epoch = raw.clone();
-        engine.repair(&mut epoch);
+        // An inconsistent epoch fails its step.
+        let _ = engine.repair(&mut epoch);
         let base = streams.base_for(epoch.time);
         if split.of(name, epoch.time.diff(start)) != Some(which) {
             engine.skip(&epoch, base.as_ref(), nav, &streams.klobuchar);

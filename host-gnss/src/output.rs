@@ -101,6 +101,7 @@ pub fn csv_text(run: &BaselineRun) -> String {
             Err(f) => {
                 let why = match f {
                     EpochFailure::NoBase => "no_base_epoch".to_string(),
+                    EpochFailure::InconsistentClock => "inconsistent_clock".to_string(),
                     EpochFailure::Initial(b) => format!("{:?}", b.solve).replace([' ', ',', '{', '}', ':'], ""),
                 };
                 let _ = writeln!(s, "{},{:.4},{why},,,,,,,,,,,,", e.tag.week(), e.tag.tow());

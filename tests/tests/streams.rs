@@ -6,6 +6,7 @@ use host_gnss::replay::replay;
 use host_gnss::scenario::load_scenario;
 use shared_model::engine::frames::RESULT_CLASS;
 use shared_model::engine::stream::StreamSummary;
+use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
 use shared_model::gnss::ephemeris::Ephemeris;
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
@@ -381,4 +382,62 @@ fn the_rovers_ionosphere_page_drives_ud_mode() {
     errors.sort_by(f64::total_cmp);
     eprintln!("UD stream DLE median 3D error {:.2} m", errors[errors.len() / 2]);
     assert!(errors[errors.len() / 2] < 15.0);
+}
+
+/// `rover` with the pseudoranges of the RXM-RAWX frames `which` (counted from 0) replaced by
+/// `code(original)`, checksums recomputed: damaged data that passes the framing.
+fn with_codes(rover: &[u8], which: &[(usize, fn(f64) -> f64)]) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut rest = rover;
+    let mut k = 0;
+    while rest.len() > 8 {
+        let len = 6 + u16::from_le_bytes([rest[4], rest[5]]) as usize + 2;
+        let (frame, tail) = rest.split_at(len);
+        rest = tail;
+        if (frame[2], frame[3]) != ubx::RXM_RAWX {
+            out.extend_from_slice(frame);
+            continue;
+        }
+        let mut body = frame[2..len - 2].to_vec();
+        if let Some((_, code)) = which.iter().find(|(n, _)| *n == k) {
+            for m in body[4 + 16..].chunks_mut(32) {
+                let c = code(f64::from_le_bytes(m[..8].try_into().unwrap()));
+                m[..8].copy_from_slice(&c.to_le_bytes());
+            }
+        }
+        out.extend_from_slice(&ubx::SYNC);
+        out.extend_from_slice(&body);
+        out.extend_from_slice(&ubx::checksum(&body));
+        k += 1;
+    }
+    out
+}
+
+#[test]
+fn checksum_valid_impossible_pseudoranges_cost_only_their_epochs() {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let streams = replay(&s, false, MsmKind::MSM7).unwrap();
+    let (clean, _) = run_streams(&streams.rover, &streams.base);
+    let clean = results(&clean);
+    // Beyond every orbit (1e21 m, +f64::MAX, −1e300: refused at decoding), and a 10 ms jump of
+    // every pseudorange (plausible values, no receiver clock jumps that far: the epoch is
+    // refused, the clock repair's state kept). With overflow checks on (test profile).
+    let damaged = with_codes(&streams.rover, &[(20, |_| 1e21), (40, |_| f64::MAX), (41, |_| -1e300), (60, |c| c + 10.0 * MILLISECOND_RANGE)]);
+    let (out, summary) = run_streams(&damaged, &streams.base);
+    let frames = results(&out);
+    assert_eq!(frames.len(), clean.len(), "{summary:?}");
+    let implausible: usize = [20, 40, 41].iter().map(|k| s.rover.epochs[*k].observations.len()).sum();
+    assert_eq!(summary.implausible_observations as usize, implausible, "{summary:?}");
+    let flags = |f: &[u8]| Frame::of(f).payload[10];
+    let tow = |f: &[u8]| f64::from_le_bytes(Frame::of(f).payload[2..10].try_into().unwrap());
+    for (k, (d, c)) in frames.iter().zip(&clean).enumerate() {
+        assert!(tow(d).is_finite() && tow(d) == tow(c), "epoch {k}: tow {} against {}", tow(d), tow(c));
+        if [20, 40, 41, 60].contains(&k) {
+            assert_eq!(flags(d) & 1, 0, "epoch {k}: no fix from damaged pseudoranges");
+        } else if k < 20 {
+            assert_eq!(d, c, "epoch {k}: before the first damage, bit for bit");
+        } else {
+            assert_eq!(flags(d) & 5, 5, "epoch {k}: every later epoch has its initial and DLE fix");
+        }
+    }
 }

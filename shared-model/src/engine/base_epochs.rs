@@ -34,6 +34,8 @@ pub(super) struct BaseState {
     pub(super) dropped_observations: u32,
     /// Ephemerides that gave way to newer ones of other satellites (table full).
     pub(super) evicted_ephemerides: u32,
+    /// Base epochs refused for an inconsistent clock.
+    pub(super) inconsistent_epochs: u32,
 }
 
 impl BaseState {
@@ -41,7 +43,7 @@ impl BaseState {
     pub(super) fn reset(&mut self) {
         self.ephemerides.clear();
         (self.station, self.building, self.latest, self.previous, self.ended) = (None, None, None, None, false);
-        (self.dropped_observations, self.evicted_ephemerides) = (0, 0);
+        (self.dropped_observations, self.evicted_ephemerides, self.inconsistent_epochs) = (0, 0, 0);
         self.clock = ClockJumpRepair::new();
     }
 
@@ -57,6 +59,7 @@ impl BaseState {
             clock: ClockJumpRepair::new(),
             dropped_observations: 0,
             evicted_ephemerides: 0,
+            inconsistent_epochs: 0,
         }
     }
 
@@ -73,12 +76,15 @@ impl BaseState {
         }
     }
 
-    /// The epoch being built becomes the latest complete one.
+    /// The epoch being built becomes the latest complete one, unless its clock is
+    /// inconsistent (damaged data): then its slot is free again and it is counted.
     pub(super) fn complete(&mut self) {
         let Some(b) = self.building.take() else { return };
-        if let Some(epoch) = self.slots.get_mut(b) {
-            self.clock.repair(epoch);
-            self.dropped_observations = self.dropped_observations.saturating_add(u32::from(epoch.dropped));
+        let Some(epoch) = self.slots.get_mut(b) else { return };
+        self.dropped_observations = self.dropped_observations.saturating_add(u32::from(epoch.dropped));
+        if self.clock.repair(epoch).is_err() {
+            self.inconsistent_epochs = self.inconsistent_epochs.saturating_add(1);
+            return;
         }
         self.previous = self.latest.replace(b);
     }

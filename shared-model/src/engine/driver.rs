@@ -18,7 +18,7 @@
 use crate::fix::baseline::{solve_epoch_into, Base, BaselineError, BaselineFix};
 use crate::fix::solver::SolverConfig;
 use crate::gnss::atmosphere::Klobuchar;
-use crate::gnss::clock_jump::ClockJumpRepair;
+use crate::gnss::clock_jump::{ClockJumpRepair, InconsistentEpoch};
 use crate::gnss::ephemeris::Ephemeris;
 use crate::gnss::observables::ObsEpoch;
 use crate::gnss::time::GpsTime;
@@ -31,6 +31,9 @@ pub const MAX_BASE_AGE_S: f64 = 1.5;
 /// Why a rover epoch has no initial fix.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EpochFailure {
+    /// Its pseudoranges jumped beyond any receiver clock jump since the previous epoch
+    /// ([`crate::gnss::clock_jump::InconsistentEpoch`]): damaged data.
+    InconsistentClock,
     /// Single-differenced receiver without a base epoch within [`MAX_BASE_AGE_S`].
     NoBase,
     /// The initial WLS failed.
@@ -69,6 +72,8 @@ pub struct EpochDriver {
     solver: SolverConfig,
     template: Cn0Template,
     clock: ClockJumpRepair,
+    /// The latest repaired epoch was inconsistent: its step fails.
+    inconsistent: bool,
     seed: Option<Vec3>,
     tokenizer: Tokenizer,
 }
@@ -76,20 +81,23 @@ pub struct EpochDriver {
 impl EpochDriver {
     /// A driver that has seen no epoch (`const`, for a firmware `static`).
     pub const fn new(solver: SolverConfig, template: Cn0Template) -> Self {
-        EpochDriver { solver, template, clock: ClockJumpRepair::new(), seed: None, tokenizer: Tokenizer::new() }
+        EpochDriver { solver, template, clock: ClockJumpRepair::new(), inconsistent: false, seed: None, tokenizer: Tokenizer::new() }
     }
 
     /// Starts over in place with `solver` and `template`: no epoch seen, counts zero.
     pub fn restart(&mut self, solver: SolverConfig, template: Cn0Template) {
-        (self.solver, self.template, self.seed) = (solver, template, None);
+        (self.solver, self.template, self.seed, self.inconsistent) = (solver, template, None, false);
         self.clock = ClockJumpRepair::new();
         self.tokenizer = Tokenizer::new();
     }
 
     /// Removes the receiver's clock jumps from `rover` in place (call it for every rover
-    /// epoch, in arrival order, before its time is used); returns the jump found here (m).
-    pub fn repair(&mut self, rover: &mut ObsEpoch) -> Option<f64> {
-        self.clock.repair(rover)
+    /// epoch, in arrival order, before its time is used); returns the jump found here (m). An
+    /// inconsistent epoch is left as it is, and its step fails.
+    pub fn repair(&mut self, rover: &mut ObsEpoch) -> Result<Option<f64>, InconsistentEpoch> {
+        let repaired = self.clock.repair(rover);
+        self.inconsistent = repaired.is_err();
+        repaired
     }
 
     /// Clock jumps repaired so far.
@@ -117,6 +125,7 @@ impl EpochDriver {
     ) -> Result<(), EpochFailure> {
         tokens.clear();
         let result = match base.map(|c| c.nearest(rover.time)) {
+            _ if self.inconsistent => Err(EpochFailure::InconsistentClock),
             Some(None) => Err(EpochFailure::NoBase),
             Some(Some(b)) => solve_epoch_into(rover, Some(&b), ephemerides, klobuchar, &self.solver, self.seed, fix).map_err(EpochFailure::Initial),
             None => solve_epoch_into(rover, None, ephemerides, klobuchar, &self.solver, self.seed, fix).map_err(EpochFailure::Initial),

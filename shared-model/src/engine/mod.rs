@@ -18,6 +18,7 @@ use crate::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
 use crate::fix::baseline::{BaselineError, BaselineFix, Mode};
 use crate::fix::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
 use crate::gnss::atmosphere::Klobuchar;
+use crate::gnss::clock_jump::InconsistentEpoch;
 use crate::gnss::ephemeris::Ephemeris;
 use crate::gnss::observables::{Measurement, ObsEpoch};
 use crate::learned::inference::blob::{Blob, BlobError};
@@ -130,12 +131,15 @@ pub enum EngineError {
     Blob(BlobError),
     /// Single-differenced receiver without a base epoch close enough in time.
     NoBase,
+    /// The epoch's pseudoranges jumped beyond any receiver clock jump (damaged data).
+    InconsistentClock,
 }
 
 impl From<EpochFailure> for EngineError {
     fn from(f: EpochFailure) -> Self {
         match f {
             EpochFailure::NoBase => EngineError::NoBase,
+            EpochFailure::InconsistentClock => EngineError::InconsistentClock,
             EpochFailure::Initial(e) => EngineError::Initial(e),
         }
     }
@@ -270,7 +274,7 @@ impl<'a, N: Network> Engine<'a, N> {
     /// Removes the rover's clock jumps from `rover` in place ([`EpochDriver::repair`]): call
     /// it for every rover epoch, in arrival order, before [`Engine::step`] or
     /// [`Engine::skip`] and before anything else reads the epoch's time.
-    pub fn repair(&mut self, rover: &mut ObsEpoch) -> Option<f64> {
+    pub fn repair(&mut self, rover: &mut ObsEpoch) -> Result<Option<f64>, InconsistentEpoch> {
         self.work.driver.repair(rover)
     }
 

@@ -92,6 +92,10 @@ pub struct StreamSummary {
     pub refused: u32,
     /// Observations beyond an epoch's [`crate::MAX_SATS`] satellites, rover and base, not used.
     pub dropped_observations: u32,
+    /// Rover observations refused for a physically impossible pseudorange.
+    pub implausible_observations: u32,
+    /// Base epochs refused because their pseudoranges jumped beyond any clock jump.
+    pub inconsistent_base_epochs: u32,
     /// Ephemerides evicted from the full table
     /// ([`crate::engine::base_epochs::MAX_EPHEMERIDES`]) by other satellites'.
     pub evicted_ephemerides: u32,
@@ -164,6 +168,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
                     match ubx::parse_rawx_into(f.payload, epoch) {
                         Ok(()) => {
                             summary.dropped_observations = summary.dropped_observations.saturating_add(u32::from(epoch.dropped));
+                            summary.implausible_observations = summary.implausible_observations.saturating_add(u32::from(epoch.implausible));
                             break true;
                         }
                         Err(_) => summary.refused += 1,
@@ -188,7 +193,8 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
             break;
         }
         lnav.take_complete(epoch.time, |e| state.store_ephemeris(Ephemeris::Kepler(e)));
-        engine.repair(epoch);
+        // An inconsistent epoch is refused by the engine's step (and counted there).
+        let _ = engine.repair(epoch);
         // The base stream up to this epoch.
         while !state.ended && state.latest_time().is_none_or(|t| t.diff(epoch.time) < 0.0) {
             if let Some(frame) = base.next_frame() {
@@ -228,5 +234,6 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
     summary.base = base.stats();
     summary.dropped_observations = summary.dropped_observations.saturating_add(state.dropped_observations);
     summary.evicted_ephemerides = state.evicted_ephemerides;
+    summary.inconsistent_base_epochs = state.inconsistent_epochs;
     Ok(summary)
 }

@@ -19,9 +19,22 @@ pub const MILLISECOND_RANGE: f64 = SPEED_OF_LIGHT * 1e-3;
 const MAX_GAP_S: f64 = 30.0;
 /// A median change above this fraction of a millisecond counts as a jump.
 const DETECTION_FRACTION: f64 = 0.5;
+/// Largest jump repaired (ms): receivers steer their clock within ±1 ms of GPS time; a larger
+/// median change between two epochs is damaged data, not a clock jump.
+pub const MAX_JUMP_MS: f64 = 5.0;
+
+/// An epoch whose pseudoranges changed by more than [`MAX_JUMP_MS`] since the previous one
+/// (median), or by a change that is not a number: left as it is and not remembered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InconsistentEpoch;
 
 /// Satellite, raw pseudorange and Doppler of the previous epoch.
 type RawEpoch = heapless::Vec<(SatId, f64, Option<f64>), MAX_SATS>;
+
+/// Whether `|v| ≤ limit` (false for NaN).
+fn within(v: f64, limit: f64) -> bool {
+    libm::fabs(v) <= limit
+}
 
 /// Stateful detector / repairer; feed it every epoch of one receiver in time order.
 #[derive(Clone, Debug, Default)]
@@ -51,8 +64,8 @@ impl ClockJumpRepair {
 
     /// Detects a jump between the previous raw epoch and `epoch`, then applies the accumulated
     /// repair to `epoch` in place. Returns the jump (m, a multiple of c·1 ms) found at this
-    /// epoch, if any.
-    pub fn repair(&mut self, epoch: &mut ObsEpoch) -> Option<f64> {
+    /// epoch, if any; an [`InconsistentEpoch`] changes neither the epoch nor the repairer.
+    pub fn repair(&mut self, epoch: &mut ObsEpoch) -> Result<Option<f64>, InconsistentEpoch> {
         let prev = &self.previous;
         let jump = self.previous_time.and_then(|t| {
             let dt = epoch.time.diff(t);
@@ -81,8 +94,11 @@ impl ClockJumpRepair {
             changes.sort_unstable_by(|a, b| a.total_cmp(b));
             let median = changes.get(n / 2).copied()?;
             let ms = libm::round(median / MILLISECOND_RANGE);
-            (libm::fabs(median) > DETECTION_FRACTION * MILLISECOND_RANGE).then_some(ms * MILLISECOND_RANGE)
+            (!within(median, DETECTION_FRACTION * MILLISECOND_RANGE)).then_some(ms * MILLISECOND_RANGE)
         });
+        if jump.is_some_and(|j| !within(j, MAX_JUMP_MS * MILLISECOND_RANGE)) {
+            return Err(InconsistentEpoch);
+        }
         if let Some(j) = jump {
             self.offset += j;
             self.jumps = self.jumps.saturating_add(1);
@@ -99,7 +115,7 @@ impl ClockJumpRepair {
             }
             epoch.time = epoch.time.add_seconds(-self.offset / SPEED_OF_LIGHT);
         }
-        jump
+        Ok(jump)
     }
 }
 
@@ -137,7 +153,7 @@ mod tests {
         for k in 0..10 {
             let mut e = epoch(k, 6, 1.0);
             let raw_tx = e.time.add_seconds(-e.observations[0].code / SPEED_OF_LIGHT);
-            if let Some(j) = repair.repair(&mut e) {
+            if let Ok(Some(j)) = repair.repair(&mut e) {
                 let _ = found.push((k, j));
             }
             // The transmission time tag − P/c is unchanged by the repair.
@@ -159,14 +175,38 @@ mod tests {
     fn negative_and_multiple_jumps_and_gaps() {
         let mut repair = ClockJumpRepair::new();
         for k in 0..5 {
-            repair.repair(&mut epoch(k, 3, -2.0));
+            repair.repair(&mut epoch(k, 3, -2.0)).unwrap();
         }
         assert_eq!(repair.offset(), -2.0 * MILLISECOND_RANGE);
         // A long gap resets detection: no false jump from the geometry change.
         let mut later = epoch(200, 3, -2.0);
-        assert_eq!(repair.repair(&mut later), None);
+        assert_eq!(repair.repair(&mut later), Ok(None));
         // Normal epochs give no jump.
         let mut clean = ClockJumpRepair::new();
-        assert!((0..20).all(|k| clean.repair(&mut epoch(k, 100, 0.0)).is_none()));
+        assert!((0..20).all(|k| clean.repair(&mut epoch(k, 100, 0.0)) == Ok(None)));
+    }
+
+    #[test]
+    fn damaged_epochs_are_refused_without_touching_the_state() {
+        let mut repair = ClockJumpRepair::new();
+        for k in 0..3 {
+            repair.repair(&mut epoch(k, 100, 0.0)).unwrap();
+        }
+        // Pseudoranges 1 s of range away, then not numbers: refused, left as they are.
+        for bad in [SPEED_OF_LIGHT, f64::NAN, f64::INFINITY] {
+            let mut e = epoch(3, 100, 0.0);
+            for o in e.observations.iter_mut() {
+                o.code += bad;
+            }
+            let before = e.clone();
+            assert_eq!(repair.repair(&mut e), Err(InconsistentEpoch));
+            assert_eq!(format!("{e:?}"), format!("{before:?}"));
+        }
+        assert_eq!((repair.offset(), repair.jumps()), (0.0, 0));
+        // The next clean epoch compares with the last good one: no jump, nothing to repair.
+        let mut next = epoch(4, 100, 0.0);
+        let clean = next.clone();
+        assert_eq!(repair.repair(&mut next), Ok(None));
+        assert_eq!(next, clean);
     }
 }

@@ -38,6 +38,8 @@ pub struct ObsEpoch {
     pub observations: heapless::Vec<Observation, MAX_SATS>,
     /// Observations of further satellites that did not fit (counted, not kept).
     pub dropped: u16,
+    /// Observations refused by the decoder for a pseudorange outside [`PLAUSIBLE_CODE_M`].
+    pub implausible: u16,
 }
 
 /// The epoch already holds [`MAX_SATS`] observations.
@@ -46,16 +48,16 @@ pub struct CapacityExceeded;
 
 impl ObsEpoch {
     /// No observations at [`GpsTime::ORIGIN`] (`const`, for a firmware `static`).
-    pub const EMPTY: ObsEpoch = ObsEpoch { time: GpsTime::ORIGIN, observations: heapless::Vec::new(), dropped: 0 };
+    pub const EMPTY: ObsEpoch = ObsEpoch { time: GpsTime::ORIGIN, observations: heapless::Vec::new(), dropped: 0, implausible: 0 };
 
     /// An epoch without observations.
     pub fn new(time: GpsTime) -> ObsEpoch {
-        ObsEpoch { time, observations: heapless::Vec::new(), dropped: 0 }
+        ObsEpoch { time, observations: heapless::Vec::new(), dropped: 0, implausible: 0 }
     }
 
     /// Empties the epoch in place and gives it the time `time`.
     pub fn restart(&mut self, time: GpsTime) {
-        (self.time, self.dropped) = (time, 0);
+        (self.time, self.dropped, self.implausible) = (time, 0, 0);
         self.observations.clear();
     }
 
@@ -76,6 +78,16 @@ impl ObsEpoch {
     pub fn find(&self, sat: SatId) -> Option<&Observation> {
         self.observations.iter().find(|o| o.sat == sat)
     }
+}
+
+/// Pseudoranges a GNSS signal can have (m): 1 000 to 100 000 km, which covers every orbit
+/// (MEO about 20 000 km, GEO/IGSO about 36 000 km) and any receiver clock offset a receiver
+/// keeps.
+pub const PLAUSIBLE_CODE_M: core::ops::Range<f64> = 1e6..1e8;
+
+/// Whether `code` is a pseudorange a GNSS signal can have ([`PLAUSIBLE_CODE_M`]).
+pub fn plausible_code(code: f64) -> bool {
+    PLAUSIBLE_CODE_M.contains(&code)
 }
 
 /// A ranging measurement ready for the solver (see the module documentation for its model).
@@ -138,7 +150,7 @@ fn transmission(eph: &Ephemeris, t_rx: GpsTime, code: f64) -> Result<(SatState, 
 /// `t_rx − code / c`: when the signal left by the satellite's clock; refuses an implausible
 /// pseudorange.
 fn signal_sent(t_rx: GpsTime, code: f64) -> Result<GpsTime, MeasurementError> {
-    if !(code.is_finite() && (1e6..1e8).contains(&code)) {
+    if !plausible_code(code) {
         return Err(MeasurementError::ImplausibleCode);
     }
     Ok(t_rx.add_seconds(-code / SPEED_OF_LIGHT))

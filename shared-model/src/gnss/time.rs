@@ -155,7 +155,7 @@ impl GpsTime {
 
     /// `self − other` in seconds.
     pub fn diff(self, other: GpsTime) -> f64 {
-        f64::from(self.week - other.week) * SECONDS_PER_WEEK + (self.tow - other.tow)
+        (f64::from(self.week) - f64::from(other.week)) * SECONDS_PER_WEEK + (self.tow - other.tow)
     }
 
     /// `self` moved by whole weeks to within half a week of `reference` (resolves a time of
@@ -207,18 +207,18 @@ impl GpsTime {
 
     /// A GPS-time instant from a BeiDou week and seconds of week (BDT).
     pub fn from_bdt(bdt_week: i32, bdt_sow: f64) -> GpsTime {
-        GpsTime::new(bdt_week + BDT_WEEK_OFFSET, bdt_sow + BDT_OFFSET_S)
+        GpsTime::new(bdt_week.saturating_add(BDT_WEEK_OFFSET), bdt_sow + BDT_OFFSET_S)
     }
 
     /// This instant as BeiDou week and seconds of week.
     pub fn to_bdt(self) -> (i32, f64) {
         let t = self.add_seconds(-BDT_OFFSET_S);
-        (t.week - BDT_WEEK_OFFSET, t.tow)
+        (t.week.saturating_sub(BDT_WEEK_OFFSET), t.tow)
     }
 
     /// A GPS-time instant from a native Galileo week (since 1999-08-22) and seconds of week.
     pub fn from_gst(gst_week: i32, tow: f64) -> GpsTime {
-        GpsTime::new(gst_week + GST_WEEK_OFFSET, tow)
+        GpsTime::new(gst_week.saturating_add(GST_WEEK_OFFSET), tow)
     }
 
     /// GPST − UTC (leap seconds) in force at this instant.
@@ -241,9 +241,11 @@ pub fn resolve_week_rollover(truncated_week: u16, modulus: u16, reference_week: 
     if modulus == 0 {
         return i32::from(truncated_week);
     }
-    let m = i32::from(modulus);
-    let base = reference_week - reference_week.rem_euclid(m) + i32::from(truncated_week) % m;
-    [base - m, base, base + m].into_iter().min_by_key(|w| (w - reference_week).abs()).unwrap_or(base)
+    let (m, reference) = (i64::from(modulus), i64::from(reference_week));
+    let base = reference - reference.rem_euclid(m) + i64::from(truncated_week) % m;
+    let nearest = [base - m, base, base + m].into_iter().min_by_key(|w| (w - reference).abs()).unwrap_or(base);
+    // Within one modulus of an i32 reference: saturates only at the end of the i32 weeks.
+    i32::try_from(nearest).unwrap_or(if nearest > 0 { i32::MAX } else { i32::MIN })
 }
 
 #[cfg(test)]

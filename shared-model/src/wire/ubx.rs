@@ -6,7 +6,7 @@
 //! [`crate::wire::framing::FrameDecoder`] (resynchronization after garbage, corrupt or truncated
 //! frames; never panics).
 
-use crate::gnss::observables::{ObsEpoch, Observation};
+use crate::gnss::observables::{plausible_code, ObsEpoch, Observation};
 use crate::gnss::satellite::{Constellation, SatId};
 use crate::gnss::time::GpsTime;
 use crate::wire::framing::{self, Protocol};
@@ -127,7 +127,13 @@ pub fn parse_rawx_into(p: &[u8], epoch: &mut ObsEpoch) -> Result<(), RawxError> 
         let Some(c) = main_signal(gnss, sig) else { continue };
         let Some(sat) = SatId::new(c, sv) else { continue };
         let (Some(code), Some(doppler)) = (f64_at(m, 0), f32_at(m, 16)) else { continue };
-        if trk & 1 == 0 || !code.is_finite() {
+        if trk & 1 == 0 {
+            continue;
+        }
+        if !plausible_code(code) {
+            // A checksum-valid frame with a physically impossible pseudorange: damaged or
+            // hostile data, counted.
+            epoch.implausible = epoch.implausible.saturating_add(1);
             continue;
         }
         let doppler = Some(f64::from(doppler)).filter(|d| d.is_finite() && *d != 0.0);

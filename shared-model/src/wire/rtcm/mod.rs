@@ -247,7 +247,7 @@ fn beidou_ephemeris(m: &Msg1042T, reference: GpsTime) -> Result<Ephemeris, RtcmE
 
 fn galileo_ephemeris(m: &Msg1046T, reference: GpsTime) -> Result<Ephemeris, RtcmError> {
     let sat = SatId::new(Constellation::Galileo, m.gal_satellite_id).ok_or(RtcmError::Malformed)?;
-    let week = resolve_week_rollover(m.gal_week_number, 4096, reference.week() - 1024);
+    let week = resolve_week_rollover(m.gal_week_number, 4096, reference.week().saturating_sub(1024));
     let toe = GpsTime::from_gst(week, d(m.toe_s)).nearest_to(reference);
     let toc = GpsTime::from_gst(week, d(m.toc_s)).nearest_to(toe);
     Ok(Ephemeris::Kepler(kepler_from!(m, {
@@ -354,7 +354,7 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
             }
             Constellation::Galileo => Message::Msg1046(kepler_message!(Msg1046T, k, {
                 gal_satellite_id: k.sat.prn,
-                gal_week_number: (k.toe.week() - 1024).rem_euclid(4096) as u16,
+                gal_week_number: k.toe.week().saturating_sub(1024).rem_euclid(4096) as u16,
                 iodnav: k.iode.min(1023),
                 toc_s: (k.toc.nearest_to(k.toe).diff(GpsTime::new(k.toe.week(), 0.0))) as _,
                 af2_s_s2: (k.af[2]) as _,
