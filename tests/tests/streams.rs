@@ -384,9 +384,12 @@ fn the_rovers_ionosphere_page_drives_ud_mode() {
     assert!(errors[errors.len() / 2] < 15.0);
 }
 
+/// Which RXM-RAWX frame (counted from 0) gets which pseudoranges.
+type CodeEdit = (usize, fn(f64) -> f64);
+
 /// `rover` with the pseudoranges of the RXM-RAWX frames `which` (counted from 0) replaced by
 /// `code(original)`, checksums recomputed: damaged data that passes the framing.
-fn with_codes(rover: &[u8], which: &[(usize, fn(f64) -> f64)]) -> Vec<u8> {
+fn with_codes(rover: &[u8], which: &[CodeEdit]) -> Vec<u8> {
     let mut out = Vec::new();
     let mut rest = rover;
     let mut k = 0;
