@@ -119,6 +119,22 @@ fn every_damaged_or_foreign_blob_is_refused() {
         }),
         Some(BlobError::Quantization { record: 0 })
     );
+    // A NaN standardization statistic and an infinite f32 parameter, correctly sealed.
+    let first_f32 = 44 + 4 * shared_model::learned::inference::blob::STATS_FLOATS;
+    assert_eq!(
+        with(&|b| {
+            b[44..48].copy_from_slice(&f32::NAN.to_le_bytes());
+            reseal(b)
+        }),
+        Some(BlobError::NonFinite { index: 0 })
+    );
+    assert_eq!(
+        with(&|b| {
+            b[first_f32 + 8..first_f32 + 12].copy_from_slice(&f32::INFINITY.to_le_bytes());
+            reseal(b)
+        }),
+        Some(BlobError::NonFinite { index: shared_model::learned::inference::blob::STATS_FLOATS + 2 })
+    );
     // Every error explains itself.
     for e in [BlobError::BadMagic, BlobError::Version { found: 2 }, BlobError::Checksum { stored: 1, computed: 2 }] {
         assert!(e.to_string().contains("blob"));

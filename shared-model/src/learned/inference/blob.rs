@@ -180,6 +180,12 @@ pub enum BlobError {
         /// Index of the record.
         record: usize,
     },
+    /// A standardization statistic or f32 parameter that is not a finite number (index into
+    /// the statistics, then the f32 parameters), though the CRC matches: a damaged export.
+    NonFinite {
+        /// Index of the value.
+        index: usize,
+    },
 }
 
 impl core::fmt::Display for BlobError {
@@ -194,6 +200,7 @@ impl core::fmt::Display for BlobError {
             BlobError::Length { expected, found } => write!(f, "weights blob length {found}, version {VERSION} needs {expected}"),
             BlobError::Checksum { stored, computed } => write!(f, "weights blob damaged: CRC-32 {computed:#010x}, stored {stored:#010x}"),
             BlobError::Quantization { record } => write!(f, "weights blob: invalid quantization parameters in integer record {record}"),
+            BlobError::NonFinite { index } => write!(f, "weights blob: value {index} (statistics, then f32 parameters) is not a finite number"),
         }
     }
 }
@@ -408,6 +415,11 @@ impl<'a> Blob<'a> {
         let stats = c.f32s(STATS_FLOATS)?;
         let f32_section = c.take(4 * F32_PARAMETERS)?;
         let blob = Blob { stats, f32_section, int8_section: c.rest };
+        let f32_values =
+            (0..stats.len()).map(|i| stats.get(i)).chain(f32_section.chunks_exact(4).map(|w| <[u8; 4]>::try_from(w).map_or(0.0, f32::from_le_bytes)));
+        if let Some(index) = f32_values.enumerate().find_map(|(i, v)| (!v.is_finite()).then_some(i)) {
+            return Err(BlobError::NonFinite { index });
+        }
         blob.check_quantization()?;
         Ok(blob)
     }
