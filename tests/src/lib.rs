@@ -60,3 +60,20 @@ pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::eng
     let summary = shared_model::engine::stream::run(&mut streams, &mut r, Some(&mut b), &mut engine, &mut out).expect("host stream run");
     (out.0, summary)
 }
+
+/// The result frames of a stream engine's output (NMEA lines skipped).
+pub fn result_frames(out: &[u8]) -> Vec<Vec<u8>> {
+    use shared_model::wire::ubx::{Frame, FrameDecoder};
+    let mut decoder = FrameDecoder::<4096>::new();
+    let mut frames = Vec::new();
+    let mut rest = out;
+    while !rest.is_empty() {
+        rest = &rest[decoder.push(rest)..];
+        while let Some(f) = decoder.next_frame() {
+            if Frame::of(f).class == shared_model::engine::frames::RESULT_CLASS {
+                frames.push(f.to_vec());
+            }
+        }
+    }
+    frames
+}

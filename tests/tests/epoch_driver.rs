@@ -12,7 +12,6 @@ use host_gnss::prepare::{prepare_with_stats, Moments, Stats, STATS_VERSION};
 use host_gnss::replay::replay;
 use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{Block, Split, SplitName};
-use shared_model::engine::frames::RESULT_CLASS;
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Network, Workspace};
 use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
 use shared_model::gnss::ephemeris::Ephemeris;
@@ -23,8 +22,8 @@ use shared_model::learned::tokens::Token;
 use shared_model::learned::window::{WindowTensors, WINDOW};
 use shared_model::wire::lnav;
 use shared_model::wire::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
-use shared_model::wire::ubx::{self, Frame};
-use system_tests::{firmware_blob, host_stream_run, shared_manifest, shipped_manifest};
+use shared_model::wire::ubx::Frame;
+use system_tests::{firmware_blob, host_stream_run, result_frames, shared_manifest, shipped_manifest};
 
 /// The Berlin excerpt (dense urban, 5 Hz, UD) with epochs 40-44 removed (a 1.2 s gap),
 /// epochs 60-61 cut to two observations (no fix) and a 1 ms receiver clock jump from epoch 90
@@ -153,17 +152,7 @@ fn the_stream_engine_gives_the_host_runs_epochs_fixes_and_tokens() {
     let s = as_the_wire_carries_it(hard_drive());
     let streams = replay(&s, true, MsmKind::MSM7).unwrap();
     let (out, summary) = host_stream_run(&streams.rover, &streams.base);
-    let mut decoder = ubx::FrameDecoder::<4096>::new();
-    let mut frames = Vec::new();
-    let mut rest: &[u8] = &out;
-    while !rest.is_empty() {
-        rest = &rest[decoder.push(rest)..];
-        while let Some(f) = decoder.next_frame() {
-            if Frame::of(f).class == RESULT_CLASS {
-                frames.push(f.to_vec());
-            }
-        }
-    }
+    let frames = result_frames(&out);
     let bytes = firmware_blob();
     let blob = Blob::parse(&bytes).unwrap();
     let mut work = Box::new(Workspace::new(IntegerNetwork::new()));

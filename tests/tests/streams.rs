@@ -4,14 +4,13 @@
 
 use host_gnss::replay::replay;
 use host_gnss::scenario::load_scenario;
-use shared_model::engine::frames::RESULT_CLASS;
 use shared_model::engine::stream::StreamSummary;
 use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
 use shared_model::gnss::ephemeris::Ephemeris;
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
 use shared_model::wire::ubx::{self, Frame};
-use system_tests::{host_stream_run, shipped_manifest};
+use system_tests::{host_stream_run, result_frames as results, shipped_manifest};
 
 fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
     let mut d = rtcm::FrameDecoder::<{ 2 * MAX_FRAME }>::new();
@@ -142,23 +141,6 @@ fn msm_frames_read_back_by_rtcm_rs() {
 /// Runs the stream engine (integer network) over `rover` and `base` bytes.
 fn run_streams(rover: &[u8], base: &[u8]) -> (Vec<u8>, StreamSummary) {
     host_stream_run(rover, base)
-}
-
-/// The result frames of an output stream (NMEA lines skipped).
-fn results(out: &[u8]) -> Vec<Vec<u8>> {
-    let mut d = ubx::FrameDecoder::<4096>::new();
-    let mut v = Vec::new();
-    let mut rest = out;
-    while !rest.is_empty() {
-        let n = d.push(rest);
-        rest = &rest[n..];
-        while let Some(f) = d.next_frame() {
-            if Frame::of(f).class == RESULT_CLASS {
-                v.push(f.to_vec());
-            }
-        }
-    }
-    v
 }
 
 fn dle_position(frame: &[u8]) -> Option<[f64; 3]> {

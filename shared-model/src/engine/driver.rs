@@ -124,11 +124,15 @@ impl EpochDriver {
         tokens: &mut heapless::Vec<Token, MAX_SATS>,
     ) -> Result<(), EpochFailure> {
         tokens.clear();
-        let result = match base.map(|c| c.nearest(rover.time)) {
-            _ if self.inconsistent => Err(EpochFailure::InconsistentClock),
-            Some(None) => Err(EpochFailure::NoBase),
-            Some(Some(b)) => solve_epoch_into(rover, Some(&b), ephemerides, klobuchar, &self.solver, self.seed, fix).map_err(EpochFailure::Initial),
-            None => solve_epoch_into(rover, None, ephemerides, klobuchar, &self.solver, self.seed, fix).map_err(EpochFailure::Initial),
+        let result = if self.inconsistent {
+            Err(EpochFailure::InconsistentClock)
+        } else {
+            match base.map(|c| c.nearest(rover.time)) {
+                Some(None) => Err(EpochFailure::NoBase),
+                chosen => {
+                    solve_epoch_into(rover, chosen.flatten().as_ref(), ephemerides, klobuchar, &self.solver, self.seed, fix).map_err(EpochFailure::Initial)
+                }
+            }
         };
         match result {
             Ok(()) => {
