@@ -4,20 +4,16 @@
 # f32) and `dlepvt report` (docs/REPORT.md with figures and trajectories). Needs
 # out/prepared-all (scripts/make_training_data.sh) for the integer calibration and the
 # simulated test scenarios. Run from the repository root.
-# RUNS: run folders (default: every finished SPRVO/FNT run under runs/ with a metrics.json).
+# RUNS: run folders, `DIR` or `LABEL=DIR` (default: the released run of each method,
+# runs/released.toml, as `dlepvt released` prints them).
 set -euo pipefail
 # DLEPVT: the command that runs dlepvt (default: cargo run of the release build).
 DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
 DATA=${DATA:-out/prepared-all}
 SIM=${SIM:-out/sim-training}
 OUT=${OUT:-docs}
-if [ -z "${RUNS:-}" ]; then
-  RUNS=""
-  for m in runs/*/metrics.json; do
-    grep -q '"route": "ssl"' "$m" || RUNS="$RUNS $(dirname "$m")"
-  done
-fi
-for r in $RUNS; do $DLEPVT export --run "$r" --data "$DATA"; done
+RUNS=${RUNS:-$($DLEPVT released)}
+for r in $RUNS; do $DLEPVT export --run "${r#*=}" --data "$DATA"; done
 mapfile -t present < <(SIM="$SIM" scripts/test_scenarios.sh)
 $DLEPVT eval --models $RUNS --json "$OUT/eval.json" "${present[@]}" | tee "$OUT/eval.md"
 $DLEPVT audit --models $RUNS --json "$OUT/audit.json" "${present[@]}" | tee "$OUT/audit.md"

@@ -16,12 +16,21 @@ pub fn shipped_manifest(name: &str) -> PathBuf {
 /// `../shared/data` is not beside the repository (a fresh clone): tests that need it then
 /// print why they did nothing.
 pub fn shared_manifest(name: &str) -> Option<PathBuf> {
-    let data = repo_root().join("../shared/data");
-    if !data.join(name).is_dir() {
-        eprintln!("skipping: {} not present", data.join(name).display());
-        return None;
+    shared_data_present(name).then(|| repo_root().join("scenarios/shared").join(format!("{name}.toml")))
+}
+
+/// The manifest `scenarios/pool/<name>.toml` (real sets added to the training pool) whose
+/// data lie in `../shared/data/<folder>`, or `None` as for [`shared_manifest`].
+pub fn pool_manifest(folder: &str, name: &str) -> Option<PathBuf> {
+    shared_data_present(folder).then(|| repo_root().join("scenarios/pool").join(format!("{name}.toml")))
+}
+
+fn shared_data_present(folder: &str) -> bool {
+    let data = repo_root().join("../shared/data").join(folder);
+    if !data.is_dir() {
+        eprintln!("skipping: {} not present", data.display());
     }
-    Some(repo_root().join("scenarios/shared").join(format!("{name}.toml")))
+    data.is_dir()
 }
 
 /// embedded-io writer into a Vec (the host side of a stream run).

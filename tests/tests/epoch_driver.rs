@@ -23,7 +23,7 @@ use shared_model::learned::window::{WindowTensors, WINDOW};
 use shared_model::wire::lnav;
 use shared_model::wire::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
 use shared_model::wire::ubx::Frame;
-use system_tests::{firmware_blob, host_stream_run, result_frames, shared_manifest, shipped_manifest};
+use system_tests::{firmware_blob, host_stream_run, pool_manifest, result_frames, shared_manifest, shipped_manifest};
 
 /// The Berlin excerpt (dense urban, 5 Hz, UD) with epochs 40-44 removed (a 1.2 s gap),
 /// epochs 60-61 cut to two observations (no fix) and a 1 ms receiver clock jump from epoch 90
@@ -193,11 +193,15 @@ fn the_engine_tokenizes_every_shared_real_set_as_prepare_does() {
     let blob = Blob::parse(&bytes).unwrap();
     let opts = BaselineOptions::default();
     let stats = stats_with_template_of(&blob);
-    for name in
+    let shared =
         ["matrtklib_static", "matrtklib_static_2018", "smartloc_berlin_potsdamer_platz", "ucr_riverside_dgnss_20200712", "urbannav_hk_tst_static_20200603"]
-    {
-        let Some(manifest) = shared_manifest(name) else { continue };
+            .map(shared_manifest);
+    // The pool's Hong Kong sets (F9P drive with and without its base, the HKSC station).
+    let klt1 = "klt1_hk_f9p_base_20210610";
+    let pool = [klt1, "klt1_hk_f9p_base_20210610_ud", "hksc_base_20210610"].map(|name| pool_manifest(klt1, name));
+    for manifest in shared.into_iter().chain(pool).flatten() {
         let s = load_scenario(&manifest).unwrap();
+        let name = s.manifest.name.as_str();
         let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats, &opts, &ClockGraphConfig::default(), &mut |_| {});
         let prepared = prepared_tokens(&datasets[0]);
         let split = Split { test: vec![s.manifest.name.clone()], ..Split::default() };

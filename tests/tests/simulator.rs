@@ -131,3 +131,47 @@ fn labels_recover_the_simulated_multipath_within_the_noise() {
         assert!(pct(&errors) < pct(&noise), "ud={force_ud}: p95 |label − injected| {} vs p95 |noise| {}", pct(&errors), pct(&noise));
     }
 }
+
+#[test]
+fn domain_randomisation_is_the_seeds_and_stays_in_its_ranges() {
+    let deep = SimConfig::preset(Preset::Deep);
+    assert_eq!(deep.randomized(7), deep.randomized(7));
+    assert_ne!(deep.randomized(7).city, deep.randomized(8).city);
+    let mut tallest: f64 = 0.0;
+    for seed in 0..200 {
+        let c = deep.randomized(seed);
+        let (lo, hi) = c.city.height_m;
+        assert!((5.0..40.0).contains(&lo) && (lo + 20.0..lo + 200.0).contains(&hi), "{seed}: {lo} {hi}");
+        assert!((12.0..45.0).contains(&c.city.street_m) && (40.0..140.0).contains(&c.city.block_m));
+        assert!((0.0..0.6).contains(&c.city.glass_share) && (0.1..0.5).contains(&c.correlator_spacing));
+        assert!((15.0..22.0).contains(&c.tracking_threshold_dbhz) && (0.0..6.0).contains(&c.nlos_extra_loss_db));
+        assert!(c.drive.turn_mps <= c.drive.cruise_mps && (5.0..15.0).contains(&c.drive.cruise_mps));
+        // What the preset fixes and randomisation does not touch.
+        assert_eq!((c.city.blocks, c.duration_s, c.receiver_clock), (deep.city.blocks, deep.duration_s, deep.receiver_clock));
+        tallest = tallest.max(hi);
+    }
+    assert!(tallest > 200.0, "heights reach beyond 200 m: {tallest}");
+}
+
+#[test]
+fn a_randomised_drive_at_a_real_site_sees_that_sites_sky() {
+    // Berlin's own broadcast files (GPS + GLONASS, 2016), shipped with the excerpt.
+    let dir = repo_root().join("data/smartloc_berlin_excerpt");
+    let navs = [dir.join("brdc1580.16n"), dir.join("brdc1580.16g")];
+    let mut nav = read_nav(&navs[0]).unwrap();
+    nav.merge(read_nav(&navs[1]).unwrap());
+    let origin = shared_model::gnss::geometry::Geodetic { lat: 52.5096f64.to_radians(), lon: 13.3759f64.to_radians(), height: 40.0 };
+    let cfg = SimConfig { duration_s: 120.0, origin, ..SimConfig::preset(Preset::Deep).randomized(3) };
+    let sim = simulate(&cfg, &nav, default_start(&nav).unwrap(), 3);
+    let out = std::env::temp_dir().join(format!("dlepvt-sim-{}-berlin-twin", std::process::id()));
+    let manifest = write_scenario(&out, "berlin_twin", Preset::Deep.category(), "test", &sim, &navs, true).unwrap();
+    let scenario = load_scenario(&manifest).unwrap();
+    use shared_model::gnss::satellite::Constellation;
+    let seen: std::collections::BTreeSet<_> = scenario.rover.epochs.iter().flat_map(|e| e.observations.iter().map(|o| o.sat.constellation)).collect();
+    assert_eq!(seen, [Constellation::Gps, Constellation::Glonass].into_iter().collect());
+    assert!(sim.city.max_height > cfg.city.height_m.0 && sim.city.buildings.iter().any(|b| b.reflection_loss_db < 2.0), "glass facades");
+    let run = run_baseline(&scenario, &BaselineOptions::default(), &mut || {});
+    let s = summarize(&scenario, &run);
+    assert_eq!(s.mode, Mode::Undifferenced);
+    assert!(s.availability() > 0.8 && s.d3.is_some(), "{:?}", s.d3);
+}

@@ -1,6 +1,6 @@
 //! `dlepvt export`: a trained run's weights blob for `shared-model` and the firmware.
 
-use crate::prepared::{read_prepared, RunDir};
+use crate::prepared::{read_prepared_folders, RunDir};
 use anyhow::Context;
 use burn::module::Module;
 use clap::Args;
@@ -17,9 +17,10 @@ pub struct ExportArgs {
     /// Finished SPRVO or FNT run folder (model.bpk, train.toml, stats.json, metrics.json).
     #[arg(long)]
     run: PathBuf,
-    /// Prepared data whose training split calibrates the integer scales.
-    #[arg(long)]
-    data: PathBuf,
+    /// Prepared data whose training split calibrates the integer scales (several folders of
+    /// the same statistics are read as one, as `train --data` reads them).
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
     /// Scenario-level split (TOML).
     #[arg(long, default_value = "config/split.toml")]
     split: PathBuf,
@@ -34,11 +35,11 @@ pub struct ExportArgs {
 /// Runs the subcommand.
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let run = RunDir::open(&args.run)?;
-    let prepared = read_prepared(&args.data)?;
+    let prepared = read_prepared_folders(&args.data)?;
     // The calibration windows are standardized with the run's own statistics; the data only
     // has to be the run's training data, as a preparation by another build leaves it.
     if let Err(why) = run.stats.check_close_to(&prepared.stats) {
-        anyhow::bail!("{} was prepared with other statistics than the run {} was trained on: {why}", args.data.display(), args.run.display());
+        anyhow::bail!("{} was prepared with other statistics than the run {} was trained on: {why}", args.data[0].display(), args.run.display());
     }
     let split = read_split(&args.split)?;
     let correction = run.stats.correction.into();

@@ -13,6 +13,7 @@ mod orbit_check_cmd;
 mod prepare_cmd;
 mod prepared;
 mod realism_cmd;
+mod released;
 mod replay_cmd;
 mod report_cmd;
 mod simulate_cmd;
@@ -51,6 +52,8 @@ enum Command {
     Eval(eval_cmd::EvalArgs),
     /// What the network's outputs follow: correlation of corrections and log σ with each feature.
     Analyze(analyze_cmd::AnalyzeArgs),
+    /// The released run of each method (runs/released.toml), as `eval --models` arguments.
+    Released(released::ReleasedArgs),
     /// Integer network against f32: per-token differences and score change per category.
     Audit(audit_cmd::AuditArgs),
     /// A scenario's RINEX as the rover UBX and base RTCM 3 byte streams the firmware reads.
@@ -74,6 +77,7 @@ fn main() -> anyhow::Result<()> {
         Command::Export(args) => export_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Audit(args) => audit_cmd::run(&args),
+        Command::Released(args) => released::run(&args),
         Command::Analyze(args) => analyze_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
         Command::Report(args) => report_cmd::run(&args),

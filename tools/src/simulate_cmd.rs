@@ -51,6 +51,11 @@ pub struct SimulateArgs {
     /// Longitude of the city (deg).
     #[arg(long, default_value_t = 136.98)]
     lon: f64,
+    /// Domain randomisation: draw the city (heights up to 240 m, street widths, blocks, glass
+    /// facades, trees), the drive's speed and the receiver (correlator spacing, tracking
+    /// threshold, NLOS loss) from the seed, on top of the preset; the overrides below still win.
+    #[arg(long)]
+    randomize: bool,
     /// Override the preset's building heights: minimum and maximum (m).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"])]
     building_height: Option<Vec<f64>>,
@@ -105,6 +110,9 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         None => default_start(&nav).context("no ephemeris in the navigation files")?,
     };
     let mut cfg = SimConfig::preset(preset);
+    if args.randomize {
+        cfg = cfg.randomized(args.seed);
+    }
     cfg.duration_s = args.duration;
     cfg.rate_hz = args.rate;
     cfg.origin = Geodetic { lat: args.lat.to_radians(), lon: args.lon.to_radians(), height: 40.0 };
@@ -150,8 +158,15 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     }
     let sim = simulate(&cfg, &nav, start, args.seed);
     let name = args.name.clone().unwrap_or_else(|| format!("sim_{}_{}", preset.name(), args.seed));
-    let description =
-        format!("simulated {} preset, seed {}, {} s at {} Hz{}", preset.name(), args.seed, args.duration, args.rate, if args.ideal { ", ideal" } else { "" });
+    let description = format!(
+        "simulated {} preset{}, seed {}, {} s at {} Hz{}",
+        preset.name(),
+        if args.randomize { " randomized" } else { "" },
+        args.seed,
+        args.duration,
+        args.rate,
+        if args.ideal { ", ideal" } else { "" }
+    );
     let manifest = write_scenario(&args.out, &name, preset.category(), &description, &sim, &args.nav, args.ud)?;
     let kinds = |k| sim.observations.iter().filter(|o| o.rover && o.kind == k).count();
     use simulator::generate::SignalKind::*;

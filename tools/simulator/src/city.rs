@@ -56,6 +56,9 @@ pub struct CityParams {
     pub height_m: (f64, f64),
     /// Probability of a row of trees along each side of each street segment.
     pub tree_probability: f64,
+    /// Share of buildings with glass facades: strong specular reflections, 0.5-2 dB lost
+    /// instead of 3-9 dB (0: no draw is made, the city of a seed is as without the field).
+    pub glass_share: f64,
 }
 
 /// A generated city.
@@ -132,14 +135,11 @@ impl City {
                     }
                     let (x, y) = (bx + f64::from(li) * lot, by + f64::from(lj) * lot);
                     let s = [rng.range(0.0, 4.0), rng.range(0.0, 4.0), rng.range(0.0, 4.0), rng.range(0.0, 4.0)];
-                    buildings.push(Building {
-                        x0: x + s[0],
-                        x1: x + lot - s[1],
-                        y0: y + s[2],
-                        y1: y + lot - s[3],
-                        height: rng.range(params.height_m.0, params.height_m.1),
-                        reflection_loss_db: rng.range(3.0, 9.0),
-                    });
+                    let height = rng.range(params.height_m.0, params.height_m.1);
+                    let masonry_loss_db = rng.range(3.0, 9.0);
+                    let glass = params.glass_share > 0.0 && rng.chance(params.glass_share);
+                    let reflection_loss_db = if glass { rng.range(0.5, 2.0) } else { masonry_loss_db };
+                    buildings.push(Building { x0: x + s[0], x1: x + lot - s[1], y0: y + s[2], y1: y + lot - s[3], height, reflection_loss_db });
                 }
                 // Tree rows on the south and west sides of the block's streets.
                 if rng.chance(params.tree_probability) {
@@ -270,7 +270,7 @@ mod tests {
 
     fn one_building() -> City {
         let b = Building { x0: 10.0, x1: 30.0, y0: -50.0, y1: 50.0, height: 40.0, reflection_loss_db: 6.0 };
-        let params = CityParams { blocks: 1, block_m: 100.0, street_m: 20.0, fill: 1.0, height_m: (40.0, 40.0), tree_probability: 0.0 };
+        let params = CityParams { blocks: 1, block_m: 100.0, street_m: 20.0, fill: 1.0, height_m: (40.0, 40.0), tree_probability: 0.0, glass_share: 0.0 };
         City::from_parts(params, vec![b], vec![])
     }
 
@@ -324,7 +324,7 @@ mod tests {
 
     #[test]
     fn generation_is_deterministic_and_respects_streets() {
-        let p = CityParams { blocks: 4, block_m: 80.0, street_m: 20.0, fill: 0.9, height_m: (10.0, 50.0), tree_probability: 0.5 };
+        let p = CityParams { blocks: 4, block_m: 80.0, street_m: 20.0, fill: 0.9, height_m: (10.0, 50.0), tree_probability: 0.5, glass_share: 0.0 };
         let a = City::generate(p, &mut Rng::new(3));
         let b = City::generate(p, &mut Rng::new(3));
         assert_eq!(a.buildings, b.buildings);
@@ -338,5 +338,17 @@ mod tests {
                 assert!(!crosses(bl.x0, bl.x1) && !crosses(bl.y0, bl.y1));
             }
         }
+    }
+
+    #[test]
+    fn glass_facades_reflect_strongly_and_only_where_drawn() {
+        let p = CityParams { blocks: 4, block_m: 80.0, street_m: 20.0, fill: 0.9, height_m: (10.0, 50.0), tree_probability: 0.0, glass_share: 0.0 };
+        let masonry = City::generate(p, &mut Rng::new(5));
+        assert!(masonry.buildings.iter().all(|b| (3.0..9.0).contains(&b.reflection_loss_db)));
+        let glass = City::generate(CityParams { glass_share: 1.0, ..p }, &mut Rng::new(5));
+        assert!(glass.buildings.iter().all(|b| (0.5..2.0).contains(&b.reflection_loss_db)));
+        let half = City::generate(CityParams { glass_share: 0.5, ..p }, &mut Rng::new(5));
+        let share = half.buildings.iter().filter(|b| b.reflection_loss_db < 2.0).count() as f64 / half.buildings.len() as f64;
+        assert!((0.3..0.7).contains(&share), "{share}");
     }
 }

@@ -97,15 +97,24 @@ impl SimConfig {
     /// The configuration of a preset (duration 600 s at 1 Hz; change the fields to vary it).
     pub fn preset(p: Preset) -> SimConfig {
         let (city, cruise, turn, stops) = match p {
-            Preset::Open => {
-                (CityParams { blocks: 6, block_m: 300.0, street_m: 40.0, fill: 0.08, height_m: (3.0, 10.0), tree_probability: 0.2 }, 25.0, 8.0, 0.05)
-            }
-            Preset::Medium => {
-                (CityParams { blocks: 10, block_m: 100.0, street_m: 25.0, fill: 0.75, height_m: (8.0, 25.0), tree_probability: 0.5 }, 12.0, 5.0, 0.25)
-            }
-            Preset::Deep => {
-                (CityParams { blocks: 12, block_m: 70.0, street_m: 25.0, fill: 0.85, height_m: (25.0, 110.0), tree_probability: 0.3 }, 8.0, 4.0, 0.35)
-            }
+            Preset::Open => (
+                CityParams { blocks: 6, block_m: 300.0, street_m: 40.0, fill: 0.08, height_m: (3.0, 10.0), tree_probability: 0.2, glass_share: 0.0 },
+                25.0,
+                8.0,
+                0.05,
+            ),
+            Preset::Medium => (
+                CityParams { blocks: 10, block_m: 100.0, street_m: 25.0, fill: 0.75, height_m: (8.0, 25.0), tree_probability: 0.5, glass_share: 0.0 },
+                12.0,
+                5.0,
+                0.25,
+            ),
+            Preset::Deep => (
+                CityParams { blocks: 12, block_m: 70.0, street_m: 25.0, fill: 0.85, height_m: (25.0, 110.0), tree_probability: 0.3, glass_share: 0.0 },
+                8.0,
+                4.0,
+                0.35,
+            ),
         };
         SimConfig {
             city,
@@ -132,6 +141,37 @@ impl SimConfig {
             nlos_extra_loss_db: 3.0,
             foliage_db_per_m: 1.2,
             receiver_clock: true,
+        }
+    }
+
+    /// Domain randomisation: the city, the drive and the receiver drawn from `seed` (a stream of
+    /// its own, so the scenario's other draws are those of the same seed without it), on top of
+    /// the preset's blockage category. Ranges: building heights from U(5, 40) m to that plus
+    /// U(20, 200) m, streets 12-45 m wide, blocks 40-140 m, 40-95 % of lots built, tree rows
+    /// 0-60 %, glass facades on 0-60 % of buildings, cruise 5-15 m/s; the receiver's
+    /// correlator spacing 0.1-0.5 chip (F9-class narrow to M8-class wide), tracking threshold
+    /// 15-22 dB-Hz, extra NLOS loss 0-6 dB.
+    pub fn randomized(self, seed: u64) -> SimConfig {
+        let mut r = Rng::new(seed).fork(RANDOMIZATION_STREAM);
+        let low = r.range(5.0, 40.0);
+        let city = CityParams {
+            height_m: (low, low + r.range(20.0, 200.0)),
+            street_m: r.range(12.0, 45.0),
+            block_m: r.range(40.0, 140.0),
+            fill: r.range(0.4, 0.95),
+            tree_probability: r.range(0.0, 0.6),
+            glass_share: r.range(0.0, 0.6),
+            ..self.city
+        };
+        let cruise_mps = r.range(5.0, 15.0);
+        let drive = DriveParams { cruise_mps, turn_mps: self.drive.turn_mps.min(cruise_mps), ..self.drive };
+        SimConfig {
+            city,
+            drive,
+            correlator_spacing: r.range(0.1, 0.5),
+            tracking_threshold_dbhz: r.range(15.0, 22.0),
+            nlos_extra_loss_db: r.range(0.0, 6.0),
+            ..self
         }
     }
 
@@ -284,6 +324,9 @@ fn rover_signal(cfg: &SimConfig, city: &City, local: &Vec3, vel: &Vec3, a: &Arri
     });
     [reflected, diffracted].into_iter().flatten().max_by(|x, y| x.cn0.total_cmp(&y.cn0))
 }
+
+/// The seed's random stream reserved for [`SimConfig::randomized`] (the scenario uses 1-5).
+const RANDOMIZATION_STREAM: u64 = 17;
 
 /// Runs a simulation from `start` (GPS time) with the ephemerides of `nav`.
 pub fn simulate(cfg: &SimConfig, nav: &NavData, start: GpsTime, seed: u64) -> Simulated {

@@ -146,7 +146,7 @@ mod tests {
 
     #[test]
     fn the_drive_stays_on_streets_with_bounded_speed() {
-        let params = CityParams { blocks: 5, block_m: 80.0, street_m: 20.0, fill: 0.9, height_m: (10.0, 50.0), tree_probability: 0.0 };
+        let params = CityParams { blocks: 5, block_m: 80.0, street_m: 20.0, fill: 0.9, height_m: (10.0, 50.0), tree_probability: 0.0, glass_share: 0.0 };
         let city = City::generate(params, &mut Rng::new(1));
         let p =
             DriveParams { cruise_mps: 12.0, turn_mps: 4.0, accel_mps2: 2.0, stop_probability: 0.3, stop_s: (5.0, 20.0), lane_offset_m: 3.0, antenna_m: 1.5 };
