@@ -70,3 +70,88 @@ pub fn realism(scenario: &Scenario, run: &BaselineRun) -> Realism {
         horizontal: summary.horizontal,
     }
 }
+
+/// A statistic of a real set against its simulated twins, with its tolerance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwinCheck {
+    /// What is compared.
+    pub statistic: &'static str,
+    /// The real set's value.
+    pub real: f64,
+    /// The median over the twins.
+    pub twins: f64,
+    /// The tolerance, in words.
+    pub tolerance: &'static str,
+    /// Whether the twins' median is within it.
+    pub within: bool,
+}
+
+/// Largest mean absolute difference of the median C/N0 over the elevation bins both have (dB-Hz).
+pub const CN0_TOLERANCE_DBHZ: f64 = 4.0;
+/// Ratio band (twin / real) for satellites per epoch.
+pub const SATS_RATIO: (f64, f64) = (0.7, 1.3);
+/// Ratio band (twin / real) for the NLOS-like share, the residual p95 and the UD 3D score.
+pub const SPREAD_RATIO: (f64, f64) = (0.5, 2.0);
+
+/// Compares `real` with the median of `twins` statistic by statistic (tolerances above, fixed
+/// before any twin was simulated). `None` when there are no twins.
+pub fn twin_checks(real: &Realism, twins: &[&Realism]) -> Option<Vec<TwinCheck>> {
+    if twins.is_empty() {
+        return None;
+    }
+    let median = |f: &dyn Fn(&Realism) -> Option<f64>| percentile(&twins.iter().filter_map(|t| f(t)).collect::<Vec<_>>(), 50.0);
+    let mut checks = Vec::new();
+    let mut ratio = |statistic, tolerance, band: (f64, f64), f: &dyn Fn(&Realism) -> Option<f64>| {
+        if let (Some(r), Some(t)) = (f(real), median(f)) {
+            checks.push(TwinCheck { statistic, real: r, twins: t, tolerance, within: r > 0.0 && (band.0..=band.1).contains(&(t / r)) });
+        }
+    };
+    ratio("satellites per epoch", "0.7-1.3x", SATS_RATIO, &|r| Some(r.sats_per_epoch));
+    ratio("NLOS-like share", "0.5-2x", SPREAD_RATIO, &|r| Some(r.nlos_like_share));
+    ratio("code residual p95 (m)", "0.5-2x", SPREAD_RATIO, &|r| Some(r.residual_percentiles[2]));
+    ratio("UD 3D score (m)", "0.5-2x", SPREAD_RATIO, &|r| r.d3.map(|s| s.score));
+    let gaps: Vec<f64> = (0..ELEVATION_BINS).filter_map(|b| Some(real.cn0_by_elevation[b]? - median(&|t| t.cn0_by_elevation[b])?)).map(f64::abs).collect();
+    if !gaps.is_empty() {
+        let gap = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        checks.push(TwinCheck {
+            statistic: "C/N0 by elevation, mean |difference| (dB-Hz)",
+            real: 0.0,
+            twins: gap,
+            tolerance: "≤ 4 dB-Hz",
+            within: gap <= CN0_TOLERANCE_DBHZ,
+        });
+    }
+    Some(checks)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(name: &str, cn0: f64, nlos: f64, p95: f64) -> Realism {
+        Realism {
+            name: name.into(),
+            cn0_by_elevation: [Some(cn0); ELEVATION_BINS],
+            nlos_like_share: nlos,
+            residual_percentiles: [-p95, 0.0, p95],
+            abs_residuals: Vec::new(),
+            sats_per_epoch: 20.0,
+            d3: None,
+            horizontal: None,
+        }
+    }
+
+    #[test]
+    fn twins_within_and_outside_their_tolerances() {
+        let real = row("real", 40.0, 0.2, 30.0);
+        let close = [row("a", 42.0, 0.15, 25.0), row("b", 43.0, 0.3, 50.0), row("c", 38.0, 0.25, 40.0)];
+        let checks = twin_checks(&real, &close.iter().collect::<Vec<_>>()).unwrap();
+        assert!(checks.iter().all(|c| c.within), "{checks:?}");
+        let nlos = checks.iter().find(|c| c.statistic == "NLOS-like share").unwrap();
+        assert_eq!(nlos.twins, 0.25);
+        let far = [row("d", 30.0, 0.05, 5.0)];
+        let checks = twin_checks(&real, &far.iter().collect::<Vec<_>>()).unwrap();
+        assert_eq!(checks.iter().filter(|c| !c.within).map(|c| c.statistic).collect::<Vec<_>>().len(), 3, "{checks:?}");
+        assert!(twin_checks(&real, &[]).is_none());
+    }
+}

@@ -3,7 +3,7 @@
 use anyhow::Context;
 use clap::Args;
 use host_gnss::baseline_run::{run_baseline, BaselineOptions};
-use host_gnss::realism::{realism, Realism, ELEVATION_BINS, NLOS_LIKE_M};
+use host_gnss::realism::{realism, twin_checks, Realism, ELEVATION_BINS, NLOS_LIKE_M};
 use host_gnss::scenario::load_scenario;
 use plotters::prelude::*;
 use std::path::PathBuf;
@@ -17,6 +17,34 @@ pub struct RealismArgs {
     /// SVG figure: median C/N0 against elevation and the CDF of |code residual|.
     #[arg(long, default_value = "docs/figures/sim_realism.svg")]
     figure: PathBuf,
+    /// `REAL=PREFIX`: compare the real scenario named REAL with the median of the given
+    /// scenarios whose names start with PREFIX (its simulated twins), statistic by statistic
+    /// with stated tolerances (repeatable).
+    #[arg(long)]
+    twin: Vec<String>,
+}
+
+fn print_twin_table(rows: &[Realism], twins: &[String]) -> anyhow::Result<()> {
+    println!("\n| real set | twins | statistic | real | twins (median) | tolerance | within |");
+    println!("|---|---|---|---:|---:|---|---|");
+    for spec in twins {
+        let Some((real_name, prefix)) = spec.split_once('=') else { anyhow::bail!("--twin takes REAL=PREFIX, not '{spec}'") };
+        let real = rows.iter().find(|r| r.name == real_name).with_context(|| format!("--twin {spec}: no scenario named {real_name} was given"))?;
+        let sims: Vec<&Realism> = rows.iter().filter(|r| r.name.starts_with(prefix) && r.name != real_name).collect();
+        let checks = twin_checks(real, &sims).with_context(|| format!("--twin {spec}: no scenario name starts with {prefix}"))?;
+        for c in checks {
+            let real_value = if c.statistic.starts_with("C/N0") { "-".to_string() } else { format!("{:.3}", c.real) };
+            println!(
+                "| {real_name} | {prefix}* ({}) | {} | {real_value} | {:.3} | {} | {} |",
+                sims.len(),
+                c.statistic,
+                c.twins,
+                c.tolerance,
+                if c.within { "yes" } else { "no" }
+            );
+        }
+    }
+    Ok(())
 }
 
 fn fmt(v: Option<f64>) -> String {
@@ -46,6 +74,7 @@ fn print_table(rows: &[Realism]) {
 }
 
 fn plot(rows: &[Realism], path: &PathBuf) -> anyhow::Result<()> {
+    crate::figures::embedded_font();
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
@@ -92,6 +121,9 @@ pub fn run(args: &RealismArgs) -> anyhow::Result<()> {
         rows.push(realism(&scenario, &run));
     }
     print_table(&rows);
+    if !args.twin.is_empty() {
+        print_twin_table(&rows, &args.twin)?;
+    }
     plot(&rows, &args.figure)?;
     println!("figure written to {}", args.figure.display());
     Ok(())
