@@ -30,6 +30,10 @@ pub struct SequenceSet {
     pub sequences: Vec<Sequence>,
     /// Labelled tokens in the newest epoch of each sequence, summed (what one pass teaches).
     pub tokens: usize,
+    /// Tokens (labelled or not) in the newest epoch of each sequence, summed.
+    pub newest_tokens: usize,
+    /// Of those, BeiDou GEO and IGSO satellites (the sky of East Asia).
+    pub newest_beidou_geo_igso: usize,
 }
 
 fn sequence(tokens: &[(Token, Option<f32>)], stats: &FeatureStats, correction: &MeanStd) -> Sequence {
@@ -61,12 +65,14 @@ impl SequenceSet {
             while k < d.tokens.len() {
                 let epoch = d.tokens[k].epoch;
                 let in_split = split.of(&d.scenario, d.tokens[k].token.time.diff(d.start)) == Some(which);
-                let mut newest_labelled = 0;
+                let (mut newest_labelled, mut newest, mut newest_geo_igso) = (0, 0, 0);
                 while k < d.tokens.len() && d.tokens[k].epoch == epoch {
                     let r = &d.tokens[k];
                     if in_split && r.token.exclusion.included() {
                         included.push((r.token, r.label));
                         newest_labelled += usize::from(r.label.is_some());
+                        newest += 1;
+                        newest_geo_igso += usize::from(r.token.sat.is_beidou_geo() || r.token.sat.is_beidou_igso());
                     }
                     k += 1;
                 }
@@ -81,6 +87,8 @@ impl SequenceSet {
                 let start = included.len().saturating_sub(WINDOW);
                 included.drain(..start);
                 set.tokens += newest_labelled;
+                set.newest_tokens += newest;
+                set.newest_beidou_geo_igso += newest_geo_igso;
                 set.sequences.push(sequence(&included, stats, correction));
             }
         }

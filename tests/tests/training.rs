@@ -38,7 +38,7 @@ fn data(limit: usize) -> (TrainData, MeanStd) {
     let correction: MeanStd = stats.correction.into();
     let mut train_set = SequenceSet::build(&datasets, &split, SplitName::Train, &stats.feature_stats(), &correction, true);
     train_set.sequences.truncate(limit);
-    let validation = SequenceSet { sequences: train_set.sequences[..limit.min(4)].to_vec(), tokens: 0 };
+    let validation = SequenceSet { sequences: train_set.sequences[..limit.min(4)].to_vec(), ..SequenceSet::default() };
     (TrainData { train: train_set, validation }, correction)
 }
 

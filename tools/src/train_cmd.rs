@@ -133,6 +133,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         data.train.sequences.len(),
         data.validation.sequences.len()
     );
+    let sky = &data.train;
+    println!(
+        "training sky: {} newest-epoch tokens, {} of BeiDou GEO/IGSO satellites ({:.1} %)",
+        sky.newest_tokens,
+        sky.newest_beidou_geo_igso,
+        100.0 * sky.newest_beidou_geo_igso as f64 / sky.newest_tokens.max(1) as f64
+    );
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     std::fs::write(args.out.join("stats.json"), &stats_text)?;
     std::fs::write(args.out.join("train.toml"), toml::to_string(&cfg)?)?;

@@ -90,6 +90,12 @@ impl SatId {
     pub const fn is_beidou_geo(self) -> bool {
         matches!(self.constellation, Constellation::BeiDou) && (self.prn <= 5 || self.prn >= 59)
     }
+
+    /// BeiDou inclined geosynchronous satellites (BDS-2 PRN 6-10, 13, 16; BDS-3 PRN 38-40):
+    /// with the GEOs, the mid-elevation sky of East Asia.
+    pub const fn is_beidou_igso(self) -> bool {
+        matches!(self.constellation, Constellation::BeiDou) && matches!(self.prn, 6..=10 | 13 | 16 | 38..=40)
+    }
 }
 
 /// Main-frequency carrier (Hz) of a satellite; GLONASS needs its FDMA channel number `k`.
