@@ -226,3 +226,37 @@ fn validation_spreads_its_batches_over_workers_without_changing_the_metrics() {
         assert!((s.loss.unwrap() - ssl_one.loss.unwrap()).abs() < 1e-9 && s.mae_m.is_none(), "{workers} workers, SSL");
     }
 }
+
+/// Every experiment split (`config/experiments/`) reads, and each fold keeps its held-out real site —
+/// its sets and their simulated twins — out of training and validation (the folds of the
+/// leave-one-site-out study, and the test split with the new training data).
+#[test]
+fn every_experiment_split_keeps_its_held_out_sites_out_of_training() {
+    use host_gnss::split::read_split;
+    let berlin = (["smartloc_berlin_potsdamer_platz", "smartloc_berlin_excerpt"].as_slice(), "simsite_berlin_deep_1_ud");
+    let tst = (["urbannav_hk_tst_static_20200603"].as_slice(), "simsite_hk2020_deep_11_ud");
+    let folds = [
+        ("loso-berlin.toml", vec![berlin]),
+        ("loso-twins-berlin.toml", vec![berlin]),
+        ("loso-tst.toml", vec![tst]),
+        ("loso-twins-tst.toml", vec![tst]),
+        ("split-twins.toml", vec![berlin, tst]),
+    ];
+    let dir = repo_root().join("config/experiments");
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        read_split(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+    for (file, held_out) in &folds {
+        let split = read_split(&dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        for (sets, twin) in held_out {
+            for set in *sets {
+                assert!(split.contains(set, SplitName::Test), "{file}: {set} is tested");
+                assert!(!split.contains(set, SplitName::Train) && !split.contains(set, SplitName::Validation), "{file}: {set} trains");
+            }
+            assert_eq!(split.of(twin, 0.0), None, "{file}: the held-out site's twin {twin} is used");
+        }
+        // UCR keeps its time blocks: its test block is never trained on.
+        assert_eq!(split.of("ucr_riverside_dgnss_20200712", 3500.0), Some(SplitName::Test), "{file}");
+    }
+}

@@ -37,6 +37,11 @@ pub struct BenchArgs {
     /// Navigation file for `--simulate`.
     #[arg(long, default_value = "data/matrtklib_static_nagoya/base.nav")]
     nav: PathBuf,
+    /// Also time the stream decoders (UBX and RTCM 3 framing, checksums included) on the streams
+    /// `dlepvt replay` makes of the first manifest (clean) and on adversarial bytes: sync
+    /// sequences every few bytes, each announcing the longest frame the decoder holds.
+    #[arg(long)]
+    decoders: bool,
     /// Repetitions (the best is reported).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
@@ -74,6 +79,57 @@ fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
     println!("| simulator: 1 h deep urban at 1 Hz | generation (s) | writing files (s) | total (s) | observations |");
     println!("|---|---:|---:|---:|---:|");
     println!("| seed best of {} | {:.2} | {:.2} | {:.2} | {} |", args.repeat.max(1), best.0, best.1, best.0 + best.1, best.2);
+    Ok(())
+}
+
+/// Frames found in `bytes` by a fresh `FrameDecoder<P, N>` fed 256-byte chunks (the stream
+/// engine's reads), and the best decoding rate of `repeat` passes in MB/s.
+fn decode_rate<P: shared_model::wire::framing::Protocol, const N: usize>(bytes: &[u8], repeat: usize) -> (u32, f64) {
+    let mut best = (0, 0.0_f64);
+    for _ in 0..repeat.max(1) {
+        let mut decoder = shared_model::wire::framing::FrameDecoder::<P, N>::new();
+        let t0 = Instant::now();
+        for chunk in bytes.chunks(256) {
+            let mut rest = chunk;
+            while !rest.is_empty() {
+                rest = &rest[decoder.push(rest)..];
+                while decoder.next_frame().is_some() {}
+            }
+        }
+        decoder.finish();
+        while decoder.next_frame().is_some() {}
+        let rate = bytes.len() as f64 / 1e6 / t0.elapsed().as_secs_f64();
+        best = (decoder.stats().frames, best.1.max(rate));
+    }
+    best
+}
+
+/// Decoding rates of the stream engine's two frame decoders, clean and adversarial.
+fn bench_decoders(args: &BenchArgs) -> anyhow::Result<()> {
+    use shared_model::engine::stream::{BASE_BUFFER, ROVER_BUFFER};
+    use shared_model::wire::{rtcm::Rtcm3, ubx::Ubx};
+    let manifest = args.manifests.first().ok_or_else(|| anyhow::anyhow!("--decoders needs a scenario manifest (its replayed streams are the clean input)"))?;
+    let scenario = load_scenario(manifest)?;
+    let streams = host_gnss::replay::replay(&scenario, false, shared_model::wire::rtcm::MsmKind::MSM7).map_err(anyhow::Error::msg)?;
+    // One MiB of each: the clean streams repeated, or an adversarial pattern repeated.
+    let fill = |pattern: &[u8]| pattern.iter().copied().cycle().take(1 << 20).collect::<Vec<u8>>();
+    // RTCM 3: preamble, a 1023-byte length (reserved bits zero), repeated every 3 bytes.
+    let rtcm_attack = fill(&[0xD3, 0x03, 0xFF]);
+    // UBX: sync, class and id 0, the longest payload length decoded, every 6 bytes.
+    let longest = shared_model::wire::ubx::FrameDecoder::<ROVER_BUFFER>::MAX_FRAME;
+    let ubx_length = (longest - 8) as u16;
+    let ubx_attack = fill(&[0xB5, 0x62, 0, 0, ubx_length.to_le_bytes()[0], ubx_length.to_le_bytes()[1]]);
+    println!("| decoder input (1 MiB) | frames | MB/s |");
+    println!("|---|---:|---:|");
+    let rows = [
+        ("UBX, replayed rover stream", decode_rate::<Ubx, ROVER_BUFFER>(&fill(&streams.rover), args.repeat)),
+        ("UBX, adversarial (sync + the longest length every 6 bytes)", decode_rate::<Ubx, ROVER_BUFFER>(&ubx_attack, args.repeat)),
+        ("RTCM 3, replayed base stream (MSM7)", decode_rate::<Rtcm3, BASE_BUFFER>(&fill(&streams.base), args.repeat)),
+        ("RTCM 3, adversarial (D3 03 FF repeated)", decode_rate::<Rtcm3, BASE_BUFFER>(&rtcm_attack, args.repeat)),
+    ];
+    for (name, (frames, rate)) in rows {
+        println!("| {name} | {frames} | {rate:.2} |");
+    }
     Ok(())
 }
 
@@ -190,6 +246,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     if let Some(blob) = &args.inference {
         bench_inference(args, blob)?;
+    }
+    if args.decoders {
+        return bench_decoders(args);
     }
     if args.manifests.is_empty() {
         return Ok(());

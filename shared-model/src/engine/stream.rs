@@ -123,8 +123,8 @@ impl Pending {
         Pending { buf: [0; 256], len: 0, offset: 0, ended: false }
     }
 
-    /// Hands `decoder` more bytes, reading `input` when none are left; `Ok(false)` once the
-    /// input has ended and every byte has been handed over.
+    /// Hands `decoder` more bytes, reading `input` when none are left, and tells it when the
+    /// input has ended; `Ok(false)` once it has been told and every byte handed over.
     fn feed<R: Read, P: Protocol, const N: usize>(&mut self, input: &mut R, decoder: &mut FrameDecoder<P, N>) -> Result<bool, StreamError> {
         if self.offset >= self.len {
             if self.ended {
@@ -133,6 +133,9 @@ impl Pending {
             self.len = input.read(&mut self.buf).map_err(|_| StreamError::Read)?;
             self.offset = 0;
             self.ended = self.len == 0;
+            if self.ended {
+                decoder.finish();
+            }
         }
         self.offset += decoder.push(self.buf.get(self.offset..self.len).unwrap_or(&[]));
         Ok(true)

@@ -21,14 +21,15 @@ pub const RXM_SFRBX: (u8, u8) = (0x02, 0x13);
 const RAWX_HEADER: usize = 16;
 const RAWX_MEAS: usize = 32;
 
+/// The Fletcher sums after one more byte: `[a, b]`, `a` the byte sum, `b` the sum of `a`.
+const fn fletcher(sums: [u8; 2], byte: u8) -> [u8; 2] {
+    let a = sums[0].wrapping_add(byte);
+    [a, sums[1].wrapping_add(a)]
+}
+
 /// The checksum of class, id, length and payload.
 pub fn checksum(bytes: &[u8]) -> [u8; 2] {
-    let (mut a, mut b) = (0u8, 0u8);
-    for &x in bytes {
-        a = a.wrapping_add(x);
-        b = b.wrapping_add(a);
-    }
-    [a, b]
+    bytes.iter().fold([0, 0], |sums, &b| fletcher(sums, b))
 }
 
 /// The UBX framing for [`FrameDecoder`].
@@ -42,9 +43,22 @@ impl Protocol for Ubx {
         let length = header.get(4..6).and_then(|b| <[u8; 2]>::try_from(b).ok()).map_or(0, |b| usize::from(u16::from_le_bytes(b)));
         6 + length + 2
     }
-    fn verify(frame: &[u8]) -> bool {
+    /// The running Fletcher sums of the stream.
+    type Digest = [u8; 2];
+    const EMPTY: [u8; 2] = [0, 0];
+    fn advance(sums: [u8; 2], byte: u8) -> [u8; 2] {
+        fletcher(sums, byte)
+    }
+    /// The checksum over bytes `2..n − 2` from the running sums `s` before and `e` after them:
+    /// `a = e.a − s.a` and `b = e.b − s.b − (n − 4)·s.a` (mod 256).
+    fn verify(frame: &[u8], digest_at: impl Fn(usize) -> [u8; 2]) -> bool {
         let n = frame.len();
-        n >= 8 && frame.get(n - 2..) == Some(&checksum(frame.get(2..n - 2).unwrap_or(&[]))[..])
+        if n < 8 {
+            return false;
+        }
+        let ([sa, sb], [ea, eb]) = (digest_at(2), digest_at(n - 2));
+        let span = (n - 4) as u8; // mod 256 on purpose
+        frame.get(n - 2..) == Some(&[ea.wrapping_sub(sa), eb.wrapping_sub(sb).wrapping_sub(span.wrapping_mul(sa))][..])
     }
 }
 

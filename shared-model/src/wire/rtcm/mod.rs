@@ -27,19 +27,75 @@ pub const MAX_FRAME: usize = 1029;
 /// Metres per millisecond of range.
 const RANGE_MS: f64 = SPEED_OF_LIGHT / 1000.0;
 
-/// CRC-24Q (polynomial 0x1864CFB), bitwise.
-pub fn crc24q(data: &[u8]) -> u32 {
-    let mut crc: u32 = 0;
-    for &b in data {
-        crc ^= u32::from(b) << 16;
-        for _ in 0..8 {
-            crc <<= 1;
-            if crc & 0x0100_0000 != 0 {
-                crc ^= 0x0186_4CFB;
-            }
+/// The CRC-24Q generator polynomial, x^24 + ... + 1.
+const CRC24Q_POLY: u32 = 0x0186_4CFB;
+
+/// `r · x^8 mod G` for a remainder `r` of 24 bits.
+const fn times_x8(mut r: u32) -> u32 {
+    let mut k = 0;
+    while k < 8 {
+        r <<= 1;
+        if r & 0x0100_0000 != 0 {
+            r ^= CRC24Q_POLY;
+        }
+        k += 1;
+    }
+    r
+}
+
+/// The CRC after one byte from a zero state, per byte value (the byte-wise CRC's table).
+const CRC24Q_TABLE: [u32; 256] = {
+    let mut t = [0; 256];
+    let mut i = 0;
+    while i < 256 {
+        #[allow(clippy::indexing_slicing)] // constant evaluation: an index error fails the build
+        {
+            t[i] = times_x8((i as u32) << 16);
+        }
+        i += 1;
+    }
+    t
+};
+
+/// `x^(8n) mod G` for `n` in `0..=MAX_FRAME`: what `n` more bytes do to a CRC state.
+const BYTE_SHIFTS: [u32; MAX_FRAME + 1] = {
+    let mut t = [1; MAX_FRAME + 1];
+    let mut n = 1;
+    while n <= MAX_FRAME {
+        #[allow(clippy::indexing_slicing)] // constant evaluation: an index error fails the build
+        {
+            t[n] = times_x8(t[n - 1]);
+        }
+        n += 1;
+    }
+    t
+};
+
+/// `a · b mod G` (carry-less) for remainders of 24 bits.
+fn times_mod(mut a: u32, mut b: u32) -> u32 {
+    let mut r = 0;
+    while b != 0 {
+        if b & 1 != 0 {
+            r ^= a;
+        }
+        b >>= 1;
+        a <<= 1;
+        if a & 0x0100_0000 != 0 {
+            a ^= CRC24Q_POLY;
         }
     }
-    crc & 0x00FF_FFFF
+    r
+}
+
+/// The CRC-24Q state after one more byte (table-driven).
+fn crc24q_advance(crc: u32, byte: u8) -> u32 {
+    let index = ((crc >> 16) as u8 ^ byte) as usize;
+    ((crc << 8) & 0x00FF_FFFF) ^ CRC24Q_TABLE.get(index).copied().unwrap_or(0)
+}
+
+/// CRC-24Q (polynomial 0x1864CFB, zero initial state, no final XOR).
+pub fn crc24q(data: &[u8]) -> u32 {
+    data.iter().fold(0, |crc, &b| crc24q_advance(crc, b))
 }
 
 /// The RTCM 3 framing for [`FrameDecoder`].
@@ -56,10 +112,18 @@ impl Protocol for Rtcm3 {
             _ => 0,
         }
     }
-    fn verify(frame: &[u8]) -> bool {
+    /// The running CRC-24Q state of the stream.
+    type Digest = u32;
+    const EMPTY: u32 = 0;
+    fn advance(crc: u32, byte: u8) -> u32 {
+        crc24q_advance(crc, byte)
+    }
+    /// A frame with its CRC appended leaves a zero CRC: the state after it equals the state
+    /// `s` before it times `x^(8n) mod G` (the CRC is linear in the bytes).
+    fn verify(frame: &[u8], digest_at: impl Fn(usize) -> u32) -> bool {
         let n = frame.len();
-        match (frame.get(..n.saturating_sub(3)), frame.get(n.saturating_sub(3)..)) {
-            (Some(body), Some(&[a, b, c])) if n >= 6 => crc24q(body) == (u32::from(a) << 16 | u32::from(b) << 8 | u32::from(c)),
+        match BYTE_SHIFTS.get(n) {
+            Some(&shift) if n >= 6 => digest_at(n) == times_mod(digest_at(0), shift),
             _ => false,
         }
     }
