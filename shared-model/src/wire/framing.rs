@@ -60,6 +60,8 @@ pub struct FrameDecoder<P: Protocol, const N: usize> {
     /// The bytes not yet decoded: `buf[start..end]`.
     start: usize,
     end: usize,
+    /// The running digest before `buf[start]`, carried along as `start` moves on.
+    start_digest: P::Digest,
     /// Bytes of a frame already handed out (from `start`), dropped at the next call.
     consumed: usize,
     /// `checkpoints[j]`: the running digest before `buf[j * STRIDE]`, kept for every
@@ -92,6 +94,7 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
             start: 0,
             end: 0,
             consumed: 0,
+            start_digest: P::EMPTY,
             checkpoints: [P::EMPTY; CHECKPOINTS + 1],
             ended: false,
             stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, truncated: 0, skipped_bytes: 0 },
@@ -104,6 +107,7 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
         self.start = 0;
         self.end = 0;
         self.consumed = 0;
+        self.start_digest = self.checkpoints.first().copied().unwrap_or(P::EMPTY);
         self.ended = false;
         self.stats = DecoderStats::default();
     }
@@ -126,9 +130,23 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
         self.buf.get(j * Self::STRIDE..i).unwrap_or(&[]).iter().fold(d, |d, &b| P::advance(d, b))
     }
 
-    /// The running digest before `buf[i]` (`i ≤ end`).
+    /// The running digest before `buf[i]` (`start ≤ i ≤ end`), from `start` or from the
+    /// checkpoint before `i`, whichever is nearer.
     fn digest_at(&self, i: usize) -> P::Digest {
-        self.digest_from(i / Self::STRIDE, i)
+        if i - self.start <= i % Self::STRIDE {
+            self.buf.get(self.start..i).unwrap_or(&[]).iter().fold(self.start_digest, |d, &b| P::advance(d, b))
+        } else {
+            self.digest_from(i / Self::STRIDE, i)
+        }
+    }
+
+    /// Moves the first undecoded byte `k` bytes on (one copy of the code: it is called at
+    /// every turn of the search).
+    #[inline(never)]
+    fn skip(&mut self, k: usize) {
+        let i = (self.start + k).min(self.end);
+        self.start_digest = self.digest_at(i);
+        self.start = i;
     }
 
     /// Fills the checkpoints of `buf[..end]` after the one at `first * STRIDE`.
@@ -144,7 +162,8 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
     /// Appends as many of `bytes` as fit; returns how many were taken (call
     /// [`Self::next_frame`] until it returns `None`, then push the rest).
     pub fn push(&mut self, bytes: &[u8]) -> usize {
-        self.start += core::mem::take(&mut self.consumed);
+        let consumed = core::mem::take(&mut self.consumed);
+        self.skip(consumed);
         // Move the undecoded bytes to the front when the new ones would not fit, by whole
         // checkpoint strides (the checkpoints move along unchanged) and by at least MIN_MOVE
         // bytes per move of at most N; a frame start in the first MIN_MOVE bytes has
@@ -168,21 +187,23 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
 
     /// The next verified whole frame in the buffer (sync to checksum), if one is there.
     pub fn next_frame(&mut self) -> Option<&[u8]> {
-        self.start += core::mem::take(&mut self.consumed);
+        let consumed = core::mem::take(&mut self.consumed);
+        self.skip(consumed);
         let sync = P::SYNC;
         loop {
             let pending = self.buf.get(self.start..self.end).unwrap_or(&[]);
             match pending.windows(sync.len()).position(|w| w == sync) {
                 Some(s) => {
                     self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(s as u32);
-                    self.start += s;
+                    self.skip(s);
                 }
                 None => {
                     // Keep a tail that may be the beginning of the next sync sequence.
                     let tail = |k: &usize| !self.ended && *k <= pending.len() && pending.get(pending.len() - k..) == sync.get(..*k);
                     let keep = (1..sync.len()).rev().find(tail).unwrap_or(0);
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add((pending.len() - keep) as u32);
-                    self.start = self.end - keep;
+                    let dropped = pending.len() - keep;
+                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(dropped as u32);
+                    self.skip(dropped);
                     return None;
                 }
             }
@@ -190,7 +211,7 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
             if available < P::HEADER {
                 if self.ended {
                     self.stats.truncated = self.stats.truncated.saturating_add(1);
-                    self.start += 1;
+                    self.skip(1);
                     continue;
                 }
                 return None;
@@ -198,13 +219,13 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
             let total = P::frame_len(self.buf.get(self.start..self.start + P::HEADER).unwrap_or(&[]));
             if total > Self::MAX_FRAME || total < P::HEADER {
                 self.stats.oversize = self.stats.oversize.saturating_add(1);
-                self.start += 1;
+                self.skip(1);
                 continue;
             }
             if available < total {
                 if self.ended {
                     self.stats.truncated = self.stats.truncated.saturating_add(1);
-                    self.start += 1;
+                    self.skip(1);
                     continue;
                 }
                 return None;
@@ -212,7 +233,7 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
             let frame = self.buf.get(self.start..self.start + total).unwrap_or(&[]);
             if !P::verify(frame, |i| self.digest_at(self.start + i)) {
                 self.stats.bad_checksum = self.stats.bad_checksum.saturating_add(1);
-                self.start += 1;
+                self.skip(1);
                 continue;
             }
             self.stats.frames = self.stats.frames.saturating_add(1);
