@@ -199,37 +199,31 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
                 }
                 None => {
                     // Keep a tail that may be the beginning of the next sync sequence.
-                    let tail = |k: &usize| !self.ended && *k <= pending.len() && pending.get(pending.len() - k..) == sync.get(..*k);
-                    let keep = (1..sync.len()).rev().find(tail).unwrap_or(0);
+                    let tail = |k: &usize| *k <= pending.len() && pending.get(pending.len() - k..) == sync.get(..*k);
+                    let keep = if self.ended { 0 } else { (1..sync.len()).rev().find(tail).unwrap_or(0) };
                     let dropped = pending.len() - keep;
                     self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(dropped as u32);
                     self.skip(dropped);
                     return None;
                 }
             }
-            let available = self.end - self.start;
-            if available < P::HEADER {
-                if self.ended {
+            // The announced length; `None` while the header is incomplete.
+            let pending = self.buf.get(self.start..self.end).unwrap_or(&[]);
+            let total = match pending.get(..P::HEADER).map(P::frame_len) {
+                Some(t) if t > Self::MAX_FRAME || t < P::HEADER => {
+                    self.stats.oversize = self.stats.oversize.saturating_add(1);
+                    self.skip(1);
+                    continue;
+                }
+                Some(t) if t <= pending.len() => t,
+                // Incomplete: wait for more bytes, or after the end of the stream, move on.
+                _ if self.ended => {
                     self.stats.truncated = self.stats.truncated.saturating_add(1);
                     self.skip(1);
                     continue;
                 }
-                return None;
-            }
-            let total = P::frame_len(self.buf.get(self.start..self.start + P::HEADER).unwrap_or(&[]));
-            if total > Self::MAX_FRAME || total < P::HEADER {
-                self.stats.oversize = self.stats.oversize.saturating_add(1);
-                self.skip(1);
-                continue;
-            }
-            if available < total {
-                if self.ended {
-                    self.stats.truncated = self.stats.truncated.saturating_add(1);
-                    self.skip(1);
-                    continue;
-                }
-                return None;
-            }
+                _ => return None,
+            };
             let frame = self.buf.get(self.start..self.start + total).unwrap_or(&[]);
             if !P::verify(frame, |i| self.digest_at(self.start + i)) {
                 self.stats.bad_checksum = self.stats.bad_checksum.saturating_add(1);
