@@ -88,7 +88,7 @@ fn run_streams() -> bool {
                 s.evicted_ephemerides
             );
             let t = engine.stage_ticks();
-            println!("stage_ticks io {} baseline {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
+            println!("stage_ticks io {} initial {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
             println!("stack_high_water_bytes {}", stack::high_water_bytes());
             true
         }

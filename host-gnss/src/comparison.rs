@@ -1,10 +1,11 @@
-//! Methods compared against the reference baseline (the paper's Table 5 for our data): a
+//! Methods compared against the reference fit (the paper's Table 5 for our data): a
 //! run's engine over the epochs of one split of each scenario, the paired errors pooled per
 //! method and category (seeds and scenarios pooled before the percentiles), and the tables.
+//! The tables call the reference fit "baseline", the paper's word for it.
 
-use crate::baseline_run::BaselineOptions;
 use crate::dle_run::{run_dle, ScenarioEval};
 use crate::evaluation::{error_stats, ErrorStats};
+use crate::initial_fix_run::InitialFixOptions;
 use crate::scenario::{Category, Scenario};
 use crate::split::{Split, SplitName};
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Workspace};
@@ -48,7 +49,7 @@ pub struct Setup<'a> {
     pub which: SplitName,
     /// The forward pass.
     pub precision: Precision,
-    /// MAPA and the reference baseline.
+    /// MAPA and the reference fit.
     pub config: EngineConfig,
 }
 
@@ -56,7 +57,7 @@ pub struct Setup<'a> {
 /// once per rover epoch.
 pub fn evaluate(method: String, blob: Blob<'_>, scenarios: &[Scenario], setup: Setup<'_>, progress: &mut dyn FnMut()) -> RunEvaluation {
     let Setup { split, which, precision, config } = setup;
-    let opts = BaselineOptions::default();
+    let opts = InitialFixOptions::default();
     let mut out = Vec::new();
     let (mut f32_work, mut integer_work) = (Box::new(Workspace::new(F32Network::new())), Box::new(Workspace::new(IntegerNetwork::new())));
     for s in scenarios {
@@ -71,7 +72,7 @@ pub fn evaluate(method: String, blob: Blob<'_>, scenarios: &[Scenario], setup: S
 /// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)
 /// of one scenario evaluation.
 pub fn paired(s: &ScenarioEval) -> impl Iterator<Item = (f64, f64)> + '_ {
-    s.epochs.iter().filter_map(|e| Some((e.baseline?, e.dle?)))
+    s.epochs.iter().filter_map(|e| Some((e.reference_fit?, e.dle?)))
 }
 
 /// One row of the table: a method in a category.
@@ -112,7 +113,7 @@ fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: Erro
 /// runs and scenarios pooled, with the runs and network tokens behind each method.
 pub struct PooledErrors<'a> {
     /// Baseline errors per category.
-    pub baseline: BTreeMap<Category, Vec<f64>>,
+    pub reference_fit: BTreeMap<Category, Vec<f64>>,
     /// Per (category, method): errors, runs, network tokens.
     pub methods: BTreeMap<(Category, &'a str), (Vec<f64>, usize, usize)>,
 }
@@ -120,27 +121,27 @@ pub struct PooledErrors<'a> {
 /// Pools the evaluations' paired errors (see [`PooledErrors`]).
 pub fn pool(evaluations: &[RunEvaluation]) -> PooledErrors<'_> {
     let mut methods: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
-    let mut baseline: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
+    let mut reference_fit: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
     for (k, e) in evaluations.iter().enumerate() {
         for s in &e.scenarios {
             let entry = methods.entry((s.category, e.method.as_str())).or_default();
             entry.0.extend(paired(s).map(|(_, d)| d));
             entry.2 += s.epochs.iter().flat_map(|x| &x.tokens).filter(|t| t.prediction.is_some()).count();
             if k == 0 {
-                baseline.entry(s.category).or_default().extend(paired(s).map(|(b, _)| b));
+                reference_fit.entry(s.category).or_default().extend(paired(s).map(|(b, _)| b));
             }
         }
     }
     for ((_, method), entry) in methods.iter_mut() {
         entry.1 = evaluations.iter().filter(|e| e.method == *method).count();
     }
-    PooledErrors { baseline, methods }
+    PooledErrors { reference_fit, methods }
 }
 
 /// The table's rows, baseline first in each category.
 pub fn rows(pooled: &PooledErrors<'_>) -> Vec<Row> {
     let mut rows = Vec::new();
-    for (category, errors) in &pooled.baseline {
+    for (category, errors) in &pooled.reference_fit {
         if let Some(s) = error_stats(errors) {
             rows.push(row("baseline", *category, 1, 0, s));
         }

@@ -10,9 +10,9 @@
 //! u32 CRC-32 of everything before it
 //! ```
 
-use crate::error::IngestError;
+use crate::error::{IngestError, Problem};
 use crate::scenario::Category;
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use shared_model::gnss::satellite::{Constellation, SatId};
 use shared_model::gnss::time::GpsTime;
 use shared_model::learned::tokens::{Exclusion, Token, MP_INDICATORS};
@@ -100,26 +100,26 @@ struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], Problem> {
         let s = self.bytes.get(self.at..self.at + n).ok_or_else(|| format!("truncated at byte {}", self.at))?;
         self.at += n;
         Ok(s)
     }
-    fn u8(&mut self) -> Result<u8, String> {
+    fn u8(&mut self) -> Result<u8, Problem> {
         Ok(self.take(1)?[0])
     }
-    fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
+    fn array<const N: usize>(&mut self) -> Result<[u8; N], Problem> {
         let mut a = [0u8; N];
         a.copy_from_slice(self.take(N)?);
         Ok(a)
     }
-    fn f32(&mut self) -> Result<f32, String> {
+    fn f32(&mut self) -> Result<f32, Problem> {
         Ok(f32::from_le_bytes(self.array()?))
     }
 }
 
 /// Parses dataset bytes; errors say what is wrong (magic, version, checksum, content).
-pub fn decode(bytes: &[u8]) -> Result<Dataset, String> {
+fn decode(bytes: &[u8]) -> Result<Dataset, Problem> {
     if bytes.len() < MAGIC.len() + 8 || &bytes[..MAGIC.len()] != MAGIC {
         return Err("not a DLE-PVT dataset file (bad magic)".into());
     }

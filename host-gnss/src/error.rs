@@ -36,3 +36,8 @@ impl fmt::Display for IngestError {
 }
 
 impl std::error::Error for IngestError {}
+
+/// What is wrong with one field, record or byte range, in words: what the crate's inner
+/// parsers return. The reader that knows the file and line turns it into an [`IngestError`];
+/// nothing public returns it.
+pub(crate) type Problem = String;

@@ -4,7 +4,7 @@
 //! The graph of one constellation is a chain: states `x_k = [clock_k, drift_k]` (m, m/s) at
 //! the epochs with truth; a between factor per consecutive pair (clock random walk with
 //! drift: `x_{k+1} = F x_k + w`, `Q` the integrated white-noise covariance over Δt) and one
-//! code factor per satellite (`y = clock_k + v`, σ from the baseline's C/N0-elevation model).
+//! code factor per satellite (`y = clock_k + v`, σ from the initial fix's C/N0-elevation model).
 //! Code factors use the Cauchy M-estimator (NLOS errors are large and one-sided), between
 //! factors Huber (so a genuine clock jump is followed rather than smeared).
 //!
@@ -14,7 +14,7 @@
 //! library would perform on this graph, without its machinery). IRLS starts from the per-epoch
 //! median, so the first weights are already robust.
 
-use crate::baseline_run::BaselineRun;
+use crate::initial_fix_run::InitialFixRun;
 use crate::truth::Truth;
 use nalgebra::{Matrix2, Vector2};
 use shared_model::gnss::geometry::range_with_sagnac;
@@ -146,7 +146,7 @@ pub fn solve_clock_chain(times: &[f64], obs: &[ClockObservation], cfg: &ClockGra
 
 /// Labels of a run: for each rover epoch with a fix and truth, one label (m) per measurement
 /// (same order as the fix's measurements); `None` for epochs without truth or fix.
-pub fn label_run(run: &BaselineRun, truth: &Truth, cfg: &ClockGraphConfig) -> Vec<Option<Vec<f64>>> {
+pub fn label_run(run: &InitialFixRun, truth: &Truth, cfg: &ClockGraphConfig) -> Vec<Option<Vec<f64>>> {
     let mut out: Vec<Option<Vec<f64>>> = vec![None; run.epochs.len()];
     // y = code − ρ(truth) − atmosphere for every measurement of epochs with fix and truth.
     let mut residuals: Vec<Option<Vec<f64>>> = vec![None; run.epochs.len()];

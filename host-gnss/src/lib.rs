@@ -6,12 +6,12 @@
 //! in `host-trainer` only.
 
 pub mod analysis;
-pub mod baseline_run;
 pub mod comparison;
 pub mod dataset;
 pub mod dle_run;
 pub mod error;
 pub mod evaluation;
+pub mod initial_fix_run;
 pub mod labels;
 pub mod orbit_check;
 pub mod output;

@@ -1,9 +1,9 @@
 //! Solution files: RTKLIB-style `.pos` (readable by RTKPLOT and RTKLIB tools) and a CSV with
 //! every epoch, including the ones without a fix and the error against truth.
 
-use crate::baseline_run::BaselineRun;
+use crate::initial_fix_run::InitialFixRun;
 use shared_model::engine::driver::EpochFailure;
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use shared_model::gnss::geometry::{ecef_to_geodetic, enu_rotation, Geodetic};
 use shared_model::gnss::time::GpsTime;
 use shared_model::Mat3;
@@ -29,7 +29,7 @@ fn signed_sqrt(v: f64) -> f64 {
 /// The `.pos` text of a run: header comments, then one line per epoch with a fix: GPST,
 /// latitude/longitude (deg), ellipsoidal height (m), Q (5 single, 4 DGPS), satellites used,
 /// formal standard deviations and covariances (m) in RTKLIB's sdn/sde/sdu/sdne/sdeu/sdun form.
-pub fn pos_text(run: &BaselineRun, scenario_name: &str, elevation_mask_deg: f64) -> String {
+pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f64) -> String {
     let (mode, q) = match run.mode {
         Mode::SingleDifferenced => ("dgps (single-differenced code)", 4),
         Mode::Undifferenced => ("single", 5),
@@ -75,7 +75,7 @@ pub fn pos_text(run: &BaselineRun, scenario_name: &str, elevation_mask_deg: f64)
 /// The CSV text of a run: one row per rover epoch, with the failure reason where there is
 /// no fix. Columns: `gps_week,tow,status,lat_deg,lon_deg,height_m,x_m,y_m,z_m,vx_mps,vy_mps,
 /// vz_mps,sats_used,err_3d_m,err_h_m`.
-pub fn csv_text(run: &BaselineRun) -> String {
+pub fn csv_text(run: &InitialFixRun) -> String {
     let mut s = String::from("gps_week,tow,status,lat_deg,lon_deg,height_m,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,sats_used,err_3d_m,err_h_m\n");
     for e in &run.epochs {
         match &e.result {

@@ -1,21 +1,21 @@
-//! `prepare`: scenarios → baseline → labels → tokens → one [`Dataset`] per scenario, plus the
+//! `prepare`: scenarios → initial fixes → labels → tokens → one [`Dataset`] per scenario, plus the
 //! standardization statistics of the training split ([`Stats`], which travel with the model).
 //!
 //! Order of work: every scenario's initial fixes are run first, for the UD clear-sky C/N0
 //! template fitted on the training split's measurements (90th percentile of rover C/N0 per
 //! 10° elevation bin); then every scenario runs again through the epoch driver with that
-//! template ([`run_baseline`]: the fixes and tokens the engine and the co-processor make of
+//! template ([`run_initial_fix`]: the fixes and tokens the engine and the co-processor make of
 //! the same epochs) and is labelled; finally the feature and correction statistics are taken
 //! over the training split's included tokens.
 
-use crate::baseline_run::{run_baseline, BaselineOptions, BaselineRun};
 use crate::dataset::{Dataset, TokenRecord};
 use crate::evaluation::percentile;
+use crate::initial_fix_run::{run_initial_fix, InitialFixOptions, InitialFixRun};
 use crate::labels::{label_run, ClockGraphConfig};
 use crate::scenario::Scenario;
 use crate::split::{Split, SplitName};
 use serde::{Deserialize, Serialize};
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use shared_model::gnss::time::GpsTime;
 use shared_model::learned::tokens::{Cn0Template, RuleCounts, MP_INDICATORS, TEMPLATE_BINS};
 use shared_model::learned::window::{FeatureStats, MeanStd, Window};
@@ -88,20 +88,20 @@ impl Stats {
         Cn0Template { cn0: self.cn0_template }
     }
 
-    /// Whether `other` describes the same training data within [`STATS_TOLERANCE`]: the same
-    /// version and scenarios, the token counts, standard deviations and template values within
-    /// the tolerance relative to their size, the means relative to their standard deviation.
-    /// `Err` names the first difference.
-    pub fn check_close_to(&self, other: &Stats) -> Result<(), String> {
+    /// Where `other` stops describing the same training data within [`STATS_TOLERANCE`]: the
+    /// same version and scenarios, the token counts, standard deviations and template values
+    /// within the tolerance relative to their size, the means relative to their standard
+    /// deviation. `None` when it is the same; otherwise the first difference, in words.
+    pub fn first_difference(&self, other: &Stats) -> Option<String> {
         if self.version != other.version {
-            return Err(format!("statistics version {} against {}", self.version, other.version));
+            return Some(format!("statistics version {} against {}", self.version, other.version));
         }
         if self.train_scenarios != other.train_scenarios {
-            return Err("other training scenarios".into());
+            return Some("other training scenarios".into());
         }
         let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= STATS_TOLERANCE * scale.abs();
         if !close(self.train_tokens as f64, other.train_tokens as f64, self.train_tokens.max(other.train_tokens) as f64) {
-            return Err(format!("{} training tokens against {}", self.train_tokens, other.train_tokens));
+            return Some(format!("{} training tokens against {}", self.train_tokens, other.train_tokens));
         }
         let moments = |s: &Stats| {
             [("time", s.time), ("correction", s.correction)]
@@ -112,15 +112,15 @@ impl Stats {
         for ((name, a), (_, b)) in moments(self).zip(moments(other)) {
             let spread = f64::from(a.std.max(b.std));
             if !close(a.mean.into(), b.mean.into(), spread) || !close(a.std.into(), b.std.into(), spread) {
-                return Err(format!("{name} mean/std {}/{} against {}/{}", a.mean, a.std, b.mean, b.std));
+                return Some(format!("{name} mean/std {}/{} against {}/{}", a.mean, a.std, b.mean, b.std));
             }
         }
         for (bin, (a, b)) in self.cn0_template.iter().zip(&other.cn0_template).enumerate() {
             if !close(f64::from(*a), f64::from(*b), f64::from(a.abs().max(b.abs()))) {
-                return Err(format!("C/N0 template bin {bin}: {a} against {b} dB-Hz"));
+                return Some(format!("C/N0 template bin {bin}: {a} against {b} dB-Hz"));
             }
         }
-        Ok(())
+        None
     }
 }
 
@@ -169,16 +169,16 @@ fn label_stats(v: &[f64]) -> Option<LabelStats> {
 }
 
 /// Seconds of `t` since the run's first rover epoch.
-fn seconds_in(run: &BaselineRun, t: GpsTime) -> f64 {
+fn seconds_in(run: &InitialFixRun, t: GpsTime) -> f64 {
     run.epochs.first().map_or(0.0, |e| t.diff(e.tag))
 }
 
 /// Fits the template on the training split's fixes of `scenarios`.
-fn fit_template(scenarios: &[Scenario], split: &Split, baseline: &BaselineOptions, progress: &mut dyn FnMut(&str)) -> Cn0Template {
+fn fit_template(scenarios: &[Scenario], split: &Split, initial: &InitialFixOptions, progress: &mut dyn FnMut(&str)) -> Cn0Template {
     let mut bins: Vec<Vec<f64>> = vec![Vec::new(); TEMPLATE_BINS];
     for sc in scenarios {
-        progress(&format!("baseline {}", sc.manifest.name));
-        let run = run_baseline(sc, baseline, &mut || {});
+        progress(&format!("initial fix {}", sc.manifest.name));
+        let run = run_initial_fix(sc, initial, &mut || {});
         for e in &run.epochs {
             let Ok(fix) = &e.result else { continue };
             if split.of(&sc.manifest.name, seconds_in(&run, e.tag)) != Some(SplitName::Train) {
@@ -205,17 +205,17 @@ fn fit_template(scenarios: &[Scenario], split: &Split, baseline: &BaselineOption
 /// per scenario.
 fn tokenize(
     scenarios: &[Scenario],
-    baseline: &BaselineOptions,
+    initial: &InitialFixOptions,
     template: &Cn0Template,
     clock: &ClockGraphConfig,
     progress: &mut dyn FnMut(&str),
 ) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
     let mut datasets = Vec::new();
     let mut summaries = Vec::new();
-    let options = BaselineOptions { template: *template, ..*baseline };
+    let options = InitialFixOptions { template: *template, ..*initial };
     for sc in scenarios {
         progress(&format!("labels and tokens {}", sc.manifest.name));
-        let run = run_baseline(sc, &options, &mut || {});
+        let run = run_initial_fix(sc, &options, &mut || {});
         let labels = sc.truth.as_ref().map(|t| label_run(&run, t, clock));
         let mut records = Vec::new();
         let mut labelled = Vec::new();
@@ -252,12 +252,12 @@ fn tokenize(
 pub fn prepare(
     scenarios: &[Scenario],
     split: &Split,
-    baseline: &BaselineOptions,
+    initial: &InitialFixOptions,
     clock: &ClockGraphConfig,
     progress: &mut dyn FnMut(&str),
 ) -> (Vec<Dataset>, Stats, Vec<ScenarioSummary>) {
-    let template = fit_template(scenarios, split, baseline, progress);
-    let (datasets, summaries) = tokenize(scenarios, baseline, &template, clock, progress);
+    let template = fit_template(scenarios, split, initial, progress);
+    let (datasets, summaries) = tokenize(scenarios, initial, &template, clock, progress);
     let stats = training_stats(&datasets, split, template);
     (datasets, stats, summaries)
 }
@@ -268,11 +268,11 @@ pub fn prepare(
 pub fn prepare_with_stats(
     scenarios: &[Scenario],
     stats: &Stats,
-    baseline: &BaselineOptions,
+    initial: &InitialFixOptions,
     clock: &ClockGraphConfig,
     progress: &mut dyn FnMut(&str),
 ) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
-    tokenize(scenarios, baseline, &stats.template(), clock, progress)
+    tokenize(scenarios, initial, &stats.template(), clock, progress)
 }
 
 fn training_stats(datasets: &[Dataset], split: &Split, template: Cn0Template) -> Stats {
@@ -348,7 +348,7 @@ mod tests {
         let against = |change: fn(&mut Stats)| {
             let mut c = a.clone();
             change(&mut c);
-            a.check_close_to(&c)
+            a.first_difference(&c)
         };
         // The differences between two preparations of the same split across a numerics change.
         assert_eq!(
@@ -357,15 +357,15 @@ mod tests {
                 c.correction = Moments { mean: 0.8657664, std: 0.9426437 };
                 c.velocity[0].mean = -0.33539534;
             }),
-            Ok(())
+            None
         );
-        let why = |change| against(change).unwrap_err();
+        let why = |change| against(change).unwrap();
         assert!(why(|c| drop(c.train_scenarios.pop())).contains("scenarios"));
         assert!(why(|c| c.train_tokens += 2_000).contains("tokens"));
         assert!(why(|c| c.mp[4].std *= 1.01).contains("multipath"));
         // A mean near zero compares by the feature's spread, not by its own size.
         assert!(why(|c| c.velocity[2].mean = 0.01).contains("velocity"));
-        assert_eq!(against(|c| c.velocity[2].mean = 1e-4), Ok(()));
+        assert_eq!(against(|c| c.velocity[2].mean = 1e-4), None);
         assert!(why(|c| c.cn0_template[3] += 0.5).contains("template bin 3"));
         assert!(why(|c| c.version += 1).contains("version"));
     }

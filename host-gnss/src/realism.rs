@@ -1,9 +1,9 @@
-//! Realism statistics of a scenario's UD baseline, to compare simulated and real drives:
+//! Realism statistics of a scenario's UD initial fix, to compare simulated and real drives:
 //! C/N0 against elevation, the share of NLOS-like code residuals, the code-residual
-//! distribution and the baseline score.
+//! distribution and the initial fix's score.
 
-use crate::baseline_run::{summarize, BaselineRun};
 use crate::evaluation::{percentile, ErrorStats};
+use crate::initial_fix_run::{summarize, InitialFixRun};
 use crate::scenario::Scenario;
 
 /// Residuals beyond this (m) count as NLOS-like.
@@ -33,7 +33,7 @@ pub struct Realism {
 }
 
 /// Computes the statistics of `run` (normally UD) of `scenario`.
-pub fn realism(scenario: &Scenario, run: &BaselineRun) -> Realism {
+pub fn realism(scenario: &Scenario, run: &InitialFixRun) -> Realism {
     let mut bins: Vec<Vec<f64>> = vec![Vec::new(); ELEVATION_BINS];
     let mut residuals = Vec::new();
     let mut sats = 0usize;

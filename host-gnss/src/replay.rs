@@ -12,13 +12,14 @@
 //! constellation). A UD scenario has no observations: an empty GPS MSM7 at the rover epoch's
 //! time then marks the time instead.
 
+use crate::error::IngestError;
 use crate::scenario::Scenario;
 use shared_model::gnss::ephemeris::{select, Ephemeris};
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::gnss::satellite::{Constellation, SatId};
-use shared_model::wire::lnav;
 use shared_model::wire::rtcm::{encode_ephemeris, encode_observations, encode_station, encode_time_marker, MsmKind, MAX_FRAME};
 use shared_model::wire::ubx::{encode_gps_sfrbx, encode_rawx};
+use shared_model::wire::{lnav, EncodeError};
 use std::collections::HashMap;
 
 /// Station id written in the RTCM messages.
@@ -37,15 +38,24 @@ pub struct Streams {
     pub ephemerides: usize,
 }
 
-fn append(out: &mut Vec<u8>, encode: impl FnOnce(&mut [u8]) -> Option<usize>, scratch: &mut [u8]) -> Result<(), String> {
-    let n = encode(scratch).ok_or("a message did not fit its frame")?;
+/// Encodes one message with `encode` into `scratch` and appends it to `out`; an encoder's
+/// refusal becomes an error about `scenario`'s manifest naming `what`.
+fn append(
+    out: &mut Vec<u8>,
+    encode: impl FnOnce(&mut [u8]) -> Result<usize, EncodeError>,
+    scratch: &mut [u8],
+    scenario: &Scenario,
+    what: impl FnOnce() -> String,
+) -> Result<(), IngestError> {
+    let n = encode(scratch).map_err(|e| IngestError::file(&scenario.manifest_path, format!("{} cannot be replayed: {e}", what())))?;
     out.extend_from_slice(&scratch[..n]);
     Ok(())
 }
 
 /// The streams of `scenario` with the base observations as `msm`; `ud` leaves the base
-/// observations out even when it has some.
-pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, String> {
+/// observations out even when it has some. Errors name the manifest and the message that
+/// could not be encoded.
+pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, IngestError> {
     let nav = &scenario.nav.ephemerides;
     let channels: HashMap<SatId, i8> = nav.iter().filter_map(|e| if let Ephemeris::Glonass(g) = e { Some((g.sat, g.channel)) } else { None }).collect();
     let channel = |s: SatId| channels.get(&s).copied().unwrap_or(0);
@@ -55,12 +65,12 @@ pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, St
     let mut out = Streams::default();
     let mut scratch = vec![0u8; 16 * MAX_FRAME];
     if let Some(b) = base {
-        append(&mut out.base, |s| encode_station(&b.position, STATION_ID, s), &mut scratch)?;
+        append(&mut out.base, |s| encode_station(&b.position, STATION_ID, s), &mut scratch, scenario, || "the base position".into())?;
     }
     if let (Some(k), Some(first)) = (&scenario.nav.klobuchar, scenario.rover.epochs.first()) {
         let page = lnav::encode_ionosphere(k, (first.time.tow() / 6.0) as u32);
         let prn = first.observations.iter().find(|o| o.sat.constellation == Constellation::Gps).map_or(1, |o| o.sat.prn);
-        append(&mut out.rover, |s| encode_gps_sfrbx(prn, &page, s), &mut scratch)?;
+        append(&mut out.rover, |s| encode_gps_sfrbx(prn, &page, s), &mut scratch, scenario, || "the ionosphere page".into())?;
     }
     let mut sent: HashMap<SatId, Ephemeris> = HashMap::new();
     let mut next_base = 0;
@@ -72,10 +82,16 @@ pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, St
                     // GPS: LNAV subframes 1-3 from the rover itself (RXM-SFRBX).
                     Ephemeris::Kepler(k) if o.sat.constellation == Constellation::Gps => {
                         for subframe in lnav::encode(k) {
-                            append(&mut out.rover, |s| encode_gps_sfrbx(o.sat.prn, &subframe, s), &mut scratch)?;
+                            append(
+                                &mut out.rover,
+                                |s| encode_gps_sfrbx(o.sat.prn, &subframe, s),
+                                &mut scratch,
+                                scenario,
+                                || format!("the ephemeris of {:?}", o.sat),
+                            )?;
                         }
                     }
-                    _ => append(&mut out.base, |s| encode_ephemeris(e, s), &mut scratch)?,
+                    _ => append(&mut out.base, |s| encode_ephemeris(e, s), &mut scratch, scenario, || format!("the ephemeris of {:?}", o.sat))?,
                 }
                 sent.insert(o.sat, *e);
                 out.ephemerides += 1;
@@ -83,16 +99,34 @@ pub fn replay(scenario: &Scenario, ud: bool, msm: MsmKind) -> Result<Streams, St
         }
         if base.is_some() {
             while let Some(b) = base_epochs.get(next_base) {
-                append(&mut out.base, |s| encode_observations(b, msm, STATION_ID, &channel, s), &mut scratch)?;
+                append(
+                    &mut out.base,
+                    |s| encode_observations(b, msm, STATION_ID, &channel, s),
+                    &mut scratch,
+                    scenario,
+                    || format!("the base epoch at week {} tow {:.3}", b.time.week(), b.time.tow()),
+                )?;
                 next_base += 1;
                 if b.time.diff(epoch.time) >= 0.0 {
                     break;
                 }
             }
         } else {
-            append(&mut out.base, |s| encode_time_marker(epoch.time, STATION_ID, s), &mut scratch)?;
+            append(
+                &mut out.base,
+                |s| encode_time_marker(epoch.time, STATION_ID, s),
+                &mut scratch,
+                scenario,
+                || format!("the time marker at week {} tow {:.3}", epoch.time.week(), epoch.time.tow()),
+            )?;
         }
-        append(&mut out.rover, |s| encode_rawx(epoch, &channel, s), &mut scratch)?;
+        append(
+            &mut out.rover,
+            |s| encode_rawx(epoch, &channel, s),
+            &mut scratch,
+            scenario,
+            || format!("the rover epoch at week {} tow {:.3}", epoch.time.week(), epoch.time.tow()),
+        )?;
         out.epochs += 1;
     }
     Ok(out)

@@ -17,7 +17,7 @@
 //! to_s = 2400
 //! ```
 
-use crate::error::IngestError;
+use crate::error::{IngestError, Problem};
 use crate::text::read_text;
 use serde::Deserialize;
 use std::path::Path;
@@ -107,7 +107,7 @@ impl Split {
     }
 
     /// Checks that no scenario is listed twice and that blocks do not overlap.
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), Problem> {
         let prefixes: Vec<&String> = self.train_prefixes.iter().chain(&self.validation_prefixes).chain(&self.test_prefixes).collect();
         if let Some((a, b)) = prefixes
             .iter()

@@ -1,6 +1,6 @@
 //! Reading text inputs: plain or gzip-compressed files, fixed-column fields, Fortran numbers.
 
-use crate::error::IngestError;
+use crate::error::{IngestError, Problem};
 use std::io::Read;
 use std::path::Path;
 
@@ -25,7 +25,7 @@ pub fn column(line: &str, start: usize, len: usize) -> &str {
 }
 
 /// A Fortran-style real (`D` or `E` exponent, optional leading digit); `Ok(None)` when blank.
-pub fn parse_real(field: &str) -> Result<Option<f64>, String> {
+pub(crate) fn parse_real(field: &str) -> Result<Option<f64>, Problem> {
     let t = field.trim();
     if t.is_empty() {
         return Ok(None);
@@ -35,7 +35,7 @@ pub fn parse_real(field: &str) -> Result<Option<f64>, String> {
 }
 
 /// A blank-or-integer field.
-pub fn parse_int(field: &str) -> Result<Option<i64>, String> {
+pub(crate) fn parse_int(field: &str) -> Result<Option<i64>, Problem> {
     let t = field.trim();
     if t.is_empty() {
         return Ok(None);

@@ -1,6 +1,7 @@
 //! Model and training configuration, read from TOML (`config/train.toml` holds the paper's
 //! Table 2 defaults).
 
+use crate::error::TrainError;
 use serde::{Deserialize, Serialize};
 use shared_model::learned::inference::{DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_HIDDEN};
 
@@ -48,9 +49,9 @@ impl Default for ModelConfig {
 
 impl ModelConfig {
     /// Whether this architecture is the one this build's `shared-model` runs (so that a model
-    /// trained with it can be exported and evaluated); `Err` names every dimension that
+    /// trained with it can be exported and evaluated); the error names every dimension that
     /// differs.
-    pub fn check_against_network(&self) -> Result<(), String> {
+    pub fn check_against_network(&self) -> Result<(), TrainError> {
         let network = ModelConfig::default();
         let dims = |m: &ModelConfig| {
             [
@@ -67,10 +68,10 @@ impl ModelConfig {
         if differ.is_empty() {
             return Ok(());
         }
-        Err(format!(
+        Err(TrainError::Setup(format!(
             "the model's dimensions are not this build's shared-model network: {} (the 500k configurations run on a build with --features wide-network, the others on the default build)",
             differ.join(", ")
-        ))
+        )))
     }
 }
 
@@ -162,10 +163,10 @@ impl TrainConfig {
 impl TrainConfig {
     /// Reads a configuration file and checks its model against this build's network
     /// ([`ModelConfig::check_against_network`]), before any training.
-    pub fn read(path: &std::path::Path) -> Result<TrainConfig, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        let cfg: TrainConfig = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        cfg.model.check_against_network().map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn read(path: &std::path::Path) -> Result<TrainConfig, TrainError> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::file(path, format!("cannot read: {e}")))?;
+        let cfg: TrainConfig = toml::from_str(&text).map_err(|e| TrainError::file(path, e))?;
+        cfg.model.check_against_network().map_err(|e| TrainError::file(path, e))?;
         Ok(cfg)
     }
 }
@@ -203,17 +204,23 @@ mod tests {
     #[test]
     fn configurations_are_checked_against_the_network_at_load() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
-        for name in ["train.toml", "train-cpu.toml"] {
+        for name in ["train.toml", "train-cpu.toml", "train-cpu-4x.toml"] {
             assert_eq!(TrainConfig::read(&root.join(name)).map(|c| c.model), Ok(ModelConfig::default()), "{name}");
         }
         let wide = TrainConfig::read(&root.join("train-500k.toml"));
         if D_MODEL == 76 {
             assert!(wide.is_ok(), "{wide:?}");
         } else {
-            let why = wide.unwrap_err();
-            assert!(why.contains("d_model 76 (the network has 32)") && why.contains("head_hidden 152") && why.contains("wide-network"), "{why}");
+            let why = wide.unwrap_err().to_string();
+            assert!(
+                why.contains("train-500k.toml")
+                    && why.contains("d_model 76 (the network has 32)")
+                    && why.contains("head_hidden 152")
+                    && why.contains("wide-network"),
+                "{why}"
+            );
         }
         let tiny = ModelConfig { d_model: 8, ..ModelConfig::default() };
-        assert!(tiny.check_against_network().unwrap_err().contains("d_model 8"));
+        assert!(matches!(tiny.check_against_network(), Err(TrainError::Setup(why)) if why.contains("d_model 8")));
     }
 }

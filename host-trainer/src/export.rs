@@ -3,6 +3,7 @@
 //! order, then the integer section with per-channel int8 weights and activation scales
 //! calibrated by running the f32 reference pass of `shared-model` over training windows.
 
+use crate::error::TrainError;
 use crate::network::DleModel;
 use burn::module::{Module, ModuleVisitor, Param};
 use host_gnss::prepare::Stats;
@@ -82,11 +83,11 @@ struct LinearParams {
     bias: Vec<f32>,
 }
 
-fn get<'a>(p: &'a BTreeMap<String, Tensor>, name: &str) -> Result<&'a Tensor, String> {
-    p.get(name).ok_or_else(|| format!("the model has no parameter {name}"))
+fn get<'a>(p: &'a BTreeMap<String, Tensor>, name: &str) -> Result<&'a Tensor, TrainError> {
+    p.get(name).ok_or_else(|| TrainError::Export(format!("the model has no parameter {name}")))
 }
 
-fn linear_params(p: &BTreeMap<String, Tensor>, name: &str) -> Result<LinearParams, String> {
+fn linear_params(p: &BTreeMap<String, Tensor>, name: &str) -> Result<LinearParams, TrainError> {
     let (shape, w) = get(p, &format!("{name}.weight"))?;
     let (_, bias) = get(p, &format!("{name}.bias"))?;
     let (inputs, out) = (shape[0], shape[1]);
@@ -107,7 +108,7 @@ fn put_i32s(blob: &mut Vec<u8>, values: impl IntoIterator<Item = i32>) {
 }
 
 /// Header, statistics and f32 section, plus the integer linears in compute order.
-fn float_part(model: &DleModel, stats: &Stats) -> Result<(Vec<u8>, Vec<LinearParams>), String> {
+fn float_part(model: &DleModel, stats: &Stats) -> Result<(Vec<u8>, Vec<LinearParams>), TrainError> {
     let p = parameters(model);
     let mut blob = Vec::with_capacity(BLOB_BYTES);
     blob.extend_from_slice(&MAGIC);
@@ -134,9 +135,9 @@ fn float_part(model: &DleModel, stats: &Stats) -> Result<(Vec<u8>, Vec<LinearPar
     }
     let shapes: Vec<(usize, usize)> = integer.iter().map(|l| (l.out, l.inputs)).collect();
     if shapes != INT8_LINEARS.map(Role::shape) {
-        return Err(format!(
+        return Err(TrainError::Export(format!(
             "the model's dimensions differ from this build's {DIMENSIONS:?} (d_model, heads, d_ff, encoder, decoder, head hidden, window); the 500k variant needs shared-model's feature `wide-network` (dlepvt: --features wide-network)"
-        ));
+        )));
     }
     Ok((blob, integer))
 }
@@ -197,7 +198,7 @@ impl Observer for Calibration {
 
 /// The blob of `model` with feature statistics `stats`, its integer scales calibrated on
 /// `calibration` windows (training data).
-pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensors]) -> Result<Vec<u8>, String> {
+pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensors]) -> Result<Vec<u8>, TrainError> {
     let (float_blob, linears) = float_part(model, stats)?;
     // A provisional integer section (unit scales) makes the float part parseable.
     let mut provisional = float_blob.clone();
@@ -206,12 +207,12 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
     }
     put_i32s(&mut provisional, (0..ATTENTIONS).flat_map(|_| [1 << 30, 31]));
     seal(&mut provisional);
-    let blob = Blob::parse(&provisional).map_err(|e| format!("internal: provisional blob refused: {e}"))?;
+    let blob = Blob::parse(&provisional).map_err(|e| TrainError::Export(format!("internal: provisional blob refused: {e}")))?;
     let mut cal = Calibration { inputs: vec![Histogram::new(); linears.len()], outputs: vec![Histogram::new(); linears.len()] };
     let mut scratch = Box::new(Scratch::new());
     let mut out: Box<HeadOutputs> = Box::new([[0.0; OUTPUTS]; shared_model::learned::window::WINDOW]);
     for t in calibration {
-        forward_observed(&blob, t, 0, &mut scratch, &mut out, &mut cal).map_err(|e| e.to_string())?;
+        forward_observed(&blob, t, 0, &mut scratch, &mut out, &mut cal).map_err(|e| TrainError::Export(e.to_string()))?;
     }
     let scale = |h: &Histogram| (h.quantile(CALIBRATION_QUANTILE) / f64::from(QMAX)) as f32;
     let mut in_scales: Vec<f32> = cal.inputs.iter().map(scale).collect();
@@ -231,12 +232,12 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
     for (k, role) in INT8_LINEARS.iter().enumerate() {
         if *role == Role::Output {
             let real = f64::from(out_scales[k - 1]) / (f64::from(PROBABILITY_ONE) * f64::from(in_scales[k]));
-            let (m, s) = multiplier_and_shift(real).ok_or_else(|| format!("attention scale {real} cannot be requantized"))?;
+            let (m, s) = multiplier_and_shift(real).ok_or_else(|| TrainError::Export(format!("attention scale {real} cannot be requantized")))?;
             put_i32s(&mut blob, [m, s]);
         }
     }
     seal(&mut blob);
-    Blob::parse(&blob).map_err(|e| format!("exported blob refused: {e}"))?;
+    Blob::parse(&blob).map_err(|e| TrainError::Export(format!("exported blob refused: {e}")))?;
     Ok(blob)
 }
 

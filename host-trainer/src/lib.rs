@@ -6,6 +6,7 @@ pub mod attention_softmax;
 pub mod batch;
 pub mod config;
 pub mod dropout;
+pub mod error;
 pub mod export;
 pub mod loss;
 pub mod network;

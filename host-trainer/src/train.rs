@@ -17,6 +17,7 @@
 use crate::batch::{Batch, Sequence, SequenceSet};
 use crate::config::{learning_rate, StageConfig, TrainConfig};
 use crate::dropout;
+use crate::error::TrainError;
 use crate::loss::{covariance_term, gather_rows, laplace_nll, laplace_nll_sum, mask_tensor, satellite_means, sector_mask, variance_term};
 use crate::network::{Decoder, DleModel};
 use burn::module::{Module, ModuleMapper, Param, ParamGroup};
@@ -163,42 +164,38 @@ impl RunFiles {
     }
 }
 
-fn io(e: impl std::fmt::Display, what: &Path) -> String {
-    format!("{}: {e}", what.display())
-}
-
 /// Writes model, optimizer and state into a fresh folder, then swaps it in for the previous
 /// checkpoint, so that an interruption leaves either the old or the new checkpoint whole.
-fn save_checkpoint(files: &RunFiles, model: &DleModel, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), String> {
+fn save_checkpoint(files: &RunFiles, model: &DleModel, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), TrainError> {
     let dir = files.checkpoint();
     let tmp = dir.with_extension("tmp");
     let old = dir.with_extension("old");
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| io(e, &tmp))?;
-    model.clone().save_file(tmp.join("model.bpk")).map_err(|e| io(format!("{e:?}"), &tmp))?;
-    optim.save(tmp.join("optimizer.bpk")).map_err(|e| io(format!("{e:?}"), &tmp))?;
-    let json = serde_json::to_string_pretty(state).map_err(|e| e.to_string())?;
-    std::fs::write(tmp.join("state.json"), json).map_err(|e| io(e, &tmp))?;
+    std::fs::create_dir_all(&tmp).map_err(|e| TrainError::file(&tmp, e))?;
+    model.clone().save_file(tmp.join("model.bpk")).map_err(|e| TrainError::file(&tmp, format!("{e:?}")))?;
+    optim.save(tmp.join("optimizer.bpk")).map_err(|e| TrainError::file(&tmp, format!("{e:?}")))?;
+    let json = serde_json::to_string_pretty(state).map_err(|e| TrainError::file(&tmp, e))?;
+    std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::file(&tmp, e))?;
     let _ = std::fs::remove_dir_all(&old);
     if dir.exists() {
-        std::fs::rename(&dir, &old).map_err(|e| io(e, &dir))?;
+        std::fs::rename(&dir, &old).map_err(|e| TrainError::file(&dir, e))?;
     }
-    std::fs::rename(&tmp, &dir).map_err(|e| io(e, &dir))?;
+    std::fs::rename(&tmp, &dir).map_err(|e| TrainError::file(&dir, e))?;
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
 }
 
 /// A fresh model of the route (FNT: encoder of the SSL model at `encoder_from`, frozen).
-fn fresh_model(route: Route, cfg: &TrainConfig, encoder_from: Option<&Path>, device: &Device) -> Result<DleModel, String> {
+fn fresh_model(route: Route, cfg: &TrainConfig, encoder_from: Option<&Path>, device: &Device) -> Result<DleModel, TrainError> {
     device.seed(cfg.seed);
     Ok(match route {
         Route::Sprvo => DleModel::supervised(&cfg.model, device),
         Route::Ssl => DleModel::self_supervised(&cfg.model, device),
         Route::Fnt => {
-            let path = encoder_from.ok_or("the fnt route needs --encoder <SSL model.bpk>")?;
+            let path = encoder_from.ok_or_else(|| TrainError::Setup("the fnt route needs --encoder <SSL model.bpk>".into()))?;
             let ssl = DleModel::self_supervised(&cfg.model, device)
                 .try_load_file(path)
-                .map_err(|e| format!("{}: cannot load the SSL model: {e:?}", path.display()))?;
+                .map_err(|e| TrainError::file(path, format!("cannot load the SSL model: {e:?}")))?;
             DleModel { encoder: ssl.encoder.freeze(), decoder: Decoder::new(&cfg.model, 2, cfg.model.decoder_dropout_finetune, device) }
         }
     })
@@ -260,7 +257,7 @@ pub fn step_gradients(
     rng: &mut Rng,
     step_seed: u64,
     device: &Device,
-) -> Result<(f64, GradientsParams), String> {
+) -> Result<(f64, GradientsParams), TrainError> {
     let share = picks.len().div_ceil(cfg.workers.max(1)).max(1);
     let worker_seed = |w: usize| step_seed ^ (w as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
     let parts = match route {
@@ -277,13 +274,13 @@ pub fn step_gradients(
 }
 
 /// Runs `work(w, item)` for every item on a thread of its own; the results in item order.
-fn on_workers<I: Send, R: Send>(items: Vec<I>, work: impl Fn(usize, I) -> R + Sync) -> Result<Vec<R>, String> {
+fn on_workers<I: Send, R: Send>(items: Vec<I>, work: impl Fn(usize, I) -> R + Sync) -> Result<Vec<R>, TrainError> {
     std::thread::scope(|scope| {
         let work = &work;
         let handles: Vec<_> = items.into_iter().enumerate().map(|(w, item)| scope.spawn(move || work(w, item))).collect();
         handles.into_iter().map(|h| h.join()).collect::<Result<Vec<_>, _>>()
     })
-    .map_err(|_| "a training worker thread panicked".to_string())
+    .map_err(|_| TrainError::Worker)
 }
 
 /// Supervised shares: each worker's part of the Laplace sum divided by the whole batch's
@@ -294,7 +291,7 @@ fn supervised_parts(
     share: usize,
     worker_seed: &(dyn Fn(usize) -> u64 + Sync),
     device: &Device,
-) -> Result<Vec<(f64, GradientsParams)>, String> {
+) -> Result<Vec<(f64, GradientsParams)>, TrainError> {
     let labelled = picks.iter().map(|s| s.labelled.iter().filter(|&&l| l).count()).sum::<usize>().max(1) as f64;
     on_workers(picks.chunks(share).collect(), |w, chunk| {
         dropout::seed(worker_seed(w));
@@ -328,7 +325,7 @@ fn ssl_parts(
     rng: &mut Rng,
     worker_seed: &(dyn Fn(usize) -> u64 + Sync),
     device: &Device,
-) -> Result<Vec<(f64, GradientsParams)>, String> {
+) -> Result<Vec<(f64, GradientsParams)>, TrainError> {
     let masks: Vec<[bool; WINDOW]> =
         picks.iter().map(|s| sector_mask(&s.az_el, &s.tensors.valid, cfg.ssl.sector_fraction, cfg.ssl.max_elevation_deg, rng)).collect();
     let scale = invariance_scale(cfg, flat_positions(&masks).len());
@@ -346,7 +343,7 @@ fn ssl_parts(
     let satellite: Vec<[u8; WINDOW]> = picks.iter().map(|s| s.tensors.satellite).collect();
     let spread = vicreg_spread(cfg, whole.clone(), &satellite, &valid);
     let spread_value = scalar(spread.clone());
-    let upstream = whole.grad(&spread.backward()).ok_or("the VICReg terms gave no gradient")?;
+    let upstream = whole.grad(&spread.backward()).ok_or_else(|| TrainError::Setup("the VICReg terms gave no gradient".into()))?;
     let upstream = Tensor::<3>::from_data(upstream.into_data(), device);
     let mut offset = 0;
     let items: Vec<(SslBranches, Tensor<3>)> = branches
@@ -457,7 +454,7 @@ pub struct Validation {
 
 /// Validation: loss, and for supervised routes MAE (m) and ±σ coverage over labelled
 /// positions. The batches are spread over `cfg.workers` threads.
-pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> Result<Validation, String> {
+pub fn validate(route: Route, cfg: &TrainConfig, model: &DleModel, set: &SequenceSet, correction: &MeanStd, device: &Device) -> Result<Validation, TrainError> {
     if set.sequences.is_empty() {
         return Ok(Validation::default());
     }
@@ -495,12 +492,12 @@ pub fn train(
     stop_after_epochs: Option<usize>,
     device: &Device,
     progress: &mut dyn FnMut(TrainProgress),
-) -> Result<TrainOutcome, String> {
+) -> Result<TrainOutcome, TrainError> {
     let files = RunFiles::new(dir);
-    std::fs::create_dir_all(dir).map_err(|e| io(e, dir))?;
+    std::fs::create_dir_all(dir).map_err(|e| TrainError::file(dir, e))?;
     let stage = route.stage(cfg);
     if data.train.sequences.is_empty() {
-        return Err("no training sequences (check the split and the datasets)".into());
+        return Err(TrainError::Setup("no training sequences (check the split and the datasets)".into()));
     }
     let samples = cfg.samples_per_epoch.unwrap_or(data.train.sequences.len()).max(1);
     let steps_per_epoch = samples.div_ceil(stage.batch_size.max(1));
@@ -510,13 +507,13 @@ pub fn train(
     let mut state = TrainState { route, epochs_done: 0, steps_done: 0, rng: Rng::new(cfg.seed), history: Vec::new() };
     let ckpt = files.checkpoint();
     if resume && ckpt.join("state.json").exists() {
-        let text = std::fs::read_to_string(ckpt.join("state.json")).map_err(|e| io(e, &ckpt))?;
-        state = serde_json::from_str(&text).map_err(|e| io(e, &ckpt))?;
+        let text = std::fs::read_to_string(ckpt.join("state.json")).map_err(|e| TrainError::file(&ckpt, e))?;
+        state = serde_json::from_str(&text).map_err(|e| TrainError::file(&ckpt, e))?;
         if state.route != route {
-            return Err(format!("{}: the checkpoint is of route {:?}, not {route:?}", ckpt.display(), state.route));
+            return Err(TrainError::file(&ckpt, format!("the checkpoint is of route {:?}, not {route:?}", state.route)));
         }
-        model = model.try_load_file(ckpt.join("model.bpk")).map_err(|e| io(format!("{e:?}"), &ckpt))?;
-        optim = optim.load(ckpt.join("optimizer.bpk")).map_err(|e| io(format!("{e:?}"), &ckpt))?;
+        model = model.try_load_file(ckpt.join("model.bpk")).map_err(|e| TrainError::file(&ckpt, format!("{e:?}")))?;
+        optim = optim.load(ckpt.join("optimizer.bpk")).map_err(|e| TrainError::file(&ckpt, format!("{e:?}")))?;
     }
     let last_epoch = stop_after_epochs.map_or(stage.epochs, |n| (state.epochs_done + n).min(stage.epochs));
     while state.epochs_done < last_epoch {
@@ -570,9 +567,9 @@ pub fn train(
         history: state.history.clone(),
     };
     if state.epochs_done == stage.epochs {
-        model.clone().save_file(files.model()).map_err(|e| io(format!("{e:?}"), &files.model()))?;
-        let json = serde_json::to_string_pretty(&outcome).map_err(|e| e.to_string())?;
-        std::fs::write(files.metrics(), json).map_err(|e| io(e, &files.metrics()))?;
+        model.clone().save_file(files.model()).map_err(|e| TrainError::file(&files.model(), format!("{e:?}")))?;
+        let json = serde_json::to_string_pretty(&outcome).map_err(|e| TrainError::file(&files.metrics(), e))?;
+        std::fs::write(files.metrics(), json).map_err(|e| TrainError::file(&files.metrics(), e))?;
         let mut csv = String::from("epoch,train_loss,learning_rate,tokens_per_s,val_loss,val_mae_m,val_sigma_coverage\n");
         let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
         for h in &outcome.history {
@@ -587,7 +584,7 @@ pub fn train(
                 opt(h.val_sigma_coverage)
             );
         }
-        std::fs::write(files.curve(), csv).map_err(|e| io(e, &files.curve()))?;
+        std::fs::write(files.curve(), csv).map_err(|e| TrainError::file(&files.curve(), e))?;
     }
     Ok(outcome)
 }

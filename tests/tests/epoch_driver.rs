@@ -4,9 +4,9 @@
 //! jump; the DLE run is cut into adjacent split blocks so that epochs it does not evaluate
 //! are driven too.
 
-use host_gnss::baseline_run::BaselineOptions;
 use host_gnss::dataset::Dataset;
 use host_gnss::dle_run::{run_dle, DleEpoch};
+use host_gnss::initial_fix_run::InitialFixOptions;
 use host_gnss::labels::ClockGraphConfig;
 use host_gnss::prepare::{prepare_with_stats, Moments, Stats, STATS_VERSION};
 use host_gnss::replay::replay;
@@ -84,7 +84,7 @@ fn prepare_and_the_dle_run_give_the_same_fixes_and_tokens_through_gaps_failures_
     let s = hard_drive();
     let bytes = firmware_blob();
     let blob = Blob::parse(&bytes).unwrap();
-    let opts = BaselineOptions::default();
+    let opts = InitialFixOptions::default();
     let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats_with_template_of(&blob), &opts, &ClockGraphConfig::default(), &mut |_| {});
     let prepared = prepared_tokens(&datasets[0]);
     let split = three_blocks(&s.manifest.name);
@@ -157,7 +157,7 @@ fn the_stream_engine_gives_the_host_runs_epochs_fixes_and_tokens() {
     let blob = Blob::parse(&bytes).unwrap();
     let mut work = Box::new(Workspace::new(IntegerNetwork::new()));
     let split = Split { test: vec![s.manifest.name.clone()], ..Split::default() };
-    let host = run_dle(&s, &split, SplitName::Test, Engine::new(blob, &mut work, EngineConfig::device()), &BaselineOptions::default(), &mut || {});
+    let host = run_dle(&s, &split, SplitName::Test, Engine::new(blob, &mut work, EngineConfig::device()), &InitialFixOptions::default(), &mut || {});
     assert_eq!(summary.epochs as usize, host.epochs.len());
     assert_eq!(frames.len(), host.epochs.len());
     let mut largest = 0.0f64;
@@ -191,7 +191,7 @@ impl Network for ZeroNetwork {
 fn the_engine_tokenizes_every_shared_real_set_as_prepare_does() {
     let bytes = firmware_blob();
     let blob = Blob::parse(&bytes).unwrap();
-    let opts = BaselineOptions::default();
+    let opts = InitialFixOptions::default();
     let stats = stats_with_template_of(&blob);
     let shared =
         ["matrtklib_static", "matrtklib_static_2018", "smartloc_berlin_potsdamer_platz", "ucr_riverside_dgnss_20200712", "urbannav_hk_tst_static_20200603"]

@@ -1,7 +1,7 @@
 //! Labels, tokens and datasets on the shipped real data.
 
-use host_gnss::baseline_run::{run_baseline, BaselineOptions};
-use host_gnss::dataset::{decode, encode};
+use host_gnss::dataset::{encode, read_dataset, write_dataset};
+use host_gnss::initial_fix_run::{run_initial_fix, InitialFixOptions};
 use host_gnss::labels::{label_run, ClockGraphConfig};
 use host_gnss::prepare::{prepare, prepare_with_stats};
 use host_gnss::scenario::load_scenario;
@@ -20,10 +20,10 @@ fn labels_recover_multipath_injected_into_real_data() {
             o.code += 25.0;
         }
     }
-    let opts = BaselineOptions::default();
+    let opts = InitialFixOptions::default();
     let truth = clean.truth.as_ref().unwrap();
     let label_of = |sc: &host_gnss::scenario::Scenario| {
-        let run = run_baseline(sc, &opts, &mut || {});
+        let run = run_initial_fix(sc, &opts, &mut || {});
         let labels = label_run(&run, truth, &ClockGraphConfig::default());
         run.epochs
             .iter()
@@ -50,7 +50,7 @@ fn labels_recover_multipath_injected_into_real_data() {
 fn prepared_shipped_data_has_small_static_labels_and_heavy_urban_tails() {
     let scenarios: Vec<_> = ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"].iter().map(|n| load_scenario(&shipped_manifest(n)).unwrap()).collect();
     let split = Split { train: vec!["matrtklib_static_nagoya".into()], test: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
-    let (datasets, stats, summaries) = prepare(&scenarios, &split, &BaselineOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let (datasets, stats, summaries) = prepare(&scenarios, &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
     let (nagoya, berlin) = (summaries[0].labels.unwrap(), summaries[1].labels.unwrap());
     assert!(nagoya.std < 1.0 && nagoya.p95 < 1.5, "{nagoya:?}");
     assert!(berlin.p95 > 10.0 && berlin.p95 - berlin.p50 > 5.0 * (nagoya.p95 - nagoya.p50), "{berlin:?}");
@@ -58,11 +58,14 @@ fn prepared_shipped_data_has_small_static_labels_and_heavy_urban_tails() {
     assert_eq!(stats.train_scenarios, vec!["matrtklib_static_nagoya".to_string()]);
     assert_eq!(stats.train_tokens as u64, summaries[0].counts.included);
     assert!((stats.mp[0].mean - 45.0).abs() < 6.0 && stats.cn0_template[8] > stats.cn0_template[0]);
+    let file = std::env::temp_dir().join(format!("dlepvt-dataset-{}.dleds", std::process::id()));
     for (d, s) in datasets.iter().zip(&summaries) {
         assert_eq!(d.tokens.len() as u64, s.counts.tokens);
         assert_eq!(d.tokens.iter().filter(|t| t.token.exclusion.included()).count() as u64, s.counts.included);
-        assert_eq!(encode(&decode(&encode(d)).unwrap()), encode(d));
+        write_dataset(&file, d).unwrap();
+        assert_eq!(encode(&read_dataset(&file).unwrap()), encode(d));
     }
+    std::fs::remove_file(&file).unwrap();
 }
 
 #[test]
@@ -70,7 +73,7 @@ fn further_data_prepared_with_earlier_statistics_tokenizes_like_that_preparation
     let berlin = load_scenario(&shipped_manifest("smartloc_berlin_excerpt")).unwrap();
     let scenarios = std::slice::from_ref(&berlin);
     let split = Split { train: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
-    let (opts, clock) = (BaselineOptions::default(), ClockGraphConfig::default());
+    let (opts, clock) = (InitialFixOptions::default(), ClockGraphConfig::default());
     let (datasets, stats, _) = prepare(scenarios, &split, &opts, &clock, &mut |_| {});
     let (again, summaries) = prepare_with_stats(scenarios, &stats, &opts, &clock, &mut |_| {});
     assert_eq!(summaries.len(), 1);

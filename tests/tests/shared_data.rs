@@ -2,16 +2,16 @@
 //! RTKLIB reference scores are rtklibexplorer demo5 2.5.1, L1, broadcast ephemeris,
 //! Klobuchar, Saastamoinen, 15° mask, forward.
 
-use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions, RunSummary};
+use host_gnss::initial_fix_run::{run_initial_fix, summarize, InitialFixOptions, RunSummary};
 use host_gnss::orbit_check::compare_librsf;
 use host_gnss::rinex::nav::read_nav;
 use host_gnss::scenario::load_scenario;
 use shared_model::gnss::satellite::Constellation;
 use system_tests::{repo_root, shared_manifest};
 
-fn baseline(name: &str, force_ud: bool) -> Option<RunSummary> {
+fn initial_fix(name: &str, force_ud: bool) -> Option<RunSummary> {
     let scenario = load_scenario(&shared_manifest(name)?).unwrap();
-    let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+    let run = run_initial_fix(&scenario, &InitialFixOptions { force_ud, ..Default::default() }, &mut || {});
     Some(summarize(&scenario, &run))
 }
 
@@ -22,28 +22,28 @@ fn assert_no_worse(s: &RunSummary, score_3d: f64, score_h: f64) {
 
 #[test]
 fn ucr_sd_beats_rtklib_code_differential_and_ud_beats_single_point() {
-    let Some(sd) = baseline("ucr_riverside_dgnss_20200712", false) else { return };
+    let Some(sd) = initial_fix("ucr_riverside_dgnss_20200712", false) else { return };
     assert!(sd.availability() > 0.99);
     assert_no_worse(&sd, 1.17, 0.62);
-    let ud = baseline("ucr_riverside_dgnss_20200712", true).unwrap();
+    let ud = initial_fix("ucr_riverside_dgnss_20200712", true).unwrap();
     assert_no_worse(&ud, 2.13, 1.40);
 }
 
 #[test]
 fn berlin_ud_beats_rtklib_single_point() {
-    let Some(s) = baseline("smartloc_berlin_potsdamer_platz", false) else { return };
+    let Some(s) = initial_fix("smartloc_berlin_potsdamer_platz", false) else { return };
     assert_eq!(s.availability(), 1.0);
     assert_no_worse(&s, 96.3, 48.4);
 }
 
 #[test]
 fn static_sets_are_solved() {
-    let Some(sd) = baseline("matrtklib_static", false) else { return };
+    let Some(sd) = initial_fix("matrtklib_static", false) else { return };
     assert!(sd.d3.unwrap().p50 < 1.5);
     for (name, ud) in
         [("matrtklib_static", true), ("matrtklib_static_2018", false), ("matrtklib_static_2018", true), ("urbannav_hk_tst_static_20200603", false)]
     {
-        let s = baseline(name, ud).unwrap();
+        let s = initial_fix(name, ud).unwrap();
         assert!(s.availability() > 0.99, "{name}");
         assert!(s.d3.unwrap().p50 < 10.0, "{name} {:?}", s.d3);
     }

@@ -1,9 +1,9 @@
-//! The whole baseline on the real data shipped in `data/` (works on a fresh clone).
+//! The initial fix on the real data shipped in `data/` (works on a fresh clone).
 
-use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions};
+use host_gnss::initial_fix_run::{run_initial_fix, summarize, InitialFixOptions};
 use host_gnss::output::{csv_text, pos_text};
 use host_gnss::scenario::load_scenario;
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use system_tests::shipped_manifest;
 
 #[test]
@@ -11,12 +11,12 @@ fn nagoya_short_baseline_sd_is_sub_metre_and_ud_is_metre_level() {
     let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     assert_eq!(scenario.rover.version, 3.04);
     assert_eq!(scenario.rover.epochs.len(), 301);
-    let sd = run_baseline(&scenario, &BaselineOptions::default(), &mut || {});
+    let sd = run_initial_fix(&scenario, &InitialFixOptions::default(), &mut || {});
     let s = summarize(&scenario, &sd);
     assert_eq!((s.mode, s.solved), (Mode::SingleDifferenced, 301));
     let d3 = s.d3.unwrap();
     assert!(d3.p50 < 1.5, "SD p50 {}", d3.p50);
-    let ud = run_baseline(&scenario, &BaselineOptions { force_ud: true, ..Default::default() }, &mut || {});
+    let ud = run_initial_fix(&scenario, &InitialFixOptions { force_ud: true, ..Default::default() }, &mut || {});
     let u = summarize(&scenario, &ud);
     assert_eq!(u.mode, Mode::Undifferenced);
     // SD removes the atmosphere and orbit errors that UD models only in part.
@@ -35,7 +35,7 @@ fn berlin_excerpt_rinex2_dense_urban_is_solved_every_epoch() {
     assert_eq!(scenario.rover.epochs.len(), 150);
     // SBAS records are counted and left out.
     assert!(scenario.rover.other_system_records > 0);
-    let run = run_baseline(&scenario, &BaselineOptions::default(), &mut || {});
+    let run = run_initial_fix(&scenario, &InitialFixOptions::default(), &mut || {});
     let s = summarize(&scenario, &run);
     assert_eq!((s.mode, s.solved), (Mode::Undifferenced, 150));
     assert_eq!(s.d3.unwrap().count, 150);
@@ -75,7 +75,7 @@ fn beidou_geo_residuals_are_as_small_as_the_others() {
     use shared_model::gnss::satellite::Constellation;
     let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     for force_ud in [false, true] {
-        let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+        let run = run_initial_fix(&scenario, &InitialFixOptions { force_ud, ..Default::default() }, &mut || {});
         let (mut geo, mut other) = (Vec::new(), Vec::new());
         for fix in run.epochs.iter().filter_map(|e| e.result.as_ref().ok()) {
             for (m, s) in fix.epoch.measurements.iter().zip(&fix.pvt.sats) {
@@ -113,7 +113,7 @@ fn satellite_positions_match_the_smartloc_reference_on_the_excerpt() {
 /// Share of fixes that pass the validity check, and the median HDOP.
 fn validity_of(name: &str, force_ud: bool) -> (f64, f64) {
     let scenario = load_scenario(&shipped_manifest(name)).unwrap();
-    let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+    let run = run_initial_fix(&scenario, &InitialFixOptions { force_ud, ..Default::default() }, &mut || {});
     let fixes: Vec<_> = run.epochs.iter().filter_map(|e| e.result.as_ref().ok()).map(|f| f.pvt.validity).collect();
     let valid = fixes.iter().filter(|v| v.valid).count() as f64 / fixes.len() as f64;
     let mut hdop: Vec<f64> = fixes.iter().filter_map(|v| v.dops.map(|d| d.hdop)).collect();

@@ -1,10 +1,10 @@
-//! The simulator end to end: its files go through the ordinary readers, baseline and labels.
+//! The simulator end to end: its files go through the ordinary readers, initial fix and labels.
 
-use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions};
+use host_gnss::initial_fix_run::{run_initial_fix, summarize, InitialFixOptions};
 use host_gnss::labels::{label_run, ClockGraphConfig};
 use host_gnss::rinex::nav::read_nav;
 use host_gnss::scenario::{load_scenario, Scenario};
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use simulator::generate::{default_start, simulate, Preset, SimConfig, Simulated};
 use simulator::output::write_scenario;
 use std::path::PathBuf;
@@ -52,14 +52,14 @@ fn the_same_seed_gives_byte_identical_files() {
 }
 
 #[test]
-fn readers_and_baseline_take_simulated_scenarios_in_both_modes() {
+fn readers_and_initial_fix_take_simulated_scenarios_in_both_modes() {
     for (preset, limit) in [(Preset::Open, 3.0), (Preset::Medium, 8.0)] {
         let cfg = SimConfig { duration_s: 120.0, ..SimConfig::preset(preset) };
         let (sim, scenario, _) = run_sim(&cfg, 2, &format!("modes-{}", preset.name()));
         assert_eq!(scenario.rover.epochs.len(), sim.rover.len());
         assert_eq!(scenario.base.as_ref().unwrap().obs.epochs.len(), 120);
         for force_ud in [false, true] {
-            let run = run_baseline(&scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+            let run = run_initial_fix(&scenario, &InitialFixOptions { force_ud, ..Default::default() }, &mut || {});
             let s = summarize(&scenario, &run);
             assert_eq!(s.mode, if force_ud { Mode::Undifferenced } else { Mode::SingleDifferenced });
             assert!(s.availability() > 0.95, "{} {force_ud}", preset.name());
@@ -76,7 +76,7 @@ fn readers_and_baseline_take_simulated_scenarios_in_both_modes() {
 /// Per measurement of every labelled epoch: (label, what the simulation says it should be,
 /// the true multipath, the thermal noise in it).
 fn labels_against_truth(sim: &Simulated, scenario: &Scenario, force_ud: bool) -> Vec<(f64, f64, f64, f64)> {
-    let run = run_baseline(scenario, &BaselineOptions { force_ud, ..Default::default() }, &mut || {});
+    let run = run_initial_fix(scenario, &InitialFixOptions { force_ud, ..Default::default() }, &mut || {});
     let labels = label_run(&run, scenario.truth.as_ref().unwrap(), &ClockGraphConfig::default());
     let truth_of = |rover: bool, k: usize, sat| {
         let tag = if rover { sim.rover[k].time } else { sim.base[k].time };
@@ -170,7 +170,7 @@ fn a_randomised_drive_at_a_real_site_sees_that_sites_sky() {
     let seen: std::collections::BTreeSet<_> = scenario.rover.epochs.iter().flat_map(|e| e.observations.iter().map(|o| o.sat.constellation)).collect();
     assert_eq!(seen, [Constellation::Gps, Constellation::Glonass].into_iter().collect());
     assert!(sim.city.max_height > cfg.city.height_m.0 && sim.city.buildings.iter().any(|b| b.reflection_loss_db < 2.0), "glass facades");
-    let run = run_baseline(&scenario, &BaselineOptions::default(), &mut || {});
+    let run = run_initial_fix(&scenario, &InitialFixOptions::default(), &mut || {});
     let s = summarize(&scenario, &run);
     assert_eq!(s.mode, Mode::Undifferenced);
     assert!(s.availability() > 0.8 && s.d3.is_some(), "{:?}", s.d3);

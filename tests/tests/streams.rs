@@ -6,10 +6,12 @@ use host_gnss::replay::replay;
 use host_gnss::scenario::load_scenario;
 use shared_model::engine::stream::StreamSummary;
 use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
-use shared_model::gnss::ephemeris::Ephemeris;
+use shared_model::gnss::ephemeris::{Ephemeris, KeplerEphemeris};
 use shared_model::gnss::observables::ObsEpoch;
+use shared_model::gnss::satellite::{Constellation, SatId};
 use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
 use shared_model::wire::ubx::{self, Frame};
+use shared_model::wire::EncodeError;
 use system_tests::{host_stream_run, result_frames as results, shipped_manifest};
 
 fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
@@ -32,7 +34,7 @@ fn ephemerides_and_observations_survive_rtcm() {
     let mut buf = vec![0u8; 8 * MAX_FRAME];
     let mut checked = [0usize; 4];
     for e in &s.nav.ephemerides {
-        let Some(n) = encode_ephemeris(e, &mut buf) else { continue };
+        let Ok(n) = encode_ephemeris(e, &mut buf) else { continue };
         let f = &frames(&buf[..n])[0];
         let t = e.toe().add_seconds(300.0);
         let BaseMessage::Ephemeris(back) = decode(f, e.toe().add_seconds(3600.0)).unwrap() else { panic!("not an ephemeris") };
@@ -44,6 +46,13 @@ fn ephemerides_and_observations_survive_rtcm() {
         checked[e.sat().constellation.index()] += 1;
     }
     assert!(checked.iter().all(|&n| n > 0), "every constellation: {checked:?}");
+    // The encoder says why it wrote nothing: a buffer one byte short, a message that cannot
+    // carry the satellite.
+    let Some(Ephemeris::Kepler(gps)) = s.nav.ephemerides.iter().find(|e| matches!(e, Ephemeris::Kepler(_))).copied() else { panic!("no Kepler ephemeris") };
+    let n = encode_ephemeris(&Ephemeris::Kepler(gps), &mut buf).unwrap();
+    assert_eq!(encode_ephemeris(&Ephemeris::Kepler(gps), &mut buf[..n - 1]), Err(EncodeError::BufferTooSmall));
+    let as_glonass = Ephemeris::Kepler(KeplerEphemeris { sat: SatId::new(Constellation::Glonass, 1).unwrap(), ..gps });
+    assert!(matches!(encode_ephemeris(&as_glonass, &mut buf), Err(EncodeError::Unrepresentable(_))));
     let base = s.base.as_ref().unwrap();
     let channel = |sat: shared_model::gnss::satellite::SatId| s.nav.ephemerides.iter().find(|e| e.sat() == sat).map_or(0, |e| e.glonass_channel());
     // Every MSM kind: code to the field resolution, Doppler where the kind carries it.

@@ -3,7 +3,7 @@
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::prelude::{Device, Tensor};
-use host_gnss::baseline_run::BaselineOptions;
+use host_gnss::initial_fix_run::InitialFixOptions;
 use host_gnss::labels::ClockGraphConfig;
 use host_gnss::prepare::prepare;
 use host_gnss::rng::Rng;
@@ -34,7 +34,7 @@ fn tiny() -> TrainConfig {
 fn data(limit: usize) -> (TrainData, MeanStd) {
     let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     let split = Split { train: vec!["matrtklib_static_nagoya".into()], ..Split::default() };
-    let (datasets, stats, _) = prepare(&[scenario], &split, &BaselineOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let (datasets, stats, _) = prepare(&[scenario], &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
     let correction: MeanStd = stats.correction.into();
     let mut train_set = SequenceSet::build(&datasets, &split, SplitName::Train, &stats.feature_stats(), &correction, true);
     train_set.sequences.truncate(limit);

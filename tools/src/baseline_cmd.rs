@@ -3,11 +3,11 @@
 
 use anyhow::Context;
 use clap::Args;
-use host_gnss::baseline_run::{run_baseline, summarize, BaselineOptions, RunSummary};
+use host_gnss::initial_fix_run::{run_initial_fix, summarize, InitialFixOptions, RunSummary};
 use host_gnss::output::{csv_text, pos_text};
 use host_gnss::scenario::load_scenario;
 use indicatif::{ProgressBar, ProgressStyle};
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use shared_model::fix::solver::{Robust, SolverConfig};
 use std::path::PathBuf;
 
@@ -20,7 +20,7 @@ pub struct BaselineArgs {
     /// Undifferenced mode even for scenarios with a base station.
     #[arg(long)]
     ud: bool,
-    /// Plain WLS (the paper's baseline) instead of the Huber-robust WLS.
+    /// Plain WLS (the paper's initial WLS) instead of the Huber-robust WLS.
     #[arg(long)]
     plain: bool,
     /// Huber threshold in robust standard deviations.
@@ -36,12 +36,12 @@ pub struct BaselineArgs {
 
 impl BaselineArgs {
     /// The solver and run options these arguments select.
-    pub fn options(&self) -> BaselineOptions {
+    pub fn options(&self) -> InitialFixOptions {
         let robust = if self.plain { Robust::Plain } else { Robust::Huber { k: self.huber_k } };
-        BaselineOptions {
+        InitialFixOptions {
             force_ud: self.ud,
             solver: SolverConfig { robust, elevation_mask: self.elevation_mask.to_radians(), ..SolverConfig::default() },
-            ..BaselineOptions::default()
+            ..InitialFixOptions::default()
         }
     }
 }
@@ -88,7 +88,7 @@ pub fn run(args: &BaselineArgs) -> anyhow::Result<()> {
         let bar = ProgressBar::new(scenario.rover.epochs.len() as u64);
         bar.set_style(ProgressStyle::with_template("{msg:30} [{bar:40}] {pos}/{len} epochs {per_sec}").unwrap_or_else(|_| ProgressStyle::default_bar()));
         bar.set_message(scenario.manifest.name.clone());
-        let run = run_baseline(&scenario, &opts, &mut || bar.inc(1));
+        let run = run_initial_fix(&scenario, &opts, &mut || bar.inc(1));
         bar.finish_and_clear();
         let name = &scenario.manifest.name;
         let pos_path = args.out.join(format!("{name}.pos"));

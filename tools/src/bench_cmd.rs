@@ -1,7 +1,7 @@
 //! `dlepvt bench`: speed measurements for docs/RESULTS.md.
 
 use clap::Args;
-use host_gnss::baseline_run::{run_baseline, BaselineOptions};
+use host_gnss::initial_fix_run::{run_initial_fix, InitialFixOptions};
 use host_gnss::scenario::load_scenario;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -9,7 +9,7 @@ use std::time::Instant;
 /// Arguments of `dlepvt bench`.
 #[derive(Args)]
 pub struct BenchArgs {
-    /// Scenario manifests to time (ingest, baseline, feature extraction).
+    /// Scenario manifests to time (ingest, initial fix, feature extraction).
     manifests: Vec<PathBuf>,
     /// Also time the simulator: one hour of 1 Hz deep-urban drive, generated and written.
     #[arg(long)]
@@ -51,7 +51,7 @@ pub struct BenchArgs {
 struct Sample {
     ingest: f64,
     /// The epoch driver: initial fixes and tokens.
-    baseline: f64,
+    initial_fix: f64,
     epochs: usize,
     tokens: u64,
 }
@@ -79,57 +79,6 @@ fn bench_simulator(args: &BenchArgs) -> anyhow::Result<()> {
     println!("| simulator: 1 h deep urban at 1 Hz | generation (s) | writing files (s) | total (s) | observations |");
     println!("|---|---:|---:|---:|---:|");
     println!("| seed best of {} | {:.2} | {:.2} | {:.2} | {} |", args.repeat.max(1), best.0, best.1, best.0 + best.1, best.2);
-    Ok(())
-}
-
-/// Frames found in `bytes` by a fresh `FrameDecoder<P, N>` fed 256-byte chunks (the stream
-/// engine's reads), and the best decoding rate of `repeat` passes in MB/s.
-fn decode_rate<P: shared_model::wire::framing::Protocol, const N: usize>(bytes: &[u8], repeat: usize) -> (u32, f64) {
-    let mut best = (0, 0.0_f64);
-    for _ in 0..repeat.max(1) {
-        let mut decoder = shared_model::wire::framing::FrameDecoder::<P, N>::new();
-        let t0 = Instant::now();
-        for chunk in bytes.chunks(256) {
-            let mut rest = chunk;
-            while !rest.is_empty() {
-                rest = &rest[decoder.push(rest)..];
-                while decoder.next_frame().is_some() {}
-            }
-        }
-        decoder.finish();
-        while decoder.next_frame().is_some() {}
-        let rate = bytes.len() as f64 / 1e6 / t0.elapsed().as_secs_f64();
-        best = (decoder.stats().frames, best.1.max(rate));
-    }
-    best
-}
-
-/// Decoding rates of the stream engine's two frame decoders, clean and adversarial.
-fn bench_decoders(args: &BenchArgs) -> anyhow::Result<()> {
-    use shared_model::engine::stream::{BASE_BUFFER, ROVER_BUFFER};
-    use shared_model::wire::{rtcm::Rtcm3, ubx::Ubx};
-    let manifest = args.manifests.first().ok_or_else(|| anyhow::anyhow!("--decoders needs a scenario manifest (its replayed streams are the clean input)"))?;
-    let scenario = load_scenario(manifest)?;
-    let streams = host_gnss::replay::replay(&scenario, false, shared_model::wire::rtcm::MsmKind::MSM7).map_err(anyhow::Error::msg)?;
-    // One MiB of each: the clean streams repeated, or an adversarial pattern repeated.
-    let fill = |pattern: &[u8]| pattern.iter().copied().cycle().take(1 << 20).collect::<Vec<u8>>();
-    // RTCM 3: preamble, a 1023-byte length (reserved bits zero), repeated every 3 bytes.
-    let rtcm_attack = fill(&[0xD3, 0x03, 0xFF]);
-    // UBX: sync, class and id 0, the longest payload length decoded, every 6 bytes.
-    let longest = shared_model::wire::ubx::FrameDecoder::<ROVER_BUFFER>::MAX_FRAME;
-    let ubx_length = (longest - 8) as u16;
-    let ubx_attack = fill(&[0xB5, 0x62, 0, 0, ubx_length.to_le_bytes()[0], ubx_length.to_le_bytes()[1]]);
-    println!("| decoder input (1 MiB) | frames | MB/s |");
-    println!("|---|---:|---:|");
-    let rows = [
-        ("UBX, replayed rover stream", decode_rate::<Ubx, ROVER_BUFFER>(&fill(&streams.rover), args.repeat)),
-        ("UBX, adversarial (sync + the longest length every 6 bytes)", decode_rate::<Ubx, ROVER_BUFFER>(&ubx_attack, args.repeat)),
-        ("RTCM 3, replayed base stream (MSM7)", decode_rate::<Rtcm3, BASE_BUFFER>(&fill(&streams.base), args.repeat)),
-        ("RTCM 3, adversarial (D3 03 FF repeated)", decode_rate::<Rtcm3, BASE_BUFFER>(&rtcm_attack, args.repeat)),
-    ];
-    for (name, (frames, rate)) in rows {
-        println!("| {name} | {frames} | {rate:.2} |");
-    }
     Ok(())
 }
 
@@ -212,7 +161,7 @@ fn bench_training(args: &BenchArgs) -> anyhow::Result<()> {
     let refs: Vec<&Sequence> = sequences.iter().collect();
     let mut rng = host_gnss::rng::Rng::new(1);
     let mut step = |model: DleModel| -> anyhow::Result<DleModel> {
-        let (_, grads) = step_gradients(route, &cfg, &model, &refs, &mut rng, 1, &device).map_err(anyhow::Error::msg)?;
+        let (_, grads) = step_gradients(route, &cfg, &model, &refs, &mut rng, 1, &device)?;
         Ok(optim.step(3e-4, model, grads))
     };
     for _ in 0..3 {
@@ -248,7 +197,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         bench_inference(args, blob)?;
     }
     if args.decoders {
-        return bench_decoders(args);
+        return crate::decoder_bench::run(args.manifests.first().map(PathBuf::as_path), args.repeat);
     }
     if args.manifests.is_empty() {
         return Ok(());
@@ -261,17 +210,17 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             let t0 = Instant::now();
             let scenario = load_scenario(path)?;
             let t1 = Instant::now();
-            let run = run_baseline(&scenario, &BaselineOptions::default(), &mut || {});
+            let run = run_initial_fix(&scenario, &InitialFixOptions::default(), &mut || {});
             let t2 = Instant::now();
-            let s = Sample { ingest: (t1 - t0).as_secs_f64(), baseline: (t2 - t1).as_secs_f64(), epochs: run.epochs.len(), tokens: run.rule_counts.tokens };
-            let better = |b: &Sample| s.ingest + s.baseline < b.ingest + b.baseline;
+            let s = Sample { ingest: (t1 - t0).as_secs_f64(), initial_fix: (t2 - t1).as_secs_f64(), epochs: run.epochs.len(), tokens: run.rule_counts.tokens };
+            let better = |b: &Sample| s.ingest + s.initial_fix < b.ingest + b.initial_fix;
             if best.as_ref().is_none_or(better) {
                 best = Some(s);
             }
         }
         if let Some(s) = best {
             let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            println!("| {name} | {} | {:.3} | {:.3} | {:.0} | {} |", s.epochs, s.ingest, s.baseline, s.epochs as f64 / (s.ingest + s.baseline), s.tokens);
+            println!("| {name} | {} | {:.3} | {:.3} | {:.0} | {} |", s.epochs, s.ingest, s.initial_fix, s.epochs as f64 / (s.ingest + s.initial_fix), s.tokens);
         }
     }
     Ok(())

@@ -71,7 +71,7 @@ pub struct Selection {
     /// Split to use (validation for choices, test for reporting).
     #[arg(long, value_enum, default_value = "test")]
     pub on: SplitArg,
-    /// MAPA and reference baseline as the paper's plain fit, without the Huber M-estimator
+    /// MAPA and reference fit as the paper's plain fit, without the Huber M-estimator
     /// (k = 2) chosen on the validation split.
     #[arg(long)]
     pub plain: bool,

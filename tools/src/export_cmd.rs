@@ -38,7 +38,7 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let prepared = read_prepared_folders(&args.data)?;
     // The calibration windows are standardized with the run's own statistics; the data only
     // has to be the run's training data, as a preparation by another build leaves it.
-    if let Err(why) = run.stats.check_close_to(&prepared.stats) {
+    if let Some(why) = run.stats.first_difference(&prepared.stats) {
         anyhow::bail!("{} was prepared with other statistics than the run {} was trained on: {why}", args.data[0].display(), args.run.display());
     }
     let split = read_split(&args.split)?;
@@ -49,7 +49,7 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let device = burn::prelude::Device::flex();
     let model_path = run.dir.join("model.bpk");
     let model = DleModel::supervised(&run.config.model, &device).try_load_file(&model_path).map_err(|e| anyhow::anyhow!("{}: {e:?}", model_path.display()))?;
-    let blob = export_blob(&model, &run.stats, &calibration).map_err(anyhow::Error::msg)?;
+    let blob = export_blob(&model, &run.stats, &calibration)?;
     let out = args.out.clone().unwrap_or_else(|| run.blob_path());
     std::fs::write(&out, &blob).with_context(|| format!("cannot write {}", out.display()))?;
     println!("{}: {BLOB_BYTES} bytes ({} {} run, integer scales from {} training windows)", out.display(), run.method(), args.run.display(), calibration.len());

@@ -6,6 +6,7 @@ mod audit_cmd;
 mod baseline_cmd;
 mod bench_cmd;
 mod curves_cmd;
+mod decoder_bench;
 mod eval_cmd;
 mod export_cmd;
 mod figures;

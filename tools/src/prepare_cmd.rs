@@ -2,14 +2,14 @@
 
 use anyhow::Context;
 use clap::Args;
-use host_gnss::baseline_run::BaselineOptions;
 use host_gnss::dataset::write_dataset;
+use host_gnss::initial_fix_run::InitialFixOptions;
 use host_gnss::labels::ClockGraphConfig;
 use host_gnss::prepare::{prepare, prepare_with_stats, ScenarioSummary, Stats};
 use host_gnss::scenario::load_scenario;
 use host_gnss::split::read_split;
 use indicatif::{ProgressBar, ProgressStyle};
-use shared_model::fix::baseline::Mode;
+use shared_model::fix::initial::Mode;
 use shared_model::learned::tokens::Exclusion;
 use std::path::PathBuf;
 
@@ -67,7 +67,7 @@ pub fn run(args: &PrepareArgs) -> anyhow::Result<()> {
         scenarios.push(load_scenario(m)?);
         bar.inc(1);
     }
-    let baseline = BaselineOptions { force_ud: args.ud, ..BaselineOptions::default() };
+    let initial = InitialFixOptions { force_ud: args.ud, ..InitialFixOptions::default() };
     let clock = ClockGraphConfig::default();
     let mut progress = |msg: &str| {
         bar.set_message(msg.to_string());
@@ -77,10 +77,10 @@ pub fn run(args: &PrepareArgs) -> anyhow::Result<()> {
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
             let stats: Stats = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
-            let (datasets, summaries) = prepare_with_stats(&scenarios, &stats, &baseline, &clock, &mut progress);
+            let (datasets, summaries) = prepare_with_stats(&scenarios, &stats, &initial, &clock, &mut progress);
             (datasets, stats, summaries)
         }
-        None => prepare(&scenarios, &split, &baseline, &clock, &mut progress),
+        None => prepare(&scenarios, &split, &initial, &clock, &mut progress),
     };
     bar.finish_and_clear();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;

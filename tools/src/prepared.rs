@@ -125,7 +125,7 @@ mod tests {
     use super::*;
     use host_gnss::dataset::write_dataset;
     use host_gnss::scenario::Category;
-    use shared_model::fix::baseline::Mode;
+    use shared_model::fix::initial::Mode;
     use shared_model::gnss::time::GpsTime;
 
     fn folder(name: &str, stats: &str, scenarios: &[&str]) -> PathBuf {

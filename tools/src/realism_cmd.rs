@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::Args;
-use host_gnss::baseline_run::{run_baseline, BaselineOptions};
+use host_gnss::initial_fix_run::{run_initial_fix, InitialFixOptions};
 use host_gnss::realism::{realism, twin_checks, Realism, ELEVATION_BINS, NLOS_LIKE_M};
 use host_gnss::scenario::load_scenario;
 use plotters::prelude::*;
@@ -89,7 +89,7 @@ fn plot(rows: &[Realism], path: &PathBuf) -> anyhow::Result<()> {
         .build_cartesian_2d(0f64..90f64, 15f64..55f64)?;
     a.configure_mesh().x_desc("elevation (deg)").y_desc("C/N0 (dB-Hz)").draw()?;
     let mut b = ChartBuilder::on(&right)
-        .caption("CDF of |code residual| (UD baseline)", ("sans-serif", 18))
+        .caption("CDF of |code residual| (UD initial fix)", ("sans-serif", 18))
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(45)
@@ -113,11 +113,11 @@ fn plot(rows: &[Realism], path: &PathBuf) -> anyhow::Result<()> {
 
 /// Runs the subcommand.
 pub fn run(args: &RealismArgs) -> anyhow::Result<()> {
-    let opts = BaselineOptions { force_ud: true, ..BaselineOptions::default() };
+    let opts = InitialFixOptions { force_ud: true, ..InitialFixOptions::default() };
     let mut rows = Vec::new();
     for m in &args.manifests {
         let scenario = load_scenario(m)?;
-        let run = run_baseline(&scenario, &opts, &mut || {});
+        let run = run_initial_fix(&scenario, &opts, &mut || {});
         rows.push(realism(&scenario, &run));
     }
     print_table(&rows);

@@ -27,7 +27,7 @@ pub struct ReplayArgs {
 /// Runs the subcommand.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let scenario = load_scenario(&args.manifest).with_context(|| format!("cannot load {}", args.manifest.display()))?;
-    let streams = replay(&scenario, args.ud, MsmKind::new(args.msm).context("MSM kind must be 4 to 7")?).map_err(anyhow::Error::msg)?;
+    let streams = replay(&scenario, args.ud, MsmKind::new(args.msm).context("MSM kind must be 4 to 7")?)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     std::fs::write(args.out.join("rover.ubx"), &streams.rover)?;
     std::fs::write(args.out.join("base.rtcm"), &streams.base)?;

@@ -60,7 +60,7 @@ fn first_runs(evaluations: &[RunEvaluation], k: usize) -> Vec<(&str, &ScenarioEv
 fn cdf_figures(evaluations: &[RunEvaluation], folder: &Path) -> anyhow::Result<Vec<String>> {
     let pooled = pool(evaluations);
     let mut written = Vec::new();
-    for (category, baseline) in &pooled.baseline {
+    for (category, baseline) in &pooled.reference_fit {
         let mut data: Vec<(String, &[f64])> = vec![("baseline".into(), baseline)];
         data.extend(
             pooled
@@ -93,7 +93,7 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
     let Some((_, first)) = runs.first() else { return Ok(None) };
     let Some(start) = first.epochs.first().map(|e| e.tag) else { return Ok(None) };
     let seconds = |e: &host_gnss::dle_run::DleEpoch| e.tag.diff(start);
-    let mut series = vec![Series { label: "baseline".into(), points: first.epochs.iter().filter_map(|e| Some((seconds(e), e.baseline?))).collect() }];
+    let mut series = vec![Series { label: "baseline".into(), points: first.epochs.iter().filter_map(|e| Some((seconds(e), e.reference_fit?))).collect() }];
     series.extend(runs.iter().map(|(m, s)| Series { label: (*m).into(), points: s.epochs.iter().filter_map(|e| Some((seconds(e), e.dle?))).collect() }));
     let errors: Vec<Vec<f64>> = series.iter().map(|s| s.points.iter().map(|p| p.1).collect()).collect();
     let y_max = error_axis(&errors.iter().map(|e| &e[..]).collect::<Vec<_>>());
@@ -110,7 +110,7 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
         &series,
     )?;
     let mut tracks = vec![Track { name: "truth".into(), positions: first.epochs.iter().filter_map(|e| e.positions.truth).collect() }];
-    tracks.push(Track { name: "baseline".into(), positions: first.epochs.iter().filter_map(|e| e.positions.baseline).collect() });
+    tracks.push(Track { name: "baseline".into(), positions: first.epochs.iter().filter_map(|e| e.positions.reference_fit).collect() });
     tracks.extend(runs.iter().map(|(m, s)| Track { name: (*m).into(), positions: s.epochs.iter().filter_map(|e| e.positions.dle).collect() }));
     let dir = folder.join("trajectories");
     std::fs::create_dir_all(&dir)?;

@@ -99,7 +99,7 @@ fn device(d: DeviceArg) -> anyhow::Result<burn::prelude::Device> {
 
 /// Runs the subcommand.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    let mut cfg = TrainConfig::read(&args.config).map_err(anyhow::Error::msg)?;
+    let mut cfg = TrainConfig::read(&args.config)?;
     let route = args.route.route();
     if let Some(e) = args.epochs {
         match route {
@@ -153,8 +153,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         }
         // Printed as each epoch ends (above the bar, and into logs without a terminal).
         TrainProgress::Epoch(h) => bar.suspend(|| println!("{}", epoch_line(&h))),
-    })
-    .map_err(anyhow::Error::msg)?;
+    })?;
     bar.finish_and_clear();
     println!("model, metrics.json and curve.csv in {}", args.out.display());
     Ok(())

@@ -4,6 +4,7 @@ pub mod nav;
 pub mod obs;
 pub mod write;
 
+use crate::error::Problem;
 use shared_model::gnss::satellite::{Constellation, SatId};
 use shared_model::gnss::time::{Calendar, GpsTime};
 
@@ -22,7 +23,7 @@ pub enum TimeScale {
 
 /// A whitespace-separated `y m d h m s` date (2-digit years: 80-99 → 19xx, else 20xx) in
 /// `scale`, as GPS time.
-pub fn epoch_calendar(text: &str, year_digits: usize, scale: TimeScale) -> Result<GpsTime, String> {
+pub(crate) fn epoch_calendar(text: &str, year_digits: usize, scale: TimeScale) -> Result<GpsTime, Problem> {
     let parts: Vec<&str> = text.split_whitespace().collect();
     let [y, mo, d, h, mi, s] = parts[..] else {
         return Err(format!("'{}' is not a 'y m d h m s' date", text.trim()));
@@ -32,7 +33,7 @@ pub fn epoch_calendar(text: &str, year_digits: usize, scale: TimeScale) -> Resul
     if year_digits == 2 || year < 100 {
         year += if year >= 80 { 1900 } else { 2000 };
     }
-    let small = |v: &str| -> Result<u8, String> { u8::try_from(int(v)?).map_err(|_| format!("'{v}' out of range in date '{}'", text.trim())) };
+    let small = |v: &str| -> Result<u8, Problem> { u8::try_from(int(v)?).map_err(|_| format!("'{v}' out of range in date '{}'", text.trim())) };
     let second = s.parse::<f64>().map_err(|_| format!("'{s}' is not a number of seconds"))?;
     let cal = Calendar { year, month: small(mo)?, day: small(d)?, hour: small(h)?, minute: small(mi)?, second };
     let t = match scale {
@@ -46,7 +47,7 @@ pub fn epoch_calendar(text: &str, year_digits: usize, scale: TimeScale) -> Resul
 
 /// A satellite field such as `G07`, `G 7`, ` 7` (RINEX 2 GPS) or `R20`; `Ok(None)` for
 /// systems DLE-PVT does not use (SBAS, QZSS, IRNSS).
-pub fn sat_id(field: &str) -> Result<Option<SatId>, String> {
+pub(crate) fn sat_id(field: &str) -> Result<Option<SatId>, Problem> {
     let mut chars = field.chars();
     let letter = chars.next().ok_or("empty satellite field")?;
     let number: String = chars.collect();

@@ -5,7 +5,7 @@
 //! records are counted and left out. Records of other systems (SBAS, QZSS, IRNSS) likewise.
 
 use super::{epoch_calendar, sat_id, TimeScale};
-use crate::error::IngestError;
+use crate::error::{IngestError, Problem};
 use crate::text::{column, parse_real, read_text};
 use shared_model::gnss::atmosphere::Klobuchar;
 use shared_model::gnss::ephemeris::{Ephemeris, GlonassEphemeris, KeplerEphemeris};
@@ -118,7 +118,7 @@ pub fn read_nav(path: &Path) -> Result<NavData, IngestError> {
 }
 
 /// Satellite, epoch text and the record's numbers in order (first line 3, then 4 per line).
-fn record_values(record: &[&str], layout: &Layout) -> Result<(Option<SatId>, String, Vec<f64>), String> {
+fn record_values(record: &[&str], layout: &Layout) -> Result<(Option<SatId>, String, Vec<f64>), Problem> {
     let first = record.first().copied().unwrap_or("");
     let (sat, epoch, first_col, cont_col) = if layout.version >= 3.0 {
         (sat_id(column(first, 0, 3))?, column(first, 4, 19).to_string(), 23, 4)
@@ -139,7 +139,7 @@ fn record_values(record: &[&str], layout: &Layout) -> Result<(Option<SatId>, Str
     Ok((sat, epoch, values))
 }
 
-fn parse_record(record: &[&str], layout: &Layout) -> Result<Option<Ephemeris>, String> {
+fn parse_record(record: &[&str], layout: &Layout) -> Result<Option<Ephemeris>, Problem> {
     let (sat, epoch, v) = record_values(record, layout)?;
     let Some(sat) = sat else { return Ok(None) };
     let need = if sat.constellation == Constellation::Glonass { 15 } else { 27 };

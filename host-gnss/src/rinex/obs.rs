@@ -6,7 +6,7 @@
 //! and IRNSS satellites are counted and left out.
 
 use super::{epoch_calendar, sat_id, TimeScale};
-use crate::error::IngestError;
+use crate::error::{IngestError, Problem};
 use crate::text::{column, parse_int, parse_real, read_text};
 use shared_model::gnss::observables::{ObsEpoch, Observation};
 use shared_model::gnss::satellite::Constellation;
@@ -195,15 +195,15 @@ fn push_record(
     out: &mut ObsFile,
     epoch: &mut ObsEpoch,
     sat_field: &str,
-    values: &dyn Fn(usize) -> Result<Option<f64>, String>,
+    values: &dyn Fn(usize) -> Result<Option<f64>, Problem>,
     header: &Header,
-) -> Result<(), String> {
+) -> Result<(), Problem> {
     let Some(sat) = sat_id(sat_field)? else {
         out.other_system_records += 1;
         return Ok(());
     };
     let sig = header.signals.get(&sat.constellation).copied().unwrap_or_default();
-    let get = |idx: Option<usize>| -> Result<Option<f64>, String> {
+    let get = |idx: Option<usize>| -> Result<Option<f64>, Problem> {
         Ok(match idx {
             Some(k) => values(k)?.filter(|v| *v != 0.0),
             None => None,
@@ -218,7 +218,7 @@ fn push_record(
 }
 
 /// One 16-column observation field (value only, LLI and signal strength ignored).
-fn obs_value(line: &str, start: usize) -> Result<Option<f64>, String> {
+fn obs_value(line: &str, start: usize) -> Result<Option<f64>, Problem> {
     parse_real(column(line, start, 14))
 }
 

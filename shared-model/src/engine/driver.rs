@@ -15,7 +15,7 @@
 //! epoch's range-rate consistency is missing and its solver starts cold. Nothing else resets
 //! the driver within a run.
 
-use crate::fix::baseline::{solve_epoch_into, Base, BaselineError, BaselineFix};
+use crate::fix::initial::{solve_epoch_into, Base, InitialFix, InitialFixError};
 use crate::fix::solver::SolverConfig;
 use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::clock_jump::{ClockJumpRepair, InconsistentEpoch};
@@ -37,7 +37,7 @@ pub enum EpochFailure {
     /// Single-differenced receiver without a base epoch within [`MAX_BASE_AGE_S`].
     NoBase,
     /// The initial WLS failed.
-    Initial(BaselineError),
+    Initial(InitialFixError),
 }
 
 /// What a single-differenced rover epoch may difference against: the station's surveyed
@@ -120,7 +120,7 @@ impl EpochDriver {
         base: Option<&BaseCandidates<'_>>,
         ephemerides: &[Ephemeris],
         klobuchar: &Klobuchar,
-        fix: &mut BaselineFix,
+        fix: &mut InitialFix,
         tokens: &mut heapless::Vec<Token, MAX_SATS>,
     ) -> Result<(), EpochFailure> {
         tokens.clear();
@@ -175,7 +175,7 @@ mod tests {
     #[test]
     fn an_epoch_without_a_fix_clears_the_solver_seed() {
         let mut d = EpochDriver::new(SolverConfig::default(), Cn0Template { cn0: [40.0; crate::learned::tokens::TEMPLATE_BINS] });
-        let (mut fix, mut tokens) = (BaselineFix::EMPTY, heapless::Vec::new());
+        let (mut fix, mut tokens) = (InitialFix::EMPTY, heapless::Vec::new());
         d.seed = Some(Vec3::new(1.0, 2.0, 3.0));
         // SD with no base epoch near: no fix, the seed is gone.
         let far = epoch_at(50.0);

@@ -1,10 +1,9 @@
 //! What the co-processor writes per rover epoch: the result frame and NMEA GGA / RMC.
 //!
 //! Result frame (UBX framing, class [`RESULT_CLASS`], id [`RESULT_ID`]), little-endian:
-//! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference baseline fix (when
-//! configured),
-//! 2 DLE fix, 3 single-differenced), tokens `u8`, then three ECEF positions (initial,
-//! baseline, DLE) as 3 × `f64` raw bits (NaN when absent), then per token: constellation
+//! week `u16`, tow `f64`, flags `u8` (bit 0 initial WLS fix, 1 reference fit (when
+//! configured), 2 DLE fix, 3 single-differenced), tokens `u8`, then three ECEF positions
+//! (initial, reference fit, DLE) as 3 × `f64` raw bits (NaN when absent), then per token: constellation
 //! index `u8`, PRN `u8`, network flag `u8`, 0 `u8`, correction `f32`, sigma `f32` (NaN when the
 //! network did not see the token).
 
@@ -40,10 +39,10 @@ pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heap
     let nan = Vec3::new(f64::NAN, f64::NAN, f64::NAN);
     let (flags, n, positions) = match r {
         Ok(e) => {
-            let sd = e.initial.epoch.mode == crate::fix::baseline::Mode::SingleDifferenced;
-            let baseline = e.baseline.as_ref().and_then(|b| b.as_ref().ok());
-            let flags = 1 | u8::from(baseline.is_some()) << 1 | u8::from(e.dle.is_ok()) << 2 | u8::from(sd) << 3;
-            (flags, e.tokens.len(), [e.initial.pvt.pos, baseline.map_or(nan, |p| p.pos), e.dle.as_ref().map_or(nan, |p| p.pos)])
+            let sd = e.initial.epoch.mode == crate::fix::initial::Mode::SingleDifferenced;
+            let reference = e.reference_fit.as_ref().and_then(|b| b.as_ref().ok());
+            let flags = 1 | u8::from(reference.is_some()) << 1 | u8::from(e.dle.is_ok()) << 2 | u8::from(sd) << 3;
+            (flags, e.tokens.len(), [e.initial.pvt.pos, reference.map_or(nan, |p| p.pos), e.dle.as_ref().map_or(nan, |p| p.pos)])
         }
         Err(_) => (0, 0, [nan; 3]),
     };

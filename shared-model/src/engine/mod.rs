@@ -7,7 +7,7 @@
 //! Levenberg-Marquardt from the initial WLS position, Huber-robust like the initial WLS
 //! (plain as in the paper when configured). The same fit without the network's
 //! outputs (network tokens with the C/N0-elevation model, the others at 500 m) is the
-//! *reference baseline* the evaluation compares against, as in the paper.
+//! *reference fit* the evaluation compares against, as in the paper.
 
 pub mod base_epochs;
 pub mod driver;
@@ -15,7 +15,7 @@ pub mod frames;
 pub mod stream;
 
 use crate::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
-use crate::fix::baseline::{BaselineError, BaselineFix, Mode};
+use crate::fix::initial::{InitialFix, InitialFixError, Mode};
 use crate::fix::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
 use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::clock_jump::InconsistentEpoch;
@@ -84,24 +84,24 @@ impl<K: DotI8> Network for IntegerNetwork<K> {
 pub struct EngineConfig {
     /// The initial WLS whose residuals become the tokens.
     pub initial: SolverConfig,
-    /// MAPA and the reference baseline.
+    /// MAPA and the reference fit.
     pub mapa: SolverConfig,
-    /// Also fit the reference baseline (for evaluation; the co-processor does not need it).
-    pub reference_baseline: bool,
+    /// Also fit the reference fit (for evaluation; the co-processor does not need it).
+    pub reference_fit: bool,
 }
 
 impl Default for EngineConfig {
     fn default() -> Self {
         // MAPA's Huber threshold is the initial WLS's: on the validation split it gave a lower
         // score than the paper's plain fit in every category (docs/RESULTS.md).
-        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { levenberg_marquardt: true, ..SolverConfig::default() }, reference_baseline: true }
+        EngineConfig { initial: SolverConfig::default(), mapa: SolverConfig { levenberg_marquardt: true, ..SolverConfig::default() }, reference_fit: true }
     }
 }
 
 impl EngineConfig {
-    /// What the co-processor runs: the default without the reference baseline fit.
+    /// What the co-processor runs: the default without the reference fit.
     pub fn device() -> Self {
-        EngineConfig { reference_baseline: false, ..EngineConfig::default() }
+        EngineConfig { reference_fit: false, ..EngineConfig::default() }
     }
 }
 
@@ -109,14 +109,14 @@ impl EngineConfig {
 #[derive(Clone, Debug)]
 pub struct EpochResult {
     /// The initial WLS fix.
-    pub initial: BaselineFix,
+    pub initial: InitialFix,
     /// One token per measurement of `initial`.
     pub tokens: heapless::Vec<Token, MAX_SATS>,
     /// The network's output per measurement; `None` for tokens it did not see.
     pub predictions: heapless::Vec<Option<Prediction>, MAX_SATS>,
-    /// The reference baseline: MAPA's fit without the network's outputs (`None` when the
+    /// The reference fit: MAPA's fit without the network's outputs (`None` when the
     /// configuration leaves it out).
-    pub baseline: Option<Result<Solution, SolveError>>,
+    pub reference_fit: Option<Result<Solution, SolveError>>,
     /// DLE-PVT: MAPA with corrections and predicted σ.
     pub dle: Result<Solution, SolveError>,
 }
@@ -125,7 +125,7 @@ pub struct EpochResult {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EngineError {
     /// The initial WLS failed.
-    Initial(BaselineError),
+    Initial(InitialFixError),
     /// The weights blob could not be read (cannot happen with a blob that passed
     /// [`Blob::parse`]).
     Blob(BlobError),
@@ -148,10 +148,10 @@ impl From<EpochFailure> for EngineError {
 impl EpochResult {
     /// Nothing yet (`const`, for a firmware `static`).
     const EMPTY: EpochResult = EpochResult {
-        initial: BaselineFix::EMPTY,
+        initial: InitialFix::EMPTY,
         tokens: heapless::Vec::new(),
         predictions: heapless::Vec::new(),
-        baseline: None,
+        reference_fit: None,
         dle: Err(SolveError::NoConvergence),
     };
 }
@@ -214,12 +214,12 @@ pub enum Stage {
     /// Stream decoding and output formatting (charged by the caller, see [`Engine::charge`]).
     Io = 0,
     /// Measurements, the initial WLS and its tokens (the epoch driver).
-    Baseline = 1,
+    InitialFix = 1,
     /// The window and its tensors.
     Tokens = 2,
     /// The network.
     Model = 3,
-    /// The reference baseline fit and MAPA.
+    /// The reference fit and MAPA.
     Mapa = 4,
 }
 
@@ -308,7 +308,7 @@ impl<'a, N: Network> Engine<'a, N> {
         let Workspace { network, head, driver, window, tensors, mapa: fit_output, result } = &mut *self.work;
         driver.step_into(rover, base, ephemerides, klobuchar, &mut result.initial, &mut result.tokens)?;
         let initial = &result.initial;
-        self.profile.charge(Stage::Baseline);
+        self.profile.charge(Stage::InitialFix);
         let taken = result.tokens.iter().filter(|t| window.push(**t)).count();
         if taken > 0 {
             window.tensors_into(&self.blob.feature_stats(), tensors);
@@ -341,7 +341,7 @@ impl<'a, N: Network> Engine<'a, N> {
         for (c, m) in codes.iter_mut().zip(&initial.epoch.measurements) {
             *c = m.code;
         }
-        // With the network's corrections and σ, or (reference baseline) without them; tokens
+        // With the network's corrections and σ, or (reference fit) without them; tokens
         // the network did not see at EXCLUDED_SIGMA_M.
         let mut fit = |use_network: bool, meas: &mut heapless::Vec<Measurement, MAX_SATS>| {
             for ((m, p), code) in meas.iter_mut().zip(&result.predictions).zip(&codes) {
@@ -358,7 +358,7 @@ impl<'a, N: Network> Engine<'a, N> {
             solve_into(meas, atmosphere, mapa, start, fit_output).map(|()| fit_output.solution())
         };
         let meas = &mut result.initial.epoch.measurements;
-        result.baseline = if self.config.reference_baseline { Some(fit(false, meas)) } else { None };
+        result.reference_fit = if self.config.reference_fit { Some(fit(false, meas)) } else { None };
         result.dle = fit(true, meas);
         for (m, code) in meas.iter_mut().zip(codes) {
             (m.code, m.code_sigma) = (code, None);

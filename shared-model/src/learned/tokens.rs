@@ -1,4 +1,4 @@
-//! Tokens: what the network sees of one satellite in one epoch, computed from the baseline.
+//! Tokens: what the network sees of one satellite in one epoch, computed from the initial fix.
 //!
 //! Contextual features: azimuth and elevation (deg), satellite identity (constellation +
 //! number), GPS time, receiver velocity in ENU (m/s). Multipath indicators ([`MP_INDICATORS`]):
@@ -8,15 +8,15 @@
 //!    data and shipped with the model;
 //! 3. range-rate consistency (m/s): change of the code observable since the previous epoch
 //!    divided by the time step, minus the mean Doppler range rate of both epochs;
-//! 4. Doppler (range-rate) residual of the baseline velocity fit (m/s);
-//! 5. code residual of the baseline position fit (m).
+//! 4. Doppler (range-rate) residual of the initial velocity fit (m/s);
+//! 5. code residual of the initial position fit (m).
 //!
 //! Inclusion ranges ([`Exclusion`]): a token goes to the network only if azimuth ∈ ]0, 360],
 //! elevation ∈ ]0, 90], C/N0 > 5, range-rate consistency and Doppler residual ∈ ]−10, 10[ \ {0},
 //! code residual ∈ ]−150, 150[ \ {0}, and no feature is missing. Excluded tokens stay in the
 //! solver with σ = [`EXCLUDED_SIGMA_M`]. Every rule that fails is counted ([`RuleCounts`]).
 
-use crate::fix::baseline::{BaselineFix, Mode};
+use crate::fix::initial::{InitialFix, Mode};
 use crate::gnss::geometry::{ecef_to_enu, ecef_to_geodetic};
 use crate::gnss::satellite::SatId;
 use crate::gnss::time::GpsTime;
@@ -173,7 +173,7 @@ fn exclusion_of(t: &Token) -> Exclusion {
 /// Satellite, code observable (m) and range rate (m/s) of the previous epoch.
 type PreviousEpoch = heapless::Vec<(SatId, f64, Option<f64>), MAX_SATS>;
 
-/// Turns baseline fixes into tokens, epoch by epoch; keeps the previous epoch's code and
+/// Turns initial fixes into tokens, epoch by epoch; keeps the previous epoch's code and
 /// range rate per satellite for the range-rate consistency. Deterministic.
 #[derive(Clone, Debug, Default)]
 pub struct Tokenizer {
@@ -201,14 +201,14 @@ impl Tokenizer {
 
     /// The tokens of one fix, one per measurement, in the fix's order. `template` is used in
     /// UD mode for the C/N0-ratio substitute.
-    pub fn tokens(&mut self, fix: &BaselineFix, template: &Cn0Template) -> heapless::Vec<Token, MAX_SATS> {
+    pub fn tokens(&mut self, fix: &InitialFix, template: &Cn0Template) -> heapless::Vec<Token, MAX_SATS> {
         let mut out = heapless::Vec::new();
         self.tokens_into(fix, template, &mut out);
         out
     }
 
     /// The same, written into `out` (cleared first; no stack copy on the MCU).
-    pub fn tokens_into(&mut self, fix: &BaselineFix, template: &Cn0Template, out: &mut heapless::Vec<Token, MAX_SATS>) {
+    pub fn tokens_into(&mut self, fix: &InitialFix, template: &Cn0Template, out: &mut heapless::Vec<Token, MAX_SATS>) {
         out.clear();
         let t = fix.rover_tag;
         let velocity = fix.pvt.velocity.map(|(v, _)| {
@@ -298,10 +298,10 @@ mod tests {
     }
 
     /// A hand-built fix at `tow` with the given measurements and fits.
-    fn fix(tow: f64, mode: Mode, meas: &[Measurement], fits: &[SatFit]) -> BaselineFix {
+    fn fix(tow: f64, mode: Mode, meas: &[Measurement], fits: &[SatFit]) -> InitialFix {
         let t = GpsTime::new(2114, tow);
-        BaselineFix {
-            epoch: crate::fix::baseline::EpochMeasurements { mode, measurements: meas.iter().copied().collect(), rejections: Default::default() },
+        InitialFix {
+            epoch: crate::fix::initial::EpochMeasurements { mode, measurements: meas.iter().copied().collect(), rejections: Default::default() },
             pvt: Pvt {
                 pos: Vec3::new(-2_430_550.0, -4_703_759.0, 3_544_971.0),
                 clocks: [Some(0.0), None, None, None],

@@ -10,6 +10,7 @@ use crate::gnss::observables::{plausible_code, ObsEpoch, Observation};
 use crate::gnss::satellite::{Constellation, SatId};
 use crate::gnss::time::GpsTime;
 use crate::wire::framing::{self, Protocol};
+use crate::wire::EncodeError;
 
 /// UBX sync characters.
 pub const SYNC: [u8; 2] = [0xB5, 0x62];
@@ -174,13 +175,19 @@ fn put(out: &mut [u8], at: usize, bytes: &[u8]) -> Option<()> {
     Some(())
 }
 
-/// Writes the UBX RXM-RAWX frame of `epoch` into `out`; returns its length, or `None` when
-/// `out` is too small. GLONASS frequency numbers come from `glonass_channel` (−7..6).
-pub fn encode_rawx(epoch: &ObsEpoch, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
-    let n = epoch.observations.len();
-    let length = RAWX_HEADER + n * RAWX_MEAS;
+/// Writes the UBX RXM-RAWX frame of `epoch` into `out`; returns its length. GLONASS frequency
+/// numbers come from `glonass_channel` (−7..6).
+pub fn encode_rawx(epoch: &ObsEpoch, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Result<usize, EncodeError> {
+    let n = u8::try_from(epoch.observations.len()).map_err(|_| EncodeError::Unrepresentable("more than 255 measurements"))?;
+    let length = RAWX_HEADER + usize::from(n) * RAWX_MEAS;
     let total = 6 + length + 2;
-    let frame = out.get_mut(..total)?;
+    write_rawx(epoch, n, length, glonass_channel, out.get_mut(..total).ok_or(EncodeError::BufferTooSmall)?).ok_or(EncodeError::BufferTooSmall)?;
+    Ok(total)
+}
+
+/// The RAWX frame of `epoch`'s `n` measurements (payload `length` bytes) into `frame`, which
+/// is exactly the frame's size.
+fn write_rawx(epoch: &ObsEpoch, n: u8, length: usize, glonass_channel: &dyn Fn(SatId) -> i8, frame: &mut [u8]) -> Option<()> {
     frame.fill(0);
     put(frame, 0, &SYNC)?;
     put(frame, 2, &[RXM_RAWX.0, RXM_RAWX.1])?;
@@ -188,7 +195,7 @@ pub fn encode_rawx(epoch: &ObsEpoch, glonass_channel: &dyn Fn(SatId) -> i8, out:
     put(frame, 6, &epoch.time.tow().to_le_bytes())?;
     put(frame, 14, &(epoch.time.week().clamp(0, i32::from(u16::MAX)) as u16).to_le_bytes())?;
     // leapS, numMeas, recStat (leap seconds valid), version.
-    put(frame, 16, &[epoch.time.leap_seconds() as u8, n as u8, 0x01, 0x01])?;
+    put(frame, 16, &[epoch.time.leap_seconds() as u8, n, 0x01, 0x01])?;
     for (k, o) in epoch.observations.iter().enumerate() {
         let m = 6 + RAWX_HEADER + k * RAWX_MEAS;
         put(frame, m, &o.code.to_le_bytes())?;
@@ -199,8 +206,7 @@ pub fn encode_rawx(epoch: &ObsEpoch, glonass_channel: &dyn Fn(SatId) -> i8, out:
         put(frame, m + 30, &[0x01])?; // trkStat: pseudorange valid
     }
     let ck = checksum(frame.get(2..6 + length)?);
-    put(frame, 6 + length, &ck)?;
-    Some(total)
+    put(frame, 6 + length, &ck)
 }
 
 /// A GPS L1 C/A subframe from an RXM-SFRBX payload: PRN and the ten words; `None` for other
@@ -218,20 +224,22 @@ pub fn parse_gps_sfrbx(p: &[u8]) -> Option<(u8, crate::wire::lnav::Subframe)> {
 }
 
 /// The RXM-SFRBX frame of a GPS subframe into `out`; returns its length.
-pub fn encode_gps_sfrbx(prn: u8, s: &crate::wire::lnav::Subframe, out: &mut [u8]) -> Option<usize> {
+pub fn encode_gps_sfrbx(prn: u8, s: &crate::wire::lnav::Subframe, out: &mut [u8]) -> Result<usize, EncodeError> {
     let length = 8 + 40;
-    let frame = out.get_mut(..6 + length + 2)?;
+    let frame = out.get_mut(..6 + length + 2).ok_or(EncodeError::BufferTooSmall)?;
     frame.fill(0);
-    put(frame, 0, &SYNC)?;
-    put(frame, 2, &[RXM_SFRBX.0, RXM_SFRBX.1])?;
-    put(frame, 4, &(length as u16).to_le_bytes())?;
-    put(frame, 6, &[0, prn, 0, 0, 10, 0, 0x02, 0])?;
-    for (k, w) in s.iter().enumerate() {
-        put(frame, 14 + 4 * k, &w.to_le_bytes())?;
-    }
-    let ck = checksum(frame.get(2..6 + length)?);
-    put(frame, 6 + length, &ck)?;
-    Some(6 + length + 2)
+    let written = (|| {
+        put(frame, 0, &SYNC)?;
+        put(frame, 2, &[RXM_SFRBX.0, RXM_SFRBX.1])?;
+        put(frame, 4, &(length as u16).to_le_bytes())?;
+        put(frame, 6, &[0, prn, 0, 0, 10, 0, 0x02, 0])?;
+        for (k, w) in s.iter().enumerate() {
+            put(frame, 14 + 4 * k, &w.to_le_bytes())?;
+        }
+        let ck = checksum(frame.get(2..6 + length)?);
+        put(frame, 6 + length, &ck)
+    })();
+    written.map(|()| 6 + length + 2).ok_or(EncodeError::BufferTooSmall)
 }
 
 #[cfg(test)]
@@ -278,6 +286,17 @@ mod tests {
             assert_eq!(a.doppler, Some(f64::from(-1528.782f32)));
         }
         assert!(d.next_frame().is_none());
+    }
+
+    #[test]
+    fn encoders_say_why_they_wrote_nothing() {
+        let e = epoch();
+        let n = frame_of(&e).len();
+        let mut buf = [0u8; 2048];
+        assert_eq!(encode_rawx(&e, &|_| 1, &mut buf[..n - 1]), Err(EncodeError::BufferTooSmall));
+        assert_eq!(encode_rawx(&e, &|_| 1, &mut buf[..n]), Ok(n));
+        assert_eq!(encode_gps_sfrbx(1, &[0; 10], &mut buf[..55]), Err(EncodeError::BufferTooSmall));
+        assert_eq!(encode_gps_sfrbx(1, &[0; 10], &mut buf), Ok(56));
     }
 
     #[test]

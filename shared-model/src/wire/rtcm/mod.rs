@@ -12,6 +12,7 @@ use crate::gnss::observables::ObsEpoch;
 use crate::gnss::satellite::{Constellation, SatId};
 use crate::gnss::time::{resolve_week_rollover, GpsTime, SECONDS_PER_WEEK};
 use crate::wire::framing::{self, Protocol};
+use crate::wire::EncodeError;
 use crate::{Vec3, SPEED_OF_LIGHT};
 use core::f64::consts::PI;
 use rtcm_rs::msg::{Msg1005T, Msg1019T, Msg1020T, Msg1042T, Msg1046T};
@@ -160,12 +161,13 @@ pub fn message_number(frame: &[u8]) -> Option<u16> {
 
 /// Frames the `payload_len` payload bytes already at `out[3..]`: preamble, length, CRC-24Q.
 /// Returns the frame length.
-fn frame(payload_len: usize, out: &mut [u8]) -> Option<usize> {
-    let length = u16::try_from(payload_len).ok().filter(|n| *n <= 1023)?;
-    out.get_mut(..3)?.copy_from_slice(&[PREAMBLE, (length >> 8) as u8, length as u8]);
-    let crc = crc24q(out.get(..3 + payload_len)?);
-    out.get_mut(3 + payload_len..6 + payload_len)?.copy_from_slice(&crc.to_be_bytes()[1..]);
-    Some(6 + payload_len)
+fn frame(payload_len: usize, out: &mut [u8]) -> Result<usize, EncodeError> {
+    let length = u16::try_from(payload_len).ok().filter(|n| *n <= 1023).ok_or(EncodeError::Unrepresentable("a payload over 1023 bytes"))?;
+    let (framed, crc_bytes) = out.get_mut(..6 + payload_len).and_then(|o| o.split_at_mut_checked(3 + payload_len)).ok_or(EncodeError::BufferTooSmall)?;
+    framed.get_mut(..3).ok_or(EncodeError::BufferTooSmall)?.copy_from_slice(&[PREAMBLE, (length >> 8) as u8, length as u8]);
+    let crc = crc24q(framed);
+    crc_bytes.copy_from_slice(&crc.to_be_bytes()[1..]);
+    Ok(6 + payload_len)
 }
 
 /// Decodes a verified frame; `reference` resolves week numbers and GLONASS days (the
@@ -195,15 +197,15 @@ pub fn decode(frame: &[u8], reference: GpsTime) -> Result<BaseMessage, RtcmError
 }
 
 /// Encodes `message` into `out`; returns the frame length.
-fn build(message: &Message, out: &mut [u8]) -> Option<usize> {
+fn build(message: &Message, out: &mut [u8]) -> Result<usize, EncodeError> {
     let mut builder = MessageBuilder::new();
-    let frame = builder.build_message(message).ok()?;
-    out.get_mut(..frame.len())?.copy_from_slice(frame);
-    Some(frame.len())
+    let frame = builder.build_message(message).map_err(|_| EncodeError::Unrepresentable("a field outside its RTCM range"))?;
+    out.get_mut(..frame.len()).ok_or(EncodeError::BufferTooSmall)?.copy_from_slice(frame);
+    Ok(frame.len())
 }
 
 /// A 1005 frame (station position, GPS/GLONASS/Galileo flags set) into `out`.
-pub fn encode_station(position: &Vec3, station: u16, out: &mut [u8]) -> Option<usize> {
+pub fn encode_station(position: &Vec3, station: u16, out: &mut [u8]) -> Result<usize, EncodeError> {
     let m = Msg1005T {
         reference_station_id: station,
         gps_flag: 1,
@@ -363,7 +365,7 @@ fn glonass_ephemeris(m: &Msg1020T, reference: GpsTime) -> Result<Ephemeris, Rtcm
 }
 
 /// The ephemeris message of `eph` into `out`; returns the frame length.
-pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
+pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Result<usize, EncodeError> {
     let message = match eph {
         Ephemeris::Glonass(g) => {
             let tb = g.toe.diff(glonass_day_start(g.toe));
@@ -427,7 +429,7 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
                 bgd_e1_e5b_s: (k.group_delay) as _,
                 e1_b_sig_health_ind: u8::from(!k.healthy),
             })),
-            Constellation::Glonass => return None,
+            Constellation::Glonass => return Err(EncodeError::Unrepresentable("a GLONASS satellite in a Keplerian ephemeris")),
         },
     };
     build(&message, out)
@@ -436,18 +438,18 @@ pub fn encode_ephemeris(eph: &Ephemeris, out: &mut [u8]) -> Option<usize> {
 /// The MSM frames (`kind`) of `epoch` into `out`, one per constellation present, the last
 /// with the multiple-message flag clear; `glonass_channel` gives the GLONASS frequency
 /// channels. Returns the bytes written.
-pub fn encode_observations(epoch: &ObsEpoch, kind: MsmKind, station: u16, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Option<usize> {
+pub fn encode_observations(epoch: &ObsEpoch, kind: MsmKind, station: u16, glonass_channel: &dyn Fn(SatId) -> i8, out: &mut [u8]) -> Result<usize, EncodeError> {
     let present: heapless::Vec<Constellation, 4> =
         Constellation::ALL.iter().copied().filter(|c| epoch.observations.iter().any(|o| o.sat.constellation == *c)).collect();
     let mut written = 0;
     for (k, c) in present.iter().enumerate() {
         let more = k + 1 < present.len();
-        written += msm::encode(*c, kind, epoch, station, more, glonass_channel, out.get_mut(written..)?)?;
+        written += msm::encode(*c, kind, epoch, station, more, glonass_channel, out.get_mut(written..).ok_or(EncodeError::BufferTooSmall)?)?;
     }
-    Some(written)
+    Ok(written)
 }
 
 /// A GPS MSM7 without observations at `t`: marks the time in a stream without a base.
-pub fn encode_time_marker(t: GpsTime, station: u16, out: &mut [u8]) -> Option<usize> {
+pub fn encode_time_marker(t: GpsTime, station: u16, out: &mut [u8]) -> Result<usize, EncodeError> {
     msm::encode(Constellation::Gps, MsmKind::MSM7, &ObsEpoch::new(t), station, false, &|_| 0, out)
 }

@@ -14,6 +14,7 @@ use super::{frame, glonass_day_start, glonass_time_of_day, RtcmError, RANGE_MS};
 use crate::gnss::observables::{ObsEpoch, Observation};
 use crate::gnss::satellite::{carrier_frequency, Constellation, SatId};
 use crate::gnss::time::GpsTime;
+use crate::wire::EncodeError;
 use crate::{MAX_SATS, SPEED_OF_LIGHT};
 
 /// Signal id of the main signal in every constellation's signal mask.
@@ -289,7 +290,7 @@ fn read(frame: &[u8], c: Constellation, kind: MsmKind, reference: GpsTime, emit:
 
 /// The MSM frame (`kind`) of `epoch`'s observations of constellation `c` into `out`, the
 /// multiple-message flag set when `more`; `glonass_channel` gives the GLONASS channels.
-/// Returns the frame length; `None` when `out` is too small or more than 64 satellites.
+/// Returns the frame length.
 pub fn encode(
     c: Constellation,
     kind: MsmKind,
@@ -298,11 +299,26 @@ pub fn encode(
     more: bool,
     glonass_channel: &dyn Fn(SatId) -> i8,
     out: &mut [u8],
+) -> Result<usize, EncodeError> {
+    let payload_bits = write_payload(c, kind, epoch, station, more, glonass_channel, out.get_mut(3..).ok_or(EncodeError::BufferTooSmall)?)
+        .ok_or(EncodeError::BufferTooSmall)?;
+    frame(payload_bits.div_ceil(8), out)
+}
+
+/// The MSM payload of [`encode`] into `payload` (zeroed first); returns its length in bits,
+/// `None` when `payload` is too short.
+fn write_payload(
+    c: Constellation,
+    kind: MsmKind,
+    epoch: &ObsEpoch,
+    station: u16,
+    more: bool,
+    glonass_channel: &dyn Fn(SatId) -> i8,
+    payload: &mut [u8],
 ) -> Option<usize> {
     let mut obs: heapless::Vec<&Observation, MAX_SATS> = epoch.observations.iter().filter(|o| o.sat.constellation == c).collect();
     // Satellite data in mask order (an epoch holds each satellite once).
     obs.sort_unstable_by_key(|o| o.sat.prn);
-    let payload = out.get_mut(3..)?;
     payload.iter_mut().for_each(|b| *b = 0);
     let mut w = BitWriter { data: payload, at: 0 };
     let t = epoch.time;
@@ -368,7 +384,7 @@ pub fn encode(
             w.put(f.rate_bits, fine.map_or(-16384, |v| libm::round(v * 1e4).clamp(-16383.0, 16383.0) as i64))?;
         }
     }
-    frame(w.at.div_ceil(8), out)
+    Some(w.at)
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@
 use crate::evaluation::{error_stats, ErrorStats};
 use crate::scenario::{Category, Scenario};
 use shared_model::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
-use shared_model::fix::baseline::{BaselineFix, Mode, Rejections};
+use shared_model::fix::initial::{InitialFix, Mode, Rejections};
 use shared_model::fix::solver::SolverConfig;
 use shared_model::gnss::atmosphere::Klobuchar;
 use shared_model::gnss::clock_jump::ClockJumpRepair;
@@ -16,9 +16,9 @@ use shared_model::gnss::time::GpsTime;
 use shared_model::learned::tokens::{Cn0Template, RuleCounts, Token};
 use shared_model::Vec3;
 
-/// Options of a baseline run.
+/// Options of an initial-fix run.
 #[derive(Debug, Clone, Copy)]
-pub struct BaselineOptions {
+pub struct InitialFixOptions {
     /// Undifferenced even when the scenario has a base.
     pub force_ud: bool,
     /// Solver noise model, mask and robust mode.
@@ -27,9 +27,9 @@ pub struct BaselineOptions {
     pub template: Cn0Template,
 }
 
-impl Default for BaselineOptions {
+impl Default for InitialFixOptions {
     fn default() -> Self {
-        BaselineOptions { force_ud: false, solver: SolverConfig::default(), template: Cn0Template::TYPICAL_U_BLOX_L1 }
+        InitialFixOptions { force_ud: false, solver: SolverConfig::default(), template: Cn0Template::TYPICAL_U_BLOX_L1 }
     }
 }
 
@@ -48,16 +48,16 @@ pub struct EpochOutcome {
     /// Rover time tag after clock-jump repair.
     pub tag: GpsTime,
     /// The fix or why there is none.
-    pub result: Result<BaselineFix, EpochFailure>,
+    pub result: Result<InitialFix, EpochFailure>,
     /// The fix's tokens, one per measurement (none without a fix).
     pub tokens: Vec<Token>,
     /// Error against truth, when both exist.
     pub error: Option<PositionError>,
 }
 
-/// A whole scenario's baseline.
+/// A whole scenario's initial fixes.
 #[derive(Debug, Clone)]
-pub struct BaselineRun {
+pub struct InitialFixRun {
     /// SD or UD.
     pub mode: Mode,
     /// One per rover epoch.
@@ -125,7 +125,7 @@ pub struct ReceiverStreams<'s> {
 impl<'s> ReceiverStreams<'s> {
     /// The streams of `scenario`; SD when it has a base and neither the options nor the
     /// manifest ask for UD.
-    pub fn new(scenario: &'s Scenario, opts: &BaselineOptions) -> Self {
+    pub fn new(scenario: &'s Scenario, opts: &InitialFixOptions) -> Self {
         let mut base_clock_jumps = 0;
         let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
             let mut epochs = b.obs.epochs.clone();
@@ -167,9 +167,9 @@ pub fn error_at(scenario: &Scenario, t: GpsTime, pos: &Vec3) -> Option<PositionE
 }
 
 /// Runs the epoch driver on every rover epoch; `progress` is called once per epoch.
-pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut dyn FnMut()) -> BaselineRun {
+pub fn run_initial_fix(scenario: &Scenario, opts: &InitialFixOptions, progress: &mut dyn FnMut()) -> InitialFixRun {
     let streams = ReceiverStreams::new(scenario, opts);
-    let mut run = BaselineRun {
+    let mut run = InitialFixRun {
         mode: streams.mode(),
         epochs: Vec::with_capacity(streams.rover.len()),
         rover_clock_jumps: 0,
@@ -178,7 +178,7 @@ pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut 
         rule_counts: RuleCounts::default(),
     };
     let mut driver = EpochDriver::new(opts.solver, opts.template);
-    let (mut fix, mut tokens) = (BaselineFix::EMPTY, heapless::Vec::new());
+    let (mut fix, mut tokens) = (InitialFix::EMPTY, heapless::Vec::new());
     for raw in streams.rover {
         let mut epoch = raw.clone();
         // An inconsistent epoch fails its step (EpochFailure::InconsistentClock).
@@ -199,7 +199,7 @@ pub fn run_baseline(scenario: &Scenario, opts: &BaselineOptions, progress: &mut 
 }
 
 /// The table row of a run.
-pub fn summarize(scenario: &Scenario, run: &BaselineRun) -> RunSummary {
+pub fn summarize(scenario: &Scenario, run: &InitialFixRun) -> RunSummary {
     let d3: Vec<f64> = run.epochs.iter().filter_map(|e| e.error.map(|x| x.d3)).collect();
     let h: Vec<f64> = run.epochs.iter().filter_map(|e| e.error.map(|x| x.horizontal)).collect();
     RunSummary {

@@ -1,4 +1,4 @@
-//! The baseline of one epoch: observations → measurements (SD with a base, UD without) →
+//! The initial fix of one epoch: observations → measurements (SD with a base, UD without) →
 //! weighted least squares. This is the paper's "initial WLS"; its residuals become the
 //! multipath indicators of the tokens.
 
@@ -119,9 +119,9 @@ pub fn measurements_into(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides:
     }
 }
 
-/// The baseline solution of one epoch.
+/// The initial fix of one epoch.
 #[derive(Clone, Debug)]
-pub struct BaselineFix {
+pub struct InitialFix {
     /// Measurements that entered the fit (aligned with `pvt.sats`).
     pub epoch: EpochMeasurements,
     /// Position, clocks, velocity and per-measurement fit.
@@ -132,21 +132,21 @@ pub struct BaselineFix {
     pub rover_tag: GpsTime,
 }
 
-impl BaselineFix {
+impl InitialFix {
     /// No fix (`const`, for a firmware `static`).
-    pub const EMPTY: BaselineFix = BaselineFix { epoch: EpochMeasurements::EMPTY, pvt: Pvt::EMPTY, time: GpsTime::ORIGIN, rover_tag: GpsTime::ORIGIN };
+    pub const EMPTY: InitialFix = InitialFix { epoch: EpochMeasurements::EMPTY, pvt: Pvt::EMPTY, time: GpsTime::ORIGIN, rover_tag: GpsTime::ORIGIN };
 }
 
-/// Why an epoch has no baseline.
+/// Why an epoch has no initial fix.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct BaselineError {
+pub struct InitialFixError {
     /// The solver's reason.
     pub solve: SolveError,
     /// Observations that gave no measurement.
     pub rejections: Rejections,
 }
 
-/// Solves the baseline of one rover epoch.
+/// Solves the initial fix of one rover epoch.
 ///
 /// `klobuchar` is used in UD mode only; `initial` seeds the solver (previous position).
 pub fn solve_epoch(
@@ -156,8 +156,8 @@ pub fn solve_epoch(
     klobuchar: &Klobuchar,
     cfg: &SolverConfig,
     initial: Option<Vec3>,
-) -> Result<BaselineFix, BaselineError> {
-    let mut fix = BaselineFix::EMPTY;
+) -> Result<InitialFix, InitialFixError> {
+    let mut fix = InitialFix::EMPTY;
     solve_epoch_into(rover, base, ephemerides, klobuchar, cfg, initial, &mut fix).map(|()| fix)
 }
 
@@ -170,13 +170,13 @@ pub fn solve_epoch_into(
     klobuchar: &Klobuchar,
     cfg: &SolverConfig,
     initial: Option<Vec3>,
-    out: &mut BaselineFix,
-) -> Result<(), BaselineError> {
+    out: &mut InitialFix,
+) -> Result<(), InitialFixError> {
     measurements_into(rover, base, ephemerides, &mut out.epoch);
     let epoch = &out.epoch;
     let atmosphere = Atmosphere { klobuchar: *klobuchar, tow: rover.time.tow() };
     let atmosphere = (epoch.mode == Mode::Undifferenced).then_some(&atmosphere);
-    solve_into(&epoch.measurements, atmosphere, cfg, initial, &mut out.pvt).map_err(|solve| BaselineError { solve, rejections: epoch.rejections })?;
+    solve_into(&epoch.measurements, atmosphere, cfg, initial, &mut out.pvt).map_err(|solve| InitialFixError { solve, rejections: epoch.rejections })?;
     let clock = receiver_clock(&epoch.measurements, &out.pvt);
     (out.time, out.rover_tag) = (rover.time.add_seconds(-clock / SPEED_OF_LIGHT), rover.time);
     Ok(())
