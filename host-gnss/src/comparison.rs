@@ -4,8 +4,8 @@
 //! The tables call the reference fit "baseline", the paper's word for it.
 
 use crate::dle_run::{run_dle, ScenarioEval};
-use crate::evaluation::{error_stats, ErrorStats};
-use crate::initial_fix_run::InitialFixOptions;
+use crate::evaluation::error_stats;
+use crate::initial_fix_run::{InitialFixOptions, PositionError};
 use crate::scenario::{Category, Scenario};
 use crate::split::{Split, SplitName};
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Workspace};
@@ -71,7 +71,7 @@ pub fn evaluate(method: String, blob: Blob<'_>, scenarios: &[Scenario], setup: S
 
 /// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)
 /// of one scenario evaluation.
-pub fn paired(s: &ScenarioEval) -> impl Iterator<Item = (f64, f64)> + '_ {
+pub fn paired(s: &ScenarioEval) -> impl Iterator<Item = (PositionError, PositionError)> + '_ {
     s.epochs.iter().filter_map(|e| Some((e.reference_fit?, e.dle?)))
 }
 
@@ -94,34 +94,43 @@ pub struct Row {
     pub p95: f64,
     /// Score, mean of p50 and p95 (m).
     pub score: f64,
+    /// Horizontal error: p50, p95 and score (m).
+    pub horizontal: [f64; 3],
+    /// Vertical error (absolute up component): p50, p95 and score (m).
+    pub vertical: [f64; 3],
 }
 
-fn row(method: &str, category: Category, runs: usize, tokens: usize, stats: ErrorStats) -> Row {
-    Row {
+/// The row of `errors`; `None` when there are none.
+fn row(method: &str, category: Category, runs: usize, tokens: usize, errors: &[PositionError]) -> Option<Row> {
+    let of = |component: fn(&PositionError) -> f64| error_stats(&errors.iter().map(component).collect::<Vec<_>>());
+    let (d3, h, v) = (of(|e| e.d3)?, of(|e| e.horizontal)?, of(|e| e.vertical)?);
+    Some(Row {
         method: method.into(),
         category: category.manifest_name().into(),
         runs,
-        epochs: stats.count,
+        epochs: d3.count,
         tokens,
-        p50: stats.p50,
-        p95: stats.p95,
-        score: stats.score,
-    }
+        p50: d3.p50,
+        p95: d3.p95,
+        score: d3.score,
+        horizontal: [h.p50, h.p95, h.score],
+        vertical: [v.p50, v.p95, v.score],
+    })
 }
 
 /// The paired errors per category: the baseline's (from the first run) and each method's,
 /// runs and scenarios pooled, with the runs and network tokens behind each method.
 pub struct PooledErrors<'a> {
-    /// Baseline errors per category.
-    pub reference_fit: BTreeMap<Category, Vec<f64>>,
+    /// The reference fit's errors per category.
+    pub reference_fit: BTreeMap<Category, Vec<PositionError>>,
     /// Per (category, method): errors, runs, network tokens.
-    pub methods: BTreeMap<(Category, &'a str), (Vec<f64>, usize, usize)>,
+    pub methods: BTreeMap<(Category, &'a str), (Vec<PositionError>, usize, usize)>,
 }
 
 /// Pools the evaluations' paired errors (see [`PooledErrors`]).
 pub fn pool(evaluations: &[RunEvaluation]) -> PooledErrors<'_> {
-    let mut methods: BTreeMap<(Category, &str), (Vec<f64>, usize, usize)> = BTreeMap::new();
-    let mut reference_fit: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
+    let mut methods: BTreeMap<(Category, &str), (Vec<PositionError>, usize, usize)> = BTreeMap::new();
+    let mut reference_fit: BTreeMap<Category, Vec<PositionError>> = BTreeMap::new();
     for (k, e) in evaluations.iter().enumerate() {
         for s in &e.scenarios {
             let entry = methods.entry((s.category, e.method.as_str())).or_default();
@@ -141,16 +150,8 @@ pub fn pool(evaluations: &[RunEvaluation]) -> PooledErrors<'_> {
 /// The table's rows, baseline first in each category.
 pub fn rows(pooled: &PooledErrors<'_>) -> Vec<Row> {
     let mut rows = Vec::new();
-    for (category, errors) in &pooled.reference_fit {
-        if let Some(s) = error_stats(errors) {
-            rows.push(row("baseline", *category, 1, 0, s));
-        }
-    }
-    for ((category, method), (errors, n_runs, tokens)) in &pooled.methods {
-        if let Some(s) = error_stats(errors) {
-            rows.push(row(method, *category, *n_runs, *tokens, s));
-        }
-    }
+    rows.extend(pooled.reference_fit.iter().filter_map(|(category, errors)| row("baseline", *category, 1, 0, errors)));
+    rows.extend(pooled.methods.iter().filter_map(|((category, method), (errors, n_runs, tokens))| row(method, *category, *n_runs, *tokens, errors)));
     rows.sort_by_key(|r| (r.category.clone(), r.method != "baseline", r.method.clone()));
     rows
 }
@@ -166,6 +167,31 @@ pub fn markdown_table(rows: &[Row]) -> String {
         out += &format!(
             "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n",
             r.method, r.category, r.runs, r.epochs, r.tokens, r.p50, r.p95, r.score, change
+        );
+    }
+    out
+}
+
+/// Horizontal and vertical errors of the rows, in Markdown: p50, p95 and score of each, with
+/// each method's change of the score against the baseline.
+pub fn markdown_components(rows: &[Row]) -> String {
+    let mut out = String::from(
+        "| method | category | epochs | H p50 (m) | H p95 (m) | H score (m) | vs baseline | V p50 (m) | V p95 (m) | V score (m) | vs baseline |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        let base = rows.iter().find(|b| b.method == "baseline" && b.category == r.category);
+        let change = |score: f64, of: fn(&Row) -> f64| match base {
+            Some(b) if r.method != "baseline" => format!("{:+.1} %", 100.0 * (score - of(b)) / of(b)),
+            _ => "-".to_string(),
+        };
+        let ([hp50, hp95, h], [vp50, vp95, v]) = (r.horizontal, r.vertical);
+        out += &format!(
+            "| {} | {} | {} | {hp50:.2} | {hp95:.2} | {h:.2} | {} | {vp50:.2} | {vp95:.2} | {v:.2} | {} |\n",
+            r.method,
+            r.category,
+            r.epochs,
+            change(h, |b| b.horizontal[2]),
+            change(v, |b| b.vertical[2])
         );
     }
     out
@@ -224,7 +250,7 @@ pub fn markdown_per_scenario(evaluations: &[RunEvaluation]) -> String {
         let score = |v: Vec<f64>| error_stats(&v).map_or("-".to_string(), |x| format!("{:.2}", x.score));
         let per_method: Vec<String> = methods
             .iter()
-            .map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d)).collect()))
+            .map(|m| score(evaluations.iter().filter(|e| e.method == *m).flat_map(|e| paired(&e.scenarios[k]).map(|(_, d)| d.d3)).collect()))
             .collect();
         out += &format!(
             "| {} | {} | {:?} | {} | {} | {} | {} |\n",
@@ -233,7 +259,7 @@ pub fn markdown_per_scenario(evaluations: &[RunEvaluation]) -> String {
             s.mode,
             s.epochs.len(),
             paired(s).count(),
-            score(paired(s).map(|(b, _)| b).collect()),
+            score(paired(s).map(|(b, _)| b.d3).collect()),
             per_method.join(" | ")
         );
     }
@@ -245,7 +271,19 @@ mod tests {
     use super::*;
 
     fn at(method: &str, category: Category, score: f64) -> Row {
-        Row { method: method.into(), category: category.manifest_name().into(), runs: 1, epochs: 10, tokens: 0, p50: score, p95: score, score }
+        let component = [score / 2.0, score, 0.75 * score];
+        Row {
+            method: method.into(),
+            category: category.manifest_name().into(),
+            runs: 1,
+            epochs: 10,
+            tokens: 0,
+            p50: score,
+            p95: score,
+            score,
+            horizontal: component,
+            vertical: component.map(|x| x / 2.0),
+        }
     }
 
     #[test]
@@ -262,5 +300,20 @@ mod tests {
         assert_eq!(lines[2], "| baseline | 2.00 | 20.00 |");
         assert_eq!(lines[3], "| basis/mixed | 2.50 (+25.0 %) | 15.00 (-25.0 %) |");
         assert_eq!(lines.len(), 4);
+        let components = markdown_components(&rows);
+        let lines: Vec<&str> = components.lines().collect();
+        assert_eq!(lines[2], "| basis/mixed | heavy_ood | 10 | 7.50 | 15.00 | 11.25 | -25.0 % | 3.75 | 7.50 | 5.62 | -25.0 % |");
+        assert_eq!(lines[3], "| baseline | heavy_ood | 10 | 10.00 | 20.00 | 15.00 | - | 5.00 | 10.00 | 7.50 | - |");
+    }
+
+    #[test]
+    fn rows_give_each_component_its_own_percentiles() {
+        let e = |d3: f64, horizontal: f64, vertical: f64| PositionError { d3, horizontal, vertical };
+        let errors = [e(5.0, 3.0, 4.0), e(13.0, 12.0, 5.0), e(1.0, 1.0, 0.0)];
+        let r = row("SPRVO", Category::HeavyOod, 1, 0, &errors).unwrap();
+        assert_eq!((r.epochs, r.p50), (3, 5.0));
+        assert_eq!((r.horizontal[0], r.vertical[0]), (3.0, 4.0));
+        assert!(r.horizontal[1] > 11.0 && r.vertical[1] > 4.5 && r.vertical[1] <= 5.0);
+        assert!(row("SPRVO", Category::HeavyOod, 1, 0, &[]).is_none());
     }
 }

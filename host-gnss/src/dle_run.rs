@@ -2,13 +2,14 @@
 //! evaluated on the epochs of one split. Epochs of other splits go through the engine's epoch
 //! driver only ([`Engine::skip`]): clock repair, fixes and tokens are those of `prepare` and
 //! of the co-processor, and the window's history ends at every block boundary, as training
-//! windows do. Gives the 3D errors of the reference fit and of DLE-PVT against truth.
+//! windows do. Gives the errors (3D, horizontal, vertical) of the reference fit and of DLE-PVT against truth.
 
-use crate::initial_fix_run::{error_against, InitialFixOptions, ReceiverStreams};
+use crate::initial_fix_run::{error_against, InitialFixOptions, PositionError, ReceiverStreams};
 use crate::scenario::{Category, Scenario};
 use crate::split::{Split, SplitName};
 use shared_model::engine::{Engine, Network};
 use shared_model::fix::initial::Mode;
+use shared_model::fix::solver::Solution;
 use shared_model::gnss::time::GpsTime;
 use shared_model::learned::inference::Prediction;
 use shared_model::learned::tokens::Token;
@@ -28,25 +29,24 @@ pub struct TokenOutput {
 pub struct DleEpoch {
     /// Rover time tag.
     pub tag: GpsTime,
-    /// 3D error (m) of the reference fit, when it has a fix and truth exists.
-    pub reference_fit: Option<f64>,
-    /// 3D error (m) of DLE-PVT.
-    pub dle: Option<f64>,
-    /// ECEF positions (m) of the reference fit, DLE-PVT and the ground truth, where
-    /// each exists.
-    pub positions: Positions,
+    /// Error of the reference fit, when it has a fix and truth exists.
+    pub reference_fit: Option<PositionError>,
+    /// Error of DLE-PVT.
+    pub dle: Option<PositionError>,
+    /// The fixes of the reference fit and of DLE-PVT and the ground truth, where each exists.
+    pub fixes: EpochFixes,
     /// Per measurement of the initial fix.
     pub tokens: Vec<TokenOutput>,
 }
 
-/// The positions of one evaluated epoch (trajectories).
+/// The fixes of one evaluated epoch (trajectories, solution files).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Positions {
-    /// Reference fit fix.
-    pub reference_fit: Option<Vec3>,
-    /// DLE-PVT fix.
-    pub dle: Option<Vec3>,
-    /// Ground truth at the epoch.
+pub struct EpochFixes {
+    /// The reference fit.
+    pub reference_fit: Option<Solution>,
+    /// DLE-PVT.
+    pub dle: Option<Solution>,
+    /// Ground truth (ECEF, m) at the epoch.
     pub truth: Option<Vec3>,
 }
 
@@ -88,16 +88,16 @@ pub fn run_dle<N: Network>(
             engine.skip(&epoch, base.as_ref(), nav, &streams.klobuchar);
             continue;
         }
-        let mut out = DleEpoch { tag: epoch.time, reference_fit: None, dle: None, positions: Positions::default(), tokens: Vec::new() };
+        let mut out = DleEpoch { tag: epoch.time, reference_fit: None, dle: None, fixes: EpochFixes::default(), tokens: Vec::new() };
         if let Ok(r) = engine.step(&epoch, base.as_ref(), nav, &streams.klobuchar) {
             let t = r.initial.time;
-            out.positions = Positions {
-                reference_fit: r.reference_fit.as_ref().and_then(|b| b.as_ref().ok()).map(|p| p.pos),
-                dle: r.dle.as_ref().ok().map(|p| p.pos),
+            out.fixes = EpochFixes {
+                reference_fit: r.reference_fit.as_ref().and_then(|b| b.as_ref().ok()).copied(),
+                dle: r.dle.as_ref().ok().copied(),
                 truth: scenario.truth.as_ref().and_then(|truth| truth.at(t)),
             };
-            let error = |pos: Option<Vec3>| Some(error_against(&pos?, &out.positions.truth?).d3);
-            (out.reference_fit, out.dle) = (error(out.positions.reference_fit), error(out.positions.dle));
+            let error = |fix: Option<Solution>| Some(error_against(&fix?.pos, &out.fixes.truth?));
+            (out.reference_fit, out.dle) = (error(out.fixes.reference_fit), error(out.fixes.dle));
             out.tokens = r.tokens.iter().zip(&r.predictions).map(|(t, p)| TokenOutput { token: *t, prediction: *p }).collect();
         }
         eval.epochs.push(out);

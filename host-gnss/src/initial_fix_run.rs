@@ -40,6 +40,8 @@ pub struct PositionError {
     pub d3: f64,
     /// Horizontal error (local east-north plane of the truth).
     pub horizontal: f64,
+    /// Vertical error: the absolute up component at the truth.
+    pub vertical: f64,
 }
 
 /// One rover epoch of a run.
@@ -105,7 +107,7 @@ impl RunSummary {
 /// Error of `pos` against the truth position `truth`.
 pub fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
     let enu = ecef_to_enu(&(pos - truth), &ecef_to_geodetic(truth));
-    PositionError { d3: (pos - truth).norm(), horizontal: (enu.x * enu.x + enu.y * enu.y).sqrt() }
+    PositionError { d3: (pos - truth).norm(), horizontal: (enu.x * enu.x + enu.y * enu.y).sqrt(), vertical: enu.z.abs() }
 }
 
 /// A scenario's receivers ready for epoch-by-epoch processing: the base epochs with their

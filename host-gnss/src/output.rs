@@ -1,12 +1,14 @@
 //! Solution files: RTKLIB-style `.pos` (readable by RTKPLOT and RTKLIB tools) and a CSV with
 //! every epoch, including the ones without a fix and the error against truth.
 
+use crate::dle_run::ScenarioEval;
 use crate::initial_fix_run::InitialFixRun;
 use shared_model::engine::driver::EpochFailure;
 use shared_model::fix::initial::Mode;
+use shared_model::fix::solver::{Solution, SolverConfig};
 use shared_model::gnss::geometry::{ecef_to_geodetic, enu_rotation, Geodetic};
 use shared_model::gnss::time::GpsTime;
-use shared_model::Mat3;
+use shared_model::{Mat3, Vec3};
 use std::fmt::Write as _;
 
 fn gpst(t: GpsTime) -> String {
@@ -26,39 +28,73 @@ fn signed_sqrt(v: f64) -> f64 {
     v.signum() * v.abs().sqrt()
 }
 
-/// The `.pos` text of a run: header comments, then one line per epoch with a fix: GPST,
+/// One `.pos` line: a fix's time, ECEF position (m), formal ECEF covariance (m²) and the
+/// measurements it used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PosRecord {
+    /// Time of the fix (GPST).
+    pub time: GpsTime,
+    /// ECEF position (m).
+    pub pos: Vec3,
+    /// Formal ECEF position covariance (m²).
+    pub covariance: Mat3,
+    /// Measurements used.
+    pub used: usize,
+}
+
+impl PosRecord {
+    /// The record of a least-squares solution at `time`; its used measurements are its
+    /// redundancy plus its states (position and one clock per constellation used).
+    pub fn of_solution(time: GpsTime, s: &Solution) -> PosRecord {
+        let clocks = s.clocks.iter().filter(|c| c.is_some()).count();
+        PosRecord { time, pos: s.pos, covariance: s.pos_covariance, used: usize::from(s.validity.dof) + 3 + clocks }
+    }
+}
+
+/// What a `.pos` header says: the program (`dlepvt baseline`, `dlepvt eval` with the method),
+/// the scenario, the mode and the elevation mask.
+pub struct PosHeader<'a> {
+    /// The program and method that made the fixes.
+    pub program: &'a str,
+    /// The scenario's name.
+    pub scenario: &'a str,
+    /// SD (Q = 4, RTKLIB's DGPS) or UD (Q = 5, single).
+    pub mode: Mode,
+    /// The elevation mask (deg).
+    pub elevation_mask_deg: f64,
+}
+
+/// The `.pos` text of `records`: header comments, then one line per fix: GPST,
 /// latitude/longitude (deg), ellipsoidal height (m), Q (5 single, 4 DGPS), satellites used,
 /// formal standard deviations and covariances (m) in RTKLIB's sdn/sde/sdu/sdne/sdeu/sdun form.
-pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f64) -> String {
-    let (mode, q) = match run.mode {
+pub fn pos_lines(header: &PosHeader<'_>, records: impl IntoIterator<Item = PosRecord>) -> String {
+    let (mode, q) = match header.mode {
         Mode::SingleDifferenced => ("dgps (single-differenced code)", 4),
         Mode::Undifferenced => ("single", 5),
     };
     let mut s = String::new();
-    let _ = writeln!(s, "% program   : dlepvt baseline {}", env!("CARGO_PKG_VERSION"));
-    let _ = writeln!(s, "% scenario  : {scenario_name}");
+    let _ = writeln!(s, "% program   : {} {}", header.program, env!("CARGO_PKG_VERSION"));
+    let _ = writeln!(s, "% scenario  : {}", header.scenario);
     let _ = writeln!(s, "% pos mode  : {mode}");
-    let _ = writeln!(s, "% elev mask : {elevation_mask_deg:.1} deg");
+    let _ = writeln!(s, "% elev mask : {:.1} deg", header.elevation_mask_deg);
     let _ = writeln!(s, "% time sys  : GPST");
     let _ = writeln!(s, "% ellipsoid : WGS84");
     let _ = writeln!(
         s,
         "%  GPST                    latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio"
     );
-    for e in &run.epochs {
-        let Ok(fix) = &e.result else { continue };
-        let g = ecef_to_geodetic(&fix.pvt.pos);
-        let c = enu_covariance(&fix.pvt.pos_covariance, &g);
-        let used = fix.pvt.sats.iter().filter(|s| s.used).count();
+    for r in records {
+        let g = ecef_to_geodetic(&r.pos);
+        let c = enu_covariance(&r.covariance, &g);
         let _ = writeln!(
             s,
             "{}   {:13.9} {:14.9} {:10.4} {:3} {:3} {:8.4} {:8.4} {:8.4} {:8.4} {:8.4} {:8.4} {:6.2} {:6.1}",
-            gpst(fix.time),
+            gpst(r.time),
             g.lat.to_degrees(),
             g.lon.to_degrees(),
             g.height,
             q,
-            used,
+            r.used,
             c[(1, 1)].max(0.0).sqrt(),
             c[(0, 0)].max(0.0).sqrt(),
             c[(2, 2)].max(0.0).sqrt(),
@@ -70,6 +106,29 @@ pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f6
         );
     }
     s
+}
+
+/// The `.pos` text of an initial-fix run ([`pos_lines`] of its fixes, `dlepvt baseline`).
+pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f64) -> String {
+    let header = PosHeader { program: "dlepvt baseline", scenario: scenario_name, mode: run.mode, elevation_mask_deg };
+    let records = run.epochs.iter().filter_map(|e| e.result.as_ref().ok()).map(|fix| PosRecord {
+        time: fix.time,
+        pos: fix.pvt.pos,
+        covariance: fix.pvt.pos_covariance,
+        used: fix.pvt.sats.iter().filter(|s| s.used).count(),
+    });
+    pos_lines(&header, records)
+}
+
+/// The `.pos` text of one evaluated scenario's fixes: DLE-PVT's, or the reference fit's when
+/// `reference_fit` (the engine's default mask, `program` naming the method).
+pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool) -> String {
+    let header = PosHeader { program, scenario: &s.name, mode: s.mode, elevation_mask_deg: SolverConfig::default().elevation_mask.to_degrees() };
+    let records = s.epochs.iter().filter_map(|e| {
+        let fix = if reference_fit { e.fixes.reference_fit } else { e.fixes.dle };
+        fix.map(|f| PosRecord::of_solution(e.tag, &f))
+    });
+    pos_lines(&header, records)
 }
 
 /// The CSV text of a run: one row per rover epoch, with the failure reason where there is

@@ -110,7 +110,7 @@ fn prepare_and_the_dle_run_give_the_same_fixes_and_tokens_through_gaps_failures_
     assert!(consistency_missing(57), "after the failures");
     assert!(!consistency_missing(40), "across the 1.2 s gap");
     // The clock jump is repaired: the fixes on either side of it are metres apart, not 300 km.
-    let jump = evaluated[85].positions.dle.unwrap() - evaluated[84].positions.dle.unwrap();
+    let jump = evaluated[85].fixes.dle.unwrap().pos - evaluated[84].fixes.dle.unwrap().pos;
     assert!(jump.norm() < 1000.0, "{jump:?}");
     assert!(compared > 1000, "{compared} tokens compared");
 }
@@ -166,10 +166,10 @@ fn the_stream_engine_gives_the_host_runs_epochs_fixes_and_tokens() {
         let tow = f64::from_le_bytes(p[2..10].try_into().unwrap());
         assert_eq!(tow, h.tag.tow(), "epoch {k}: the repaired time tag");
         let dle = (p[10] & 4 != 0).then(|| [0, 1, 2].map(|i| f64::from_le_bytes(p[60 + 8 * i..68 + 8 * i].try_into().unwrap())));
-        assert_eq!(dle.is_some(), h.positions.dle.is_some(), "epoch {k}: DLE fix");
+        assert_eq!(dle.is_some(), h.fixes.dle.is_some(), "epoch {k}: DLE fix");
         let host_tokens: Vec<[u8; 3]> = h.tokens.iter().map(|t| [t.token.sat.constellation as u8, t.token.sat.prn, u8::from(t.prediction.is_some())]).collect();
         assert_eq!(frame_tokens(f), host_tokens, "epoch {k}: satellites and network tokens");
-        if let (Some(d), Some(hd)) = (dle, h.positions.dle) {
+        if let (Some(d), Some(hd)) = (dle, h.fixes.dle.map(|s| s.pos)) {
             largest = largest.max(((d[0] - hd.x).powi(2) + (d[1] - hd.y).powi(2) + (d[2] - hd.z).powi(2)).sqrt());
         }
     }

@@ -27,7 +27,7 @@ fn summary(d: &[f64]) -> serde_json::Value {
 fn scores(e: &RunEvaluation) -> BTreeMap<Category, f64> {
     let mut errors: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
     for s in &e.scenarios {
-        errors.entry(s.category).or_default().extend(paired(s).map(|(_, d)| d));
+        errors.entry(s.category).or_default().extend(paired(s).map(|(_, d)| d.d3));
     }
     errors.into_iter().filter_map(|(c, v)| Some((c, error_stats(&v)?.score))).collect()
 }

@@ -6,14 +6,16 @@ use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use host_gnss::comparison::{
-    engine_config, evaluate, markdown_by_category, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision, RunEvaluation, Setup,
+    engine_config, evaluate, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
+    RunEvaluation, Setup,
 };
+use host_gnss::output::evaluation_pos_text;
 use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{read_split, Split, SplitName};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use shared_model::engine::EngineConfig;
 use shared_model::learned::inference::blob::Blob;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which forward pass the engine runs.
@@ -88,6 +90,30 @@ pub struct EvalArgs {
     /// Network precision.
     #[arg(long, value_enum, default_value = "f32")]
     precision: PrecisionArg,
+    /// Also write every evaluated epoch's fix as an RTKLIB `.pos`, for any scorer to check
+    /// the tables: DIR/<run folder>/<scenario>.pos (DLE-PVT of each run) and
+    /// DIR/baseline/<scenario>.pos (the reference fit).
+    #[arg(long, value_name = "DIR")]
+    pos: Option<PathBuf>,
+}
+
+/// Writes the `.pos` files of `--pos` into `dir`.
+fn write_pos_files(dir: &Path, runs: &[RunDir], evaluations: &[RunEvaluation]) -> anyhow::Result<()> {
+    let write = |folder: PathBuf, name: &str, text: String| -> anyhow::Result<()> {
+        std::fs::create_dir_all(&folder).with_context(|| format!("cannot create {}", folder.display()))?;
+        let path = folder.join(format!("{name}.pos"));
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+    };
+    for (run, evaluation) in runs.iter().zip(evaluations) {
+        let folder = dir.join(run.dir.file_name().unwrap_or(run.dir.as_os_str()));
+        for s in &evaluation.scenarios {
+            write(folder.clone(), &s.name, evaluation_pos_text(s, &format!("dlepvt eval ({})", evaluation.method), false))?;
+        }
+    }
+    for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
+        write(dir.join("baseline"), &s.name, evaluation_pos_text(s, "dlepvt eval (baseline: the reference fit)", true))?;
+    }
+    Ok(())
 }
 
 /// Loads the manifests (with a clear error per file).
@@ -172,10 +198,15 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision.precision(), engine_config(args.plain))?;
     let rows = rows(&pool(&evaluations));
     print!("{}", markdown_table(&rows));
+    println!("\nHorizontal and vertical errors (the same epochs; H in the truth's east-north plane, V = |up|):\n");
+    print!("{}", markdown_components(&rows));
     println!("\nScores per category:\n");
     print!("{}", markdown_by_category(&rows, &methods(&evaluations)));
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
     print!("{}", markdown_per_scenario(&evaluations));
+    if let Some(dir) = &eval.pos {
+        write_pos_files(dir, &runs, &evaluations)?;
+    }
     if let Some(path) = &args.json {
         let scenario_list: Vec<serde_json::Value> = evaluations.first().map_or(vec![], |e| {
             e.scenarios

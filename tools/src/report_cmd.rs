@@ -10,7 +10,7 @@ use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
 use anyhow::Context;
 use clap::Args;
-use host_gnss::comparison::{engine_config, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
+use host_gnss::comparison::{engine_config, markdown_components, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
 use host_gnss::dle_run::ScenarioEval;
 use host_gnss::evaluation::percentile;
 use host_gnss::split::{read_split, SplitName};
@@ -60,15 +60,17 @@ fn first_runs(evaluations: &[RunEvaluation], k: usize) -> Vec<(&str, &ScenarioEv
 fn cdf_figures(evaluations: &[RunEvaluation], folder: &Path) -> anyhow::Result<Vec<String>> {
     let pooled = pool(evaluations);
     let mut written = Vec::new();
+    let d3 = |errors: &[host_gnss::initial_fix_run::PositionError]| errors.iter().map(|e| e.d3).collect::<Vec<f64>>();
     for (category, baseline) in &pooled.reference_fit {
-        let mut data: Vec<(String, &[f64])> = vec![("baseline".into(), baseline)];
-        data.extend(
+        let mut owned: Vec<(String, Vec<f64>)> = vec![("baseline".into(), d3(baseline))];
+        owned.extend(
             pooled
                 .methods
                 .iter()
                 .filter(|((c, _), _)| c == category)
-                .map(|((_, m), (errors, runs, _))| (format!("{m} ({runs} run{})", if *runs == 1 { "" } else { "s" }), &errors[..])),
+                .map(|((_, m), (errors, runs, _))| (format!("{m} ({runs} run{})", if *runs == 1 { "" } else { "s" }), d3(errors))),
         );
+        let data: Vec<(String, &[f64])> = owned.iter().map(|(label, e)| (label.clone(), &e[..])).collect();
         let x_max = error_axis(&data.iter().map(|(_, e)| *e).collect::<Vec<_>>());
         let series: Vec<Series> = data.iter().map(|(label, e)| Series { label: label.clone(), points: empirical_cdf(e) }).collect();
         let name = format!("figures/report/cdf_{}.png", category.manifest_name());
@@ -93,8 +95,8 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
     let Some((_, first)) = runs.first() else { return Ok(None) };
     let Some(start) = first.epochs.first().map(|e| e.tag) else { return Ok(None) };
     let seconds = |e: &host_gnss::dle_run::DleEpoch| e.tag.diff(start);
-    let mut series = vec![Series { label: "baseline".into(), points: first.epochs.iter().filter_map(|e| Some((seconds(e), e.reference_fit?))).collect() }];
-    series.extend(runs.iter().map(|(m, s)| Series { label: (*m).into(), points: s.epochs.iter().filter_map(|e| Some((seconds(e), e.dle?))).collect() }));
+    let mut series = vec![Series { label: "baseline".into(), points: first.epochs.iter().filter_map(|e| Some((seconds(e), e.reference_fit?.d3))).collect() }];
+    series.extend(runs.iter().map(|(m, s)| Series { label: (*m).into(), points: s.epochs.iter().filter_map(|e| Some((seconds(e), e.dle?.d3))).collect() }));
     let errors: Vec<Vec<f64>> = series.iter().map(|s| s.points.iter().map(|p| p.1).collect()).collect();
     let y_max = error_axis(&errors.iter().map(|e| &e[..]).collect::<Vec<_>>());
     let x_max = first.epochs.last().map_or(1.0, seconds).max(1.0);
@@ -109,9 +111,9 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
         (0.0, y_max),
         &series,
     )?;
-    let mut tracks = vec![Track { name: "truth".into(), positions: first.epochs.iter().filter_map(|e| e.positions.truth).collect() }];
-    tracks.push(Track { name: "baseline".into(), positions: first.epochs.iter().filter_map(|e| e.positions.reference_fit).collect() });
-    tracks.extend(runs.iter().map(|(m, s)| Track { name: (*m).into(), positions: s.epochs.iter().filter_map(|e| e.positions.dle).collect() }));
+    let mut tracks = vec![Track { name: "truth".into(), positions: first.epochs.iter().filter_map(|e| e.fixes.truth).collect() }];
+    tracks.push(Track { name: "baseline".into(), positions: first.epochs.iter().filter_map(|e| Some(e.fixes.reference_fit?.pos)).collect() });
+    tracks.extend(runs.iter().map(|(m, s)| Track { name: (*m).into(), positions: s.epochs.iter().filter_map(|e| Some(e.fixes.dle?.pos)).collect() }));
     let dir = folder.join("trajectories");
     std::fs::create_dir_all(&dir)?;
     std::fs::write(dir.join(format!("{stem}.geojson")), geojson(&tracks))?;
@@ -130,7 +132,10 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let mut md = String::from("# DLE-PVT report\n\n");
     writeln!(md, "Written by `dlepvt {}` from the saved models and the scenario data: the test split of `{}`, the f32 network (the integer network's differences are in the audit section), engine defaults. Every figure and table below comes from this command, except the included sections, which name theirs.\n", command.join(" "), args.split.display())?;
     md += "## Accuracy per category (the paper's Table 5 for our data)\n\nScore = mean(p50, p95) of the 3D error; runs (seeds) and scenarios pooled before the percentiles; epochs where both the baseline and the method have a fix and truth exists.\n\n";
-    md += &markdown_table(&rows(&pool(&evaluations)));
+    let rows = rows(&pool(&evaluations));
+    md += &markdown_table(&rows);
+    md += "\nHorizontal (the truth's east-north plane) and vertical (|up|) errors of the same epochs:\n\n";
+    md += &markdown_components(&rows);
     md += "\n## Per scenario\n\n";
     md += &markdown_per_scenario(&evaluations);
     md += "\n## 3D error CDF per category\n\n";
