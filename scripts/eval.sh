@@ -15,7 +15,9 @@ OUT=${OUT:-docs}
 RUNS=${RUNS:-$($DLEPVT released)}
 for r in $RUNS; do $DLEPVT export --run "${r#*=}" --data "$DATA"; done
 mapfile -t present < <(SIM="$SIM" scripts/test_scenarios.sh)
-$DLEPVT eval --models $RUNS --json "$OUT/eval.json" "${present[@]}" | tee "$OUT/eval.md"
+# Every evaluated epoch's fixes as RTKLIB .pos (per run, and the reference fit) into $POS.
+POS=${POS:-out/eval-pos}
+$DLEPVT eval --models $RUNS --json "$OUT/eval.json" --pos "$POS" "${present[@]}" | tee "$OUT/eval.md"
 $DLEPVT audit --models $RUNS --json "$OUT/audit.json" "${present[@]}" | tee "$OUT/audit.md"
 # The report (docs/REPORT.md: the tables above, PNG figures, trajectories as GeoJSON/KML),
 # after the audit so that it includes its table.
