@@ -6,6 +6,7 @@
 //! in `host-trainer` only.
 
 pub mod analysis;
+pub mod calibration;
 pub mod comparison;
 pub mod dataset;
 pub mod dle_run;

@@ -121,12 +121,13 @@ pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f6
 }
 
 /// The `.pos` text of one evaluated scenario's fixes: DLE-PVT's, or the reference fit's when
-/// `reference_fit` (the engine's default mask, `program` naming the method).
-pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool) -> String {
+/// `reference_fit` (the engine's default mask, `program` naming the method), each covariance
+/// multiplied by `inflation` (the run's, [`crate::calibration`]).
+pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool, inflation: f64) -> String {
     let header = PosHeader { program, scenario: &s.name, mode: s.mode, elevation_mask_deg: SolverConfig::default().elevation_mask.to_degrees() };
     let records = s.epochs.iter().filter_map(|e| {
         let fix = if reference_fit { e.fixes.reference_fit } else { e.fixes.dle };
-        fix.map(|f| PosRecord::of_solution(e.tag, &f))
+        fix.map(|f| PosRecord::of_solution(e.tag, &f)).map(|r| PosRecord { covariance: r.covariance * inflation, ..r })
     });
     pos_lines(&header, records)
 }

@@ -78,8 +78,8 @@ fn pos_files_of_an_evaluation_reproduce_its_scores() {
     let evaluation = evaluate("SPRVO".into(), Blob::parse(&blob_bytes).unwrap(), std::slice::from_ref(&scenario), setup, &mut || {});
     let table = rows(&pool(std::slice::from_ref(&evaluation)));
     let s = &evaluation.scenarios[0];
-    let dle = read_pos(&evaluation_pos_text(s, "dlepvt eval (SPRVO)", false));
-    let reference = read_pos(&evaluation_pos_text(s, "dlepvt eval (baseline)", true));
+    let dle = read_pos(&evaluation_pos_text(s, "dlepvt eval (SPRVO)", false, 1.0));
+    let reference = read_pos(&evaluation_pos_text(s, "dlepvt eval (baseline)", true, 1.0));
     assert!(dle.len() > 140 && reference.len() > 140, "{} / {} fixes of 150 epochs", dle.len(), reference.len());
     assert!(dle.values().all(|(_, _, q)| *q == 5), "UD fixes are RTKLIB's single (Q = 5)");
     let truth = scenario.truth.as_ref().unwrap();

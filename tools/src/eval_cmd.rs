@@ -5,6 +5,7 @@
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
+use host_gnss::calibration::{coverage, inflation_for_95_everywhere, markdown_coverage, Uncertainty, UNCERTAINTY_FILE};
 use host_gnss::comparison::{
     engine_config, evaluate, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
     RunEvaluation, Setup,
@@ -95,6 +96,12 @@ pub struct EvalArgs {
     /// DIR/baseline/<scenario>.pos (the reference fit).
     #[arg(long, value_name = "DIR")]
     pos: Option<PathBuf>,
+    /// With `--on validation`: choose each run's covariance inflation (the smallest factor
+    /// that puts 95 % of the horizontal errors inside their 95 % ellipse in every category)
+    /// and store it in the run folder as uncertainty.json, which later evaluations and their
+    /// `.pos` files use.
+    #[arg(long)]
+    calibrate_uncertainty: bool,
 }
 
 /// Writes the `.pos` files of `--pos` into `dir`.
@@ -107,11 +114,27 @@ fn write_pos_files(dir: &Path, runs: &[RunDir], evaluations: &[RunEvaluation]) -
     for (run, evaluation) in runs.iter().zip(evaluations) {
         let folder = dir.join(run.dir.file_name().unwrap_or(run.dir.as_os_str()));
         for s in &evaluation.scenarios {
-            write(folder.clone(), &s.name, evaluation_pos_text(s, &format!("dlepvt eval ({})", evaluation.method), false))?;
+            write(folder.clone(), &s.name, evaluation_pos_text(s, &format!("dlepvt eval ({})", evaluation.method), false, evaluation.covariance_inflation))?;
         }
     }
     for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
-        write(dir.join("baseline"), &s.name, evaluation_pos_text(s, "dlepvt eval (baseline: the reference fit)", true))?;
+        write(dir.join("baseline"), &s.name, evaluation_pos_text(s, "dlepvt eval (baseline: the reference fit)", true, 1.0))?;
+    }
+    Ok(())
+}
+
+/// Chooses and stores each run's covariance inflation ([`inflation_for_95_everywhere`]).
+fn calibrate(runs: &[RunDir], evaluations: &[RunEvaluation], split: &Path) -> anyhow::Result<()> {
+    for (run, evaluation) in runs.iter().zip(evaluations) {
+        let k = inflation_for_95_everywhere(evaluation).with_context(|| format!("{}: no validation epoch with a fix and truth", run.dir.display()))?;
+        let uncertainty = Uncertainty {
+            covariance_inflation: k,
+            rule: "the smallest factor (at least 1) that puts 95 % of the horizontal errors inside their 95 % ellipse in every category".into(),
+            split: format!("{} (validation)", split.display()),
+        };
+        let path = run.dir.join(UNCERTAINTY_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(&uncertainty)?).with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("{}: covariance inflation {k:.2} written to {}", run.dir.display(), path.display());
     }
     Ok(())
 }
@@ -149,7 +172,8 @@ fn evaluate_run_in(
     let bar = bars.add(ProgressBar::new(total as u64));
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{} {:?}", run.dir.display(), precision));
-    let evaluation = evaluate(run.method(), blob, scenarios, Setup { split, which, precision, config }, &mut || bar.inc(1));
+    let mut evaluation = evaluate(run.method(), blob, scenarios, Setup { split, which, precision, config }, &mut || bar.inc(1));
+    evaluation.covariance_inflation = run.uncertainty.as_ref().map_or(1.0, |u| u.covariance_inflation);
     bar.finish_and_clear();
     Ok(evaluation)
 }
@@ -195,11 +219,25 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     let which = args.on.split();
     let scenarios = load_scenarios(&args.scenarios)?;
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open_named(m)).collect::<anyhow::Result<_>>()?;
+    anyhow::ensure!(
+        !eval.calibrate_uncertainty || which == SplitName::Validation,
+        "--calibrate-uncertainty chooses on validation data only: add --on validation"
+    );
     let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision.precision(), engine_config(args.plain))?;
+    if eval.calibrate_uncertainty {
+        calibrate(&runs, &evaluations, &args.split)?;
+    }
     let rows = rows(&pool(&evaluations));
     print!("{}", markdown_table(&rows));
     println!("\nHorizontal and vertical errors (the same epochs; H in the truth's east-north plane, V = |up|):\n");
     print!("{}", markdown_components(&rows));
+    let coverage = coverage(&evaluations);
+    let inflations: Vec<String> = evaluations.iter().map(|e| format!("{} × {:.2}", e.method, e.covariance_inflation)).collect();
+    println!(
+        "\nHonest uncertainty: horizontal errors inside each fix's error ellipse (its formal east-north covariance at the truth times the run's inflation: {}):\n",
+        inflations.join(", ")
+    );
+    print!("{}", markdown_coverage(&coverage));
     println!("\nScores per category:\n");
     print!("{}", markdown_by_category(&rows, &methods(&evaluations)));
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
@@ -221,6 +259,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
             "models": args.models.iter().map(|m| m.display().to_string()).collect::<Vec<_>>(),
             "scenarios": scenario_list,
             "rows": rows,
+            "coverage": coverage.iter().map(|((category, method), c)| serde_json::json!({"method": method, "category": category.manifest_name(), "coverage": c})).collect::<Vec<_>>(),
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
     }

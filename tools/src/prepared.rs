@@ -2,6 +2,7 @@
 //! subcommands that need it.
 
 use anyhow::{bail, Context};
+use host_gnss::calibration::{Uncertainty, UNCERTAINTY_FILE};
 use host_gnss::dataset::{read_dataset, Dataset};
 use host_gnss::prepare::Stats;
 use host_trainer::config::TrainConfig;
@@ -71,6 +72,8 @@ pub struct RunDir {
     pub stats: Stats,
     /// The method name given on the command line (`LABEL=DIR`), if any.
     pub label: Option<String>,
+    /// Its uncertainty calibration (`uncertainty.json`), if it has one.
+    pub uncertainty: Option<Uncertainty>,
 }
 
 impl RunDir {
@@ -96,7 +99,13 @@ impl RunDir {
         if outcome.route == Route::Ssl {
             bail!("{} is an SSL pretraining run: it has no correction head (finetune it with --route fnt)", dir.display());
         }
-        Ok(RunDir { dir: dir.to_path_buf(), route: outcome.route, config, stats, label: None })
+        let uncertainty_path = dir.join(UNCERTAINTY_FILE);
+        let uncertainty = match std::fs::read_to_string(&uncertainty_path) {
+            Ok(text) => Some(serde_json::from_str(&text).with_context(|| format!("{}", uncertainty_path.display()))?),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(e).with_context(|| format!("cannot read {}", uncertainty_path.display())),
+        };
+        Ok(RunDir { dir: dir.to_path_buf(), route: outcome.route, config, stats, label: None, uncertainty })
     }
 
     /// The exported weights blob.
