@@ -5,18 +5,17 @@
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use host_gnss::calibration::{coverage, inflation_for_95_everywhere, markdown_coverage, Uncertainty, UNCERTAINTY_FILE};
+use host_gnss::calibration::{coverage, markdown_coverage};
 use host_gnss::comparison::{
     engine_config, evaluate, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
     RunEvaluation, Setup,
 };
-use host_gnss::output::evaluation_pos_text;
 use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{read_split, Split, SplitName};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use shared_model::engine::EngineConfig;
 use shared_model::learned::inference::blob::Blob;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which forward pass the engine runs.
@@ -102,41 +101,6 @@ pub struct EvalArgs {
     /// `.pos` files use.
     #[arg(long)]
     calibrate_uncertainty: bool,
-}
-
-/// Writes the `.pos` files of `--pos` into `dir`.
-fn write_pos_files(dir: &Path, runs: &[RunDir], evaluations: &[RunEvaluation]) -> anyhow::Result<()> {
-    let write = |folder: PathBuf, name: &str, text: String| -> anyhow::Result<()> {
-        std::fs::create_dir_all(&folder).with_context(|| format!("cannot create {}", folder.display()))?;
-        let path = folder.join(format!("{name}.pos"));
-        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
-    };
-    for (run, evaluation) in runs.iter().zip(evaluations) {
-        let folder = dir.join(run.dir.file_name().unwrap_or(run.dir.as_os_str()));
-        for s in &evaluation.scenarios {
-            write(folder.clone(), &s.name, evaluation_pos_text(s, &format!("dlepvt eval ({})", evaluation.method), false, evaluation.covariance_inflation))?;
-        }
-    }
-    for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
-        write(dir.join("baseline"), &s.name, evaluation_pos_text(s, "dlepvt eval (baseline: the reference fit)", true, 1.0))?;
-    }
-    Ok(())
-}
-
-/// Chooses and stores each run's covariance inflation ([`inflation_for_95_everywhere`]).
-fn calibrate(runs: &[RunDir], evaluations: &[RunEvaluation], split: &Path) -> anyhow::Result<()> {
-    for (run, evaluation) in runs.iter().zip(evaluations) {
-        let k = inflation_for_95_everywhere(evaluation).with_context(|| format!("{}: no validation epoch with a fix and truth", run.dir.display()))?;
-        let uncertainty = Uncertainty {
-            covariance_inflation: k,
-            rule: "the smallest factor (at least 1) that puts 95 % of the horizontal errors inside their 95 % ellipse in every category".into(),
-            split: format!("{} (validation)", split.display()),
-        };
-        let path = run.dir.join(UNCERTAINTY_FILE);
-        std::fs::write(&path, serde_json::to_string_pretty(&uncertainty)?).with_context(|| format!("cannot write {}", path.display()))?;
-        eprintln!("{}: covariance inflation {k:.2} written to {}", run.dir.display(), path.display());
-    }
-    Ok(())
 }
 
 /// Loads the manifests (with a clear error per file).
@@ -225,7 +189,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     );
     let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision.precision(), engine_config(args.plain))?;
     if eval.calibrate_uncertainty {
-        calibrate(&runs, &evaluations, &args.split)?;
+        crate::eval_outputs::calibrate(&runs, &evaluations, &args.split)?;
     }
     let rows = rows(&pool(&evaluations));
     print!("{}", markdown_table(&rows));
@@ -243,7 +207,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");
     print!("{}", markdown_per_scenario(&evaluations));
     if let Some(dir) = &eval.pos {
-        write_pos_files(dir, &runs, &evaluations)?;
+        crate::eval_outputs::write_pos_files(dir, &runs, &evaluations)?;
     }
     if let Some(path) = &args.json {
         let scenario_list: Vec<serde_json::Value> = evaluations.first().map_or(vec![], |e| {

@@ -8,6 +8,7 @@ mod bench_cmd;
 mod curves_cmd;
 mod decoder_bench;
 mod eval_cmd;
+mod eval_outputs;
 mod export_cmd;
 mod figures;
 mod orbit_check_cmd;

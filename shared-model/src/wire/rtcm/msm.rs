@@ -300,91 +300,81 @@ pub fn encode(
     glonass_channel: &dyn Fn(SatId) -> i8,
     out: &mut [u8],
 ) -> Result<usize, EncodeError> {
-    let payload_bits = write_payload(c, kind, epoch, station, more, glonass_channel, out.get_mut(3..).ok_or(EncodeError::BufferTooSmall)?)
-        .ok_or(EncodeError::BufferTooSmall)?;
-    frame(payload_bits.div_ceil(8), out)
-}
-
-/// The MSM payload of [`encode`] into `payload` (zeroed first); returns its length in bits,
-/// `None` when `payload` is too short.
-fn write_payload(
-    c: Constellation,
-    kind: MsmKind,
-    epoch: &ObsEpoch,
-    station: u16,
-    more: bool,
-    glonass_channel: &dyn Fn(SatId) -> i8,
-    payload: &mut [u8],
-) -> Option<usize> {
     let mut obs: heapless::Vec<&Observation, MAX_SATS> = epoch.observations.iter().filter(|o| o.sat.constellation == c).collect();
     // Satellite data in mask order (an epoch holds each satellite once).
     obs.sort_unstable_by_key(|o| o.sat.prn);
-    payload.iter_mut().for_each(|b| *b = 0);
-    let mut w = BitWriter { data: payload, at: 0 };
-    let t = epoch.time;
-    let ms = |seconds: f64| libm::round(seconds * 1000.0) as i64;
-    let time = match c {
-        Constellation::Gps | Constellation::Galileo => ms(t.tow()),
-        Constellation::BeiDou => ms(t.to_bdt().1),
-        Constellation::Glonass => {
-            let start = glonass_day_start(t);
-            let weekday = libm::floor(start.add_seconds(f64::from(-start.leap_seconds()) + 3.0 * 3600.0).tow() / 86_400.0) as i64;
-            (weekday.rem_euclid(7) << 27) | ms(t.diff(start))
-        }
-    };
-    w.put(12, i64::from(family_base(c)) + i64::from(kind.0))?;
-    w.put(12, i64::from(station))?;
-    w.put(30, time)?;
-    w.put(1, i64::from(more))?;
-    w.put(HEADER_BITS - 12 - 12 - 30 - 1, 0)?;
-    let sat_mask = obs.iter().fold(0u64, |m, o| m | 1 << (64 - u32::from(o.sat.prn)));
-    w.put(64, sat_mask as i64)?;
-    w.put(32, 1 << (32 - u32::from(MAIN_SIGNAL)))?;
-    for _ in &obs {
-        w.put(1, 1)?;
-    }
-    // Code split into rough (whole ms + 2⁻¹⁰ ms) and fine parts; range rate into whole m/s + fine.
-    let rough = |o: &Observation| libm::round(o.code / RANGE_MS * 1024.0);
-    let rate = |o: &Observation| o.doppler.map(|d| -d * SPEED_OF_LIGHT / carrier_frequency(c, glonass_channel(o.sat)));
-    for o in &obs {
-        w.put(8, (libm::floor(rough(o) / 1024.0)).clamp(0.0, 254.0) as i64)?;
-    }
-    if kind.doppler() {
-        for o in &obs {
-            w.put(4, if c == Constellation::Glonass { i64::from(glonass_channel(o.sat)) + 7 } else { 0 })?;
-        }
-    }
-    for o in &obs {
-        w.put(10, (rough(o) as i64).rem_euclid(1024))?;
-    }
-    if kind.doppler() {
-        for o in &obs {
-            w.put(14, rate(o).map_or(-8192, |r| libm::round(r).clamp(-8191.0, 8191.0) as i64))?;
-        }
-    }
-    let f = kind.signals();
-    for o in &obs {
-        let fine_ms = o.code / RANGE_MS - rough(o) / 1024.0;
-        w.put(f.code_bits, libm::round(fine_ms / f.code_lsb_ms) as i64)?;
-    }
-    for _ in &obs {
-        w.put(f.phase_bits, -(1 << (f.phase_bits - 1)))?;
-    }
-    for width in [f.lock_bits, 1] {
+    let payload = out.get_mut(3..).ok_or(EncodeError::BufferTooSmall)?;
+    // The payload, zeroed first; its length in bits, `None` when `out` is too short.
+    let payload_bits = (|| -> Option<usize> {
+        payload.iter_mut().for_each(|b| *b = 0);
+        let mut w = BitWriter { data: payload, at: 0 };
+        let t = epoch.time;
+        let ms = |seconds: f64| libm::round(seconds * 1000.0) as i64;
+        let time = match c {
+            Constellation::Gps | Constellation::Galileo => ms(t.tow()),
+            Constellation::BeiDou => ms(t.to_bdt().1),
+            Constellation::Glonass => {
+                let start = glonass_day_start(t);
+                let weekday = libm::floor(start.add_seconds(f64::from(-start.leap_seconds()) + 3.0 * 3600.0).tow() / 86_400.0) as i64;
+                (weekday.rem_euclid(7) << 27) | ms(t.diff(start))
+            }
+        };
+        w.put(12, i64::from(family_base(c)) + i64::from(kind.0))?;
+        w.put(12, i64::from(station))?;
+        w.put(30, time)?;
+        w.put(1, i64::from(more))?;
+        w.put(HEADER_BITS - 12 - 12 - 30 - 1, 0)?;
+        let sat_mask = obs.iter().fold(0u64, |m, o| m | 1 << (64 - u32::from(o.sat.prn)));
+        w.put(64, sat_mask as i64)?;
+        w.put(32, 1 << (32 - u32::from(MAIN_SIGNAL)))?;
         for _ in &obs {
-            w.put(width, 0)?;
+            w.put(1, 1)?;
         }
-    }
-    for o in &obs {
-        w.put(f.cn0_bits, o.cn0.map_or(0, |v| libm::round(v / f.cn0_lsb).clamp(1.0, ((1 << f.cn0_bits) - 1) as f64) as i64))?;
-    }
-    if kind.doppler() {
+        // Code split into rough (whole ms + 2⁻¹⁰ ms) and fine parts; range rate into whole m/s + fine.
+        let rough = |o: &Observation| libm::round(o.code / RANGE_MS * 1024.0);
+        let rate = |o: &Observation| o.doppler.map(|d| -d * SPEED_OF_LIGHT / carrier_frequency(c, glonass_channel(o.sat)));
         for o in &obs {
-            let fine = rate(o).map(|r| r - libm::round(r).clamp(-8191.0, 8191.0));
-            w.put(f.rate_bits, fine.map_or(-16384, |v| libm::round(v * 1e4).clamp(-16383.0, 16383.0) as i64))?;
+            w.put(8, (libm::floor(rough(o) / 1024.0)).clamp(0.0, 254.0) as i64)?;
         }
-    }
-    Some(w.at)
+        if kind.doppler() {
+            for o in &obs {
+                w.put(4, if c == Constellation::Glonass { i64::from(glonass_channel(o.sat)) + 7 } else { 0 })?;
+            }
+        }
+        for o in &obs {
+            w.put(10, (rough(o) as i64).rem_euclid(1024))?;
+        }
+        if kind.doppler() {
+            for o in &obs {
+                w.put(14, rate(o).map_or(-8192, |r| libm::round(r).clamp(-8191.0, 8191.0) as i64))?;
+            }
+        }
+        let f = kind.signals();
+        for o in &obs {
+            let fine_ms = o.code / RANGE_MS - rough(o) / 1024.0;
+            w.put(f.code_bits, libm::round(fine_ms / f.code_lsb_ms) as i64)?;
+        }
+        for _ in &obs {
+            w.put(f.phase_bits, -(1 << (f.phase_bits - 1)))?;
+        }
+        for width in [f.lock_bits, 1] {
+            for _ in &obs {
+                w.put(width, 0)?;
+            }
+        }
+        for o in &obs {
+            w.put(f.cn0_bits, o.cn0.map_or(0, |v| libm::round(v / f.cn0_lsb).clamp(1.0, ((1 << f.cn0_bits) - 1) as f64) as i64))?;
+        }
+        if kind.doppler() {
+            for o in &obs {
+                let fine = rate(o).map(|r| r - libm::round(r).clamp(-8191.0, 8191.0));
+                w.put(f.rate_bits, fine.map_or(-16384, |v| libm::round(v * 1e4).clamp(-16383.0, 16383.0) as i64))?;
+            }
+        }
+        Some(w.at)
+    })()
+    .ok_or(EncodeError::BufferTooSmall)?;
+    frame(payload_bits.div_ceil(8), out)
 }
 
 #[cfg(test)]
