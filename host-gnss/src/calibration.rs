@@ -10,9 +10,10 @@
 
 use crate::comparison::RunEvaluation;
 use crate::evaluation::percentile;
+use crate::output::enu_covariance;
 use crate::scenario::Category;
 use shared_model::fix::solver::Solution;
-use shared_model::gnss::geometry::{ecef_to_geodetic, enu_rotation};
+use shared_model::gnss::geometry::{ecef_to_enu, ecef_to_geodetic};
 use shared_model::Vec3;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -25,9 +26,9 @@ pub const NINETY_FIVE: f64 = 5.991_464_547_107_979;
 /// The squared Mahalanobis distance of `fix`'s horizontal error against `truth` under its
 /// east-north covariance; `None` when that block is not positive definite.
 pub fn horizontal_mahalanobis(fix: &Solution, truth: &Vec3) -> Option<f64> {
-    let r = enu_rotation(&ecef_to_geodetic(truth));
-    let e = r * (fix.pos - truth);
-    let c = r * fix.pos_covariance * r.transpose();
+    let at = ecef_to_geodetic(truth);
+    let e = ecef_to_enu(&(fix.pos - truth), &at);
+    let c = enu_covariance(&fix.pos_covariance, &at);
     let (a, b, d) = (c[(0, 0)], c[(0, 1)], c[(1, 1)]);
     let det = a * d - b * b;
     (a > 0.0 && det > 0.0).then(|| (d * e.x * e.x - 2.0 * b * e.x * e.y + a * e.y * e.y) / det)
@@ -139,7 +140,7 @@ pub fn markdown_coverage(coverage: &BTreeMap<(Category, String), Coverage>) -> S
 mod tests {
     use super::*;
     use shared_model::fix::validity::Validity;
-    use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
+    use shared_model::gnss::geometry::{enu_rotation, geodetic_to_ecef, Geodetic};
     use shared_model::Mat3;
 
     fn fix(pos: Vec3, covariance: Mat3) -> Solution {

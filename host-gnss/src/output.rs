@@ -19,7 +19,7 @@ fn gpst(t: GpsTime) -> String {
 }
 
 /// ENU covariance (m²) from an ECEF covariance at `g`.
-fn enu_covariance(cov: &Mat3, g: &Geodetic) -> Mat3 {
+pub(crate) fn enu_covariance(cov: &Mat3, g: &Geodetic) -> Mat3 {
     let r = enu_rotation(g);
     r * cov * r.transpose()
 }
@@ -127,7 +127,7 @@ pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool,
     let header = PosHeader { program, scenario: &s.name, mode: s.mode, elevation_mask_deg: SolverConfig::default().elevation_mask.to_degrees() };
     let records = s.epochs.iter().filter_map(|e| {
         let fix = if reference_fit { e.fixes.reference_fit } else { e.fixes.dle };
-        fix.map(|f| PosRecord::of_solution(e.tag, &f)).map(|r| PosRecord { covariance: r.covariance * inflation, ..r })
+        fix.map(|f| PosRecord { covariance: f.pos_covariance * inflation, ..PosRecord::of_solution(e.tag, &f) })
     });
     pos_lines(&header, records)
 }
