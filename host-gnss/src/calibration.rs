@@ -175,7 +175,7 @@ mod tests {
             epochs: (1..=100)
                 .map(|k| {
                     let pos = truth + r.transpose() * Vec3::new(scale * 0.1 * f64::from(k), 0.0, 0.0);
-                    let fixes = EpochFixes { reference_fit: None, dle: Some(fix(pos, Mat3::identity())), truth: Some(truth) };
+                    let fixes = EpochFixes { initial: None, reference_fit: None, dle: Some(fix(pos, Mat3::identity())), truth: Some(truth) };
                     DleEpoch { tag: GpsTime::new(2000, f64::from(k)), reference_fit: None, dle: None, fixes, tokens: Vec::new() }
                 })
                 .collect(),

@@ -33,7 +33,7 @@ pub struct DleEpoch {
     pub reference_fit: Option<PositionError>,
     /// Error of DLE-PVT.
     pub dle: Option<PositionError>,
-    /// The fixes of the reference fit and of DLE-PVT and the ground truth, where each exists.
+    /// The initial fix, the reference fit, DLE-PVT and the ground truth, where each exists.
     pub fixes: EpochFixes,
     /// Per measurement of the initial fix.
     pub tokens: Vec<TokenOutput>,
@@ -42,6 +42,8 @@ pub struct DleEpoch {
 /// The fixes of one evaluated epoch (trajectories, solution files).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EpochFixes {
+    /// The initial WLS fix the tokens and both fits start from.
+    pub initial: Option<Solution>,
     /// The reference fit.
     pub reference_fit: Option<Solution>,
     /// DLE-PVT.
@@ -92,6 +94,7 @@ pub fn run_dle<N: Network>(
         if let Ok(r) = engine.step(&epoch, base.as_ref(), nav, &streams.klobuchar) {
             let t = r.initial.time;
             out.fixes = EpochFixes {
+                initial: Some(r.initial.pvt.solution()),
                 reference_fit: r.reference_fit.as_ref().and_then(|b| b.as_ref().ok()).copied(),
                 dle: r.dle.as_ref().ok().copied(),
                 truth: scenario.truth.as_ref().and_then(|truth| truth.at(t)),

@@ -18,6 +18,15 @@ fn gpst(t: GpsTime) -> String {
     format!("{:04}/{:02}/{:02} {:02}:{:02}:{:06.3}", c.year, c.month, c.day, c.hour, c.minute, c.second)
 }
 
+/// `t` in UTC as ISO 8601 with milliseconds (`2020-07-12T01:36:42.000Z`): GPS time less the
+/// leap seconds then in force.
+pub fn utc_iso8601(t: GpsTime) -> String {
+    let utc = t.add_seconds(-f64::from(t.leap_seconds()));
+    let utc = GpsTime::new(utc.week(), (utc.tow() * 1000.0).round() / 1000.0);
+    let c = utc.to_calendar();
+    format!("{:04}-{:02}-{:02}T{:02}:{:02}:{:06.3}Z", c.year, c.month, c.day, c.hour, c.minute, c.second)
+}
+
 /// ENU covariance (m²) from an ECEF covariance at `g`.
 pub(crate) fn enu_covariance(cov: &Mat3, g: &Geodetic) -> Mat3 {
     let r = enu_rotation(g);

@@ -4,7 +4,8 @@
 //! name = "ucr_riverside_dgnss_20200712"
 //! category = "in_distribution"        # in_distribution | slight_ood | heavy_ood
 //! rover = "path/to/rover.obs.gz"      # paths are relative to the manifest's folder
-//! navigation = ["path/to/file.nav"]
+//! navigation = ["path/to/file.nav"]   # RINEX or RTCM 3 logs (their ephemerides); optional for
+//!                                     # a u-blox log, whose GPS ephemerides join
 //!
 //! [base]                              # optional: enables single differencing
 //! observations = "path/to/base.obs"
@@ -19,16 +20,24 @@
 //! static = false                      # average the file into one surveyed point
 //! ```
 //!
+//! Observation files are RINEX, or u-blox logs (`.ubx`, `.ubx.gz`, [`crate::ubx_log`]), or for
+//! a base RTCM 3 logs (`.rtcm`, `.rtcm3`, [`crate::rtcm_log`]): a log's ephemerides (and a u-blox
+//! log's ionosphere) join the navigation files', and a base log that states its position (a
+//! NAV-SVIN survey-in's mean, an RTCM station message) may leave the position out.
+//!
 //! `undifferenced = true` at the top level processes the scenario in UD mode although it has a
 //! base (for example simulated drives meant to look like base-less ones).
 
 use crate::error::IngestError;
 use crate::rinex::nav::{read_nav, NavData};
 use crate::rinex::obs::{read_obs, ObsFile};
+use crate::rtcm_log::{is_rtcm_log, read_rtcm_log};
 use crate::text::read_text;
 use crate::truth::{read_truth, Truth, TruthFormat};
+use crate::ubx_log::{is_ubx_log, read_ubx_log, ReceiverFix};
 use serde::Deserialize;
 use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
+use shared_model::gnss::time::GpsTime;
 use shared_model::Vec3;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -70,7 +79,7 @@ impl fmt::Display for Category {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BaseSpec {
-    /// Base observation file.
+    /// Base observation file (RINEX or u-blox log).
     pub observations: PathBuf,
     /// Surveyed ECEF position (m).
     pub position_ecef: Option<[f64; 3]>,
@@ -109,9 +118,10 @@ pub struct Manifest {
     /// Free text.
     #[serde(default)]
     pub description: String,
-    /// Rover observation file.
+    /// Rover observation file (RINEX or u-blox log).
     pub rover: PathBuf,
     /// Navigation files.
+    #[serde(default)]
     pub navigation: Vec<PathBuf>,
     /// Optional base station.
     pub base: Option<BaseSpec>,
@@ -146,6 +156,9 @@ pub struct Scenario {
     pub nav: NavData,
     /// Ground truth, if any.
     pub truth: Option<Truth>,
+    /// The rover receiver's own fixes, when its observations are a u-blox log with NAV-PVT
+    /// or NAV-SOL (the peer `dlepvt solve` compares with); empty otherwise.
+    pub receiver_fixes: Vec<ReceiverFix>,
 }
 
 /// Reads a manifest file (without loading what it names).
@@ -161,42 +174,80 @@ fn llh_point(v: [f64; 3]) -> Vec3 {
     geodetic_to_ecef(&Geodetic { lat: v[0].to_radians(), lon: v[1].to_radians(), height: v[2] })
 }
 
+/// Observations of a rover or base: a RINEX file, or a u-blox or RTCM 3 log with the
+/// navigation data it carries and the position it states (a NAV-SVIN survey-in, an RTCM
+/// station message).
+struct Observations {
+    obs: ObsFile,
+    nav: NavData,
+    stated_position: Option<Vec3>,
+    receiver_fixes: Vec<ReceiverFix>,
+}
+
+/// Reads `path` by its name ([`is_ubx_log`], [`is_rtcm_log`], else RINEX); `reference` (the
+/// rover's first epoch) resolves an RTCM log's times.
+fn read_observations(path: &Path, reference: Option<GpsTime>) -> Result<Observations, IngestError> {
+    if is_ubx_log(path) {
+        let log = read_ubx_log(path)?;
+        return Ok(Observations { obs: log.obs, nav: log.nav, stated_position: log.survey_in, receiver_fixes: log.receiver_fixes });
+    }
+    if is_rtcm_log(path) {
+        let reference = reference.ok_or_else(|| IngestError::file(path, "an RTCM 3 log can only be a base (its times need the rover's)"))?;
+        let log = read_rtcm_log(path, reference)?;
+        return Ok(Observations { obs: log.obs, nav: log.nav, stated_position: log.station, receiver_fixes: Vec::new() });
+    }
+    Ok(Observations { obs: read_obs(path)?, nav: NavData::default(), stated_position: None, receiver_fixes: Vec::new() })
+}
+
 /// Reads a manifest and everything it names.
 pub fn load_scenario(path: &Path) -> Result<Scenario, IngestError> {
     let manifest = read_manifest(path)?;
+    load_manifest(manifest, path)
+}
+
+/// Loads everything `manifest` names, its paths relative to the folder of `manifest_path`
+/// (where the manifest was read from, or a stand-in such as the working folder's
+/// `command line` for one built from arguments, which error messages then name).
+pub fn load_manifest(manifest: Manifest, manifest_path: &Path) -> Result<Scenario, IngestError> {
+    let path = manifest_path;
     let dir = path.parent().unwrap_or(Path::new("."));
     let rel = |p: &Path| dir.join(p);
-    let rover = read_obs(&rel(&manifest.rover))?;
+    let rover_path = rel(&manifest.rover);
+    let Observations { obs: rover, mut nav, receiver_fixes, .. } = read_observations(&rover_path, None)?;
     if rover.epochs.is_empty() {
-        return Err(IngestError::file(&rel(&manifest.rover), "no observation epochs"));
+        return Err(IngestError::file(&rover_path, "no observation epochs"));
     }
-    let mut nav = NavData::default();
     for n in &manifest.navigation {
-        nav.merge(read_nav(&rel(n))?);
-    }
-    if nav.ephemerides.is_empty() {
-        return Err(IngestError::file(path, "the navigation files hold no usable ephemeris"));
+        let n = rel(n);
+        nav.merge(if is_rtcm_log(&n) { read_rtcm_log(&n, rover.epochs[0].time)?.nav } else { read_nav(&n)? });
     }
     let base = match &manifest.base {
         None => None,
         Some(b) => {
-            let position = match (b.position_ecef, b.position_llh, &b.position_file) {
-                (Some(xyz), None, None) => Vec3::new(xyz[0], xyz[1], xyz[2]),
-                (None, Some(llh), None) => llh_point(llh),
-                (None, None, Some(f)) => match read_truth(&rel(f), TruthFormat::LlhPoint, None, 0.0, true)? {
+            let observed = read_observations(&rel(&b.observations), rover.epochs.first().map(|e| e.time))?;
+            nav.merge(observed.nav);
+            let position = match (b.position_ecef, b.position_llh, &b.position_file, observed.stated_position) {
+                (Some(xyz), None, None, _) => Vec3::new(xyz[0], xyz[1], xyz[2]),
+                (None, Some(llh), None, _) => llh_point(llh),
+                (None, None, Some(f), _) => match read_truth(&rel(f), TruthFormat::LlhPoint, None, 0.0, true)? {
                     Truth::Static(p) => p,
                     Truth::Track(_) => return Err(IngestError::file(&rel(f), "expected one point")),
                 },
-                _ => return Err(IngestError::file(path, "[base] needs exactly one of position_ecef, position_llh, position_file")),
+                (None, None, None, Some(stated)) => stated,
+                _ => return Err(IngestError::file(path, "[base] needs exactly one of position_ecef, position_llh, position_file (or a log that states it: a u-blox NAV-SVIN survey-in, an RTCM 1005/1006 station message)")),
             };
-            Some(BaseStation { obs: read_obs(&rel(&b.observations))?, position })
+            Some(BaseStation { obs: observed.obs, position })
         }
     };
+    if nav.ephemerides.is_empty() {
+        let logs = if is_ubx_log(&rover_path) { " or the u-blox log's GPS subframes (RXM-SFRBX)" } else { "" };
+        return Err(IngestError::file(path, format!("the navigation files{logs} hold no usable ephemeris")));
+    }
     let truth = match &manifest.truth {
         None => None,
         Some(t) => Some(read_truth(&rel(&t.path), t.format, t.week, t.time_offset_s, t.is_static)?),
     };
-    Ok(Scenario { manifest, manifest_path: path.to_path_buf(), rover, base, nav, truth })
+    Ok(Scenario { manifest, manifest_path: path.to_path_buf(), rover, base, nav, truth, receiver_fixes })
 }
 
 #[cfg(test)]

@@ -4,18 +4,21 @@ use crate::error::{IngestError, Problem};
 use std::io::Read;
 use std::path::Path;
 
-/// The whole text of `path`, transparently decompressing gzip (detected by its magic bytes,
-/// not by the file name).
-pub fn read_text(path: &Path) -> Result<String, IngestError> {
+/// The bytes of `path`, transparently decompressing gzip (detected by its magic bytes, not by
+/// the file name).
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, IngestError> {
     let bytes = std::fs::read(path).map_err(|e| IngestError::file(path, format!("cannot read: {e}")))?;
-    let bytes = if bytes.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(bytes.as_slice()).read_to_end(&mut out).map_err(|e| IngestError::file(path, format!("corrupt gzip data: {e}")))?;
-        out
-    } else {
-        bytes
-    };
-    String::from_utf8(bytes).map_err(|e| IngestError::file(path, format!("not text (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())))
+    if !bytes.starts_with(&[0x1f, 0x8b]) {
+        return Ok(bytes);
+    }
+    let mut out = Vec::new();
+    flate2::read::MultiGzDecoder::new(bytes.as_slice()).read_to_end(&mut out).map_err(|e| IngestError::file(path, format!("corrupt gzip data: {e}")))?;
+    Ok(out)
+}
+
+/// The whole text of `path` ([`read_bytes`]: plain or gzip).
+pub fn read_text(path: &Path) -> Result<String, IngestError> {
+    String::from_utf8(read_bytes(path)?).map_err(|e| IngestError::file(path, format!("not text (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())))
 }
 
 /// Columns `start..start+len` of a line, clipped to the line (empty when past its end).

@@ -14,16 +14,13 @@ use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{Block, Split, SplitName};
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Network, Workspace};
 use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
-use shared_model::gnss::ephemeris::Ephemeris;
-use shared_model::gnss::satellite::Constellation;
 use shared_model::learned::inference::blob::{Blob, BlobError};
 use shared_model::learned::inference::{HeadOutputs, OUTPUTS};
 use shared_model::learned::tokens::Token;
 use shared_model::learned::window::{WindowTensors, WINDOW};
-use shared_model::wire::lnav;
-use shared_model::wire::rtcm::{self, encode_ephemeris, BaseMessage, MsmKind};
+use shared_model::wire::rtcm::MsmKind;
 use shared_model::wire::ubx::Frame;
-use system_tests::{firmware_blob, host_stream_run, pool_manifest, result_frames, shared_manifest, shipped_manifest};
+use system_tests::{as_the_wire_carries_it, firmware_blob, host_stream_run, pool_manifest, result_frames, shared_manifest, shipped_manifest};
 
 /// The Berlin excerpt (dense urban, 5 Hz, UD) with epochs 40-44 removed (a 1.2 s gap),
 /// epochs 60-61 cut to two observations (no fix) and a 1 ms receiver clock jump from epoch 90
@@ -113,32 +110,6 @@ fn prepare_and_the_dle_run_give_the_same_fixes_and_tokens_through_gaps_failures_
     let jump = evaluated[85].fixes.dle.unwrap().pos - evaluated[84].fixes.dle.unwrap().pos;
     assert!(jump.norm() < 1000.0, "{jump:?}");
     assert!(compared > 1000, "{compared} tokens compared");
-}
-
-/// `s` with what the streams cannot carry exactly already rounded as they round it: Doppler
-/// to f32 (RXM-RAWX), ephemerides to their ICD resolution (GPS LNAV subframes, RTCM 1019/1020
-/// and the others), the ionosphere to its LNAV page. RINEX prints them in decimal.
-fn as_the_wire_carries_it(mut s: Scenario) -> Scenario {
-    for o in s.rover.epochs.iter_mut().flat_map(|e| e.observations.iter_mut()) {
-        o.doppler = o.doppler.map(|d| f64::from(d as f32));
-    }
-    let reference = s.rover.epochs[0].time;
-    let mut frame = vec![0u8; 2048];
-    for e in s.nav.ephemerides.iter_mut() {
-        *e = match e {
-            Ephemeris::Kepler(k) if k.sat.constellation == Constellation::Gps => {
-                let [f1, f2, f3] = lnav::encode(k);
-                Ephemeris::Kepler(lnav::decode(k.sat.prn, &f1, &f2, &f3, reference).unwrap())
-            }
-            _ => {
-                let n = encode_ephemeris(e, &mut frame).unwrap();
-                let Ok(BaseMessage::Ephemeris(back)) = rtcm::decode(&frame[..n], reference) else { panic!("{e:?} does not come back from RTCM") };
-                back
-            }
-        };
-    }
-    s.nav.klobuchar = s.nav.klobuchar.map(|k| lnav::decode_ionosphere(&lnav::encode_ionosphere(&k, 0)).unwrap());
-    s
 }
 
 /// Per token of a result frame: constellation, PRN, network flag.

@@ -19,6 +19,7 @@ mod released;
 mod replay_cmd;
 mod report_cmd;
 mod simulate_cmd;
+mod solve_cmd;
 mod train_cmd;
 mod trajectory;
 
@@ -50,6 +51,8 @@ enum Command {
     Curves(curves_cmd::CurvesArgs),
     /// Export a trained run as the weights blob of shared-model and the firmware (f32 + int8).
     Export(export_cmd::ExportArgs),
+    /// DLE-PVT positions of your own recording (RINEX or u-blox log): .pos, CSV, NMEA, GeoJSON, KML.
+    Solve(solve_cmd::SolveArgs),
     /// DLE-PVT against the baseline per scenario category (the paper's Table 5).
     Eval(eval_cmd::EvalArgs),
     /// What the network's outputs follow: correlation of corrections and log σ with each feature.
@@ -77,6 +80,7 @@ fn main() -> anyhow::Result<()> {
         Command::Train(args) => train_cmd::run(&args),
         Command::Curves(args) => curves_cmd::run(&args),
         Command::Export(args) => export_cmd::run(&args),
+        Command::Solve(args) => solve_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Audit(args) => audit_cmd::run(&args),
         Command::Released(args) => released::run(&args),

@@ -111,9 +111,9 @@ fn scenario_outputs(evaluations: &[RunEvaluation], k: usize, folder: &Path) -> a
         (0.0, y_max),
         &series,
     )?;
-    let mut tracks = vec![Track { name: "truth".into(), positions: first.epochs.iter().filter_map(|e| e.fixes.truth).collect() }];
-    tracks.push(Track { name: "baseline".into(), positions: first.epochs.iter().filter_map(|e| Some(e.fixes.reference_fit?.pos)).collect() });
-    tracks.extend(runs.iter().map(|(m, s)| Track { name: (*m).into(), positions: s.epochs.iter().filter_map(|e| Some(e.fixes.dle?.pos)).collect() }));
+    let mut tracks = vec![Track { name: "truth".into(), points: first.epochs.iter().filter_map(|e| Some((e.tag, e.fixes.truth?))).collect() }];
+    tracks.push(Track { name: "baseline".into(), points: first.epochs.iter().filter_map(|e| Some((e.tag, e.fixes.reference_fit?.pos))).collect() });
+    tracks.extend(runs.iter().map(|(m, s)| Track { name: (*m).into(), points: s.epochs.iter().filter_map(|e| Some((e.tag, e.fixes.dle?.pos))).collect() }));
     let dir = folder.join("trajectories");
     std::fs::create_dir_all(&dir)?;
     std::fs::write(dir.join(format!("{stem}.geojson")), geojson(&tracks))?;

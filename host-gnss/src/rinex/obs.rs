@@ -17,7 +17,7 @@ use std::path::Path;
 /// Everything read from an observation file.
 #[derive(Debug, Clone)]
 pub struct ObsFile {
-    /// RINEX version from the header.
+    /// RINEX version from the header (0 for a u-blox log).
     pub version: f64,
     /// Epochs in file order.
     pub epochs: Vec<ObsEpoch>,

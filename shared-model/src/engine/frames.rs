@@ -8,11 +8,10 @@
 //! network did not see the token).
 
 use crate::engine::{EngineError, EpochResult};
-use crate::gnss::geometry::ecef_to_geodetic;
 use crate::gnss::time::GpsTime;
+use crate::wire::nmea::{gga, rmc, NmeaFix};
 use crate::wire::ubx;
 use crate::{Vec3, MAX_SATS};
-use core::fmt::Write as _;
 
 /// UBX class and id of the result frame.
 pub const RESULT_CLASS: u8 = 0x7E;
@@ -68,65 +67,12 @@ pub fn result_frame(tag: GpsTime, r: Result<&EpochResult, &EngineError>) -> heap
     f
 }
 
-/// A DOP as NMEA writes it: one decimal, empty when unknown, at most 99.9.
-struct Dop(Option<f64>);
-
-impl core::fmt::Display for Dop {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        match self.0 {
-            Some(d) if d.is_finite() => write!(f, "{:.1}", d.clamp(0.0, 99.9)),
-            _ => Ok(()),
-        }
-    }
-}
-
-/// NMEA `$GPGGA` and `$GPRMC` sentences of a position at `tag` (UTC from GPS time), with the
-/// fix's HDOP (an empty field without one).
+/// NMEA GGA and RMC of `fix` ([`crate::wire::nmea`]).
 // Kept out of line: callers' stack frames stay small on the MCU.
 #[inline(never)]
-pub fn nmea(tag: GpsTime, pos: &Vec3, satellites: usize, hdop: Option<f64>) -> heapless::String<256> {
+pub fn nmea(fix: &NmeaFix<'_>) -> heapless::String<256> {
     let mut s: heapless::String<256> = heapless::String::new();
-    let utc = tag.add_seconds(-f64::from(tag.leap_seconds())).to_calendar();
-    let g = ecef_to_geodetic(pos);
-    let (lat, lon) = (g.lat.to_degrees(), g.lon.to_degrees());
-    let angle = |v: f64, width: usize| {
-        let a = libm::fabs(v);
-        let deg = libm::floor(a);
-        (deg as u32, (a - deg) * 60.0, width)
-    };
-    let (ld, lm, _) = angle(lat, 2);
-    let (od, om, _) = angle(lon, 3);
-    let (ns, ew) = (if lat >= 0.0 { 'N' } else { 'S' }, if lon >= 0.0 { 'E' } else { 'W' });
-    let time = (utc.hour, utc.minute, utc.second);
-    let mut sentence = |body: &dyn Fn(&mut heapless::String<128>) -> core::fmt::Result| {
-        let mut b: heapless::String<128> = heapless::String::new();
-        if body(&mut b).is_ok() {
-            let ck = b.bytes().fold(0u8, |c, x| c ^ x);
-            let _ = write!(s, "${b}*{ck:02X}\r\n");
-        }
-    };
-    sentence(&|b| {
-        write!(
-            b,
-            "GPGGA,{:02}{:02}{:05.2},{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},1,{satellites:02},{},{:.2},M,0.0,M,,",
-            time.0,
-            time.1,
-            time.2,
-            Dop(hdop),
-            g.height
-        )
-    });
-    sentence(&|b| {
-        write!(
-            b,
-            "GPRMC,{:02}{:02}{:05.2},A,{ld:02}{lm:08.5},{ns},{od:03}{om:08.5},{ew},0.0,0.0,{:02}{:02}{:02},,,A",
-            time.0,
-            time.1,
-            time.2,
-            utc.day,
-            utc.month,
-            utc.year.rem_euclid(100)
-        )
-    });
+    // Two sentences of at most 82 characters each always fit.
+    let _ = gga(fix, &mut s).and_then(|()| rmc(fix, &mut s));
     s
 }

@@ -23,8 +23,10 @@ use crate::engine::{Engine, Network};
 use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::ephemeris::Ephemeris;
 use crate::gnss::observables::ObsEpoch;
+use crate::gnss::satellite::SatId;
 use crate::wire::framing::{FrameDecoder, Protocol};
 use crate::wire::lnav::LnavAssembler;
+use crate::wire::nmea::NmeaFix;
 use crate::wire::rtcm::{self, BaseMessage};
 use crate::wire::ubx::{self, Frame};
 use embedded_io::{Read, Write};
@@ -228,9 +230,20 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
         summary.epochs += 1;
         write_all(out, &result_frame(epoch.time, result.as_ref().copied()))?;
         if let Ok(r) = &result {
-            let (pos, validity) = r.dle.as_ref().map_or((r.initial.pvt.pos, r.initial.pvt.validity), |p| (p.pos, p.validity));
+            let (pos, velocity, validity) =
+                r.dle.as_ref().map_or((r.initial.pvt.pos, r.initial.pvt.velocity, r.initial.pvt.validity), |p| (p.pos, p.velocity, p.validity));
             summary.dle_fixes += u32::from(r.dle.is_ok());
-            write_all(out, nmea(epoch.time, &pos, r.tokens.len(), validity.dops.map(|d| d.hdop)).as_bytes())?;
+            let satellites: heapless::Vec<SatId, { crate::MAX_SATS }> = r.tokens.iter().map(|t| t.sat).collect();
+            let fix = NmeaFix {
+                time: epoch.time,
+                pos,
+                velocity: velocity.map(|(v, _)| v),
+                satellites: &satellites,
+                dops: validity.dops,
+                differential: r.initial.epoch.mode == crate::fix::initial::Mode::SingleDifferenced,
+                covariance: None,
+            };
+            write_all(out, nmea(&fix).as_bytes())?;
         }
     }
     summary.rover = rover.stats();

@@ -185,6 +185,25 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
         n
     }
 
+    /// Decodes the whole of a finished input `bytes` (pushed, every frame handed to `frame`,
+    /// then [`Self::finish`] and the frames behind it): the host's reading of recorded logs.
+    pub fn decode_all(&mut self, mut bytes: &[u8], mut frame: impl FnMut(&[u8])) {
+        loop {
+            while let Some(f) = self.next_frame() {
+                frame(f);
+            }
+            if bytes.is_empty() {
+                break;
+            }
+            let taken = self.push(bytes);
+            bytes = bytes.get(taken..).unwrap_or(&[]);
+        }
+        self.finish();
+        while let Some(f) = self.next_frame() {
+            frame(f);
+        }
+    }
+
     /// The next verified whole frame in the buffer (sync to checksum), if one is there.
     pub fn next_frame(&mut self) -> Option<&[u8]> {
         let consumed = core::mem::take(&mut self.consumed);

@@ -5,6 +5,7 @@
 pub mod crc32;
 pub mod framing;
 pub mod lnav;
+pub mod nmea;
 pub mod rtcm;
 pub mod ubx;
 
