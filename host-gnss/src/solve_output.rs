@@ -1,11 +1,12 @@
-//! What `dlepvt solve` writes per epoch of a scenario's DLE-PVT run, besides the `.pos` file
+//! What `dlepvt solve` writes per epoch of a scenario's DLE-PVT run (and `dlepvt baseline`'s NMEA
+//! of its initial fixes), besides the `.pos` file
 //! ([`crate::output::evaluation_pos_text`]): a CSV of every epoch, a CSV per satellite of the
 //! network's corrections, NMEA 0183 (GGA, RMC, GSA, GST; `shared_model::wire::nmea`), and the
 //! differences of the fixes to the receiver's own (NAV-PVT). Every covariance is the fix's
 //! formal one times the run's calibrated factor ([`crate::calibration`]).
 
 use crate::dle_run::{DleEpoch, EpochFixes, ScenarioEval};
-use crate::initial_fix_run::{error_against, PositionError};
+use crate::initial_fix_run::{error_against, InitialFixRun, PositionError};
 use crate::output::{enu_covariance, utc_iso8601};
 use crate::ubx_log::ReceiverFix;
 use shared_model::fix::initial::Mode;
@@ -105,6 +106,11 @@ pub fn satellites_csv_text(s: &ScenarioEval) -> String {
     out
 }
 
+/// Appends GGA, RMC, GSA and GST of `fix` to `out`.
+pub fn push_nmea(out: &mut String, fix: &NmeaFix<'_>) {
+    let _ = gga(fix, out).and_then(|()| rmc(fix, out)).and_then(|()| gsa(fix, out)).and_then(|()| gst(fix, out));
+}
+
 /// GGA, RMC, GSA and GST of every epoch with a DLE-PVT fix (its covariance times
 /// `inflation` in GST), at the fix's rover time tag.
 pub fn nmea_text(s: &ScenarioEval, inflation: f64) -> String {
@@ -121,7 +127,29 @@ pub fn nmea_text(s: &ScenarioEval, inflation: f64) -> String {
             differential: s.mode == Mode::SingleDifferenced,
             covariance: Some(d.pos_covariance * inflation),
         };
-        let _ = gga(&fix, &mut out).and_then(|()| rmc(&fix, &mut out)).and_then(|()| gsa(&fix, &mut out)).and_then(|()| gst(&fix, &mut out));
+        push_nmea(&mut out, &fix);
+    }
+    out
+}
+
+/// The same sentences for every fix of an initial-fix run (`dlepvt baseline`), with its
+/// formal covariance.
+pub fn initial_fix_nmea_text(run: &InitialFixRun) -> String {
+    let mut out = String::new();
+    for e in &run.epochs {
+        let Ok(fix) = &e.result else { continue };
+        let sats: Vec<SatId> = e.tokens.iter().map(|t| t.sat).collect();
+        let p = &fix.pvt;
+        let nmea = NmeaFix {
+            time: e.tag,
+            pos: p.pos,
+            velocity: p.velocity.map(|(v, _)| v),
+            satellites: &sats,
+            dops: p.validity.dops,
+            differential: run.mode == Mode::SingleDifferenced,
+            covariance: Some(p.pos_covariance),
+        };
+        push_nmea(&mut out, &nmea);
     }
     out
 }

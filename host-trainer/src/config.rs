@@ -204,7 +204,7 @@ mod tests {
     #[test]
     fn configurations_are_checked_against_the_network_at_load() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
-        for name in ["train.toml", "train-cpu.toml", "train-cpu-4x.toml"] {
+        for name in ["train.toml", "train-cpu.toml", "train-cpu-4x.toml", "train-cpu-8x.toml"] {
             assert_eq!(TrainConfig::read(&root.join(name)).map(|c| c.model), Ok(ModelConfig::default()), "{name}");
         }
         let wide = TrainConfig::read(&root.join("train-500k.toml"));

@@ -179,7 +179,14 @@ fn a_replayed_real_scenario_runs_through_the_stream_engine() {
     sorted.sort_by(f64::total_cmp);
     eprintln!("stream DLE median 3D error {:.3} m over {} epochs", sorted[sorted.len() / 2], sorted.len());
     assert!(sorted[sorted.len() / 2] < 2.0);
-    assert!(String::from_utf8_lossy(&out).contains("$GPGGA,"));
+    // A four-constellation SD fix: GGA with talker GN and quality 2, RMC in mode D (each
+    // sentence from its `$`: the binary result frames sit between them).
+    let text = String::from_utf8_lossy(&out);
+    let sentences: Vec<&str> = text.split("\r\n").filter_map(|l| l.rfind('$').map(|k| &l[k..])).collect();
+    let gga: Vec<&&str> = sentences.iter().filter(|l| l.get(3..7) == Some("GGA,")).collect();
+    assert!(gga.len() >= errors.len(), "{} GGA sentences", gga.len());
+    assert!(gga.iter().all(|l| l.starts_with("$GNGGA,") && l.split(',').nth(6) == Some("2")), "{:?}", gga.first());
+    assert_eq!(sentences.iter().filter(|l| l.starts_with("$GNRMC,") && l.contains(",D,V*")).count(), gga.len());
     // Same again: deterministic to the bit.
     assert_eq!(run_streams(&streams.rover, &streams.base).0, out);
 }

@@ -1,11 +1,14 @@
-//! `dlepvt baseline`: the initial WLS of every epoch of each scenario, written as `.pos` and
-//! CSV, and a table of availability and errors.
+//! `dlepvt baseline`: the initial WLS of every epoch of each scenario, written as `.pos`, CSV,
+//! NMEA and timed GeoJSON / KML tracks (the writers of `dlepvt solve`), and a table of
+//! availability and errors.
 
+use crate::trajectory::{geojson, kml, Track};
 use anyhow::Context;
 use clap::Args;
 use host_gnss::initial_fix_run::{run_initial_fix, summarize, InitialFixOptions, RunSummary};
 use host_gnss::output::{csv_text, pos_text};
 use host_gnss::scenario::load_scenario;
+use host_gnss::solve_output::initial_fix_nmea_text;
 use indicatif::{ProgressBar, ProgressStyle};
 use shared_model::fix::initial::Mode;
 use shared_model::fix::solver::{Robust, SolverConfig};
@@ -29,7 +32,7 @@ pub struct BaselineArgs {
     /// Elevation mask (degrees).
     #[arg(long, default_value_t = 15.0)]
     elevation_mask: f64,
-    /// Output folder for <scenario>.pos and <scenario>.csv.
+    /// Output folder for <scenario>.pos, .csv, .nmea, .geojson and .kml.
     #[arg(long, default_value = "out/baseline")]
     out: PathBuf,
 }
@@ -95,6 +98,14 @@ pub fn run(args: &BaselineArgs) -> anyhow::Result<()> {
         let csv_path = args.out.join(format!("{name}.csv"));
         std::fs::write(&pos_path, pos_text(&run, name, args.elevation_mask)).with_context(|| format!("cannot write {}", pos_path.display()))?;
         std::fs::write(&csv_path, csv_text(&run)).with_context(|| format!("cannot write {}", csv_path.display()))?;
+        let track =
+            Track { name: format!("initial WLS {name}"), points: run.epochs.iter().filter_map(|e| Some((e.tag, e.result.as_ref().ok()?.pvt.pos))).collect() };
+        for (extension, text) in
+            [("nmea", initial_fix_nmea_text(&run)), ("geojson", geojson(std::slice::from_ref(&track))), ("kml", kml(name, std::slice::from_ref(&track)))]
+        {
+            let path = args.out.join(format!("{name}.{extension}"));
+            std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        }
         if run.rover_clock_jumps + run.base_clock_jumps > 0 {
             eprintln!("{name}: repaired {} rover and {} base receiver-clock jumps", run.rover_clock_jumps, run.base_clock_jumps);
         }

@@ -70,6 +70,13 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    // Rust ignores SIGPIPE, so a closed pipe (`dlepvt eval … | head`) would make every print
+    // panic; a command-line tool ends quietly instead, as the shell expects.
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of one signal before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match Cli::parse().command {
         Command::Baseline(args) => baseline_cmd::run(&args),
         Command::Bench(args) => bench_cmd::run(&args),

@@ -77,21 +77,25 @@ impl NmeaFix<'_> {
 
 /// `v` into `[0, m)`.
 fn wrap(v: f64, m: f64) -> f64 {
-    let r = libm::fmod(v, m);
-    if r < 0.0 {
-        r + m
-    } else {
-        r
-    }
+    v - m * libm::floor(v / m)
 }
 
-/// A DOP or σ field: `decimals` places, empty when unknown or not finite.
+/// A DOP or σ field: 1, 2 or 3 decimal places (more are written as 3), empty when unknown or
+/// not finite. The precision is spelled out per case: a run-time precision (`{:.*}`) would link
+/// core's shortest-representation float formatter (5 KiB) into the firmware beside the fixed one.
 struct Field(Option<f64>, usize);
 
 impl fmt::Display for Field {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.0 {
-            Some(v) if v.is_finite() => write!(f, "{:.*}", self.1, v.clamp(-9.9e8, 9.9e8)),
+            Some(v) if v.is_finite() => {
+                let v = v.clamp(-9.9e8, 9.9e8);
+                match self.1 {
+                    0 | 1 => write!(f, "{v:.1}"),
+                    2 => write!(f, "{v:.2}"),
+                    _ => write!(f, "{v:.3}"),
+                }
+            }
             _ => Ok(()),
         }
     }
