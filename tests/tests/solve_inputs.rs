@@ -2,8 +2,8 @@
 //! the u-blox and RTCM 3 logs `dlepvt replay` makes of it (the logs read by the host readers
 //! into a scenario), and those are the co-processor stream engine's fixes bit for bit (which
 //! `streams.rs` shows equal to the firmware's under QEMU). Real receiver logs in
-//! `../shared/data` read with the message counts an independent parser found, and solve end
-//! to end against the receiver's own fixes.
+//! `../shared/data` read with every frame an independent scan finds
+//! (`scripts/ubx_frame_count.py`), and solve end to end against the receiver's own fixes.
 
 use host_gnss::comparison::{engine_config, evaluate, Precision, Setup};
 use host_gnss::dle_run::ScenarioEval;
@@ -93,31 +93,58 @@ fn a_drive_solves_the_same_from_rinex_and_from_its_replayed_logs() {
     }
 }
 
-#[test]
-fn real_receiver_logs_read_with_the_counts_an_independent_parser_found() {
-    // The counts of the data sets' SOURCE.md (an independent UBX parser; every checksum valid
-    // in these three logs, about 1060 bad frames in the Galway base of 2018-10-09).
-    let expected = [
-        ("polyu_campus_ubx_logs", "COM18___9600_240925_072456.ubx", [196, 2381, 196], NAV_PVT),
-        ("polyu_campus_ubx_logs", "COM6___9600_250916_020025_blockz.ubx", [186, 1880, 186], NAV_PVT),
-        ("galway_m8p_base_rover_ubx", "rover-20181009-1221.ubx.gz", [2072, 11488, 2072], NAV_SOL),
-    ];
-    for (folder, file, [rawx, sfrbx, nav], fix_message) in expected {
-        let Some(path) = shared_data_file(folder, file) else { return };
-        let log = read_ubx_log(&path).unwrap();
-        let count = |id: (u8, u8)| log.messages.get(&id).copied().unwrap_or(0);
-        assert_eq!([count(ubx::RXM_RAWX), count(ubx::RXM_SFRBX), count(fix_message)], [rawx, sfrbx, nav], "{file}");
-        assert_eq!(log.frames.bad_checksum, 0, "{file}");
-        assert_eq!(log.obs.epochs.len(), rawx, "{file}: every RAWX an epoch");
-        assert!(log.receiver_fixes.len() * 10 >= nav * 9, "{file}: {} receiver fixes", log.receiver_fixes.len());
-        // Block Z is half blocked: 5 GPS satellites sent their three subframes in its 186 s.
-        assert!(log.nav.ephemerides.len() >= 5, "{file}: {} GPS ephemerides from the subframes", log.nav.ephemerides.len());
+/// `scripts/ubx_frame_count.py`'s count of the checksum-valid frames per "CC-II" class and id
+/// (and "total") of each log; `None` without python3 (said on stderr).
+fn independent_frame_counts(logs: &[std::path::PathBuf]) -> Option<serde_json::Value> {
+    let script = system_tests::repo_root().join("scripts/ubx_frame_count.py");
+    match std::process::Command::new("python3").arg(script).args(logs).output() {
+        Ok(out) if out.status.success() => Some(serde_json::from_slice(&out.stdout).unwrap()),
+        Ok(out) => panic!("ubx_frame_count.py: {}", String::from_utf8_lossy(&out.stderr)),
+        Err(e) => {
+            eprintln!("skipping the independent count: python3 does not run ({e})");
+            None
+        }
     }
-    let Some(base) = shared_data_file("galway_m8p_base_rover_ubx", "base-20181009-1220.ubx.gz") else { return };
-    let log = read_ubx_log(&base).unwrap();
-    assert_eq!(log.messages.get(&ubx::RXM_RAWX).copied(), Some(529), "the damaged base's RAWX frames");
-    assert!((1000..1100).contains(&log.frames.bad_checksum), "the damaged base: {:?}", log.frames);
-    assert!(log.messages.contains_key(&NAV_SVIN) && log.survey_in.is_some_and(|p| (p.norm() - 6.36e6).abs() < 2e4), "its survey-in on the Earth's surface");
+}
+
+#[test]
+fn real_receiver_logs_recover_every_intact_frame() {
+    let files = [
+        ("polyu_campus_ubx_logs", "COM18___9600_240925_072456.ubx"),
+        ("polyu_campus_ubx_logs", "COM6___9600_250916_020025_blockz.ubx"),
+        ("galway_m8p_base_rover_ubx", "rover-20181004-1532.ubx.gz"),
+        ("galway_m8p_base_rover_ubx", "base-20181004-1452.ubx.gz"),
+        ("galway_m8p_base_rover_ubx", "rover-20181009-1221.ubx.gz"),
+        ("galway_m8p_base_rover_ubx", "base-20181009-1220.ubx.gz"),
+    ];
+    let Some(paths) = files.iter().map(|(folder, file)| shared_data_file(folder, file)).collect::<Option<Vec<_>>>() else { return };
+    let Some(counts) = independent_frame_counts(&paths) else { return };
+    for path in &paths {
+        let log = read_ubx_log(path).unwrap();
+        let theirs = &counts[path.to_str().unwrap()];
+        let name = path.file_name().unwrap().to_string_lossy();
+        assert_eq!(u64::from(log.frames.frames), theirs["total"].as_u64().unwrap(), "{name}: every intact frame");
+        for ((class, id), n) in &log.messages {
+            assert_eq!(Some(*n as u64), theirs[format!("{class:02X}-{id:02X}")].as_u64(), "{name}: {class:02X}-{id:02X}");
+        }
+        assert_eq!(log.obs.epochs.len() + log.refused_rawx, log.messages.get(&ubx::RXM_RAWX).copied().unwrap_or(0), "{name}: every RAWX an epoch or refused");
+        assert_eq!(log.refused_rawx, 0, "{name}");
+        // The data sets' SOURCE.md: every checksum valid but in the Galway bases.
+        assert_eq!(log.frames.bad_checksum == 0, !name.starts_with("base"), "{name}: {:?}", log.frames);
+    }
+    // What the readers take from them.
+    let polyu = read_ubx_log(&paths[0]).unwrap();
+    assert_eq!(polyu.receiver_fixes.len(), 196, "COM18: a NAV-PVT fix per epoch");
+    assert!(polyu.nav.ephemerides.len() >= 6 && polyu.messages.contains_key(&NAV_PVT));
+    let block_z = read_ubx_log(&paths[1]).unwrap();
+    // Block Z is half blocked: 5 GPS satellites sent their three subframes in its 186 s.
+    assert_eq!(block_z.nav.ephemerides.len(), 5);
+    let rover = read_ubx_log(&paths[4]).unwrap();
+    assert_eq!(rover.receiver_fixes.len(), 2072, "the Galway rover: NAV-SOL, no NAV-PVT");
+    assert!(rover.messages.contains_key(&NAV_SOL));
+    let base = read_ubx_log(&paths[5]).unwrap();
+    assert!((1000..1100).contains(&base.frames.bad_checksum), "the damaged base: {:?}", base.frames);
+    assert!(base.messages.contains_key(&NAV_SVIN) && base.survey_in.is_some_and(|p| (p.norm() - 6.36e6).abs() < 2e4), "its survey-in on the Earth's surface");
 }
 
 #[test]

@@ -42,7 +42,18 @@ pub enum SolveError {
     SingularGeometry,
     /// Gauss-Newton did not converge within the iteration limit.
     NoConvergence,
+    /// The fit converged to a position no receiver can have: its distance from the Earth's
+    /// centre is outside [`PLAUSIBLE_RADIUS_M`] (damaged or hostile measurements that passed
+    /// every check).
+    Implausible,
 }
+
+/// The geocentric distances (m) a fix may have: from 50 km below the polar radius
+/// (6 356.8 km) to 100 km above the equatorial one (6 378.1 km): cars, aircraft, balloons.
+pub const PLAUSIBLE_RADIUS_M: (f64, f64) = (6_306_752.0, 6_478_137.0);
+/// The fastest velocity (m/s) reported with a fix; a faster one is dropped (the position
+/// stays): beyond aircraft, inside the export limit of receivers (515 m/s).
+pub const PLAUSIBLE_SPEED_MPS: f64 = 515.0;
 
 /// Robust estimation mode.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -596,7 +607,11 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
             robust_weight: *w,
         });
     }
-    out.velocity = solve_velocity(&problem, geometries, sats);
+    let radius = pos.norm();
+    if !(PLAUSIBLE_RADIUS_M.0..=PLAUSIBLE_RADIUS_M.1).contains(&radius) {
+        return Err(SolveError::Implausible);
+    }
+    out.velocity = solve_velocity(&problem, geometries, sats).filter(|(v, _)| v.norm() <= PLAUSIBLE_SPEED_MPS);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
     out.validity = validity(meas, sats);
@@ -728,6 +743,27 @@ mod tests {
 
     fn receiver() -> Vec3 {
         geodetic_to_ecef(&Geodetic { lat: 0.593, lon: -2.048, height: 300.0 })
+    }
+
+    #[test]
+    fn a_fix_off_the_earth_is_refused_and_a_supersonic_velocity_dropped() {
+        let cfg = SolverConfig { elevation_mask: -1.0, ..SolverConfig::default() };
+        // Measurements consistent with a receiver 200 km up or 100 km down: no fix.
+        for height in [200e3, -100e3] {
+            let rx = geodetic_to_ecef(&Geodetic { lat: 0.593, lon: -2.048, height });
+            let meas = synthetic(&rx, [1.0e5; 4], &Vec3::zeros(), 0.0, 12);
+            assert_eq!(solve(&meas, None, &cfg, None), Err(SolveError::Implausible), "{height} m");
+        }
+        // 90 km up (a balloon's ceiling is 50): a fix.
+        let rx = geodetic_to_ecef(&Geodetic { lat: 0.593, lon: -2.048, height: 90e3 });
+        assert!(solve(&synthetic(&rx, [1.0e5; 4], &Vec3::zeros(), 0.0, 12), None, &cfg, None).is_ok());
+        // The position of a 600 m/s fix stays, its velocity goes; 300 m/s is kept.
+        let rx = receiver();
+        for (speed, kept) in [(600.0, false), (300.0, true)] {
+            let pvt = solve(&synthetic(&rx, [1.0e5; 4], &Vec3::new(speed, 0.0, 0.0), 0.0, 12), None, &cfg, None).unwrap();
+            assert!((pvt.pos - rx).norm() < 1e-3);
+            assert_eq!(pvt.velocity.is_some(), kept, "{speed} m/s");
+        }
     }
 
     #[test]
