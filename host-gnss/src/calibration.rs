@@ -123,6 +123,17 @@ pub fn coverage(evaluations: &[RunEvaluation]) -> BTreeMap<(Category, String), C
     d2.into_iter().map(|(key, v)| (key, Coverage::of(&v))).collect()
 }
 
+/// The coverage of `evaluations` ([`coverage`]) as a Markdown paragraph naming each run's
+/// inflation, then its table ([`markdown_coverage`]): what `dlepvt eval` and `report` print.
+pub fn markdown_uncertainty(evaluations: &[RunEvaluation]) -> String {
+    let inflations: Vec<String> = evaluations.iter().map(|e| format!("{} × {:.2}", e.method, e.covariance_inflation)).collect();
+    format!(
+        "Honest uncertainty: horizontal errors inside each fix's error ellipse (its formal east-north covariance at the truth times the run's inflation: {}):\n\n{}",
+        inflations.join(", "),
+        markdown_coverage(&coverage(evaluations))
+    )
+}
+
 /// The coverage table in Markdown.
 pub fn markdown_coverage(coverage: &BTreeMap<(Category, String), Coverage>) -> String {
     let mut out = String::from(

@@ -1,4 +1,7 @@
-//! Helpers of the system tests: where the shipped and the shared data are.
+//! Helpers of the system tests: where the shipped and the shared data are, stream runs, the
+//! fuzzing harness ([`fuzz`]).
+
+pub mod fuzz;
 
 use shared_model::gnss::time::GpsTime;
 use shared_model::Vec3;

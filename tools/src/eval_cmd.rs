@@ -5,7 +5,7 @@
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use host_gnss::calibration::{coverage, markdown_coverage};
+use host_gnss::calibration::{coverage, markdown_uncertainty};
 use host_gnss::comparison::{
     engine_config, evaluate, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
     RunEvaluation, Setup,
@@ -195,13 +195,8 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
     print!("{}", markdown_table(&rows));
     println!("\nHorizontal and vertical errors (the same epochs; H in the truth's east-north plane, V = |up|):\n");
     print!("{}", markdown_components(&rows));
+    print!("\n{}", markdown_uncertainty(&evaluations));
     let coverage = coverage(&evaluations);
-    let inflations: Vec<String> = evaluations.iter().map(|e| format!("{} × {:.2}", e.method, e.covariance_inflation)).collect();
-    println!(
-        "\nHonest uncertainty: horizontal errors inside each fix's error ellipse (its formal east-north covariance at the truth times the run's inflation: {}):\n",
-        inflations.join(", ")
-    );
-    print!("{}", markdown_coverage(&coverage));
     println!("\nScores per category:\n");
     print!("{}", markdown_by_category(&rows, &methods(&evaluations)));
     println!("\nPer scenario ({which:?} epochs; score in m, runs of a method pooled):\n");

@@ -10,6 +10,7 @@ use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
 use anyhow::Context;
 use clap::Args;
+use host_gnss::calibration::markdown_uncertainty;
 use host_gnss::comparison::{engine_config, markdown_components, markdown_per_scenario, markdown_table, methods, pool, rows, Precision, RunEvaluation};
 use host_gnss::dle_run::ScenarioEval;
 use host_gnss::evaluation::percentile;
@@ -136,6 +137,8 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     md += &markdown_table(&rows);
     md += "\nHorizontal (the truth's east-north plane) and vertical (|up|) errors of the same epochs:\n\n";
     md += &markdown_components(&rows);
+    md += "\n## Error ellipses against the truth\n\n";
+    md += &markdown_uncertainty(&evaluations);
     md += "\n## Per scenario\n\n";
     md += &markdown_per_scenario(&evaluations);
     md += "\n## 3D error CDF per category\n\n";
