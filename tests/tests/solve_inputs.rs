@@ -52,6 +52,10 @@ fn a_drive_solves_the_same_from_rinex_and_from_its_replayed_logs() {
         let rinex = as_the_wire_carries_it(load_scenario(&shipped_manifest(name)).unwrap());
         let dir = std::env::temp_dir().join(format!("dlepvt-solve-inputs-{}-{name}", std::process::id()));
         let (logs, rover_bytes, base_bytes) = from_logs(&rinex, &dir, sd);
+        // The same bytes as the replay of the file as read (what the wire rounds, the replay
+        // rounds the same): for Nagoya the very streams `firmware_qemu.rs` runs on the firmware.
+        let plain = replay(&load_scenario(&shipped_manifest(name)).unwrap(), !sd, MsmKind::MSM7).unwrap();
+        assert!(plain.rover == rover_bytes && plain.base == base_bytes, "{name}: the wire-rounded drive replays to the same bytes");
         assert_eq!(logs.rover.epochs.len(), rinex.rover.epochs.len(), "{name}: rover epochs");
         let first_difference = logs.rover.epochs.iter().zip(&rinex.rover.epochs).position(|(a, b)| a != b);
         assert_eq!(first_difference, None, "{name}: the UBX log's epochs are the RINEX epochs");
