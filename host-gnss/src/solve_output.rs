@@ -13,6 +13,7 @@ use shared_model::fix::initial::Mode;
 use shared_model::fix::solver::Solution;
 use shared_model::gnss::geometry::ecef_to_geodetic;
 use shared_model::gnss::satellite::SatId;
+use shared_model::gnss::time::GpsTime;
 use shared_model::wire::nmea::{gga, gsa, gst, rmc, NmeaFix};
 use std::fmt::Write as _;
 
@@ -106,9 +107,19 @@ pub fn satellites_csv_text(s: &ScenarioEval) -> String {
     out
 }
 
-/// Appends GGA, RMC, GSA and GST of `fix` to `out`.
-pub fn push_nmea(out: &mut String, fix: &NmeaFix<'_>) {
-    let _ = gga(fix, out).and_then(|()| rmc(fix, out)).and_then(|()| gsa(fix, out)).and_then(|()| gst(fix, out));
+/// Appends GGA, RMC, GSA and GST of `fix` at `tag` (its satellites, its covariance times
+/// `inflation`).
+fn push_solution(out: &mut String, tag: GpsTime, fix: &Solution, satellites: &[SatId], mode: Mode, inflation: f64) {
+    let nmea = NmeaFix {
+        time: tag,
+        pos: fix.pos,
+        velocity: fix.velocity.map(|(v, _)| v),
+        satellites,
+        dops: fix.validity.dops,
+        differential: mode == Mode::SingleDifferenced,
+        covariance: Some(fix.pos_covariance * inflation),
+    };
+    let _ = gga(&nmea, out).and_then(|()| rmc(&nmea, out)).and_then(|()| gsa(&nmea, out)).and_then(|()| gst(&nmea, out));
 }
 
 /// GGA, RMC, GSA and GST of every epoch with a DLE-PVT fix (its covariance times
@@ -116,18 +127,9 @@ pub fn push_nmea(out: &mut String, fix: &NmeaFix<'_>) {
 pub fn nmea_text(s: &ScenarioEval, inflation: f64) -> String {
     let mut out = String::new();
     for e in &s.epochs {
-        let Some(d) = e.fixes.dle else { continue };
-        let sats = satellites(e);
-        let fix = NmeaFix {
-            time: e.tag,
-            pos: d.pos,
-            velocity: d.velocity.map(|(v, _)| v),
-            satellites: &sats,
-            dops: d.validity.dops,
-            differential: s.mode == Mode::SingleDifferenced,
-            covariance: Some(d.pos_covariance * inflation),
-        };
-        push_nmea(&mut out, &fix);
+        if let Some(d) = &e.fixes.dle {
+            push_solution(&mut out, e.tag, d, &satellites(e), s.mode, inflation);
+        }
     }
     out
 }
@@ -137,19 +139,10 @@ pub fn nmea_text(s: &ScenarioEval, inflation: f64) -> String {
 pub fn initial_fix_nmea_text(run: &InitialFixRun) -> String {
     let mut out = String::new();
     for e in &run.epochs {
-        let Ok(fix) = &e.result else { continue };
-        let sats: Vec<SatId> = e.tokens.iter().map(|t| t.sat).collect();
-        let p = &fix.pvt;
-        let nmea = NmeaFix {
-            time: e.tag,
-            pos: p.pos,
-            velocity: p.velocity.map(|(v, _)| v),
-            satellites: &sats,
-            dops: p.validity.dops,
-            differential: run.mode == Mode::SingleDifferenced,
-            covariance: Some(p.pos_covariance),
-        };
-        push_nmea(&mut out, &nmea);
+        if let Ok(fix) = &e.result {
+            let sats: Vec<SatId> = e.tokens.iter().map(|t| t.sat).collect();
+            push_solution(&mut out, e.tag, &fix.pvt.solution(), &sats, run.mode, 1.0);
+        }
     }
     out
 }

@@ -157,17 +157,18 @@ pub fn mutate(input: &[u8], other: &[u8], framing: Framing, rng: &mut Rng) -> Ve
     out
 }
 
-/// Pushes `bytes` into `decoder` in chunks of random sizes and hands every frame to `frame`.
-fn chunked<P: shared_model::wire::framing::Protocol, const N: usize>(
+/// The frames `decoder` finds in `bytes`, which must be the same whether the bytes come in
+/// chunks of random sizes (as a serial line delivers them) or all at once.
+fn chunking_independent_frames<P: shared_model::wire::framing::Protocol, const N: usize>(
     decoder: &mut shared_model::wire::framing::FrameDecoder<P, N>,
     bytes: &[u8],
     rng: &mut Rng,
-    mut frame: impl FnMut(&[u8]),
-) {
+) -> Result<Vec<Vec<u8>>, String> {
+    let mut chunked = Vec::new();
     let mut rest = bytes;
     loop {
         while let Some(f) = decoder.next_frame() {
-            frame(f);
+            chunked.push(f.to_vec());
         }
         if rest.is_empty() {
             break;
@@ -178,8 +179,15 @@ fn chunked<P: shared_model::wire::framing::Protocol, const N: usize>(
     }
     decoder.finish();
     while let Some(f) = decoder.next_frame() {
-        frame(f);
+        chunked.push(f.to_vec());
     }
+    let mut whole = Vec::new();
+    decoder.reset();
+    decoder.decode_all(bytes, |f| whole.push(f.to_vec()));
+    if chunked != whole {
+        return Err(format!("{} frames in chunks, {} whole", chunked.len(), whole.len()));
+    }
+    Ok(whole)
 }
 
 /// A broken invariant or a panic, with the input that caused it.
@@ -364,16 +372,8 @@ impl Target {
     fn invariants(self, input: &[u8], base: &[u8], rng: &mut Rng, clean: Option<&(Vec<u8>, Vec<u8>, Vec<u8>)>) -> Result<(), String> {
         match self {
             Target::Ubx => {
-                // Chunking-independent, and every frame verifies and parses without panicking.
-                let (mut chunked_frames, mut whole) = (Vec::new(), Vec::new());
-                let mut decoder = Box::new(UbxDecoder::<{ stream::ROVER_BUFFER }>::new());
-                chunked(&mut decoder, input, rng, |f| chunked_frames.push(f.to_vec()));
-                decoder.reset();
-                decoder.decode_all(input, |f| whole.push(f.to_vec()));
-                if chunked_frames != whole {
-                    return Err(format!("{} frames in chunks, {} whole", chunked_frames.len(), whole.len()));
-                }
-                for f in &whole {
+                // Every frame verifies and parses without panicking.
+                for f in &chunking_independent_frames(&mut Box::new(UbxDecoder::<{ stream::ROVER_BUFFER }>::new()), input, rng)? {
                     if ubx::checksum(&f[2..f.len() - 2]) != f[f.len() - 2..] {
                         return Err("a frame with a bad checksum came out".into());
                     }
@@ -390,15 +390,7 @@ impl Target {
                 Ok(())
             }
             Target::Rtcm => {
-                let (mut chunked_frames, mut whole) = (Vec::new(), Vec::new());
-                let mut decoder = Box::new(RtcmDecoder::<{ stream::BASE_BUFFER }>::new());
-                chunked(&mut decoder, input, rng, |f| chunked_frames.push(f.to_vec()));
-                decoder.reset();
-                decoder.decode_all(input, |f| whole.push(f.to_vec()));
-                if chunked_frames != whole {
-                    return Err(format!("{} frames in chunks, {} whole", chunked_frames.len(), whole.len()));
-                }
-                for f in &whole {
+                for f in &chunking_independent_frames(&mut Box::new(RtcmDecoder::<{ stream::BASE_BUFFER }>::new()), input, rng)? {
                     let _ = rtcm::decode(f, GpsTime::new(2100, 3600.0));
                 }
                 Ok(())
