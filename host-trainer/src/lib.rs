@@ -4,6 +4,7 @@
 
 pub mod attention_softmax;
 pub mod batch;
+pub mod checksum;
 pub mod config;
 pub mod dropout;
 pub mod error;

@@ -15,6 +15,7 @@
 //! data-parallel over `workers` threads (the CPU backend runs each on one core).
 
 use crate::batch::{Batch, Sequence, SequenceSet};
+use crate::checksum::{verify_checksum, write_checksum};
 use crate::config::{learning_rate, StageConfig, TrainConfig};
 use crate::dropout;
 use crate::error::TrainError;
@@ -174,6 +175,8 @@ fn save_checkpoint(files: &RunFiles, model: &DleModel, optim: &ModuleOptimizer, 
     std::fs::create_dir_all(&tmp).map_err(|e| TrainError::file(&tmp, e))?;
     model.clone().save_file(tmp.join("model.bpk")).map_err(|e| TrainError::file(&tmp, format!("{e:?}")))?;
     optim.save(tmp.join("optimizer.bpk")).map_err(|e| TrainError::file(&tmp, format!("{e:?}")))?;
+    write_checksum(&tmp.join("model.bpk"))?;
+    write_checksum(&tmp.join("optimizer.bpk"))?;
     let json = serde_json::to_string_pretty(state).map_err(|e| TrainError::file(&tmp, e))?;
     std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::file(&tmp, e))?;
     let _ = std::fs::remove_dir_all(&old);
@@ -193,6 +196,7 @@ fn fresh_model(route: Route, cfg: &TrainConfig, encoder_from: Option<&Path>, dev
         Route::Ssl => DleModel::self_supervised(&cfg.model, device),
         Route::Fnt => {
             let path = encoder_from.ok_or_else(|| TrainError::Setup("the fnt route needs --encoder <SSL model.bpk>".into()))?;
+            verify_checksum(path)?;
             let ssl = DleModel::self_supervised(&cfg.model, device)
                 .try_load_file(path)
                 .map_err(|e| TrainError::file(path, format!("cannot load the SSL model: {e:?}")))?;
@@ -512,6 +516,8 @@ pub fn train(
         if state.route != route {
             return Err(TrainError::file(&ckpt, format!("the checkpoint is of route {:?}, not {route:?}", state.route)));
         }
+        verify_checksum(&ckpt.join("model.bpk"))?;
+        verify_checksum(&ckpt.join("optimizer.bpk"))?;
         model = model.try_load_file(ckpt.join("model.bpk")).map_err(|e| TrainError::file(&ckpt, format!("{e:?}")))?;
         optim = optim.load(ckpt.join("optimizer.bpk")).map_err(|e| TrainError::file(&ckpt, format!("{e:?}")))?;
     }
@@ -568,6 +574,7 @@ pub fn train(
     };
     if state.epochs_done == stage.epochs {
         model.clone().save_file(files.model()).map_err(|e| TrainError::file(&files.model(), format!("{e:?}")))?;
+        write_checksum(&files.model())?;
         let json = serde_json::to_string_pretty(&outcome).map_err(|e| TrainError::file(&files.metrics(), e))?;
         std::fs::write(files.metrics(), json).map_err(|e| TrainError::file(&files.metrics(), e))?;
         let mut csv = String::from("epoch,train_loss,learning_rate,tokens_per_s,val_loss,val_mae_m,val_sigma_coverage\n");

@@ -164,7 +164,19 @@ fn resume_after_an_interruption_gives_the_same_weights() {
     let partial = train(Route::Sprvo, &cfg, &data, &correction, &b, false, None, Some(1), &dev, &mut report).unwrap();
     assert_eq!(partial.history.len(), 1);
     assert!(!RunFiles::new(&b).model().exists(), "an interrupted run writes no final model");
+    // A checkpoint damaged on disk is refused, naming the file; restored, it resumes.
+    let checkpoint = b.join("checkpoint/model.bpk");
+    let intact = std::fs::read(&checkpoint).unwrap();
+    let mut damaged = intact.clone();
+    damaged[intact.len() / 2] ^= 0x04;
+    std::fs::write(&checkpoint, &damaged).unwrap();
+    let refused = train(Route::Sprvo, &cfg, &data, &correction, &b, true, None, None, &dev, &mut |_| {}).unwrap_err().to_string();
+    assert!(refused.contains("checkpoint/model.bpk") && refused.contains("damaged"), "{refused}");
+    std::fs::write(&checkpoint, &intact).unwrap();
     let resumed = train(Route::Sprvo, &cfg, &data, &correction, &b, true, None, None, &dev, &mut report).unwrap();
+    assert!(
+        host_trainer::checksum::verify_checksum(&RunFiles::new(&b).model()).is_ok() && host_trainer::checksum::sidecar(&RunFiles::new(&b).model()).exists()
+    );
     assert_eq!(resumed.history.len(), 2);
     assert_eq!(reported, resumed.history, "each epoch is reported once, as it ends, also across the resume");
     let load = |dir: &PathBuf| parameter_values(&DleModel::supervised(&cfg.model, &Device::flex()).load_file(RunFiles::new(dir).model()));

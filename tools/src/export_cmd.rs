@@ -48,6 +48,7 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let calibration: Vec<_> = train.sequences.iter().step_by(step).take(args.calibration_windows).map(|s| &s.tensors).collect();
     let device = burn::prelude::Device::flex();
     let model_path = run.dir.join("model.bpk");
+    host_trainer::checksum::verify_checksum(&model_path)?;
     let model = DleModel::supervised(&run.config.model, &device).try_load_file(&model_path).map_err(|e| anyhow::anyhow!("{}: {e:?}", model_path.display()))?;
     let blob = export_blob(&model, &run.stats, &calibration)?;
     let out = args.out.clone().unwrap_or_else(|| run.blob_path());
