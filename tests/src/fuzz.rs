@@ -1,6 +1,7 @@
 //! A stable fuzzing harness (no nightly, no extra crates) for what reads hostile bytes on the
 //! co-processor: the UBX and RTCM 3 frame decoders with their message parsers, the stream
-//! engine (rover UBX + base RTCM, SD and UD) and the weights blob parser.
+//! engine (rover UBX + base RTCM, SD and UD) and the weights blob parser; and the host's RINEX
+//! observation and navigation readers, which read whatever file a user gives them.
 //!
 //! Inputs come from a seed corpus ([`Corpus`]: `dlepvt replay` streams of the shipped drives,
 //! and the real u-blox logs of `../shared/data` when present) through structure-aware
@@ -157,6 +158,38 @@ pub fn mutate(input: &[u8], other: &[u8], framing: Framing, rng: &mut Rng) -> Ve
     out
 }
 
+/// One mutation of RINEX text: the byte mutations, or a line deleted, duplicated or swapped
+/// with one of `other`, or a field's digits replaced (`9` runs, `-`, `D` exponents, blanks).
+pub fn mutate_text(text: &[u8], other: &[u8], rng: &mut Rng) -> Vec<u8> {
+    let lines: Vec<&[u8]> = text.split_inclusive(|b| *b == b'\n').collect();
+    let other_lines: Vec<&[u8]> = other.split_inclusive(|b| *b == b'\n').collect();
+    if lines.is_empty() || rng.below(3) == 0 {
+        return mutate(text, other, Framing::Ubx, rng);
+    }
+    let mut out: Vec<Vec<u8>> = lines.iter().map(|l| l.to_vec()).collect();
+    let k = rng.below(out.len());
+    match rng.below(4) {
+        0 => {
+            out.remove(k);
+        }
+        1 => {
+            let line = out[k].clone();
+            out.insert(k, line);
+        }
+        2 if !other_lines.is_empty() => out[k] = other_lines[rng.below(other_lines.len())].to_vec(),
+        _ => {
+            let line = &mut out[k];
+            if !line.is_empty() {
+                let at = rng.below(line.len());
+                let end = (at + 1 + rng.below(12)).min(line.len());
+                let fill: &[u8] = [&b"99999999999999"[..], b"-", b"D+99", b" ", b"1E308", b"NaN", b"."][rng.below(7)];
+                line.splice(at..end, fill.iter().copied());
+            }
+        }
+    }
+    out.concat()
+}
+
 /// The frames `decoder` finds in `bytes`, which must be the same whether the bytes come in
 /// chunks of random sizes (as a serial line delivers them) or all at once.
 fn chunking_independent_frames<P: shared_model::wire::framing::Protocol, const N: usize>(
@@ -216,11 +249,13 @@ pub enum Target {
     Engine,
     /// The weights blob parser on the firmware's blob with one byte changed.
     Blob,
+    /// The RINEX observation and navigation readers on damaged text.
+    Rinex,
 }
 
 impl Target {
     /// Every target.
-    pub const ALL: [Target; 4] = [Target::Ubx, Target::Rtcm, Target::Engine, Target::Blob];
+    pub const ALL: [Target; 5] = [Target::Ubx, Target::Rtcm, Target::Engine, Target::Blob, Target::Rinex];
 
     /// Its name on the command line and in regression files.
     pub fn name(self) -> &'static str {
@@ -229,6 +264,7 @@ impl Target {
             Target::Rtcm => "rtcm",
             Target::Engine => "engine",
             Target::Blob => "blob",
+            Target::Rinex => "rinex",
         }
     }
 }
@@ -245,6 +281,8 @@ pub struct Corpus {
     pub engine: Vec<(Vec<u8>, Vec<u8>, Vec<u8>)>,
     /// The firmware's weights blob.
     pub blob: Vec<u8>,
+    /// RINEX observation (`true`) and navigation (`false`) files of the shipped data.
+    pub rinex: Vec<(bool, Vec<u8>)>,
 }
 
 /// The first `epochs` RXM-RAWX epochs of a rover stream (and what precedes them).
@@ -260,7 +298,20 @@ impl Corpus {
         use host_gnss::replay::replay;
         use host_gnss::scenario::load_scenario;
         use shared_model::wire::rtcm::MsmKind;
-        let mut corpus = Corpus { ubx: Vec::new(), rtcm: Vec::new(), engine: Vec::new(), blob: crate::firmware_blob() };
+        let mut corpus = Corpus { ubx: Vec::new(), rtcm: Vec::new(), engine: Vec::new(), blob: crate::firmware_blob(), rinex: Vec::new() };
+        let data = crate::repo_root().join("data");
+        for (observations, file) in [
+            (true, "smartloc_berlin_excerpt/rover.obs"),
+            (true, "matrtklib_static_nagoya/rover.obs.gz"),
+            (false, "smartloc_berlin_excerpt/brdc1580.16n"),
+            (false, "smartloc_berlin_excerpt/brdc1580.16g"),
+            (false, "matrtklib_static_nagoya/base.nav"),
+        ] {
+            let bytes = host_gnss::text::read_bytes(&data.join(file)).expect("shipped RINEX");
+            // The header and the first records: a few KiB, as a fuzzer's inputs are short.
+            let cut = bytes.iter().enumerate().filter(|(_, b)| **b == b'\n').nth(400).map_or(bytes.len(), |(k, _)| k + 1);
+            corpus.rinex.push((observations, bytes[..cut].to_vec()));
+        }
         for (name, ud) in [("matrtklib_static_nagoya", false), ("smartloc_berlin_excerpt", true)] {
             let s = load_scenario(&crate::shipped_manifest(name)).expect("shipped scenario");
             let streams = replay(&s, ud, MsmKind::MSM7).expect("replay");
@@ -346,6 +397,12 @@ impl Target {
                     (mutate(rover, rover, Framing::Ubx, rng), base.clone())
                 }
             }
+            Target::Rinex => {
+                let (observations, text) = &corpus.rinex[rng.below(corpus.rinex.len())];
+                let (_, other) = &corpus.rinex[rng.below(corpus.rinex.len())];
+                // The kind travels as the base input's one byte.
+                (mutate_text(text, other, rng), vec![u8::from(*observations)])
+            }
             Target::Blob => {
                 let mut blob = corpus.blob.clone();
                 let k = rng.below(blob.len());
@@ -409,6 +466,27 @@ impl Target {
                     if ours[..k] != theirs[..k] {
                         return Err(format!("the first {k} epochs before the damage differ from the clean run ({n} results)"));
                     }
+                }
+                Ok(())
+            }
+            Target::Rinex => {
+                // Any text is read or refused with a located error, never a panic; what is
+                // read is finite.
+                let text = String::from_utf8_lossy(input);
+                let path = std::path::Path::new("fuzzed.rnx");
+                if base.first() == Some(&1) {
+                    if let Ok(obs) = host_gnss::rinex::obs::parse_obs(path, &text) {
+                        let bad = obs
+                            .epochs
+                            .iter()
+                            .flat_map(|e| e.observations.iter())
+                            .find(|o| !o.code.is_finite() || o.doppler.is_some_and(|d| !d.is_finite()) || o.cn0.is_some_and(|c| !c.is_finite()));
+                        if let Some(o) = bad {
+                            return Err(format!("a non-finite observation was read: {o:?}"));
+                        }
+                    }
+                } else {
+                    let _ = host_gnss::rinex::nav::parse_nav(path, &text);
                 }
                 Ok(())
             }

@@ -8,7 +8,7 @@ use system_tests::fuzz::{campaign, mutate, regressions_folder, Corpus, Finding, 
 #[test]
 fn a_short_campaign_of_every_target_finds_nothing() {
     let corpus = Corpus::build();
-    for (target, executions) in [(Target::Ubx, 3_000), (Target::Rtcm, 3_000), (Target::Engine, 60), (Target::Blob, 200)] {
+    for (target, executions) in [(Target::Ubx, 3_000), (Target::Rtcm, 3_000), (Target::Engine, 60), (Target::Blob, 200), (Target::Rinex, 2_000)] {
         let findings = campaign(target, &corpus, executions, 20_261_218, 3);
         let described: Vec<String> = findings.iter().map(|f| f.what.clone()).collect();
         assert!(findings.is_empty(), "{}: {described:?}", target.name());

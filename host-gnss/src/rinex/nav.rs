@@ -42,7 +42,11 @@ struct Layout {
 
 /// Reads a navigation file (plain or gzip).
 pub fn read_nav(path: &Path) -> Result<NavData, IngestError> {
-    let text = read_text(path)?;
+    parse_nav(path, &read_text(path)?)
+}
+
+/// Parses the `text` of a RINEX navigation file (`path` names it in errors).
+pub fn parse_nav(path: &Path, text: &str) -> Result<NavData, IngestError> {
     let lines: Vec<&str> = text.lines().collect();
     let mut layout = None;
     let mut alpha = None;

@@ -156,7 +156,11 @@ fn parse_header(path: &Path, lines: &[&str]) -> Result<Header, IngestError> {
 
 /// Reads a RINEX 2.11 or 3.x observation file (plain or gzip).
 pub fn read_obs(path: &Path) -> Result<ObsFile, IngestError> {
-    let text = read_text(path)?;
+    parse_obs(path, &read_text(path)?)
+}
+
+/// Parses the `text` of a RINEX observation file (`path` names it in errors).
+pub fn parse_obs(path: &Path, text: &str) -> Result<ObsFile, IngestError> {
     let lines: Vec<&str> = text.lines().collect();
     let header = parse_header(path, &lines)?;
     let mut out = ObsFile {

@@ -1,5 +1,5 @@
 //! The long fuzzing campaign (`scripts/fuzz.sh`): `fuzz [TARGET...] [--executions N] [--seed S]`
-//! runs N executions of each target (ubx, rtcm, engine, blob; default all) from seed S, prints
+//! runs N executions of each target (ubx, rtcm, engine, blob, rinex; default all) from seed S, prints
 //! executions, rate and findings per target, and writes each finding to
 //! `tests/fuzz-regressions/<target>-<seed>-<k>.bin`, which `cargo test --test fuzz` replays.
 //! Exit status 1 when anything was found.
