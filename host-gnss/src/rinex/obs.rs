@@ -258,15 +258,19 @@ fn read_epoch_v2(path: &Path, lines: &[&str], i: usize, header: &Header, out: &m
         return Ok(i + 1 + n);
     }
     let time = epoch_calendar(column(line, 1, 25), 2, header.scale).map_err(|p| IngestError::at(path, i + 1, p))?;
-    // Satellite list: 12 per line from column 32, continued on following lines.
+    // Satellite list: 12 per line from column 32 of the epoch line, continued on following
+    // lines. The epoch line is consumed even when it announces no satellite.
     let mut sats = Vec::with_capacity(n);
     let mut row = i;
-    while sats.len() < n {
+    loop {
         let l = *lines.get(row).ok_or_else(|| IngestError::at(path, row, "satellite list cut short"))?;
         for k in 0..12.min(n - sats.len()) {
             sats.push(column(l, 32 + 3 * k, 3).to_string());
         }
         row += 1;
+        if sats.len() == n {
+            break;
+        }
     }
     let lines_per_sat = header.v2_ntypes.div_ceil(5).max(1);
     let mut epoch = ObsEpoch::new(time);
@@ -358,5 +362,22 @@ mod tests {
         assert_eq!(e.observations[12].code, 2.0e7 + 12.0);
         assert_eq!(e.observations[1].doppler, Some(221.941));
         assert_eq!(e.observations[1].cn0, Some(49.0));
+    }
+
+    /// A fuzzing finding: an epoch line announcing no satellite was never consumed, and the
+    /// reader pushed empty epochs until memory ran out.
+    #[test]
+    fn v2_epoch_without_satellites_is_read_and_passed() {
+        let mut body = hdr(&[
+            ("     2.11           Observation data    M (MIXED)", "RINEX VERSION / TYPE"),
+            ("     4    C1    L1    S1    D1", "# / TYPES OF OBSERV"),
+            ("", "END OF HEADER"),
+        ]);
+        body += " 16  6  6 11 10 41.7000000  0  0\n";
+        body += " 16  6  6 11 10 42.7000000  0  1G12\n";
+        body += "  20000000.000 8 104231461.634 8        49.000 8       221.941 8\n";
+        let f = read_obs(&write("g.obs", &body)).unwrap();
+        assert_eq!(f.epochs.len(), 2);
+        assert_eq!((f.epochs[0].observations.len(), f.epochs[1].observations.len()), (0, 1));
     }
 }

@@ -22,11 +22,12 @@ fn main() {
     std::panic::set_hook(Box::new(|_| {}));
     let corpus = Corpus::build();
     println!(
-        "corpus: {} UBX, {} RTCM streams, {} engine stream pairs, a {}-byte blob",
+        "corpus: {} UBX, {} RTCM streams, {} engine stream pairs, a {}-byte blob, {} RINEX files",
         corpus.ubx.len(),
         corpus.rtcm.len(),
         corpus.engine.len(),
-        corpus.blob.len()
+        corpus.blob.len(),
+        corpus.rinex.len()
     );
     let mut found = 0;
     for target in targets {
