@@ -4,14 +4,17 @@
 //! shares a calibrated Gaussian gives (39.3 % and 95 % in two dimensions); and the same with
 //! the covariance scaled by the fit's a-posteriori variance factor χ²/dof where it exceeds 1.
 //!
-//! A run's reported covariance is its formal covariance times the run's inflation factor,
-//! chosen on the validation split by [`inflation_for_95_everywhere`] (`dlepvt eval --on
-//! validation --calibrate-uncertainty` stores it in the run folder as [`UNCERTAINTY_FILE`]).
+//! A run's reported covariance is its formal covariance times the run's inflation factor for
+//! the fix's mode ([`Inflation`]), chosen on the validation split by
+//! [`inflation_for_95_everywhere`] (`dlepvt eval --on validation --calibrate-uncertainty`
+//! stores it in the run folder as [`UNCERTAINTY_FILE`]).
 
 use crate::comparison::RunEvaluation;
+use crate::dle_run::{EpochFixes, ScenarioEval};
 use crate::evaluation::percentile;
 use crate::output::enu_covariance;
 use crate::scenario::Category;
+use shared_model::fix::initial::Mode;
 use shared_model::fix::solver::Solution;
 use shared_model::gnss::geometry::{ecef_to_enu, ecef_to_geodetic};
 use shared_model::Vec3;
@@ -75,58 +78,125 @@ impl Coverage {
 /// The file in a run folder that holds the run's covariance inflation ([`Uncertainty`]).
 pub const UNCERTAINTY_FILE: &str = "uncertainty.json";
 
+/// The factor on the formal covariance of a run's DLE-PVT fixes, one per positioning mode:
+/// single-differenced fixes (with a base) and undifferenced ones are far apart in how much
+/// their formal covariance understates their errors. Stored as `{"single_differenced": …,
+/// "undifferenced": …}`; a single number (the files written before the modes were told
+/// apart) is read as that factor for both.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(from = "StoredInflation")]
+pub struct Inflation {
+    /// For single-differenced fixes.
+    pub single_differenced: f64,
+    /// For undifferenced fixes.
+    pub undifferenced: f64,
+}
+
+/// The two forms an [`Inflation`] is read from.
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum StoredInflation {
+    Both(f64),
+    PerMode { single_differenced: f64, undifferenced: f64 },
+}
+
+impl From<StoredInflation> for Inflation {
+    fn from(stored: StoredInflation) -> Inflation {
+        match stored {
+            StoredInflation::Both(k) => Inflation::both(k),
+            StoredInflation::PerMode { single_differenced, undifferenced } => Inflation { single_differenced, undifferenced },
+        }
+    }
+}
+
+impl Inflation {
+    /// The formal covariance as it is.
+    pub const NONE: Inflation = Inflation::both(1.0);
+
+    /// The factor `k` in both modes.
+    pub const fn both(k: f64) -> Inflation {
+        Inflation { single_differenced: k, undifferenced: k }
+    }
+
+    /// The factor for a fix in `mode`.
+    pub fn of(&self, mode: Mode) -> f64 {
+        match mode {
+            Mode::SingleDifferenced => self.single_differenced,
+            Mode::Undifferenced => self.undifferenced,
+        }
+    }
+}
+
+impl std::fmt::Display for Inflation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.single_differenced == self.undifferenced {
+            write!(f, "{:.2}", self.single_differenced)
+        } else {
+            write!(f, "{:.2} SD / {:.2} UD", self.single_differenced, self.undifferenced)
+        }
+    }
+}
+
 /// A run's uncertainty calibration, as stored in [`UNCERTAINTY_FILE`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Uncertainty {
-    /// The factor on the formal covariance of the run's DLE-PVT fixes.
-    pub covariance_inflation: f64,
+    /// The factors on the formal covariance of the run's DLE-PVT fixes.
+    pub covariance_inflation: Inflation,
     /// How it was chosen, in words.
     pub rule: String,
     /// The split it was chosen on.
     pub split: String,
 }
 
-/// The smallest factor on the covariance of `evaluation`'s DLE-PVT fixes that puts 95 % of
-/// the epochs inside their 95 % ellipse in every category: the largest of the categories'
-/// [`Coverage::inflation_for_95`], at least 1. `None` without any epoch to measure.
-pub fn inflation_for_95_everywhere(evaluation: &RunEvaluation) -> Option<f64> {
-    // The shares are of the run's current inflation; the factor is relative to it.
-    coverage(std::slice::from_ref(evaluation))
-        .iter()
-        .filter(|((_, method), c)| *method == evaluation.method && c.epochs > 0)
-        .map(|(_, c)| c.inflation_for_95 * evaluation.covariance_inflation)
-        .reduce(f64::max)
-        .map(|k| k.max(1.0))
+/// The squared distances of `fix`'s choice over `s`'s epochs with truth (the covariance times
+/// `inflation`), each with its fit's [`variance_factor`].
+fn distances<'a>(s: &'a ScenarioEval, fix: fn(&EpochFixes) -> Option<Solution>, inflation: f64) -> impl Iterator<Item = (f64, f64)> + 'a {
+    s.epochs.iter().filter_map(move |e| {
+        let (truth, f) = (e.fixes.truth?, fix(&e.fixes)?);
+        Some((horizontal_mahalanobis(&f, &truth)? / inflation, variance_factor(&f)))
+    })
+}
+
+/// The smallest factor on the formal covariance of the DLE-PVT fixes of `evaluation`'s
+/// scenarios in `mode` (all scenarios: `None`) that puts 95 % of the epochs inside their 95 %
+/// ellipse in every category: the largest of the categories' [`Coverage::inflation_for_95`].
+fn inflation_for_95_in(evaluation: &RunEvaluation, mode: Option<Mode>) -> Option<f64> {
+    let mut d2: BTreeMap<Category, Vec<(f64, f64)>> = BTreeMap::new();
+    for s in evaluation.scenarios.iter().filter(|s| mode.is_none_or(|m| s.mode == m)) {
+        d2.entry(s.category).or_default().extend(distances(s, |f| f.dle, 1.0));
+    }
+    d2.values().filter(|v| !v.is_empty()).map(|v| Coverage::of(v).inflation_for_95).reduce(f64::max)
+}
+
+/// Per mode, the smallest factor on the covariance of `evaluation`'s DLE-PVT fixes that puts
+/// 95 % of that mode's epochs inside their 95 % ellipse in every category, at least 1; a mode
+/// without any epoch to measure takes the factor over all of them. `None` without any epoch.
+pub fn inflation_for_95_everywhere(evaluation: &RunEvaluation) -> Option<Inflation> {
+    let all = inflation_for_95_in(evaluation, None)?;
+    let of = |mode| inflation_for_95_in(evaluation, Some(mode)).unwrap_or(all).max(1.0);
+    Some(Inflation { single_differenced: of(Mode::SingleDifferenced), undifferenced: of(Mode::Undifferenced) })
 }
 
 /// Coverage per (category, method) of the evaluations' DLE-PVT fixes (runs pooled; each
-/// run's covariance times its inflation), and of the reference fit ("baseline", from the
-/// first evaluation, its formal covariance).
+/// run's covariance times its inflation for the scenario's mode), and of the reference fit
+/// ("baseline", from the first evaluation, its formal covariance).
 pub fn coverage(evaluations: &[RunEvaluation]) -> BTreeMap<(Category, String), Coverage> {
     let mut d2: BTreeMap<(Category, String), Vec<(f64, f64)>> = BTreeMap::new();
     for (k, evaluation) in evaluations.iter().enumerate() {
         for s in &evaluation.scenarios {
-            for e in &s.epochs {
-                let Some(truth) = e.fixes.truth else { continue };
-                let mut add = |method: &str, fix: Option<Solution>, inflation: f64| {
-                    if let Some((x, factor)) = fix.and_then(|f| Some((horizontal_mahalanobis(&f, &truth)? / inflation, variance_factor(&f)))) {
-                        d2.entry((s.category, method.to_string())).or_default().push((x, factor));
-                    }
-                };
-                add(&evaluation.method, e.fixes.dle, evaluation.covariance_inflation);
-                if k == 0 {
-                    add("baseline", e.fixes.reference_fit, 1.0);
-                }
+            d2.entry((s.category, evaluation.method.clone())).or_default().extend(distances(s, |f| f.dle, evaluation.covariance_inflation.of(s.mode)));
+            if k == 0 {
+                d2.entry((s.category, "baseline".to_string())).or_default().extend(distances(s, |f| f.reference_fit, 1.0));
             }
         }
     }
-    d2.into_iter().map(|(key, v)| (key, Coverage::of(&v))).collect()
+    d2.into_iter().filter(|(_, v)| !v.is_empty()).map(|(key, v)| (key, Coverage::of(&v))).collect()
 }
 
 /// The coverage of `evaluations` ([`coverage`]) as a Markdown paragraph naming each run's
 /// inflation, then its table ([`markdown_coverage`]): what `dlepvt eval` and `report` print.
 pub fn markdown_uncertainty(evaluations: &[RunEvaluation]) -> String {
-    let inflations: Vec<String> = evaluations.iter().map(|e| format!("{} × {:.2}", e.method, e.covariance_inflation)).collect();
+    let inflations: Vec<String> = evaluations.iter().map(|e| format!("{} × {}", e.method, e.covariance_inflation)).collect();
     format!(
         "Honest uncertainty: horizontal errors inside each fix's error ellipse (its formal east-north covariance at the truth times the run's inflation: {}):\n\n{}",
         inflations.join(", "),
@@ -172,17 +242,16 @@ mod tests {
     }
 
     #[test]
-    fn the_chosen_inflation_covers_95_percent_in_the_worst_category() {
-        use crate::dle_run::{DleEpoch, EpochFixes, ScenarioEval};
-        use shared_model::fix::initial::Mode;
+    fn the_chosen_inflation_covers_95_percent_in_the_worst_category_of_each_mode() {
+        use crate::dle_run::DleEpoch;
         use shared_model::gnss::time::GpsTime;
         let truth = geodetic_to_ecef(&Geodetic { lat: 0.9, lon: 0.2, height: 50.0 });
         let r = enu_rotation(&ecef_to_geodetic(&truth));
-        // Unit covariance; 100 epochs per category, east errors 0.1, 0.2, ... in m, scaled by the category.
-        let scenario = |category: Category, scale: f64| ScenarioEval {
+        // Unit covariance; 100 epochs per scenario, east errors 0.1, 0.2, ... in m, scaled.
+        let scenario = |category: Category, mode: Mode, scale: f64| ScenarioEval {
             name: format!("{category:?}"),
             category,
-            mode: Mode::Undifferenced,
+            mode,
             epochs: (1..=100)
                 .map(|k| {
                     let pos = truth + r.transpose() * Vec3::new(scale * 0.1 * f64::from(k), 0.0, 0.0);
@@ -191,17 +260,41 @@ mod tests {
                 })
                 .collect(),
         };
+        let (sd, ud) = (Mode::SingleDifferenced, Mode::Undifferenced);
         let mut run = RunEvaluation {
             method: "SPRVO".into(),
-            scenarios: vec![scenario(Category::InDistribution, 1.0), scenario(Category::HeavyOod, 3.0)],
-            covariance_inflation: 1.0,
+            scenarios: vec![scenario(Category::InDistribution, sd, 1.0), scenario(Category::HeavyOod, sd, 1.5), scenario(Category::HeavyOod, ud, 3.0)],
+            covariance_inflation: Inflation::NONE,
         };
         let k = inflation_for_95_everywhere(&run).unwrap();
+        // Each mode's worst category sets its factor: errors 1.5 and 3 times as large, so
+        // factors in the ratio 1.5² : 3².
+        assert!((k.undifferenced / k.single_differenced - 4.0).abs() < 1e-9, "{k}");
         run.covariance_inflation = k;
-        let shares: Vec<f64> = coverage(std::slice::from_ref(&run)).values().map(|c| c.inside_ninety_five).collect();
-        assert!(shares.iter().all(|&x| x >= 0.95) && shares.iter().any(|&x| x < 0.97), "{shares:?} with {k}");
-        // Relative to an inflation already applied, the same factor comes out.
-        assert!((inflation_for_95_everywhere(&run).unwrap() - k).abs() < 1e-9 * k);
+        let shares: Vec<f64> =
+            coverage(std::slice::from_ref(&run)).iter().filter(|((c, _), _)| *c == Category::HeavyOod).map(|(_, c)| c.inside_ninety_five).collect();
+        assert!(shares.iter().all(|&x| (0.95..0.97).contains(&x)), "{shares:?} with {k}");
+        // Relative to an inflation already applied, the same factors come out.
+        assert_eq!(inflation_for_95_everywhere(&run), Some(k));
+        // Without undifferenced epochs, that mode takes the factor over all of them.
+        run.scenarios.pop();
+        let k = inflation_for_95_everywhere(&run).unwrap();
+        assert_eq!(k.undifferenced, k.single_differenced);
+    }
+
+    #[test]
+    fn inflations_are_read_as_one_number_or_one_per_mode() {
+        let read = |text: &str| {
+            serde_json::from_str::<Uncertainty>(&format!(r#"{{"covariance_inflation": {text}, "rule": "", "split": ""}}"#)).unwrap().covariance_inflation
+        };
+        assert_eq!(read("3.5"), Inflation::both(3.5));
+        let per_mode = Inflation { single_differenced: 2.0, undifferenced: 9.0 };
+        assert_eq!(read(r#"{"single_differenced": 2.0, "undifferenced": 9.0}"#), per_mode);
+        assert_eq!(read(&serde_json::to_string(&per_mode).unwrap()), per_mode);
+        assert_eq!(
+            (per_mode.of(Mode::SingleDifferenced), format!("{per_mode}"), format!("{}", Inflation::both(3.5))),
+            (2.0, "2.00 SD / 9.00 UD".into(), "3.50".into())
+        );
     }
 
     #[test]

@@ -37,9 +37,9 @@ pub struct RunEvaluation {
     pub method: String,
     /// Per scenario.
     pub scenarios: Vec<ScenarioEval>,
-    /// The factor on the DLE-PVT fixes' formal covariance the run reports with
+    /// The factors on the DLE-PVT fixes' formal covariance the run reports with
     /// ([`crate::calibration`]; 1 when it has none).
-    pub covariance_inflation: f64,
+    pub covariance_inflation: crate::calibration::Inflation,
 }
 
 /// What an evaluation runs: the epochs `split` puts in `which`, the network's precision and
@@ -69,7 +69,7 @@ pub fn evaluate(method: String, blob: Blob<'_>, scenarios: &[Scenario], setup: S
             Precision::Integer => run_dle(s, split, which, Engine::new(blob, &mut integer_work, config), &opts, progress),
         });
     }
-    RunEvaluation { method, scenarios: out, covariance_inflation: 1.0 }
+    RunEvaluation { method, scenarios: out, covariance_inflation: crate::calibration::Inflation::NONE }
 }
 
 /// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)

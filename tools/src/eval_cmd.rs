@@ -5,7 +5,7 @@
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use host_gnss::calibration::{coverage, markdown_uncertainty};
+use host_gnss::calibration::{coverage, markdown_uncertainty, Inflation};
 use host_gnss::comparison::{
     engine_config, evaluate, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
     RunEvaluation, Setup,
@@ -137,7 +137,7 @@ fn evaluate_run_in(
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{} {:?}", run.dir.display(), precision));
     let mut evaluation = evaluate(run.method(), blob, scenarios, Setup { split, which, precision, config }, &mut || bar.inc(1));
-    evaluation.covariance_inflation = run.uncertainty.as_ref().map_or(1.0, |u| u.covariance_inflation);
+    evaluation.covariance_inflation = run.uncertainty.as_ref().map_or(Inflation::NONE, |u| u.covariance_inflation);
     bar.finish_and_clear();
     Ok(evaluation)
 }

@@ -18,7 +18,11 @@ pub fn write_pos_files(dir: &Path, runs: &[RunDir], evaluations: &[RunEvaluation
     for (run, evaluation) in runs.iter().zip(evaluations) {
         let folder = dir.join(run.dir.file_name().unwrap_or(run.dir.as_os_str()));
         for s in &evaluation.scenarios {
-            write(folder.clone(), &s.name, evaluation_pos_text(s, &format!("dlepvt eval ({})", evaluation.method), false, evaluation.covariance_inflation))?;
+            write(
+                folder.clone(),
+                &s.name,
+                evaluation_pos_text(s, &format!("dlepvt eval ({})", evaluation.method), false, evaluation.covariance_inflation.of(s.mode)),
+            )?;
         }
     }
     for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
@@ -33,12 +37,13 @@ pub fn calibrate(runs: &[RunDir], evaluations: &[RunEvaluation], split: &Path) -
         let k = inflation_for_95_everywhere(evaluation).with_context(|| format!("{}: no validation epoch with a fix and truth", run.dir.display()))?;
         let uncertainty = Uncertainty {
             covariance_inflation: k,
-            rule: "the smallest factor (at least 1) that puts 95 % of the horizontal errors inside their 95 % ellipse in every category".into(),
+            rule: "per mode, the smallest factor (at least 1) that puts 95 % of that mode's horizontal errors inside their 95 % ellipse in every category"
+                .into(),
             split: format!("{} (validation)", split.display()),
         };
         let path = run.dir.join(UNCERTAINTY_FILE);
         std::fs::write(&path, serde_json::to_string_pretty(&uncertainty)?).with_context(|| format!("cannot write {}", path.display()))?;
-        eprintln!("{}: covariance inflation {k:.2} written to {}", run.dir.display(), path.display());
+        eprintln!("{}: covariance inflation {k} written to {}", run.dir.display(), path.display());
     }
     Ok(())
 }

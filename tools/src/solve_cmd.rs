@@ -12,7 +12,7 @@ use crate::prepared::RunDir;
 use crate::trajectory::{geojson, kml, Track};
 use anyhow::{bail, Context};
 use clap::Args;
-use host_gnss::calibration::{Uncertainty, UNCERTAINTY_FILE};
+use host_gnss::calibration::{Inflation, Uncertainty, UNCERTAINTY_FILE};
 use host_gnss::comparison::{engine_config, evaluate, Setup};
 use host_gnss::dle_run::{EpochFixes, ScenarioEval};
 use host_gnss::evaluation::error_stats;
@@ -80,7 +80,7 @@ pub struct SolveArgs {
 struct Model {
     blob: Vec<u8>,
     path: PathBuf,
-    inflation: f64,
+    inflation: Inflation,
     method: String,
 }
 
@@ -90,7 +90,7 @@ fn load_model(path: &Path) -> anyhow::Result<Model> {
         return Ok(Model {
             blob: run.read_blob()?,
             path: run.blob_path(),
-            inflation: run.uncertainty.as_ref().map_or(1.0, |u| u.covariance_inflation),
+            inflation: run.uncertainty.as_ref().map_or(Inflation::NONE, |u| u.covariance_inflation),
             method: run.method(),
         });
     }
@@ -98,7 +98,7 @@ fn load_model(path: &Path) -> anyhow::Result<Model> {
     let beside = path.with_file_name(UNCERTAINTY_FILE);
     let inflation = match std::fs::read_to_string(&beside) {
         Ok(text) => serde_json::from_str::<Uncertainty>(&text).with_context(|| beside.display().to_string())?.covariance_inflation,
-        Err(_) => 1.0,
+        Err(_) => Inflation::NONE,
     };
     Ok(Model { blob, path: path.to_path_buf(), inflation, method: "DLE-PVT".into() })
 }
@@ -168,9 +168,10 @@ fn write(path: PathBuf, text: &str) -> anyhow::Result<()> {
 /// Writes every output file of one solved scenario.
 fn write_outputs(out: &Path, s: &ScenarioEval, model: &Model, satellites: bool) -> anyhow::Result<()> {
     let name = &s.name;
-    write(out.join(format!("{name}.pos")), &evaluation_pos_text(s, &format!("dlepvt solve ({})", model.method), false, model.inflation))?;
-    write(out.join(format!("{name}.csv")), &epochs_csv_text(s, model.inflation))?;
-    write(out.join(format!("{name}.nmea")), &nmea_text(s, model.inflation))?;
+    let inflation = model.inflation.of(s.mode);
+    write(out.join(format!("{name}.pos")), &evaluation_pos_text(s, &format!("dlepvt solve ({})", model.method), false, inflation))?;
+    write(out.join(format!("{name}.csv")), &epochs_csv_text(s, inflation))?;
+    write(out.join(format!("{name}.nmea")), &nmea_text(s, inflation))?;
     let track = Track { name: format!("{} {name}", model.method), points: s.epochs.iter().filter_map(|e| Some((e.tag, e.fixes.dle?.pos))).collect() };
     write(out.join(format!("{name}.geojson")), &geojson(std::slice::from_ref(&track)))?;
     write(out.join(format!("{name}.kml")), &kml(name, &[track]))?;
@@ -206,7 +207,7 @@ pub fn run(args: &SolveArgs) -> anyhow::Result<()> {
             s.name,
             s.epochs.len(),
             100.0 * fixes as f64 / s.epochs.len() as f64,
-            model.inflation
+            model.inflation.of(s.mode)
         );
         if !scenario.receiver_fixes.is_empty() {
             for (label, which) in [("DLE-PVT", pick_dle as Pick), ("reference fit (MAPA without the network)", pick_reference), ("initial WLS", pick_initial)] {
