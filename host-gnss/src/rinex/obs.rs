@@ -343,13 +343,15 @@ mod tests {
         assert!(e.problem.contains("END OF HEADER"), "{e}");
     }
 
+    const V2_HEADER: &[(&str, &str)] = &[
+        ("     2.11           Observation data    M (MIXED)", "RINEX VERSION / TYPE"),
+        ("     4    C1    L1    S1    D1", "# / TYPES OF OBSERV"),
+        ("", "END OF HEADER"),
+    ];
+
     #[test]
     fn v2_epochs_with_continued_satellite_lists() {
-        let mut body = hdr(&[
-            ("     2.11           Observation data    M (MIXED)", "RINEX VERSION / TYPE"),
-            ("     4    C1    L1    S1    D1", "# / TYPES OF OBSERV"),
-            ("", "END OF HEADER"),
-        ]);
+        let mut body = hdr(V2_HEADER);
         body += " 16  6  6 11 10 41.7000000  0 13G12R20R02G19G32R01R10R21R19G14R11G06\n";
         body += "                                R09\n";
         for k in 0..13 {
@@ -368,11 +370,7 @@ mod tests {
     /// reader pushed empty epochs until memory ran out.
     #[test]
     fn v2_epoch_without_satellites_is_read_and_passed() {
-        let mut body = hdr(&[
-            ("     2.11           Observation data    M (MIXED)", "RINEX VERSION / TYPE"),
-            ("     4    C1    L1    S1    D1", "# / TYPES OF OBSERV"),
-            ("", "END OF HEADER"),
-        ]);
+        let mut body = hdr(V2_HEADER);
         body += " 16  6  6 11 10 41.7000000  0  0\n";
         body += " 16  6  6 11 10 42.7000000  0  1G12\n";
         body += "  20000000.000 8 104231461.634 8        49.000 8       221.941 8\n";
