@@ -77,21 +77,23 @@ pub fn run_dle<N: Network>(
 ) -> ScenarioEval {
     let streams = ReceiverStreams::new(scenario, opts);
     let name = &scenario.manifest.name;
-    let start = streams.rover.first().map_or(GpsTime::new(0, 0.0), |e| e.time);
+    let start = scenario.rover.epochs.first().map_or(GpsTime::new(0, 0.0), |e| e.time);
     let mut eval = ScenarioEval { name: name.clone(), category: scenario.manifest.category, mode: streams.mode(), epochs: Vec::new() };
     let nav = &scenario.nav.ephemerides;
-    for raw in streams.rover {
+    let (mut base_window, klobuchar) = (streams.base, streams.klobuchar);
+    for raw in &scenario.rover.epochs {
         progress();
         let mut epoch = raw.clone();
         // An inconsistent epoch fails its step.
         let _ = engine.repair(&mut epoch);
-        let base = streams.base_for(epoch.time);
+        // Base epochs in memory cannot fail to read.
+        let base = base_window.as_mut().and_then(|b| b.candidates(epoch.time).ok());
         if split.of(name, epoch.time.diff(start)) != Some(which) {
-            engine.skip(&epoch, base.as_ref(), nav, &streams.klobuchar);
+            engine.skip(&epoch, base.as_ref(), nav, &klobuchar);
             continue;
         }
         let mut out = DleEpoch { tag: epoch.time, reference_fit: None, dle: None, fixes: EpochFixes::default(), tokens: Vec::new() };
-        if let Ok(r) = engine.step(&epoch, base.as_ref(), nav, &streams.klobuchar) {
+        if let Ok(r) = engine.step(&epoch, base.as_ref(), nav, &klobuchar) {
             let t = r.initial.time;
             out.fixes = EpochFixes {
                 initial: Some(r.initial.pvt.solution()),

@@ -1,10 +1,16 @@
-//! The initial fix over a whole scenario: the base receiver's clock jumps repaired and its
-//! epochs sorted, then every rover epoch through `shared_model::engine::driver::EpochDriver` (the
-//! rover's clock-jump repair, the base epoch, the initial WLS and the tokens, as the
-//! co-processor and every other path do), errors against truth.
+//! The initial fix over a scenario, epoch by epoch as its receivers' streams are read: the base
+//! receiver's clock jumps repaired and its epochs held in time order in a window around the
+//! rover's time ([`BaseWindow`]), then every rover epoch through
+//! `shared_model::engine::driver::EpochDriver` (the rover's clock-jump repair, the base epoch,
+//! the initial WLS and the tokens, as the co-processor and every other path do), errors against
+//! truth. [`for_each_initial_fix`] hands each epoch on as it is done (memory bounded by the
+//! windows: `dlepvt baseline`); [`run_initial_fix`] keeps them all for a loaded scenario.
 
+use crate::error::IngestError;
 use crate::evaluation::{error_stats, ErrorStats};
-use crate::scenario::{Category, Scenario};
+use crate::rinex::nav::NavData;
+use crate::scenario::{Category, Manifest, Scenario};
+use crate::time_window::{TimeWindow, Timed};
 use shared_model::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
 use shared_model::fix::initial::{InitialFix, Mode, Rejections};
 use shared_model::fix::solver::SolverConfig;
@@ -110,37 +116,97 @@ pub fn error_against(pos: &Vec3, truth: &Vec3) -> PositionError {
     PositionError { d3: (pos - truth).norm(), horizontal: (enu.x * enu.x + enu.y * enu.y).sqrt(), vertical: enu.z.abs() }
 }
 
-/// A scenario's receivers ready for epoch-by-epoch processing: the base epochs with their
-/// clock jumps repaired and sorted (SD mode), the broadcast ionosphere. The rover epochs stay
-/// raw: the epoch driver repairs them in order.
+/// Epochs a receiver's stream yields: read from a file as they are needed, or from memory.
+pub type EpochSource<'s> = Box<dyn Iterator<Item = Result<ObsEpoch, IngestError>> + Send + 's>;
+
+/// Base epochs beyond the rover's time that the window reads before it takes the first as the
+/// next one: a base file's epochs may be out of time order by this many places.
+pub const BASE_LOOKAHEAD: usize = 8;
+/// Base epochs before the rover's time that the window keeps, for rover time tags that step
+/// back (after a repaired clock jump).
+pub const BASE_HISTORY: usize = 8;
+
+impl Timed for ObsEpoch {
+    fn time(&self) -> GpsTime {
+        self.time
+    }
+}
+
+/// A receiver's epochs with their clock jumps repaired in file order; epochs with an
+/// inconsistent clock are left out, as the stream engine leaves them out.
+pub struct Repaired<'s> {
+    source: EpochSource<'s>,
+    repair: ClockJumpRepair,
+}
+
+impl Iterator for Repaired<'_> {
+    type Item = Result<ObsEpoch, IngestError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let mut epoch = match self.source.next()? {
+                Ok(epoch) => epoch,
+                Err(e) => return Some(Err(e)),
+            };
+            if self.repair.repair(&mut epoch).is_ok() {
+                return Some(Ok(epoch));
+            }
+        }
+    }
+}
+
+/// The base epochs around the rover's time ([`Repaired`]), read from the base stream as the
+/// rover's time advances ([`TimeWindow`] of [`BASE_LOOKAHEAD`] and [`BASE_HISTORY`] epochs):
+/// memory is bounded by the window, not by the base file.
+pub struct BaseWindow<'s> {
+    window: TimeWindow<ObsEpoch, Repaired<'s>>,
+    position: Vec3,
+}
+
+impl<'s> BaseWindow<'s> {
+    /// The window over `source`, the base at surveyed ECEF `position` (m).
+    pub fn new(source: EpochSource<'s>, position: Vec3) -> Self {
+        let repaired = Repaired { source, repair: ClockJumpRepair::new() };
+        BaseWindow { window: TimeWindow::new(repaired, BASE_LOOKAHEAD, BASE_HISTORY), position }
+    }
+
+    /// What a rover epoch at `t` may difference against: the base epochs either side of `t`.
+    pub fn candidates(&mut self, t: GpsTime) -> Result<BaseCandidates<'_>, IngestError> {
+        Ok(BaseCandidates { position: self.position, epochs: self.window.around(t)? })
+    }
+
+    /// Reads the rest of the base stream; returns the clock jumps repaired over all of it.
+    pub fn finish(self) -> Result<u32, IngestError> {
+        let mut rest = self.window.into_source();
+        for epoch in rest.by_ref() {
+            epoch?;
+        }
+        Ok(rest.repair.jumps())
+    }
+}
+
+/// A scenario's receivers ready for epoch-by-epoch processing: the rover's epochs as recorded
+/// (the epoch driver repairs them in order), the base window in SD mode, the broadcast
+/// ionosphere.
 pub struct ReceiverStreams<'s> {
     /// Rover epochs as recorded.
-    pub rover: &'s [ObsEpoch],
-    /// Base epochs (sorted), surveyed position, in SD mode.
-    pub base: Option<(Vec<ObsEpoch>, Vec3)>,
-    /// Base clock jumps repaired.
-    pub base_clock_jumps: u32,
+    pub rover: EpochSource<'s>,
+    /// The base epochs around the rover's time, in SD mode.
+    pub base: Option<BaseWindow<'s>>,
     /// Broadcast ionosphere (default coefficients when the navigation data has none).
     pub klobuchar: Klobuchar,
 }
 
 impl<'s> ReceiverStreams<'s> {
-    /// The streams of `scenario`; SD when it has a base and neither the options nor the
-    /// manifest ask for UD.
+    /// The streams of a loaded `scenario`; SD when it has a base and neither the options nor
+    /// the manifest ask for UD.
     pub fn new(scenario: &'s Scenario, opts: &InitialFixOptions) -> Self {
-        let mut base_clock_jumps = 0;
-        let base = scenario.base.as_ref().filter(|_| !opts.force_ud && !scenario.manifest.undifferenced).map(|b| {
-            let mut epochs = b.obs.epochs.clone();
-            let mut repair = ClockJumpRepair::new();
-            // Base epochs with an inconsistent clock (damaged data) are left out, as the stream
-            // engine leaves them out.
-            epochs.retain_mut(|e| repair.repair(e).is_ok());
-            base_clock_jumps = repair.jumps();
-            epochs.sort_by(|x, y| x.time.diff(y.time).total_cmp(&0.0));
-            (epochs, b.position)
-        });
-        let klobuchar = scenario.nav.klobuchar.unwrap_or(Klobuchar::DEFAULT);
-        ReceiverStreams { rover: &scenario.rover.epochs, base, base_clock_jumps, klobuchar }
+        let base = scenario.base.as_ref().filter(|_| differenced(&scenario.manifest, opts));
+        ReceiverStreams {
+            rover: Box::new(scenario.rover.epochs.iter().cloned().map(Ok)),
+            base: base.map(|b| BaseWindow::new(Box::new(b.obs.epochs.iter().cloned().map(Ok)), b.position)),
+            klobuchar: scenario.nav.klobuchar.unwrap_or(Klobuchar::DEFAULT),
+        }
     }
 
     /// SD or UD.
@@ -151,66 +217,124 @@ impl<'s> ReceiverStreams<'s> {
             Mode::Undifferenced
         }
     }
-
-    /// What a rover epoch at `t` may difference against (SD mode): the base epochs either
-    /// side of `t`; `None` in UD mode.
-    pub fn base_for(&self, t: GpsTime) -> Option<BaseCandidates<'_>> {
-        let (epochs, position) = self.base.as_ref()?;
-        let i = epochs.partition_point(|e| e.time.diff(t) < 0.0);
-        let at = |k: Option<usize>| k.and_then(|k| epochs.get(k));
-        Some(BaseCandidates { position: *position, epochs: [at(i.checked_sub(1)), at(Some(i))] })
-    }
 }
 
-/// Error of `pos` at time `t` against the scenario's truth, when it has one there.
-pub fn error_at(scenario: &Scenario, t: GpsTime, pos: &Vec3) -> Option<PositionError> {
-    let truth = scenario.truth.as_ref()?.at(t)?;
-    Some(error_against(pos, &truth))
+/// Whether a scenario with a base is processed single-differenced: unless the options or the
+/// manifest ask for UD.
+pub fn differenced(manifest: &Manifest, opts: &InitialFixOptions) -> bool {
+    !opts.force_ud && !manifest.undifferenced
 }
 
-/// Runs the epoch driver on every rover epoch; `progress` is called once per epoch.
-pub fn run_initial_fix(scenario: &Scenario, opts: &InitialFixOptions, progress: &mut dyn FnMut()) -> InitialFixRun {
-    let streams = ReceiverStreams::new(scenario, opts);
-    let mut run = InitialFixRun {
-        mode: streams.mode(),
-        epochs: Vec::with_capacity(streams.rover.len()),
-        rover_clock_jumps: 0,
-        base_clock_jumps: streams.base_clock_jumps,
-        rejections: Rejections::default(),
-        rule_counts: RuleCounts::default(),
-    };
+/// What a run counts over all its epochs.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunCounts {
+    /// Rover clock jumps repaired.
+    pub rover_clock_jumps: u32,
+    /// Base clock jumps repaired.
+    pub base_clock_jumps: u32,
+    /// Observations that gave no measurement, summed over epochs.
+    pub rejections: Rejections,
+    /// The tokens' counts by inclusion rule.
+    pub rule_counts: RuleCounts,
+}
+
+/// Runs the epoch driver on each rover epoch of `streams` as it is read, handing each outcome
+/// to `each` before the next epoch is read (errors against `truth_at`, the reference position
+/// at a time when there is one); stops at the first error of a stream or of `each`.
+pub fn for_each_initial_fix<E: From<IngestError>>(
+    mut streams: ReceiverStreams<'_>,
+    nav: &NavData,
+    mut truth_at: impl FnMut(GpsTime) -> Result<Option<Vec3>, IngestError>,
+    opts: &InitialFixOptions,
+    mut each: impl FnMut(EpochOutcome) -> Result<(), E>,
+) -> Result<RunCounts, E> {
+    let mut counts = RunCounts::default();
     let mut driver = EpochDriver::new(opts.solver, opts.template);
     let (mut fix, mut tokens) = (InitialFix::EMPTY, heapless::Vec::new());
-    for raw in streams.rover {
-        let mut epoch = raw.clone();
+    for raw in streams.rover.by_ref() {
+        let mut epoch = raw?;
         // An inconsistent epoch fails its step (EpochFailure::InconsistentClock).
         let _ = driver.repair(&mut epoch);
-        let result = driver.step_into(&epoch, streams.base_for(epoch.time).as_ref(), &scenario.nav.ephemerides, &streams.klobuchar, &mut fix, &mut tokens);
+        let base = streams.base.as_mut().map(|b| b.candidates(epoch.time)).transpose()?;
+        let result = driver.step_into(&epoch, base.as_ref(), &nav.ephemerides, &streams.klobuchar, &mut fix, &mut tokens);
         match &result {
-            Ok(()) => run.rejections.add(&fix.epoch.rejections),
-            Err(EpochFailure::Initial(e)) => run.rejections.add(&e.rejections),
+            Ok(()) => counts.rejections.add(&fix.epoch.rejections),
+            Err(EpochFailure::Initial(e)) => counts.rejections.add(&e.rejections),
             Err(EpochFailure::NoBase | EpochFailure::InconsistentClock) => {}
         }
         let result = result.map(|()| fix.clone());
-        let error = result.as_ref().ok().and_then(|fix| error_at(scenario, fix.time, &fix.pvt.pos));
-        run.epochs.push(EpochOutcome { tag: epoch.time, result, tokens: tokens.to_vec(), error });
-        progress();
+        let error = match &result {
+            Ok(fix) => truth_at(fix.time)?.map(|truth| error_against(&fix.pvt.pos, &truth)),
+            Err(_) => None,
+        };
+        each(EpochOutcome { tag: epoch.time, result, tokens: tokens.to_vec(), error })?;
     }
-    (run.rover_clock_jumps, run.rule_counts) = (driver.clock_jumps(), *driver.rule_counts());
-    run
+    (counts.rover_clock_jumps, counts.rule_counts) = (driver.clock_jumps(), *driver.rule_counts());
+    counts.base_clock_jumps = streams.base.map(BaseWindow::finish).transpose()?.unwrap_or(0);
+    Ok(counts)
+}
+
+/// Runs the epoch driver on every rover epoch of a loaded scenario; `progress` is called once
+/// per epoch.
+pub fn run_initial_fix(scenario: &Scenario, opts: &InitialFixOptions, progress: &mut dyn FnMut()) -> InitialFixRun {
+    let streams = ReceiverStreams::new(scenario, opts);
+    let mode = streams.mode();
+    let mut epochs = Vec::with_capacity(scenario.rover.epochs.len());
+    let truth_at = |t| Ok(scenario.truth.as_ref().and_then(|truth| truth.at(t)));
+    let counts = for_each_initial_fix::<IngestError>(streams, &scenario.nav, truth_at, opts, |outcome| {
+        epochs.push(outcome);
+        progress();
+        Ok(())
+    });
+    // Epochs in memory cannot fail to read.
+    let counts = counts.unwrap_or_default();
+    InitialFixRun {
+        mode,
+        epochs,
+        rover_clock_jumps: counts.rover_clock_jumps,
+        base_clock_jumps: counts.base_clock_jumps,
+        rejections: counts.rejections,
+        rule_counts: counts.rule_counts,
+    }
+}
+
+/// The counts of a table row, added up epoch by epoch.
+#[derive(Debug, Clone, Default)]
+pub struct RunTally {
+    epochs: usize,
+    solved: usize,
+    d3: Vec<f64>,
+    horizontal: Vec<f64>,
+}
+
+impl RunTally {
+    /// Counts one more rover epoch.
+    pub fn add(&mut self, e: &EpochOutcome) {
+        self.epochs += 1;
+        self.solved += usize::from(e.result.is_ok());
+        if let Some(x) = e.error {
+            self.d3.push(x.d3);
+            self.horizontal.push(x.horizontal);
+        }
+    }
+
+    /// The table row of the epochs counted, for scenario `manifest` in `mode`.
+    pub fn summary(&self, manifest: &Manifest, mode: Mode) -> RunSummary {
+        RunSummary {
+            name: manifest.name.clone(),
+            category: manifest.category,
+            mode,
+            epochs: self.epochs,
+            solved: self.solved,
+            d3: error_stats(&self.d3),
+            horizontal: error_stats(&self.horizontal),
+        }
+    }
 }
 
 /// The table row of a run.
 pub fn summarize(scenario: &Scenario, run: &InitialFixRun) -> RunSummary {
-    let d3: Vec<f64> = run.epochs.iter().filter_map(|e| e.error.map(|x| x.d3)).collect();
-    let h: Vec<f64> = run.epochs.iter().filter_map(|e| e.error.map(|x| x.horizontal)).collect();
-    RunSummary {
-        name: scenario.manifest.name.clone(),
-        category: scenario.manifest.category,
-        mode: run.mode,
-        epochs: run.epochs.len(),
-        solved: run.epochs.iter().filter(|e| e.result.is_ok()).count(),
-        d3: error_stats(&d3),
-        horizontal: error_stats(&h),
-    }
+    let mut tally = RunTally::default();
+    run.epochs.iter().for_each(|e| tally.add(e));
+    tally.summary(&scenario.manifest, run.mode)
 }

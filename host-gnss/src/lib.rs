@@ -26,5 +26,6 @@ pub mod scenario;
 pub mod solve_output;
 pub mod split;
 pub mod text;
+pub mod time_window;
 pub mod truth;
 pub mod ubx_log;

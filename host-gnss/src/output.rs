@@ -2,9 +2,9 @@
 //! every epoch, including the ones without a fix and the error against truth.
 
 use crate::dle_run::ScenarioEval;
-use crate::initial_fix_run::InitialFixRun;
+use crate::initial_fix_run::{EpochOutcome, InitialFixRun};
 use shared_model::engine::driver::EpochFailure;
-use shared_model::fix::initial::Mode;
+use shared_model::fix::initial::{InitialFix, Mode};
 use shared_model::fix::solver::{Solution, SolverConfig};
 use shared_model::gnss::geometry::{ecef_to_geodetic, enu_rotation, Geodetic};
 use shared_model::gnss::time::GpsTime;
@@ -73,13 +73,16 @@ pub struct PosHeader<'a> {
     pub elevation_mask_deg: f64,
 }
 
-/// The `.pos` text of `records`: header comments, then one line per fix: GPST,
-/// latitude/longitude (deg), ellipsoidal height (m), Q (5 single, 4 DGPS), satellites used,
-/// formal standard deviations and covariances (m) in RTKLIB's sdn/sde/sdu/sdne/sdeu/sdun form.
+/// The `.pos` text of `records`: [`pos_header`], then one [`pos_line`] per fix.
 pub fn pos_lines(header: &PosHeader<'_>, records: impl IntoIterator<Item = PosRecord>) -> String {
-    let (mode, q) = match header.mode {
-        Mode::SingleDifferenced => ("dgps (single-differenced code)", 4),
-        Mode::Undifferenced => ("single", 5),
+    records.into_iter().fold(pos_header(header), |s, r| s + &pos_line(header.mode, &r))
+}
+
+/// The header comments of a `.pos` file, ending with the column names.
+pub fn pos_header(header: &PosHeader<'_>) -> String {
+    let mode = match header.mode {
+        Mode::SingleDifferenced => "dgps (single-differenced code)",
+        Mode::Undifferenced => "single",
     };
     let mut s = String::new();
     let _ = writeln!(s, "% program   : {} {}", header.program, env!("CARGO_PKG_VERSION"));
@@ -92,41 +95,52 @@ pub fn pos_lines(header: &PosHeader<'_>, records: impl IntoIterator<Item = PosRe
         s,
         "%  GPST                    latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio"
     );
-    for r in records {
-        let g = ecef_to_geodetic(&r.pos);
-        let c = enu_covariance(&r.covariance, &g);
-        let _ = writeln!(
-            s,
-            "{}   {:13.9} {:14.9} {:10.4} {:3} {:3} {:8.4} {:8.4} {:8.4} {:8.4} {:8.4} {:8.4} {:6.2} {:6.1}",
-            gpst(r.time),
-            g.lat.to_degrees(),
-            g.lon.to_degrees(),
-            g.height,
-            q,
-            r.used,
-            c[(1, 1)].max(0.0).sqrt(),
-            c[(0, 0)].max(0.0).sqrt(),
-            c[(2, 2)].max(0.0).sqrt(),
-            signed_sqrt(c[(1, 0)]),
-            signed_sqrt(c[(0, 2)]),
-            signed_sqrt(c[(2, 1)]),
-            0.0,
-            0.0
-        );
-    }
     s
 }
 
-/// The `.pos` text of an initial-fix run ([`pos_lines`] of its fixes, `dlepvt baseline`).
+/// One `.pos` line of a fix made in `mode`: GPST, latitude/longitude (deg), ellipsoidal height
+/// (m), Q (5 single, 4 DGPS), satellites used, formal standard deviations and covariances (m)
+/// in RTKLIB's sdn/sde/sdu/sdne/sdeu/sdun form.
+pub fn pos_line(mode: Mode, r: &PosRecord) -> String {
+    let q = match mode {
+        Mode::SingleDifferenced => 4,
+        Mode::Undifferenced => 5,
+    };
+    let g = ecef_to_geodetic(&r.pos);
+    let c = enu_covariance(&r.covariance, &g);
+    format!(
+        "{}   {:13.9} {:14.9} {:10.4} {:3} {:3} {:8.4} {:8.4} {:8.4} {:8.4} {:8.4} {:8.4} {:6.2} {:6.1}\n",
+        gpst(r.time),
+        g.lat.to_degrees(),
+        g.lon.to_degrees(),
+        g.height,
+        q,
+        r.used,
+        c[(1, 1)].max(0.0).sqrt(),
+        c[(0, 0)].max(0.0).sqrt(),
+        c[(2, 2)].max(0.0).sqrt(),
+        signed_sqrt(c[(1, 0)]),
+        signed_sqrt(c[(0, 2)]),
+        signed_sqrt(c[(2, 1)]),
+        0.0,
+        0.0
+    )
+}
+
+/// The `.pos` header of `dlepvt baseline`'s fixes of `scenario_name`.
+pub fn baseline_pos_header(scenario_name: &str, mode: Mode, elevation_mask_deg: f64) -> String {
+    pos_header(&PosHeader { program: "dlepvt baseline", scenario: scenario_name, mode, elevation_mask_deg })
+}
+
+/// The `.pos` record of an initial fix.
+pub fn initial_fix_record(fix: &InitialFix) -> PosRecord {
+    PosRecord { time: fix.time, pos: fix.pvt.pos, covariance: fix.pvt.pos_covariance, used: fix.pvt.sats.iter().filter(|s| s.used).count() }
+}
+
+/// The `.pos` text of an initial-fix run (`dlepvt baseline`).
 pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f64) -> String {
-    let header = PosHeader { program: "dlepvt baseline", scenario: scenario_name, mode: run.mode, elevation_mask_deg };
-    let records = run.epochs.iter().filter_map(|e| e.result.as_ref().ok()).map(|fix| PosRecord {
-        time: fix.time,
-        pos: fix.pvt.pos,
-        covariance: fix.pvt.pos_covariance,
-        used: fix.pvt.sats.iter().filter(|s| s.used).count(),
-    });
-    pos_lines(&header, records)
+    let lines = run.epochs.iter().filter_map(|e| e.result.as_ref().ok()).map(|fix| pos_line(run.mode, &initial_fix_record(fix)));
+    lines.fold(baseline_pos_header(scenario_name, run.mode, elevation_mask_deg), |s, l| s + &l)
 }
 
 /// The `.pos` text of one evaluated scenario's fixes: DLE-PVT's, or the reference fit's when
@@ -141,43 +155,45 @@ pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool,
     pos_lines(&header, records)
 }
 
-/// The CSV text of a run: one row per rover epoch, with the failure reason where there is
-/// no fix. Columns: `gps_week,tow,status,lat_deg,lon_deg,height_m,x_m,y_m,z_m,vx_mps,vy_mps,
-/// vz_mps,sats_used,err_3d_m,err_h_m`.
+/// The header of [`csv_text`]: one row per rover epoch, with the failure reason where there is
+/// no fix.
+pub const CSV_HEADER: &str = "gps_week,tow,status,lat_deg,lon_deg,height_m,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,sats_used,err_3d_m,err_h_m\n";
+
+/// The CSV text of a run: [`CSV_HEADER`], then one [`csv_line`] per rover epoch.
 pub fn csv_text(run: &InitialFixRun) -> String {
-    let mut s = String::from("gps_week,tow,status,lat_deg,lon_deg,height_m,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,sats_used,err_3d_m,err_h_m\n");
-    for e in &run.epochs {
-        match &e.result {
-            Ok(fix) => {
-                let g = ecef_to_geodetic(&fix.pvt.pos);
-                let p = fix.pvt.pos;
-                let v = fix.pvt.velocity.map(|(v, _)| format!("{:.4},{:.4},{:.4}", v.x, v.y, v.z)).unwrap_or_else(|| ",,".into());
-                let err = e.error.map(|x| format!("{:.4},{:.4}", x.d3, x.horizontal)).unwrap_or_else(|| ",".into());
-                let used = fix.pvt.sats.iter().filter(|s| s.used).count();
-                let _ = writeln!(
-                    s,
-                    "{},{:.4},ok,{:.9},{:.9},{:.4},{:.4},{:.4},{:.4},{v},{used},{err}",
-                    fix.time.week(),
-                    fix.time.tow(),
-                    g.lat.to_degrees(),
-                    g.lon.to_degrees(),
-                    g.height,
-                    p.x,
-                    p.y,
-                    p.z
-                );
-            }
-            Err(f) => {
-                let why = match f {
-                    EpochFailure::NoBase => "no_base_epoch".to_string(),
-                    EpochFailure::InconsistentClock => "inconsistent_clock".to_string(),
-                    EpochFailure::Initial(b) => format!("{:?}", b.solve).replace([' ', ',', '{', '}', ':'], ""),
-                };
-                let _ = writeln!(s, "{},{:.4},{why},,,,,,,,,,,,", e.tag.week(), e.tag.tow());
-            }
+    run.epochs.iter().fold(CSV_HEADER.to_string(), |s, e| s + &csv_line(e))
+}
+
+/// The CSV row of one rover epoch (columns of [`CSV_HEADER`]).
+pub fn csv_line(e: &EpochOutcome) -> String {
+    match &e.result {
+        Ok(fix) => {
+            let g = ecef_to_geodetic(&fix.pvt.pos);
+            let p = fix.pvt.pos;
+            let v = fix.pvt.velocity.map(|(v, _)| format!("{:.4},{:.4},{:.4}", v.x, v.y, v.z)).unwrap_or_else(|| ",,".into());
+            let err = e.error.map(|x| format!("{:.4},{:.4}", x.d3, x.horizontal)).unwrap_or_else(|| ",".into());
+            let used = fix.pvt.sats.iter().filter(|s| s.used).count();
+            format!(
+                "{},{:.4},ok,{:.9},{:.9},{:.4},{:.4},{:.4},{:.4},{v},{used},{err}\n",
+                fix.time.week(),
+                fix.time.tow(),
+                g.lat.to_degrees(),
+                g.lon.to_degrees(),
+                g.height,
+                p.x,
+                p.y,
+                p.z
+            )
+        }
+        Err(f) => {
+            let why = match f {
+                EpochFailure::NoBase => "no_base_epoch".to_string(),
+                EpochFailure::InconsistentClock => "inconsistent_clock".to_string(),
+                EpochFailure::Initial(b) => format!("{:?}", b.solve).replace([' ', ',', '{', '}', ':'], ""),
+            };
+            format!("{},{:.4},{why},,,,,,,,,,,,\n", e.tag.week(), e.tag.tow())
         }
     }
-    s
 }
 
 #[cfg(test)]

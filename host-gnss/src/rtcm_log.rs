@@ -7,7 +7,7 @@
 
 use crate::error::IngestError;
 use crate::rinex::nav::NavData;
-use crate::rinex::obs::ObsFile;
+use crate::rinex::obs::{ObsCounts, ObsFile};
 use crate::text::read_bytes;
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::gnss::time::GpsTime;
@@ -49,7 +49,7 @@ fn complete(epochs: &mut Vec<ObsEpoch>, epoch: Option<ObsEpoch>) {
 pub fn parse_rtcm_log(bytes: &[u8], reference: GpsTime) -> RtcmLog {
     let mut decoder: Box<FrameDecoder<{ 4 * rtcm::MAX_FRAME }>> = Box::new(FrameDecoder::new());
     let mut log = RtcmLog {
-        obs: ObsFile { version: 0.0, epochs: Vec::new(), approx_position: None, other_system_records: 0, records_without_code: 0, event_epochs: 0 },
+        obs: ObsFile { version: 0.0, epochs: Vec::new(), approx_position: None, counts: ObsCounts::default() },
         nav: NavData::default(),
         station: None,
         frames: DecoderStats::default(),

@@ -29,17 +29,21 @@
 //! base (for example simulated drives meant to look like base-less ones).
 
 use crate::error::IngestError;
+use crate::initial_fix_run::{differenced, BaseWindow, EpochSource, InitialFixOptions, ReceiverStreams};
 use crate::rinex::nav::{read_nav, NavData};
-use crate::rinex::obs::{read_obs, ObsFile};
+use crate::rinex::obs::{ObsFile, ObsReader};
 use crate::rtcm_log::{is_rtcm_log, read_rtcm_log};
-use crate::text::read_text;
-use crate::truth::{read_truth, Truth, TruthFormat};
+use crate::text::{read_text, ByteCount};
+use crate::truth::{read_truth, Truth, TruthFile, TruthFormat};
 use crate::ubx_log::{is_ubx_log, read_ubx_log, ReceiverFix};
 use serde::Deserialize;
+use shared_model::gnss::atmosphere::Klobuchar;
 use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
+use shared_model::gnss::observables::ObsEpoch;
 use shared_model::gnss::time::GpsTime;
 use shared_model::Vec3;
 use std::fmt;
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 /// The paper's scenario categories.
@@ -174,57 +178,163 @@ fn llh_point(v: [f64; 3]) -> Vec3 {
     geodetic_to_ecef(&Geodetic { lat: v[0].to_radians(), lon: v[1].to_radians(), height: v[2] })
 }
 
+/// A receiver's observation epochs as a file gives them: a RINEX file read epoch by epoch as
+/// they are used, or a u-blox or RTCM 3 log decoded whole (its navigation data must be known
+/// before its first epoch is processed).
+pub enum ObsSource {
+    /// A RINEX observation file, its header read, with the epoch read ahead for its time.
+    Rinex { reader: Box<ObsReader<Box<dyn BufRead + Send>>>, first: Option<Box<ObsEpoch>> },
+    /// A decoded log.
+    Decoded(ObsFile),
+}
+
+impl ObsSource {
+    /// The time of the first epoch, `None` for a source without epochs.
+    pub fn first_time(&self) -> Option<GpsTime> {
+        match self {
+            ObsSource::Rinex { first, .. } => first.as_ref().map(|e| e.time),
+            ObsSource::Decoded(f) => f.epochs.first().map(|e| e.time),
+        }
+    }
+
+    /// Every epoch, read whole.
+    pub fn into_file(self) -> Result<ObsFile, IngestError> {
+        match self {
+            ObsSource::Rinex { reader, first } => {
+                let mut file = reader.read_all()?;
+                file.epochs.splice(0..0, first.map(|e| *e));
+                Ok(file)
+            }
+            ObsSource::Decoded(file) => Ok(file),
+        }
+    }
+
+    /// The epochs in file order, read as they are taken.
+    pub fn into_epochs(self) -> EpochSource<'static> {
+        match self {
+            ObsSource::Rinex { reader, first } => Box::new(first.map(|e| Ok(*e)).into_iter().chain(*reader)),
+            ObsSource::Decoded(file) => Box::new(file.epochs.into_iter().map(Ok)),
+        }
+    }
+}
+
 /// Observations of a rover or base: a RINEX file, or a u-blox or RTCM 3 log with the
 /// navigation data it carries and the position it states (a NAV-SVIN survey-in, an RTCM
 /// station message).
 struct Observations {
-    obs: ObsFile,
+    obs: ObsSource,
     nav: NavData,
     stated_position: Option<Vec3>,
     receiver_fixes: Vec<ReceiverFix>,
 }
 
-/// Reads `path` by its name ([`is_ubx_log`], [`is_rtcm_log`], else RINEX); `reference` (the
+/// Opens `path` by its name ([`is_ubx_log`], [`is_rtcm_log`], else RINEX); `reference` (the
 /// rover's first epoch) resolves an RTCM log's times.
-fn read_observations(path: &Path, reference: Option<GpsTime>) -> Result<Observations, IngestError> {
+fn open_observations(path: &Path, reference: Option<GpsTime>) -> Result<(Observations, Option<ByteCount>), IngestError> {
     if is_ubx_log(path) {
         let log = read_ubx_log(path)?;
-        return Ok(Observations { obs: log.obs, nav: log.nav, stated_position: log.survey_in, receiver_fixes: log.receiver_fixes });
+        let obs = ObsSource::Decoded(log.obs);
+        return Ok((Observations { obs, nav: log.nav, stated_position: log.survey_in, receiver_fixes: log.receiver_fixes }, None));
     }
     if is_rtcm_log(path) {
         let reference = reference.ok_or_else(|| IngestError::file(path, "an RTCM 3 log can only be a base (its times need the rover's)"))?;
         let log = read_rtcm_log(path, reference)?;
-        return Ok(Observations { obs: log.obs, nav: log.nav, stated_position: log.station, receiver_fixes: Vec::new() });
+        return Ok((Observations { obs: ObsSource::Decoded(log.obs), nav: log.nav, stated_position: log.station, receiver_fixes: Vec::new() }, None));
     }
-    Ok(Observations { obs: read_obs(path)?, nav: NavData::default(), stated_position: None, receiver_fixes: Vec::new() })
+    let (mut reader, count) = ObsReader::open(path)?;
+    let first = reader.next().transpose()?.map(Box::new);
+    Ok((
+        Observations { obs: ObsSource::Rinex { reader: Box::new(reader), first }, nav: NavData::default(), stated_position: None, receiver_fixes: Vec::new() },
+        Some(count),
+    ))
 }
 
 /// Reads a manifest and everything it names.
 pub fn load_scenario(path: &Path) -> Result<Scenario, IngestError> {
+    open_scenario(path)?.load()
+}
+
+/// Opens a manifest for streaming: everything it names read but the observation epochs.
+pub fn open_scenario(path: &Path) -> Result<OpenScenario, IngestError> {
     let manifest = read_manifest(path)?;
-    load_manifest(manifest, path)
+    open_manifest(manifest, path)
 }
 
 /// Loads everything `manifest` names, its paths relative to the folder of `manifest_path`
 /// (where the manifest was read from, or a stand-in such as the working folder's
 /// `command line` for one built from arguments, which error messages then name).
 pub fn load_manifest(manifest: Manifest, manifest_path: &Path) -> Result<Scenario, IngestError> {
+    open_manifest(manifest, manifest_path)?.load()
+}
+
+/// A scenario opened for streaming: the manifest, navigation data, truth and base position
+/// read, the observation epochs still in their files.
+pub struct OpenScenario {
+    /// The manifest.
+    pub manifest: Manifest,
+    /// Where the manifest is.
+    pub manifest_path: PathBuf,
+    /// Rover observations (at least one epoch).
+    pub rover: ObsSource,
+    /// Bytes read of the rover file, when it is streamed (for progress against its size).
+    pub rover_bytes: Option<ByteCount>,
+    /// Size of the rover file (bytes).
+    pub rover_file_size: u64,
+    /// Base observations and surveyed position (m, ECEF), if any.
+    pub base: Option<(ObsSource, Vec3)>,
+    /// Navigation data of all files.
+    pub nav: NavData,
+    /// Ground truth, if any (read or opened as it is used).
+    pub truth: Option<TruthFile>,
+    /// The rover receiver's own fixes (see [`Scenario::receiver_fixes`]).
+    pub receiver_fixes: Vec<ReceiverFix>,
+}
+
+impl OpenScenario {
+    /// The receivers' epochs as streams for `opts` (SD when there is a base and neither the
+    /// options nor the manifest ask for UD), read as the streams are taken. The epochs move
+    /// into the streams: the scenario holds none afterwards.
+    pub fn streams(&mut self, opts: &InitialFixOptions) -> ReceiverStreams<'static> {
+        let take = |source: &mut ObsSource| std::mem::replace(source, ObsSource::Decoded(ObsFile::default())).into_epochs();
+        let differenced = differenced(&self.manifest, opts);
+        ReceiverStreams {
+            rover: take(&mut self.rover),
+            base: self.base.as_mut().filter(|_| differenced).map(|(obs, position)| BaseWindow::new(take(obs), *position)),
+            klobuchar: self.nav.klobuchar.unwrap_or(Klobuchar::DEFAULT),
+        }
+    }
+
+    /// Reads the observation epochs whole.
+    pub fn load(self) -> Result<Scenario, IngestError> {
+        let base = match self.base {
+            None => None,
+            Some((obs, position)) => Some(BaseStation { obs: obs.into_file()?, position }),
+        };
+        let truth = self.truth.as_ref().map(TruthFile::read).transpose()?;
+        let (manifest, manifest_path, nav, receiver_fixes) = (self.manifest, self.manifest_path, self.nav, self.receiver_fixes);
+        Ok(Scenario { manifest, manifest_path, rover: self.rover.into_file()?, base, nav, truth, receiver_fixes })
+    }
+}
+
+/// Opens everything `manifest` names (see [`load_manifest`]), leaving the epochs in their files.
+pub fn open_manifest(manifest: Manifest, manifest_path: &Path) -> Result<OpenScenario, IngestError> {
     let path = manifest_path;
     let dir = path.parent().unwrap_or(Path::new("."));
     let rel = |p: &Path| dir.join(p);
     let rover_path = rel(&manifest.rover);
-    let Observations { obs: rover, mut nav, receiver_fixes, .. } = read_observations(&rover_path, None)?;
-    if rover.epochs.is_empty() {
+    let (Observations { obs: rover, mut nav, receiver_fixes, .. }, rover_bytes) = open_observations(&rover_path, None)?;
+    let Some(rover_start) = rover.first_time() else {
         return Err(IngestError::file(&rover_path, "no observation epochs"));
-    }
+    };
+    let rover_file_size = std::fs::metadata(&rover_path).map_or(0, |m| m.len());
     for n in &manifest.navigation {
         let n = rel(n);
-        nav.merge(if is_rtcm_log(&n) { read_rtcm_log(&n, rover.epochs[0].time)?.nav } else { read_nav(&n)? });
+        nav.merge(if is_rtcm_log(&n) { read_rtcm_log(&n, rover_start)?.nav } else { read_nav(&n)? });
     }
     let base = match &manifest.base {
         None => None,
         Some(b) => {
-            let observed = read_observations(&rel(&b.observations), rover.epochs.first().map(|e| e.time))?;
+            let (observed, _) = open_observations(&rel(&b.observations), Some(rover_start))?;
             nav.merge(observed.nav);
             let position = match (b.position_ecef, b.position_llh, &b.position_file, observed.stated_position) {
                 (Some(xyz), None, None, _) => Vec3::new(xyz[0], xyz[1], xyz[2]),
@@ -236,18 +346,21 @@ pub fn load_manifest(manifest: Manifest, manifest_path: &Path) -> Result<Scenari
                 (None, None, None, Some(stated)) => stated,
                 _ => return Err(IngestError::file(path, "[base] needs exactly one of position_ecef, position_llh, position_file (or a log that states it: a u-blox NAV-SVIN survey-in, an RTCM 1005/1006 station message)")),
             };
-            Some(BaseStation { obs: observed.obs, position })
+            Some((observed.obs, position))
         }
     };
     if nav.ephemerides.is_empty() {
         let logs = if is_ubx_log(&rover_path) { " or the u-blox log's GPS subframes (RXM-SFRBX)" } else { "" };
         return Err(IngestError::file(path, format!("the navigation files{logs} hold no usable ephemeris")));
     }
-    let truth = match &manifest.truth {
-        None => None,
-        Some(t) => Some(read_truth(&rel(&t.path), t.format, t.week, t.time_offset_s, t.is_static)?),
-    };
-    Ok(Scenario { manifest, manifest_path: path.to_path_buf(), rover, base, nav, truth, receiver_fixes })
+    let truth = manifest.truth.as_ref().map(|t| TruthFile {
+        path: rel(&t.path),
+        format: t.format,
+        week: t.week,
+        time_offset_s: t.time_offset_s,
+        is_static: t.is_static,
+    });
+    Ok(OpenScenario { manifest, manifest_path: path.to_path_buf(), rover, rover_bytes, rover_file_size, base, nav, truth, receiver_fixes })
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@
 //! formal one times the run's calibrated factor ([`crate::calibration`]).
 
 use crate::dle_run::{DleEpoch, EpochFixes, ScenarioEval};
-use crate::initial_fix_run::{error_against, InitialFixRun, PositionError};
+use crate::initial_fix_run::{error_against, EpochOutcome, InitialFixRun, PositionError};
 use crate::output::{enu_covariance, utc_iso8601};
 use crate::ubx_log::ReceiverFix;
 use shared_model::fix::initial::Mode;
@@ -137,12 +137,15 @@ pub fn nmea_text(s: &ScenarioEval, inflation: f64) -> String {
 /// The same sentences for every fix of an initial-fix run (`dlepvt baseline`), with its
 /// formal covariance.
 pub fn initial_fix_nmea_text(run: &InitialFixRun) -> String {
+    run.epochs.iter().fold(String::new(), |s, e| s + &initial_fix_nmea(e, run.mode))
+}
+
+/// The sentences of one rover epoch of an initial-fix run made in `mode` (empty without a fix).
+pub fn initial_fix_nmea(e: &EpochOutcome, mode: Mode) -> String {
     let mut out = String::new();
-    for e in &run.epochs {
-        if let Ok(fix) = &e.result {
-            let sats: Vec<SatId> = e.tokens.iter().map(|t| t.sat).collect();
-            push_solution(&mut out, e.tag, &fix.pvt.solution(), &sats, run.mode, 1.0);
-        }
+    if let Ok(fix) = &e.result {
+        let sats: Vec<SatId> = e.tokens.iter().map(|t| t.sat).collect();
+        push_solution(&mut out, e.tag, &fix.pvt.solution(), &sats, mode, 1.0);
     }
     out
 }

@@ -1,8 +1,10 @@
 //! Reading text inputs: plain or gzip-compressed files, fixed-column fields, Fortran numbers.
 
 use crate::error::{IngestError, Problem};
-use std::io::Read;
-use std::path::Path;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// The bytes of `path`, transparently decompressing gzip (detected by its magic bytes, not by
 /// the file name).
@@ -14,6 +16,113 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, IngestError> {
     let mut out = Vec::new();
     flate2::read::MultiGzDecoder::new(bytes.as_slice()).read_to_end(&mut out).map_err(|e| IngestError::file(path, format!("corrupt gzip data: {e}")))?;
     Ok(out)
+}
+
+/// A plain file, or its gzip-decompressed content (detected by its magic bytes), read
+/// buffered; [`ByteCount`] tells how many bytes of the file itself were read, the flag whether
+/// it is gzip.
+pub fn open_buffered(path: &Path) -> Result<(Box<dyn BufRead + Send>, ByteCount, bool), IngestError> {
+    let file = std::fs::File::open(path).map_err(|e| IngestError::file(path, format!("cannot read: {e}")))?;
+    let count = ByteCount::default();
+    let mut plain = BufReader::new(Counting { inner: file, count: count.clone() });
+    let magic = plain.fill_buf().map_err(|e| IngestError::file(path, format!("cannot read: {e}")))?;
+    if magic.starts_with(&[0x1f, 0x8b]) {
+        Ok((Box::new(BufReader::new(flate2::bufread::MultiGzDecoder::new(plain))), count, true))
+    } else {
+        Ok((Box::new(plain), count, false))
+    }
+}
+
+/// Bytes read so far of a file opened by [`open_buffered`] (shared with its reader).
+#[derive(Debug, Clone, Default)]
+pub struct ByteCount(Arc<AtomicU64>);
+
+impl ByteCount {
+    /// Bytes of the file read so far.
+    pub fn get(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// A reader that adds what it reads to a [`ByteCount`].
+struct Counting<R> {
+    inner: R,
+    count: ByteCount,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.count.0.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+/// The lines of a text, one at a time and without their endings (`\n` or `\r\n`, as
+/// [`str::lines`] splits them), numbered from 1: the streaming readers' input.
+pub struct TextLines<R> {
+    path: PathBuf,
+    reader: R,
+    gzip: bool,
+    bytes: Vec<u8>,
+    line: String,
+    number: usize,
+}
+
+impl TextLines<Box<dyn BufRead + Send>> {
+    /// The lines of the file at `path` (plain or gzip, [`open_buffered`]).
+    pub fn open(path: &Path) -> Result<(Self, ByteCount), IngestError> {
+        let (reader, count, gzip) = open_buffered(path)?;
+        Ok((TextLines::new(path, reader, gzip), count))
+    }
+}
+
+impl<R: BufRead> TextLines<R> {
+    /// The lines `reader` gives (`path` names it in errors; `gzip`: its bytes are decompressed
+    /// ones, so a read error means corrupt gzip data).
+    pub fn new(path: &Path, reader: R, gzip: bool) -> Self {
+        TextLines { path: path.to_path_buf(), reader, gzip, bytes: Vec::new(), line: String::new(), number: 0 }
+    }
+
+    /// The file's path, for error messages.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The number of the last line read (1-based; 0 before the first): after the end, the
+    /// number of lines in the text.
+    pub fn number(&self) -> usize {
+        self.number
+    }
+
+    /// The next line, `None` at the end of the text.
+    pub fn next_line(&mut self) -> Result<Option<&str>, IngestError> {
+        self.bytes.clear();
+        let n = self.reader.read_until(b'\n', &mut self.bytes).map_err(|e| {
+            let what = if self.gzip { "corrupt gzip data" } else { "cannot read" };
+            IngestError::file(&self.path, format!("{what}: {e}"))
+        })?;
+        if n == 0 {
+            return Ok(None);
+        }
+        self.number += 1;
+        if self.bytes.last() == Some(&b'\n') {
+            self.bytes.pop();
+            if self.bytes.last() == Some(&b'\r') {
+                self.bytes.pop();
+            }
+        }
+        self.line.clear();
+        let text = std::str::from_utf8(&self.bytes)
+            .map_err(|e| IngestError::at(&self.path, self.number, format!("not text (invalid UTF-8 at byte {} of the line)", e.valid_up_to())))?;
+        self.line.push_str(text);
+        Ok(Some(&self.line))
+    }
+
+    /// The next line as an owned string.
+    pub fn next_owned(&mut self) -> Result<Option<String>, IngestError> {
+        Ok(self.next_line()?.map(str::to_string))
+    }
 }
 
 /// The whole text of `path` ([`read_bytes`]: plain or gzip).

@@ -2,12 +2,14 @@
 //! of the shared data sets or from a generic CSV, and interpolated to epoch times.
 
 use crate::error::IngestError;
-use crate::text::{parse_real, read_text};
+use crate::text::{parse_real, read_text, TextLines};
+use crate::time_window::{TimeWindow, Timed};
 use serde::Deserialize;
 use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
 use shared_model::gnss::time::GpsTime;
 use shared_model::Vec3;
-use std::path::Path;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
 
 /// File formats of ground truth.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -62,30 +64,109 @@ impl Truth {
             Truth::Track(s) => s,
         };
         let idx = samples.partition_point(|s| s.time.diff(t) < 0.0);
-        let after = samples.get(idx);
-        let before = idx.checked_sub(1).and_then(|i| samples.get(i));
-        match (before, after) {
-            (Some(a), Some(b)) => {
-                let span = b.time.diff(a.time);
-                if span > MAX_INTERPOLATION_GAP_S {
-                    return None;
-                }
-                if span <= 0.0 {
-                    return Some(b.pos);
-                }
-                let f = t.diff(a.time) / span;
-                Some(a.pos + (b.pos - a.pos) * f)
-            }
-            (None, Some(b)) if b.time.diff(t).abs() <= END_TOLERANCE_S => Some(b.pos),
-            (Some(a), None) if t.diff(a.time).abs() <= END_TOLERANCE_S => Some(a.pos),
-            _ => None,
-        }
+        interpolate([idx.checked_sub(1).and_then(|i| samples.get(i)), samples.get(idx)], t)
     }
 
     /// Whether the truth is one static point.
     pub fn is_static(&self) -> bool {
         matches!(self, Truth::Static(_))
     }
+}
+
+/// The position at `t` from the last sample before it and the first at or after it (see
+/// [`Truth::at`]).
+fn interpolate(around: [Option<&TruthSample>; 2], t: GpsTime) -> Option<Vec3> {
+    match around {
+        [Some(a), Some(b)] => {
+            let span = b.time.diff(a.time);
+            if span > MAX_INTERPOLATION_GAP_S {
+                return None;
+            }
+            if span <= 0.0 {
+                return Some(b.pos);
+            }
+            let f = t.diff(a.time) / span;
+            Some(a.pos + (b.pos - a.pos) * f)
+        }
+        [None, Some(b)] if b.time.diff(t).abs() <= END_TOLERANCE_S => Some(b.pos),
+        [Some(a), None] if t.diff(a.time).abs() <= END_TOLERANCE_S => Some(a.pos),
+        _ => None,
+    }
+}
+
+impl Timed for TruthSample {
+    fn time(&self) -> GpsTime {
+        self.time
+    }
+}
+
+/// Samples of a trajectory file in file order, read as they are taken.
+pub type TruthSource = Box<dyn Iterator<Item = Result<TruthSample, IngestError>> + Send>;
+
+/// Truth samples beyond the asked time that the stream reads before it interpolates (a file
+/// may be out of time order by this many places), and behind it that it keeps.
+const TRUTH_WINDOW: usize = 64;
+
+/// Ground truth read as the epochs' time advances: a static point, or a trajectory file's
+/// samples in a [`TimeWindow`] (its answers equal [`Truth::at`] of the whole file).
+pub enum TruthStream {
+    /// One point, valid at every epoch.
+    Static(Vec3),
+    /// The samples around the time last asked for.
+    Track(TimeWindow<TruthSample, TruthSource>),
+}
+
+impl TruthStream {
+    /// The reference position at `t` ([`Truth::at`]); times should not step back by more
+    /// than [`TRUTH_WINDOW`] samples.
+    pub fn at(&mut self, t: GpsTime) -> Result<Option<Vec3>, IngestError> {
+        match self {
+            TruthStream::Static(p) => Ok(Some(*p)),
+            TruthStream::Track(window) => Ok(interpolate(window.around(t)?, t)),
+        }
+    }
+}
+
+/// A manifest's truth file and how to read it (the arguments of [`read_truth`]).
+#[derive(Debug, Clone)]
+pub struct TruthFile {
+    /// The file.
+    pub path: PathBuf,
+    /// Its format.
+    pub format: TruthFormat,
+    /// GPS week for formats with seconds of week only.
+    pub week: Option<i32>,
+    /// Seconds added to the file's times.
+    pub time_offset_s: f64,
+    /// Average the samples into one static point.
+    pub is_static: bool,
+}
+
+impl TruthFile {
+    /// The whole file ([`read_truth`]).
+    pub fn read(&self) -> Result<Truth, IngestError> {
+        read_truth(&self.path, self.format, self.week, self.time_offset_s, self.is_static)
+    }
+
+    /// The file for streaming ([`open_truth`]).
+    pub fn open(&self) -> Result<TruthStream, IngestError> {
+        open_truth(&self.path, self.format, self.week, self.time_offset_s, self.is_static)
+    }
+}
+
+/// Opens ground truth for streaming (the arguments of [`read_truth`]): a static point or a
+/// file averaged into one is read whole, a trajectory sample by sample.
+pub fn open_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offset_s: f64, is_static: bool) -> Result<TruthStream, IngestError> {
+    if format == TruthFormat::LlhPoint || is_static {
+        return match read_truth(path, format, week, time_offset_s, is_static)? {
+            Truth::Static(p) => Ok(TruthStream::Static(p)),
+            Truth::Track(_) => Err(IngestError::file(path, "expected one point")),
+        };
+    }
+    let mut samples = TruthSamples::open(path, format, week, time_offset_s)?;
+    let first = samples.next().transpose()?.ok_or_else(|| IngestError::file(path, "no ground-truth samples"))?;
+    let source: TruthSource = Box::new(std::iter::once(Ok(first)).chain(samples));
+    Ok(TruthStream::Track(TimeWindow::new(source, TRUTH_WINDOW, TRUTH_WINDOW)))
 }
 
 fn llh(lat: f64, lon: f64, h: f64) -> Vec3 {
@@ -96,50 +177,14 @@ fn llh(lat: f64, lon: f64, h: f64) -> Vec3 {
 /// that carry only seconds. With `is_static`, a trajectory file is averaged into one point
 /// (a surveyed static antenna whose file covers only part of the data).
 pub fn read_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offset_s: f64, is_static: bool) -> Result<Truth, IngestError> {
-    let text = read_text(path)?;
-    let need_week = || week.ok_or_else(|| IngestError::file(path, "this truth format needs `week` in the manifest"));
-    let mut samples = Vec::new();
-    let numbers = |line: &str, i: usize, sep: &dyn Fn(char) -> bool| -> Result<Vec<f64>, IngestError> {
-        line.split(sep).filter(|f| !f.trim().is_empty()).map(|f| parse_real(f).map(|v| v.unwrap_or(0.0)).map_err(|p| IngestError::at(path, i + 1, p))).collect()
-    };
-    let comma = |c: char| c == ',';
-    let space = |c: char| c.is_whitespace();
-    let short = |i: usize, n: usize| IngestError::at(path, i + 1, format!("expected at least {n} columns"));
-    match format {
-        TruthFormat::LlhPoint => {
-            let (i, line) = text.lines().enumerate().find(|(_, l)| !l.trim().is_empty()).ok_or_else(|| IngestError::file(path, "empty truth file"))?;
-            let v = numbers(line, i, &space)?;
-            let [lat, lon, h] = v[..] else { return Err(short(i, 3)) };
-            return Ok(Truth::Static(llh(lat, lon, h)));
-        }
-        TruthFormat::UcrCsv => {
-            let w = need_week()?;
-            for (i, line) in text.lines().enumerate().skip(1).filter(|(_, l)| !l.trim().is_empty()) {
-                let v = numbers(line, i, &comma)?;
-                let (Some(t), Some(x), Some(y), Some(z)) = (v.get(1), v.get(2), v.get(3), v.get(4)) else { return Err(short(i, 5)) };
-                samples.push(TruthSample { time: GpsTime::new(w, t + time_offset_s), pos: Vec3::new(*x, *y, *z) });
-            }
-        }
-        TruthFormat::Librsf => {
-            let w = need_week()?;
-            for (i, line) in text.lines().enumerate().filter(|(_, l)| l.starts_with("point3")) {
-                let v = numbers(line.trim_start_matches("point3"), i, &space)?;
-                let [t, x, y, z, ..] = v[..] else { return Err(short(i, 5)) };
-                samples.push(TruthSample { time: GpsTime::new(w, t + time_offset_s), pos: Vec3::new(x, y, z) });
-            }
-        }
-        TruthFormat::TowLatLonCsv => {
-            let w = need_week()?;
-            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                let v = numbers(line, i, &comma)?;
-                let [t, _, lat, lon, h, ..] = v[..] else { return Err(short(i, 5)) };
-                samples.push(TruthSample { time: GpsTime::new(w, t + time_offset_s), pos: llh(lat, lon, h) });
-            }
-        }
-        TruthFormat::Csv => samples = read_named_csv(path, &text, time_offset_s, TimeColumns::WeekTow)?,
-        TruthFormat::Gsdc2021 => samples = read_named_csv(path, &text, time_offset_s, TimeColumns::MillisSinceGpsEpoch)?,
-        TruthFormat::Gsdc2022 => samples = read_named_csv(path, &text, time_offset_s, TimeColumns::UnixMillisUtc)?,
+    if format == TruthFormat::LlhPoint {
+        let text = read_text(path)?;
+        let (i, line) = text.lines().enumerate().find(|(_, l)| !l.trim().is_empty()).ok_or_else(|| IngestError::file(path, "empty truth file"))?;
+        let v = numbers(path, i + 1, line, &char::is_whitespace)?;
+        let [lat, lon, h] = v[..] else { return Err(too_short(path, i + 1, 3)) };
+        return Ok(Truth::Static(llh(lat, lon, h)));
     }
+    let mut samples = TruthSamples::open(path, format, week, time_offset_s)?.collect::<Result<Vec<_>, _>>()?;
     if samples.is_empty() {
         return Err(IngestError::file(path, "no ground-truth samples"));
     }
@@ -151,8 +196,104 @@ pub fn read_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offs
     Ok(Truth::Track(samples))
 }
 
+/// The numbers of `line` (line `n` of `path`) split at `sep`, blank fields left out.
+fn numbers(path: &Path, n: usize, line: &str, sep: &dyn Fn(char) -> bool) -> Result<Vec<f64>, IngestError> {
+    line.split(sep).filter(|f| !f.trim().is_empty()).map(|f| parse_real(f).map(|v| v.unwrap_or(0.0)).map_err(|p| IngestError::at(path, n, p))).collect()
+}
+
+fn too_short(path: &Path, n: usize, columns: usize) -> IngestError {
+    IngestError::at(path, n, format!("expected at least {columns} columns"))
+}
+
+/// How the lines of a trajectory file give samples.
+enum Layout {
+    /// [`TruthFormat::UcrCsv`] in `week` (its first line is a header).
+    Ucr(i32),
+    /// [`TruthFormat::Librsf`] in `week`.
+    Librsf(i32),
+    /// [`TruthFormat::TowLatLonCsv`] in `week`.
+    TowLatLon(i32),
+    /// A CSV with named columns (header read).
+    Named(NamedColumns),
+}
+
+/// The samples of a trajectory file (every format but [`TruthFormat::LlhPoint`]) in file
+/// order, one line at a time. After an error it yields nothing more.
+struct TruthSamples {
+    lines: TextLines<Box<dyn BufRead + Send>>,
+    layout: Layout,
+    time_offset_s: f64,
+    failed: bool,
+}
+
+impl TruthSamples {
+    fn open(path: &Path, format: TruthFormat, week: Option<i32>, time_offset_s: f64) -> Result<Self, IngestError> {
+        let (mut lines, _) = TextLines::open(path)?;
+        let need_week = || week.ok_or_else(|| IngestError::file(path, "this truth format needs `week` in the manifest"));
+        let layout = match format {
+            TruthFormat::UcrCsv => {
+                let week = need_week()?;
+                lines.next_line()?;
+                Layout::Ucr(week)
+            }
+            TruthFormat::Librsf => Layout::Librsf(need_week()?),
+            TruthFormat::TowLatLonCsv => Layout::TowLatLon(need_week()?),
+            TruthFormat::Csv => Layout::Named(NamedColumns::read(&mut lines, TimeColumns::WeekTow)?),
+            TruthFormat::Gsdc2021 => Layout::Named(NamedColumns::read(&mut lines, TimeColumns::MillisSinceGpsEpoch)?),
+            TruthFormat::Gsdc2022 => Layout::Named(NamedColumns::read(&mut lines, TimeColumns::UnixMillisUtc)?),
+            TruthFormat::LlhPoint => return Err(IngestError::file(path, "a single point is not a trajectory")),
+        };
+        Ok(TruthSamples { lines, layout, time_offset_s, failed: false })
+    }
+
+    /// The next sample, `None` at the end of the file.
+    fn next_sample(&mut self) -> Result<Option<TruthSample>, IngestError> {
+        while let Some(line) = self.lines.next_owned()? {
+            let (path, n) = (self.lines.path(), self.lines.number());
+            let blank = line.trim().is_empty();
+            let sample = match &self.layout {
+                Layout::Ucr(_) | Layout::TowLatLon(_) | Layout::Named(_) if blank => continue,
+                Layout::Ucr(week) => {
+                    let v = numbers(path, n, &line, &|c| c == ',')?;
+                    let (Some(t), Some(x), Some(y), Some(z)) = (v.get(1), v.get(2), v.get(3), v.get(4)) else { return Err(too_short(path, n, 5)) };
+                    TruthSample { time: GpsTime::new(*week, t + self.time_offset_s), pos: Vec3::new(*x, *y, *z) }
+                }
+                Layout::Librsf(week) => {
+                    if !line.starts_with("point3") {
+                        continue;
+                    }
+                    let v = numbers(path, n, line.trim_start_matches("point3"), &char::is_whitespace)?;
+                    let [t, x, y, z, ..] = v[..] else { return Err(too_short(path, n, 5)) };
+                    TruthSample { time: GpsTime::new(*week, t + self.time_offset_s), pos: Vec3::new(x, y, z) }
+                }
+                Layout::TowLatLon(week) => {
+                    let v = numbers(path, n, &line, &|c| c == ',')?;
+                    let [t, _, lat, lon, h, ..] = v[..] else { return Err(too_short(path, n, 5)) };
+                    TruthSample { time: GpsTime::new(*week, t + self.time_offset_s), pos: llh(lat, lon, h) }
+                }
+                Layout::Named(columns) => columns.sample(path, n, &line, self.time_offset_s)?,
+            };
+            return Ok(Some(sample));
+        }
+        Ok(None)
+    }
+}
+
+impl Iterator for TruthSamples {
+    type Item = Result<TruthSample, IngestError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let next = self.next_sample();
+        self.failed = next.is_err();
+        next.transpose()
+    }
+}
+
 /// How a named-column CSV gives time.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq, Eq)]
 enum TimeColumns {
     /// `gps_week` and `tow` (s).
     WeekTow,
@@ -165,42 +306,60 @@ enum TimeColumns {
 /// Seconds from the Unix epoch to the GPS epoch (1980-01-06, UTC = GPS then).
 const UNIX_TO_GPS_EPOCH_S: f64 = 315_964_800.0;
 
-/// A CSV whose header names its columns (any order, case-insensitive, other columns ignored):
-/// time as given by `time`, position as `lat,lon,h` (also GSDC's names; degrees, metres) or
-/// `x,y,z` (ECEF metres).
-fn read_named_csv(path: &Path, text: &str, time_offset_s: f64, time: TimeColumns) -> Result<Vec<TruthSample>, IngestError> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines.next().ok_or_else(|| IngestError::file(path, "empty truth file"))?;
-    let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
-    let col = |candidates: &[&str]| candidates.iter().find_map(|n| names.iter().position(|c| c == n));
-    let time_cols: Vec<usize> = match time {
-        TimeColumns::WeekTow => [col(&["gps_week"]), col(&["tow"])].into_iter().flatten().collect(),
-        TimeColumns::MillisSinceGpsEpoch => col(&["millissincegpsepoch"]).into_iter().collect(),
-        TimeColumns::UnixMillisUtc => col(&["unixtimemillis"]).into_iter().collect(),
-    };
-    let needed = if matches!(time, TimeColumns::WeekTow) { 2 } else { 1 };
-    if time_cols.len() != needed {
-        return Err(IngestError::at(path, 1, "header must name the time columns (gps_week,tow / millisSinceGpsEpoch / UnixTimeMillis)"));
+/// The columns of a CSV whose header names them (any order, case-insensitive, other columns
+/// ignored): time as given by `time`, position as `lat,lon,h` (also GSDC's names; degrees,
+/// metres) or `x,y,z` (ECEF metres).
+struct NamedColumns {
+    time: TimeColumns,
+    time_columns: Vec<usize>,
+    geodetic: bool,
+    position_columns: [usize; 3],
+}
+
+impl NamedColumns {
+    /// Reads the header, the first non-blank line of `lines`.
+    fn read<R: BufRead>(lines: &mut TextLines<R>, time: TimeColumns) -> Result<Self, IngestError> {
+        let header = loop {
+            match lines.next_line()? {
+                Some(l) if l.trim().is_empty() => continue,
+                Some(l) => break l.to_string(),
+                None => return Err(IngestError::file(lines.path(), "empty truth file")),
+            }
+        };
+        let path = lines.path();
+        let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
+        let col = |candidates: &[&str]| candidates.iter().find_map(|n| names.iter().position(|c| c == n));
+        let time_columns: Vec<usize> = match time {
+            TimeColumns::WeekTow => [col(&["gps_week"]), col(&["tow"])].into_iter().flatten().collect(),
+            TimeColumns::MillisSinceGpsEpoch => col(&["millissincegpsepoch"]).into_iter().collect(),
+            TimeColumns::UnixMillisUtc => col(&["unixtimemillis"]).into_iter().collect(),
+        };
+        let needed = if matches!(time, TimeColumns::WeekTow) { 2 } else { 1 };
+        if time_columns.len() != needed {
+            return Err(IngestError::at(path, 1, "header must name the time columns (gps_week,tow / millisSinceGpsEpoch / UnixTimeMillis)"));
+        }
+        let lat = col(&["lat", "latdeg", "latitudedegrees"]);
+        let lon = col(&["lon", "lngdeg", "longitudedegrees"]);
+        let h = col(&["h", "heightabovewgs84ellipsoidm", "altitudemeters"]);
+        let (geodetic, position_columns) = match (lat, lon, h, col(&["x"]), col(&["y"]), col(&["z"])) {
+            (Some(a), Some(b), Some(c), _, _, _) => (true, [a, b, c]),
+            (_, _, _, Some(a), Some(b), Some(c)) => (false, [a, b, c]),
+            _ => return Err(IngestError::at(path, 1, "header must name lat,lon,h or x,y,z")),
+        };
+        Ok(NamedColumns { time, time_columns, geodetic, position_columns })
     }
-    let lat = col(&["lat", "latdeg", "latitudedegrees"]);
-    let lon = col(&["lon", "lngdeg", "longitudedegrees"]);
-    let h = col(&["h", "heightabovewgs84ellipsoidm", "altitudemeters"]);
-    let geodetic = match (lat, lon, h, col(&["x"]), col(&["y"]), col(&["z"])) {
-        (Some(a), Some(b), Some(c), _, _, _) => (true, [a, b, c]),
-        (_, _, _, Some(a), Some(b), Some(c)) => (false, [a, b, c]),
-        _ => return Err(IngestError::at(path, 1, "header must name lat,lon,h or x,y,z")),
-    };
-    let mut out = Vec::new();
-    for (i, line) in lines {
+
+    /// The sample of data line `n`.
+    fn sample(&self, path: &Path, n: usize, line: &str, time_offset_s: f64) -> Result<TruthSample, IngestError> {
         let fields: Vec<&str> = line.split(',').collect();
         let get = |k: usize| -> Result<f64, IngestError> {
-            let f = fields.get(k).ok_or_else(|| IngestError::at(path, i + 1, format!("missing column {}", k + 1)))?;
-            parse_real(f).map_err(|p| IngestError::at(path, i + 1, p))?.ok_or_else(|| IngestError::at(path, i + 1, format!("empty column {}", k + 1)))
+            let f = fields.get(k).ok_or_else(|| IngestError::at(path, n, format!("missing column {}", k + 1)))?;
+            parse_real(f).map_err(|p| IngestError::at(path, n, p))?.ok_or_else(|| IngestError::at(path, n, format!("empty column {}", k + 1)))
         };
-        let [a, b, c] = geodetic.1;
+        let [a, b, c] = self.position_columns;
         let (a, b, c) = (get(a)?, get(b)?, get(c)?);
-        let pos = if geodetic.0 { llh(a, b, c) } else { Vec3::new(a, b, c) };
-        let t = match (time, time_cols.as_slice()) {
+        let pos = if self.geodetic { llh(a, b, c) } else { Vec3::new(a, b, c) };
+        let t = match (self.time, self.time_columns.as_slice()) {
             (TimeColumns::WeekTow, [w, tow]) => GpsTime::new(get(*w)? as i32, get(*tow)?),
             (TimeColumns::MillisSinceGpsEpoch, [ms]) => GpsTime::new(0, get(*ms)? / 1000.0),
             (TimeColumns::UnixMillisUtc, [ms]) => {
@@ -209,9 +368,8 @@ fn read_named_csv(path: &Path, text: &str, time_offset_s: f64, time: TimeColumns
             }
             _ => return Err(IngestError::at(path, 1, "time columns")),
         };
-        out.push(TruthSample { time: t.add_seconds(time_offset_s), pos });
+        Ok(TruthSample { time: t.add_seconds(time_offset_s), pos })
     }
-    Ok(out)
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@
 
 use crate::error::IngestError;
 use crate::rinex::nav::NavData;
-use crate::rinex::obs::ObsFile;
+use crate::rinex::obs::{ObsCounts, ObsFile};
 use crate::text::read_bytes;
 use shared_model::gnss::ephemeris::Ephemeris;
 use shared_model::gnss::geometry::{geodetic_to_ecef, Geodetic};
@@ -113,7 +113,7 @@ pub fn parse_ubx_log(bytes: &[u8]) -> UbxLog {
     let mut decoder: Box<FrameDecoder<BUFFER>> = Box::new(FrameDecoder::new());
     let mut assembler = LnavAssembler::new();
     let mut log = UbxLog {
-        obs: ObsFile { version: 0.0, epochs: Vec::new(), approx_position: None, other_system_records: 0, records_without_code: 0, event_epochs: 0 },
+        obs: ObsFile { version: 0.0, epochs: Vec::new(), approx_position: None, counts: ObsCounts::default() },
         nav: NavData::default(),
         receiver_fixes: Vec::new(),
         survey_in: None,

@@ -34,7 +34,7 @@ fn berlin_excerpt_rinex2_dense_urban_is_solved_every_epoch() {
     assert_eq!(scenario.rover.version, 2.11);
     assert_eq!(scenario.rover.epochs.len(), 150);
     // SBAS records are counted and left out.
-    assert!(scenario.rover.other_system_records > 0);
+    assert!(scenario.rover.counts.other_system_records > 0);
     let run = run_initial_fix(&scenario, &InitialFixOptions::default(), &mut || {});
     let s = summarize(&scenario, &run);
     assert_eq!((s.mode, s.solved), (Mode::Undifferenced, 150));

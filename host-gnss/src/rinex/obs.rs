@@ -7,15 +7,16 @@
 
 use super::{epoch_calendar, sat_id, TimeScale};
 use crate::error::{IngestError, Problem};
-use crate::text::{column, parse_int, parse_real, read_text};
+use crate::text::{column, parse_int, parse_real, ByteCount, TextLines};
 use shared_model::gnss::observables::{ObsEpoch, Observation};
 use shared_model::gnss::satellite::Constellation;
 use shared_model::Vec3;
 use std::collections::HashMap;
-use std::path::Path;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
 
 /// Everything read from an observation file.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ObsFile {
     /// RINEX version from the header (0 for a u-blox log).
     pub version: f64,
@@ -23,6 +24,13 @@ pub struct ObsFile {
     pub epochs: Vec<ObsEpoch>,
     /// Header `APPROX POSITION XYZ`, when non-zero.
     pub approx_position: Option<Vec3>,
+    /// What the file held that DLE-PVT does not use.
+    pub counts: ObsCounts,
+}
+
+/// Records and epochs of an observation file that DLE-PVT does not use.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ObsCounts {
     /// Satellite records of systems DLE-PVT does not use (SBAS, QZSS, IRNSS).
     pub other_system_records: usize,
     /// Satellite records without a main-frequency pseudorange.
@@ -64,7 +72,6 @@ struct Header {
     v2_ntypes: usize,
     scale: TimeScale,
     approx_position: Option<Vec3>,
-    body_start: usize,
 }
 
 fn parse_header(path: &Path, lines: &[&str]) -> Result<Header, IngestError> {
@@ -146,7 +153,7 @@ fn parse_header(path: &Path, lines: &[&str]) -> Result<Header, IngestError> {
                         }
                     }
                 }
-                return Ok(Header { version, signals, ntypes, v2_ntypes: v2_count, scale, approx_position, body_start: i + 1 });
+                return Ok(Header { version, signals, ntypes, v2_ntypes: v2_count, scale, approx_position });
             }
             _ => {}
         }
@@ -154,33 +161,167 @@ fn parse_header(path: &Path, lines: &[&str]) -> Result<Header, IngestError> {
     Err(IngestError::file(path, "no END OF HEADER line"))
 }
 
-/// Reads a RINEX 2.11 or 3.x observation file (plain or gzip).
+/// Reads a whole RINEX 2.11 or 3.x observation file (plain or gzip).
 pub fn read_obs(path: &Path) -> Result<ObsFile, IngestError> {
-    parse_obs(path, &read_text(path)?)
+    ObsReader::open(path)?.0.read_all()
 }
 
 /// Parses the `text` of a RINEX observation file (`path` names it in errors).
 pub fn parse_obs(path: &Path, text: &str) -> Result<ObsFile, IngestError> {
-    let lines: Vec<&str> = text.lines().collect();
-    let header = parse_header(path, &lines)?;
-    let mut out = ObsFile {
-        version: header.version,
-        epochs: Vec::new(),
-        approx_position: header.approx_position,
-        other_system_records: 0,
-        records_without_code: 0,
-        event_epochs: 0,
-    };
-    let mut i = header.body_start;
-    while i < lines.len() {
-        let line = lines[i];
-        if line.trim().is_empty() {
-            i += 1;
-            continue;
-        }
-        i = if header.version >= 3.0 { read_epoch_v3(path, &lines, i, &header, &mut out)? } else { read_epoch_v2(path, &lines, i, &header, &mut out)? };
+    ObsReader::new(TextLines::new(path, text.as_bytes(), false))?.read_all()
+}
+
+/// A RINEX 2.11 or 3.x observation file read epoch by epoch: the header when opened, then one
+/// [`ObsEpoch`] per data epoch in file order (event epochs skipped and counted), holding one
+/// epoch's lines at a time. After an error it yields nothing more.
+pub struct ObsReader<R> {
+    path: PathBuf,
+    lines: TextLines<R>,
+    header: Header,
+    counts: ObsCounts,
+    failed: bool,
+}
+
+impl ObsReader<Box<dyn BufRead + Send>> {
+    /// Opens `path` (plain or gzip) and reads its header; the count follows the bytes read.
+    pub fn open(path: &Path) -> Result<(Self, ByteCount), IngestError> {
+        let (lines, count) = TextLines::open(path)?;
+        Ok((ObsReader::new(lines)?, count))
     }
-    Ok(out)
+}
+
+impl<R: BufRead> ObsReader<R> {
+    /// Reads the header from `lines`.
+    pub fn new(mut lines: TextLines<R>) -> Result<Self, IngestError> {
+        let path = lines.path().to_path_buf();
+        let mut header_lines = Vec::new();
+        while let Some(line) = lines.next_owned()? {
+            let end = column(&line, 60, 20).trim() == "END OF HEADER";
+            header_lines.push(line);
+            if end {
+                break;
+            }
+        }
+        let refs: Vec<&str> = header_lines.iter().map(String::as_str).collect();
+        let header = parse_header(&path, &refs)?;
+        Ok(ObsReader { path, lines, header, counts: ObsCounts::default(), failed: false })
+    }
+
+    /// The header's RINEX version.
+    pub fn version(&self) -> f64 {
+        self.header.version
+    }
+
+    /// What the epochs read so far held that DLE-PVT does not use.
+    pub fn counts(&self) -> ObsCounts {
+        self.counts
+    }
+
+    /// The rest of the file, whole.
+    pub fn read_all(mut self) -> Result<ObsFile, IngestError> {
+        let mut epochs = Vec::new();
+        while let Some(epoch) = self.next_epoch()? {
+            epochs.push(epoch);
+        }
+        Ok(ObsFile { version: self.header.version, epochs, approx_position: self.header.approx_position, counts: self.counts })
+    }
+
+    /// The next data epoch, `None` at the end of the file.
+    fn next_epoch(&mut self) -> Result<Option<ObsEpoch>, IngestError> {
+        while let Some(line) = self.lines.next_owned()? {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let epoch = if self.header.version >= 3.0 { self.read_epoch_v3(&line)? } else { self.read_epoch_v2(&line)? };
+            if epoch.is_some() {
+                return Ok(epoch);
+            }
+        }
+        Ok(None)
+    }
+
+    /// Passes the `n` special lines of an event epoch (flags 2-6).
+    fn skip_event(&mut self, n: usize) -> Result<Option<ObsEpoch>, IngestError> {
+        self.counts.event_epochs += 1;
+        for _ in 0..n {
+            if self.lines.next_line()?.is_none() {
+                break;
+            }
+        }
+        Ok(None)
+    }
+
+    fn read_epoch_v3(&mut self, line: &str) -> Result<Option<ObsEpoch>, IngestError> {
+        let (path, line_no) = (&self.path, self.lines.number());
+        if !line.starts_with('>') {
+            return Err(IngestError::at(path, line_no, "expected an epoch line starting with '>'"));
+        }
+        let (flag, n) = flag_and_count(path, line_no, line, 31, 32)?;
+        if flag >= 2 {
+            return self.skip_event(n);
+        }
+        let time = epoch_calendar(column(line, 2, 27), 4, self.header.scale).map_err(|p| IngestError::at(path, line_no, p))?;
+        let mut epoch = ObsEpoch::new(time);
+        for k in 0..n {
+            let Some(rec) = self.lines.next_line()? else {
+                return Err(IngestError::at(path, self.lines.number(), format!("epoch announces {n} satellites, file ends after {k}")));
+            };
+            let sys = column(rec, 0, 1).chars().next().unwrap_or(' ');
+            let count = self.header.ntypes.get(&sys).copied().unwrap_or(0);
+            let values = |idx: usize| if idx < count { obs_value(rec, 3 + 16 * idx) } else { Ok(None) };
+            push_record(&mut self.counts, &mut epoch, column(rec, 0, 3), &values, &self.header).map_err(|p| IngestError::at(path, self.lines.number(), p))?;
+        }
+        Ok(Some(epoch))
+    }
+
+    fn read_epoch_v2(&mut self, line: &str) -> Result<Option<ObsEpoch>, IngestError> {
+        let (path, line_no) = (&self.path, self.lines.number());
+        let (flag, n) = flag_and_count(path, line_no, line, 28, 29)?;
+        if flag >= 2 {
+            return self.skip_event(n);
+        }
+        let time = epoch_calendar(column(line, 1, 25), 2, self.header.scale).map_err(|p| IngestError::at(path, line_no, p))?;
+        // Satellite list: 12 per line from column 32 of the epoch line, continued on following
+        // lines. The epoch line is consumed even when it announces no satellite.
+        let mut sats = Vec::with_capacity(n);
+        let mut list_line = line.to_string();
+        loop {
+            for k in 0..12.min(n - sats.len()) {
+                sats.push(column(&list_line, 32 + 3 * k, 3).to_string());
+            }
+            if sats.len() == n {
+                break;
+            }
+            list_line = self.lines.next_owned()?.ok_or_else(|| IngestError::at(path, self.lines.number(), "satellite list cut short"))?;
+        }
+        let lines_per_sat = self.header.v2_ntypes.div_ceil(5).max(1);
+        let mut epoch = ObsEpoch::new(time);
+        let mut block = Vec::with_capacity(lines_per_sat);
+        for sat in &sats {
+            block.clear();
+            for _ in 0..lines_per_sat {
+                let l = self.lines.next_owned()?.ok_or_else(|| IngestError::at(path, self.lines.number(), format!("observations of {sat} cut short")))?;
+                block.push(l);
+            }
+            let values = |idx: usize| obs_value(block.get(idx / 5).map_or("", String::as_str), 16 * (idx % 5));
+            let first_line = self.lines.number() + 1 - lines_per_sat;
+            push_record(&mut self.counts, &mut epoch, sat, &values, &self.header).map_err(|p| IngestError::at(path, first_line, p))?;
+        }
+        Ok(Some(epoch))
+    }
+}
+
+impl<R: BufRead> Iterator for ObsReader<R> {
+    type Item = Result<ObsEpoch, IngestError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let next = self.next_epoch();
+        self.failed = next.is_err();
+        next.transpose()
+    }
 }
 
 /// Epoch flag and satellite count; flags 2-6 mean `n` following special lines.
@@ -196,14 +337,14 @@ fn flag_and_count(path: &Path, line_no: usize, line: &str, flag_col: usize, n_co
 }
 
 fn push_record(
-    out: &mut ObsFile,
+    counts: &mut ObsCounts,
     epoch: &mut ObsEpoch,
     sat_field: &str,
     values: &dyn Fn(usize) -> Result<Option<f64>, Problem>,
     header: &Header,
 ) -> Result<(), Problem> {
     let Some(sat) = sat_id(sat_field)? else {
-        out.other_system_records += 1;
+        counts.other_system_records += 1;
         return Ok(());
     };
     let sig = header.signals.get(&sat.constellation).copied().unwrap_or_default();
@@ -214,7 +355,7 @@ fn push_record(
         })
     };
     let Some(code) = get(sig.code)? else {
-        out.records_without_code += 1;
+        counts.records_without_code += 1;
         return Ok(());
     };
     let obs = Observation { sat, code, doppler: get(sig.doppler)?, cn0: get(sig.cn0)? };
@@ -224,67 +365,6 @@ fn push_record(
 /// One 16-column observation field (value only, LLI and signal strength ignored).
 fn obs_value(line: &str, start: usize) -> Result<Option<f64>, Problem> {
     parse_real(column(line, start, 14))
-}
-
-fn read_epoch_v3(path: &Path, lines: &[&str], i: usize, header: &Header, out: &mut ObsFile) -> Result<usize, IngestError> {
-    let line = lines[i];
-    if !line.starts_with('>') {
-        return Err(IngestError::at(path, i + 1, "expected an epoch line starting with '>'"));
-    }
-    let (flag, n) = flag_and_count(path, i + 1, line, 31, 32)?;
-    if flag >= 2 {
-        out.event_epochs += 1;
-        return Ok(i + 1 + n);
-    }
-    let time = epoch_calendar(column(line, 2, 27), 4, header.scale).map_err(|p| IngestError::at(path, i + 1, p))?;
-    let mut epoch = ObsEpoch::new(time);
-    for k in 0..n {
-        let row = i + 1 + k;
-        let rec = *lines.get(row).ok_or_else(|| IngestError::at(path, row, format!("epoch announces {n} satellites, file ends after {k}")))?;
-        let sys = column(rec, 0, 1).chars().next().unwrap_or(' ');
-        let count = header.ntypes.get(&sys).copied().unwrap_or(0);
-        let values = |idx: usize| if idx < count { obs_value(rec, 3 + 16 * idx) } else { Ok(None) };
-        push_record(out, &mut epoch, column(rec, 0, 3), &values, header).map_err(|p| IngestError::at(path, row + 1, p))?;
-    }
-    out.epochs.push(epoch);
-    Ok(i + 1 + n)
-}
-
-fn read_epoch_v2(path: &Path, lines: &[&str], i: usize, header: &Header, out: &mut ObsFile) -> Result<usize, IngestError> {
-    let line = lines[i];
-    let (flag, n) = flag_and_count(path, i + 1, line, 28, 29)?;
-    if flag >= 2 {
-        out.event_epochs += 1;
-        return Ok(i + 1 + n);
-    }
-    let time = epoch_calendar(column(line, 1, 25), 2, header.scale).map_err(|p| IngestError::at(path, i + 1, p))?;
-    // Satellite list: 12 per line from column 32 of the epoch line, continued on following
-    // lines. The epoch line is consumed even when it announces no satellite.
-    let mut sats = Vec::with_capacity(n);
-    let mut row = i;
-    loop {
-        let l = *lines.get(row).ok_or_else(|| IngestError::at(path, row, "satellite list cut short"))?;
-        for k in 0..12.min(n - sats.len()) {
-            sats.push(column(l, 32 + 3 * k, 3).to_string());
-        }
-        row += 1;
-        if sats.len() == n {
-            break;
-        }
-    }
-    let lines_per_sat = header.v2_ntypes.div_ceil(5).max(1);
-    let mut epoch = ObsEpoch::new(time);
-    for sat in &sats {
-        let block: Vec<&str> = (0..lines_per_sat).map(|k| lines.get(row + k).copied().unwrap_or("")).collect();
-        if row + lines_per_sat > lines.len() {
-            return Err(IngestError::at(path, lines.len(), format!("observations of {sat} cut short")));
-        }
-        let values = |idx: usize| obs_value(block.get(idx / 5).copied().unwrap_or(""), 16 * (idx % 5));
-        push_record(out, &mut epoch, sat, &values, header).map_err(|p| IngestError::at(path, row + 1, p))?;
-        row += lines_per_sat;
-    }
-    out.epochs.push(epoch);
-    Ok(row)
 }
 
 #[cfg(test)]
@@ -325,7 +405,7 @@ mod tests {
         assert_eq!(e.observations.len(), 2);
         assert_eq!(e.observations[0].doppler, Some(-1528.782));
         assert_eq!(e.observations[1].cn0, Some(50.0));
-        assert_eq!(f.other_system_records, 1);
+        assert_eq!(f.counts.other_system_records, 1);
     }
 
     #[test]
