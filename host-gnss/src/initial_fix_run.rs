@@ -55,8 +55,8 @@ pub struct PositionError {
 pub struct EpochOutcome {
     /// Rover time tag after clock-jump repair.
     pub tag: GpsTime,
-    /// The fix or why there is none.
-    pub result: Result<InitialFix, EpochFailure>,
+    /// The fix (boxed: it is large and handed on by value) or why there is none.
+    pub result: Result<Box<InitialFix>, EpochFailure>,
     /// The fix's tokens, one per measurement (none without a fix).
     pub tokens: Vec<Token>,
     /// Error against truth, when both exist.
@@ -262,7 +262,7 @@ pub fn for_each_initial_fix<E: From<IngestError>>(
             Err(EpochFailure::Initial(e)) => counts.rejections.add(&e.rejections),
             Err(EpochFailure::NoBase | EpochFailure::InconsistentClock) => {}
         }
-        let result = result.map(|()| fix.clone());
+        let result = result.map(|()| Box::new(fix.clone()));
         let error = match &result {
             Ok(fix) => truth_at(fix.time)?.map(|truth| error_against(&fix.pvt.pos, &truth)),
             Err(_) => None,
