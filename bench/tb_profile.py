@@ -4,8 +4,11 @@
 Usage: tb_profile.py COUNTS ELF EPOCHS [TOP]. Each block's instructions times executions is
 charged to the innermost function of `shared_model`, `firmware`, `libm` or `compiler_builtins`
 that addr2line names at the block's start (inlined frames included), so inlined helpers count
-to the kernel they were written in. Needs an ELF with debug information.
+to the kernel they were written in. Needs an ELF with debug information. With MATCH=REGEX in
+the environment it prints instead the total of the functions whose name matches (one line:
+the instructions, not divided by EPOCHS).
 """
+import os
 import collections
 import re
 import subprocess
@@ -34,6 +37,10 @@ for start, n in executed.items():
     chain = frames.get(start) or ["?"]
     by_function[next((f for f in chain if ours.search(f)), chain[-1])] += n
 total = sum(executed.values())
+if os.environ.get("MATCH"):
+    wanted = re.compile(os.environ["MATCH"])
+    print(sum(n for function, n in by_function.items() if wanted.search(function)))
+    sys.exit(0)
 print(f"{total / epochs / 1e6:.1f} M instructions per epoch")
 for function, n in by_function.most_common(top):
     print(f"{n / epochs / 1e6:8.2f} M  {100 * n / total:5.1f} %  {function[:110]}")

@@ -45,7 +45,7 @@ const fn times_x8(mut r: u32) -> u32 {
 }
 
 /// The CRC after one byte from a zero state, per byte value (the byte-wise CRC's table).
-const CRC24Q_TABLE: [u32; 256] = {
+static CRC24Q_TABLE: [u32; 256] = {
     let mut t = [0; 256];
     let mut i = 0;
     while i < 256 {
@@ -72,18 +72,33 @@ const BYTE_SHIFTS: [u32; MAX_FRAME + 1] = {
     t
 };
 
-/// `a · b mod G` (carry-less) for remainders of 24 bits.
-fn times_mod(mut a: u32, mut b: u32) -> u32 {
-    let mut r = 0;
-    while b != 0 {
-        if b & 1 != 0 {
-            r ^= a;
+/// `r · x mod G` for a remainder `r` of 24 bits.
+fn times_x(r: u32) -> u32 {
+    let r = r << 1;
+    if r & 0x0100_0000 != 0 {
+        r ^ CRC24Q_POLY
+    } else {
+        r
+    }
+}
+
+/// `a · b mod G` (carry-less) for remainders of 24 bits: Horner's rule over the six 4-bit
+/// digits of `a`, with the sixteen multiples of `b` by a polynomial of degree < 4 and the
+/// byte table reducing each step's carry (about a third of the bitwise product's work).
+fn times_mod(a: u32, b: u32) -> u32 {
+    let mut multiples = [0u32; 16];
+    for k in 1..16 {
+        let m = |i: usize| multiples.get(i).copied().unwrap_or(0);
+        let v = if k % 2 == 0 { times_x(m(k / 2)) } else { m(k - 1) ^ b };
+        if let Some(slot) = multiples.get_mut(k) {
+            *slot = v;
         }
-        b >>= 1;
-        a <<= 1;
-        if a & 0x0100_0000 != 0 {
-            a ^= CRC24Q_POLY;
-        }
+    }
+    let mut r = 0u32;
+    for digit in (0..6).rev() {
+        let carry = CRC24Q_TABLE.get(((r >> 20) & 0xF) as usize).copied().unwrap_or(0);
+        let multiple = multiples.get(((a >> (4 * digit)) & 0xF) as usize).copied().unwrap_or(0);
+        r = ((r << 4) & 0x00FF_FFFF) ^ carry ^ multiple;
     }
     r
 }
@@ -452,4 +467,41 @@ pub fn encode_observations(epoch: &ObsEpoch, kind: MsmKind, station: u16, glonas
 /// A GPS MSM7 without observations at `t`: marks the time in a stream without a base.
 pub fn encode_time_marker(t: GpsTime, station: u16, out: &mut [u8]) -> Result<usize, EncodeError> {
     msm::encode(Constellation::Gps, MsmKind::MSM7, &ObsEpoch::new(t), station, false, &|_| 0, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The carry-less product `a · b mod G` bit by bit, the definition.
+    fn times_mod_bitwise(mut a: u32, mut b: u32) -> u32 {
+        let mut r = 0;
+        while b != 0 {
+            if b & 1 != 0 {
+                r ^= a;
+            }
+            b >>= 1;
+            a = times_x(a);
+        }
+        r
+    }
+
+    proptest! {
+        #[test]
+        fn the_digit_product_equals_the_bitwise_one(a in 0u32..1 << 24, b in 0u32..1 << 24) {
+            prop_assert_eq!(times_mod(a, b), times_mod_bitwise(a, b));
+        }
+    }
+
+    #[test]
+    fn a_frame_verifies_from_the_digests_at_its_ends() {
+        // x^(8n) mod G shifts the state before a frame to the state after it when its CRC holds.
+        let mut frame = vec![PREAMBLE, 0, 4, 1, 2, 3, 4];
+        let crc = crc24q(&frame);
+        frame.extend_from_slice(&crc.to_be_bytes()[1..]);
+        let before = 0x00AB_CDEF;
+        let after = frame.iter().fold(before, |d, &b| crc24q_advance(d, b));
+        assert_eq!(after, times_mod(before, BYTE_SHIFTS[frame.len()]));
+    }
 }
