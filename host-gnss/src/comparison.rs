@@ -59,17 +59,19 @@ pub struct Setup<'a> {
 /// The engine of `blob` over `scenarios` as `setup` says, as `method`; `progress` is called
 /// once per rover epoch.
 pub fn evaluate(method: String, blob: Blob<'_>, scenarios: &[Scenario], setup: Setup<'_>, progress: &mut dyn FnMut()) -> RunEvaluation {
+    let scenarios = scenarios.iter().map(|s| evaluate_scenario(blob, s, setup, progress)).collect();
+    RunEvaluation { method, scenarios, covariance_inflation: crate::calibration::Inflation::NONE }
+}
+
+/// A fresh engine of `blob` (its own workspace) over one scenario as `setup` says; `progress`
+/// is called once per rover epoch.
+pub fn evaluate_scenario(blob: Blob<'_>, scenario: &Scenario, setup: Setup<'_>, progress: &mut dyn FnMut()) -> ScenarioEval {
     let Setup { split, which, precision, config } = setup;
     let opts = InitialFixOptions::default();
-    let mut out = Vec::new();
-    let (mut f32_work, mut integer_work) = (Box::new(Workspace::new(F32Network::new())), Box::new(Workspace::new(IntegerNetwork::new())));
-    for s in scenarios {
-        out.push(match precision {
-            Precision::F32 => run_dle(s, split, which, Engine::new(blob, &mut f32_work, config), &opts, progress),
-            Precision::Integer => run_dle(s, split, which, Engine::new(blob, &mut integer_work, config), &opts, progress),
-        });
+    match precision {
+        Precision::F32 => run_dle(scenario, split, which, Engine::new(blob, &mut Box::new(Workspace::new(F32Network::new())), config), &opts, progress),
+        Precision::Integer => run_dle(scenario, split, which, Engine::new(blob, &mut Box::new(Workspace::new(IntegerNetwork::new())), config), &opts, progress),
     }
-    RunEvaluation { method, scenarios: out, covariance_inflation: crate::calibration::Inflation::NONE }
 }
 
 /// Paired errors (epochs where both the baseline and DLE-PVT have a fix and truth exists)

@@ -16,6 +16,7 @@ pub mod initial_fix_run;
 pub mod labels;
 pub mod orbit_check;
 pub mod output;
+pub mod parallel;
 pub mod prepare;
 pub mod realism;
 pub mod replay;

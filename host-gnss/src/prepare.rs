@@ -12,6 +12,7 @@ use crate::dataset::{Dataset, TokenRecord};
 use crate::evaluation::percentile;
 use crate::initial_fix_run::{run_initial_fix, InitialFixOptions, InitialFixRun};
 use crate::labels::{label_run, ClockGraphConfig};
+use crate::parallel::map_in_order;
 use crate::scenario::Scenario;
 use crate::split::{Split, SplitName};
 use serde::{Deserialize, Serialize};
@@ -173,11 +174,12 @@ fn seconds_in(run: &InitialFixRun, t: GpsTime) -> f64 {
     run.epochs.first().map_or(0.0, |e| t.diff(e.tag))
 }
 
-/// Fits the template on the training split's fixes of `scenarios`.
-fn fit_template(scenarios: &[Scenario], split: &Split, initial: &InitialFixOptions, progress: &mut dyn FnMut(&str)) -> Cn0Template {
-    let mut bins: Vec<Vec<f64>> = vec![Vec::new(); TEMPLATE_BINS];
-    for sc in scenarios {
+/// Fits the template on the training split's fixes of `scenarios` (their initial fixes on up to
+/// `threads` threads).
+fn fit_template(scenarios: &[Scenario], split: &Split, initial: &InitialFixOptions, threads: usize, progress: &(dyn Fn(&str) + Sync)) -> Cn0Template {
+    let per_scenario = map_in_order(scenarios, threads, |sc| {
         progress(&format!("initial fix {}", sc.manifest.name));
+        let mut bins: Vec<Vec<f64>> = vec![Vec::new(); TEMPLATE_BINS];
         let run = run_initial_fix(sc, initial, &mut || {});
         for e in &run.epochs {
             let Ok(fix) = &e.result else { continue };
@@ -191,6 +193,13 @@ fn fit_template(scenarios: &[Scenario], split: &Split, initial: &InitialFixOptio
                 }
             }
         }
+        bins
+    });
+    let mut bins: Vec<Vec<f64>> = vec![Vec::new(); TEMPLATE_BINS];
+    for scenario_bins in per_scenario {
+        for (all, more) in bins.iter_mut().zip(scenario_bins) {
+            all.extend(more);
+        }
     }
     let mut t = Cn0Template::TYPICAL_U_BLOX_L1;
     for (slot, b) in t.cn0.iter_mut().zip(&bins) {
@@ -201,19 +210,18 @@ fn fit_template(scenarios: &[Scenario], split: &Split, initial: &InitialFixOptio
     t
 }
 
-/// Runs, labels and tokenizes every scenario with `template`: one dataset and one summary
-/// per scenario.
+/// Runs, labels and tokenizes every scenario with `template` (on up to `threads` threads):
+/// one dataset and one summary per scenario, in the scenarios' order.
 fn tokenize(
     scenarios: &[Scenario],
     initial: &InitialFixOptions,
     template: &Cn0Template,
     clock: &ClockGraphConfig,
-    progress: &mut dyn FnMut(&str),
+    threads: usize,
+    progress: &(dyn Fn(&str) + Sync),
 ) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
-    let mut datasets = Vec::new();
-    let mut summaries = Vec::new();
     let options = InitialFixOptions { template: *template, ..*initial };
-    for sc in scenarios {
+    map_in_order(scenarios, threads, |sc| {
         progress(&format!("labels and tokens {}", sc.manifest.name));
         let run = run_initial_fix(sc, &options, &mut || {});
         let labels = sc.truth.as_ref().map(|t| label_run(&run, t, clock));
@@ -229,50 +237,56 @@ fn tokenize(
                 records.push(TokenRecord { epoch: k as u32, token, label });
             }
         }
-        summaries.push(ScenarioSummary {
+        let summary = ScenarioSummary {
             name: sc.manifest.name.clone(),
             mode: run.mode,
             epochs: run.epochs.len(),
             counts: run.rule_counts,
             labels: label_stats(&labelled),
-        });
-        datasets.push(Dataset {
+        };
+        let dataset = Dataset {
             scenario: sc.manifest.name.clone(),
             category: sc.manifest.category,
             mode: run.mode,
             epochs: run.epochs.len() as u32,
             start: run.epochs.first().map_or(GpsTime::new(0, 0.0), |e| e.tag),
             tokens: records,
-        });
-    }
-    (datasets, summaries)
+        };
+        (dataset, summary)
+    })
+    .into_iter()
+    .unzip()
 }
 
-/// Runs the whole preparation; `progress` is called once per scenario step.
+/// Runs the whole preparation, scenarios on up to `threads` threads (the results do not depend
+/// on how many); `progress` is called once per scenario step.
 pub fn prepare(
     scenarios: &[Scenario],
     split: &Split,
     initial: &InitialFixOptions,
     clock: &ClockGraphConfig,
-    progress: &mut dyn FnMut(&str),
+    threads: usize,
+    progress: &(dyn Fn(&str) + Sync),
 ) -> (Vec<Dataset>, Stats, Vec<ScenarioSummary>) {
-    let template = fit_template(scenarios, split, initial, progress);
-    let (datasets, summaries) = tokenize(scenarios, initial, &template, clock, progress);
+    let template = fit_template(scenarios, split, initial, threads, progress);
+    let (datasets, summaries) = tokenize(scenarios, initial, &template, clock, threads, progress);
     let stats = training_stats(&datasets, split, template);
     (datasets, stats, summaries)
 }
 
 /// The preparation of further data for an existing training set (say, unlabelled
 /// pretraining data): tokenized with `stats`' C/N0 template, so that the datasets are
-/// standardized by `stats` exactly like the set `stats` came from; no statistics are fitted.
+/// standardized by `stats` exactly like the set `stats` came from; no statistics are fitted
+/// (scenarios on up to `threads` threads, as [`prepare`]).
 pub fn prepare_with_stats(
     scenarios: &[Scenario],
     stats: &Stats,
     initial: &InitialFixOptions,
     clock: &ClockGraphConfig,
-    progress: &mut dyn FnMut(&str),
+    threads: usize,
+    progress: &(dyn Fn(&str) + Sync),
 ) -> (Vec<Dataset>, Vec<ScenarioSummary>) {
-    tokenize(scenarios, initial, &stats.template(), clock, progress)
+    tokenize(scenarios, initial, &stats.template(), clock, threads, progress)
 }
 
 fn training_stats(datasets: &[Dataset], split: &Split, template: Cn0Template) -> Stats {

@@ -82,7 +82,7 @@ fn prepare_and_the_dle_run_give_the_same_fixes_and_tokens_through_gaps_failures_
     let bytes = firmware_blob();
     let blob = Blob::parse(&bytes).unwrap();
     let opts = InitialFixOptions::default();
-    let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats_with_template_of(&blob), &opts, &ClockGraphConfig::default(), &mut |_| {});
+    let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats_with_template_of(&blob), &opts, &ClockGraphConfig::default(), 1, &|_| {});
     let prepared = prepared_tokens(&datasets[0]);
     let split = three_blocks(&s.manifest.name);
     let mut work = Box::new(Workspace::new(F32Network::new()));
@@ -173,7 +173,7 @@ fn the_engine_tokenizes_every_shared_real_set_as_prepare_does() {
     for manifest in shared.into_iter().chain(pool).flatten() {
         let s = load_scenario(&manifest).unwrap();
         let name = s.manifest.name.as_str();
-        let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats, &opts, &ClockGraphConfig::default(), &mut |_| {});
+        let (datasets, _) = prepare_with_stats(std::slice::from_ref(&s), &stats, &opts, &ClockGraphConfig::default(), 1, &|_| {});
         let prepared = prepared_tokens(&datasets[0]);
         let split = Split { test: vec![s.manifest.name.clone()], ..Split::default() };
         let mut work = Box::new(Workspace::new(ZeroNetwork));

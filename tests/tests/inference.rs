@@ -23,7 +23,7 @@ fn windows() -> (Vec<Sequence>, Stats) {
     let name = "smartloc_berlin_excerpt";
     let scenario = load_scenario(&shipped_manifest(name)).unwrap();
     let split = Split { train: vec![name.into()], ..Split::default() };
-    let (datasets, stats, _) = prepare(&[scenario], &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let (datasets, stats, _) = prepare(&[scenario], &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), 1, &|_| {});
     let correction: MeanStd = stats.correction.into();
     let set = SequenceSet::build(&datasets, &split, SplitName::Train, &stats.feature_stats(), &correction, false);
     assert!(set.sequences.len() > 100, "{} windows", set.sequences.len());

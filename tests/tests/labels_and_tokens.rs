@@ -50,7 +50,11 @@ fn labels_recover_multipath_injected_into_real_data() {
 fn prepared_shipped_data_has_small_static_labels_and_heavy_urban_tails() {
     let scenarios: Vec<_> = ["matrtklib_static_nagoya", "smartloc_berlin_excerpt"].iter().map(|n| load_scenario(&shipped_manifest(n)).unwrap()).collect();
     let split = Split { train: vec!["matrtklib_static_nagoya".into()], test: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
-    let (datasets, stats, summaries) = prepare(&scenarios, &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let (datasets, stats, summaries) = prepare(&scenarios, &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), 1, &|_| {});
+    // Two threads give the same datasets, statistics and summaries, in the same order.
+    let (parallel, parallel_stats, parallel_summaries) = prepare(&scenarios, &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), 2, &|_| {});
+    assert!(parallel.iter().map(encode).eq(datasets.iter().map(encode)));
+    assert_eq!(format!("{parallel_stats:?}{parallel_summaries:?}"), format!("{stats:?}{summaries:?}"));
     let (nagoya, berlin) = (summaries[0].labels.unwrap(), summaries[1].labels.unwrap());
     assert!(nagoya.std < 1.0 && nagoya.p95 < 1.5, "{nagoya:?}");
     assert!(berlin.p95 > 10.0 && berlin.p95 - berlin.p50 > 5.0 * (nagoya.p95 - nagoya.p50), "{berlin:?}");
@@ -74,14 +78,14 @@ fn further_data_prepared_with_earlier_statistics_tokenizes_like_that_preparation
     let scenarios = std::slice::from_ref(&berlin);
     let split = Split { train: vec!["smartloc_berlin_excerpt".into()], ..Split::default() };
     let (opts, clock) = (InitialFixOptions::default(), ClockGraphConfig::default());
-    let (datasets, stats, _) = prepare(scenarios, &split, &opts, &clock, &mut |_| {});
-    let (again, summaries) = prepare_with_stats(scenarios, &stats, &opts, &clock, &mut |_| {});
+    let (datasets, stats, _) = prepare(scenarios, &split, &opts, &clock, 1, &|_| {});
+    let (again, summaries) = prepare_with_stats(scenarios, &stats, &opts, &clock, 1, &|_| {});
     assert_eq!(summaries.len(), 1);
     assert_eq!(encode(&again[0]), encode(&datasets[0]), "the same template gives the same tokens");
     // The UD C/N0 indicator follows the template: another template, other tokens.
     let mut other = stats.clone();
     other.cn0_template.iter_mut().for_each(|c| *c += 6.0);
-    let (shifted, _) = prepare_with_stats(scenarios, &other, &opts, &clock, &mut |_| {});
+    let (shifted, _) = prepare_with_stats(scenarios, &other, &opts, &clock, 1, &|_| {});
     assert_eq!(shifted[0].tokens.len(), datasets[0].tokens.len());
     assert_ne!(encode(&shifted[0]), encode(&datasets[0]));
 }

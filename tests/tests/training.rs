@@ -34,7 +34,7 @@ fn tiny() -> TrainConfig {
 fn data(limit: usize) -> (TrainData, MeanStd) {
     let scenario = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
     let split = Split { train: vec!["matrtklib_static_nagoya".into()], ..Split::default() };
-    let (datasets, stats, _) = prepare(&[scenario], &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), &mut |_| {});
+    let (datasets, stats, _) = prepare(&[scenario], &split, &InitialFixOptions::default(), &ClockGraphConfig::default(), 1, &|_| {});
     let correction: MeanStd = stats.correction.into();
     let mut train_set = SequenceSet::build(&datasets, &split, SplitName::Train, &stats.feature_stats(), &correction, true);
     train_set.sequences.truncate(limit);

@@ -81,7 +81,7 @@ pub fn run(analyze: &AnalyzeArgs) -> anyhow::Result<()> {
     let mut labelled: BTreeMap<String, Vec<_>> = BTreeMap::new();
     for path in &args.models {
         let run = RunDir::open_named(path)?;
-        let e = evaluate_run(&run, &scenarios, &split, args.on.split(), Precision::F32, engine_config(args.plain))?;
+        let e = evaluate_run(&run, &scenarios, &split, args.on.split(), Precision::F32, engine_config(args.plain), args.threads())?;
         if analyze.attention {
             let bytes = run.read_blob()?;
             let blob = Blob::parse(&bytes).map_err(|err| anyhow::anyhow!("{}: {err}", run.blob_path().display()))?;

@@ -43,8 +43,8 @@ pub fn run(audit: &AuditArgs) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|");
     for path in &args.models {
         let run = RunDir::open_named(path)?;
-        let reference = evaluate_run(&run, &scenarios, &split, which, Precision::F32, engine_config(args.plain))?;
-        let integer = evaluate_run(&run, &scenarios, &split, which, Precision::Integer, engine_config(args.plain))?;
+        let reference = evaluate_run(&run, &scenarios, &split, which, Precision::F32, engine_config(args.plain), args.threads())?;
+        let integer = evaluate_run(&run, &scenarios, &split, which, Precision::Integer, engine_config(args.plain), args.threads())?;
         let mut diffs: BTreeMap<Category, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
         for (a, b) in reference.scenarios.iter().zip(&integer.scenarios) {
             let d = diffs.entry(a.category).or_default();

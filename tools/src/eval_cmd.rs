@@ -1,22 +1,22 @@
 //! `dlepvt eval`: the paper's Table 5 for our data (`host_gnss::comparison`): every run's
 //! engine over the epochs of the chosen split of each scenario, with progress bars, several
-//! runs at a time; the tables printed and written as JSON.
+//! scenario runs at a time; the tables printed and written as JSON.
 
 use crate::prepared::RunDir;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use host_gnss::calibration::{coverage, markdown_uncertainty, Inflation};
 use host_gnss::comparison::{
-    engine_config, evaluate, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
+    engine_config, evaluate_scenario, markdown_by_category, markdown_components, markdown_per_scenario, markdown_table, methods, paired, pool, rows, Precision,
     RunEvaluation, Setup,
 };
+use host_gnss::parallel::{cores, map_in_order};
 use host_gnss::scenario::{load_scenario, Scenario};
 use host_gnss::split::{read_split, Split, SplitName};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use shared_model::engine::EngineConfig;
 use shared_model::learned::inference::blob::Blob;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which forward pass the engine runs.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Debug)]
@@ -80,6 +80,17 @@ pub struct Selection {
     /// Write the table and every number behind it as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Scenario runs evaluated at a time (default: the machine's cores); the results are the
+    /// same for any number.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl Selection {
+    /// The thread count asked for, else the machine's cores.
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(cores)
+    }
 }
 
 /// Arguments of `dlepvt eval`.
@@ -108,7 +119,8 @@ pub fn load_scenarios(paths: &[PathBuf]) -> anyhow::Result<Vec<Scenario>> {
     paths.iter().map(|p| load_scenario(p).with_context(|| format!("cannot load scenario {}", p.display()))).collect()
 }
 
-/// Runs the engine of `run` (its blob, `precision`) over `scenarios`, with a progress bar.
+/// Runs the engine of `run` (its blob, `precision`) over `scenarios` on up to `threads`
+/// threads, with a progress bar.
 pub fn evaluate_run(
     run: &RunDir,
     scenarios: &[Scenario],
@@ -116,33 +128,14 @@ pub fn evaluate_run(
     which: SplitName,
     precision: Precision,
     config: EngineConfig,
+    threads: usize,
 ) -> anyhow::Result<RunEvaluation> {
-    evaluate_run_in(run, scenarios, split, which, precision, config, &MultiProgress::new())
+    let mut evaluations = evaluate_runs(std::slice::from_ref(run), scenarios, split, which, precision, config, threads)?;
+    evaluations.pop().ok_or_else(|| anyhow::anyhow!("no evaluation of {}", run.dir.display()))
 }
 
-/// [`evaluate_run`] with its progress bar in `bars`.
-fn evaluate_run_in(
-    run: &RunDir,
-    scenarios: &[Scenario],
-    split: &Split,
-    which: SplitName,
-    precision: Precision,
-    config: EngineConfig,
-    bars: &MultiProgress,
-) -> anyhow::Result<RunEvaluation> {
-    let bytes = run.read_blob()?;
-    let blob = Blob::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", run.blob_path().display()))?;
-    let total: usize = scenarios.iter().map(|s| s.rover.epochs.len()).sum();
-    let bar = bars.add(ProgressBar::new(total as u64));
-    bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
-    bar.set_message(format!("{} {:?}", run.dir.display(), precision));
-    let mut evaluation = evaluate(run.method(), blob, scenarios, Setup { split, which, precision, config }, &mut || bar.inc(1));
-    evaluation.covariance_inflation = run.uncertainty.as_ref().map_or(Inflation::NONE, |u| u.covariance_inflation);
-    bar.finish_and_clear();
-    Ok(evaluation)
-}
-
-/// [`evaluate_run`] of every run, as many at a time as the machine has cores; in run order.
+/// [`evaluate_run`] of every run: each run's engine over each scenario, as many at a time as
+/// `threads` (a fresh engine each, so the results do not depend on the count); in run order.
 pub fn evaluate_runs(
     runs: &[RunDir],
     scenarios: &[Scenario],
@@ -150,30 +143,36 @@ pub fn evaluate_runs(
     which: SplitName,
     precision: Precision,
     config: EngineConfig,
+    threads: usize,
 ) -> anyhow::Result<Vec<RunEvaluation>> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, runs.len().max(1));
     let bars = MultiProgress::new();
-    let next = AtomicUsize::new(0);
-    let mut done: Vec<(usize, anyhow::Result<RunEvaluation>)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut mine = Vec::new();
-                    loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(run) = runs.get(k) else { break mine };
-                        mine.push((k, evaluate_run_in(run, scenarios, split, which, precision, config, &bars)));
-                    }
-                })
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().map_err(|_| anyhow::anyhow!("an evaluation thread panicked"))).collect::<anyhow::Result<Vec<_>>>()
-    })?
-    .into_iter()
-    .flatten()
-    .collect();
-    done.sort_by_key(|(k, _)| *k);
-    done.into_iter().map(|(_, e)| e).collect()
+    let blobs: Vec<Vec<u8>> = runs.iter().map(RunDir::read_blob).collect::<anyhow::Result<_>>()?;
+    let mut parsed = Vec::new();
+    for (run, bytes) in runs.iter().zip(&blobs) {
+        let blob = Blob::parse(bytes).map_err(|e| anyhow::anyhow!("{}: {e}", run.blob_path().display()))?;
+        let total: usize = scenarios.iter().map(|s| s.rover.epochs.len()).sum();
+        let bar = bars.add(ProgressBar::new(total as u64));
+        bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} epochs {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+        bar.set_message(format!("{} {:?}", run.dir.display(), precision));
+        parsed.push((blob, bar));
+    }
+    let setup = Setup { split, which, precision, config };
+    let pairs: Vec<(usize, &Scenario)> = (0..runs.len()).flat_map(|r| scenarios.iter().map(move |s| (r, s))).collect();
+    let mut evaluated = map_in_order(&pairs, threads, |&(r, scenario)| {
+        let (blob, bar) = &parsed[r];
+        evaluate_scenario(*blob, scenario, setup, &mut || bar.inc(1))
+    })
+    .into_iter();
+    let mut evaluations = Vec::new();
+    for (run, (_, bar)) in runs.iter().zip(&parsed) {
+        bar.finish_and_clear();
+        evaluations.push(RunEvaluation {
+            method: run.method(),
+            scenarios: evaluated.by_ref().take(scenarios.len()).collect(),
+            covariance_inflation: run.uncertainty.as_ref().map_or(Inflation::NONE, |u| u.covariance_inflation),
+        });
+    }
+    Ok(evaluations)
 }
 
 /// Runs the subcommand.
@@ -187,7 +186,7 @@ pub fn run(eval: &EvalArgs) -> anyhow::Result<()> {
         !eval.calibrate_uncertainty || which == SplitName::Validation,
         "--calibrate-uncertainty chooses on validation data only: add --on validation"
     );
-    let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision.precision(), engine_config(args.plain))?;
+    let evaluations = evaluate_runs(&runs, &scenarios, &split, which, eval.precision.precision(), engine_config(args.plain), args.threads())?;
     if eval.calibrate_uncertainty {
         crate::eval_outputs::calibrate(&runs, &evaluations, &args.split)?;
     }

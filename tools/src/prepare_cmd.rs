@@ -5,6 +5,7 @@ use clap::Args;
 use host_gnss::dataset::write_dataset;
 use host_gnss::initial_fix_run::InitialFixOptions;
 use host_gnss::labels::ClockGraphConfig;
+use host_gnss::parallel::cores;
 use host_gnss::prepare::{prepare, prepare_with_stats, ScenarioSummary, Stats};
 use host_gnss::scenario::load_scenario;
 use host_gnss::split::read_split;
@@ -33,6 +34,10 @@ pub struct PrepareArgs {
     /// further data to train on beside that preparation (`dlepvt train --data A B`).
     #[arg(long)]
     stats: Option<PathBuf>,
+    /// Scenarios processed at a time (default: the machine's cores); the outputs are the same
+    /// for any number.
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 fn print_summary(rows: &[ScenarioSummary]) {
@@ -69,18 +74,19 @@ pub fn run(args: &PrepareArgs) -> anyhow::Result<()> {
     }
     let initial = InitialFixOptions { force_ud: args.ud, ..InitialFixOptions::default() };
     let clock = ClockGraphConfig::default();
-    let mut progress = |msg: &str| {
+    let progress = |msg: &str| {
         bar.set_message(msg.to_string());
         bar.inc(1);
     };
+    let threads = args.threads.unwrap_or_else(cores);
     let (datasets, stats, summaries) = match &args.stats {
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
             let stats: Stats = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
-            let (datasets, summaries) = prepare_with_stats(&scenarios, &stats, &initial, &clock, &mut progress);
+            let (datasets, summaries) = prepare_with_stats(&scenarios, &stats, &initial, &clock, threads, &progress);
             (datasets, stats, summaries)
         }
-        None => prepare(&scenarios, &split, &initial, &clock, &mut progress),
+        None => prepare(&scenarios, &split, &initial, &clock, threads, &progress),
     };
     bar.finish_and_clear();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;

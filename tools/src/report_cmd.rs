@@ -127,7 +127,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let split = read_split(&args.split)?;
     let scenarios = load_scenarios(&args.scenarios)?;
     let runs: Vec<RunDir> = args.models.iter().map(|m| RunDir::open_named(m)).collect::<anyhow::Result<_>>()?;
-    let evaluations = evaluate_runs(&runs, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(false))?;
+    let evaluations = evaluate_runs(&runs, &scenarios, &split, SplitName::Test, Precision::F32, engine_config(false), host_gnss::parallel::cores())?;
     let folder = args.out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf();
     let command: Vec<String> = std::env::args().skip(1).collect();
     let mut md = String::from("# DLE-PVT report\n\n");
