@@ -9,13 +9,16 @@ use std::sync::Arc;
 /// The bytes of `path`, transparently decompressing gzip (detected by its magic bytes, not by
 /// the file name).
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>, IngestError> {
-    let bytes = std::fs::read(path).map_err(|e| IngestError::file(path, format!("cannot read: {e}")))?;
-    if !bytes.starts_with(&[0x1f, 0x8b]) {
-        return Ok(bytes);
-    }
+    let (mut reader, _, gzip) = open_buffered(path)?;
     let mut out = Vec::new();
-    flate2::read::MultiGzDecoder::new(bytes.as_slice()).read_to_end(&mut out).map_err(|e| IngestError::file(path, format!("corrupt gzip data: {e}")))?;
+    reader.read_to_end(&mut out).map_err(|e| read_error(path, gzip, &e))?;
     Ok(out)
+}
+
+/// The error of a failed read of `path` (decompressed when `gzip`: then the data is corrupt).
+fn read_error(path: &Path, gzip: bool, e: &std::io::Error) -> IngestError {
+    let what = if gzip { "corrupt gzip data" } else { "cannot read" };
+    IngestError::file(path, format!("{what}: {e}"))
 }
 
 /// A plain file, or its gzip-decompressed content (detected by its magic bytes), read
@@ -98,10 +101,7 @@ impl<R: BufRead> TextLines<R> {
     /// The next line, `None` at the end of the text.
     pub fn next_line(&mut self) -> Result<Option<&str>, IngestError> {
         self.bytes.clear();
-        let n = self.reader.read_until(b'\n', &mut self.bytes).map_err(|e| {
-            let what = if self.gzip { "corrupt gzip data" } else { "cannot read" };
-            IngestError::file(&self.path, format!("{what}: {e}"))
-        })?;
+        let n = self.reader.read_until(b'\n', &mut self.bytes).map_err(|e| read_error(&self.path, self.gzip, &e))?;
         if n == 0 {
             return Ok(None);
         }

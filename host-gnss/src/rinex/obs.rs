@@ -207,16 +207,6 @@ impl<R: BufRead> ObsReader<R> {
         Ok(ObsReader { path, lines, header, counts: ObsCounts::default(), failed: false })
     }
 
-    /// The header's RINEX version.
-    pub fn version(&self) -> f64 {
-        self.header.version
-    }
-
-    /// What the epochs read so far held that DLE-PVT does not use.
-    pub fn counts(&self) -> ObsCounts {
-        self.counts
-    }
-
     /// The rest of the file, whole.
     pub fn read_all(mut self) -> Result<ObsFile, IngestError> {
         let mut epochs = Vec::new();
