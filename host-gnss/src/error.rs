@@ -37,6 +37,20 @@ impl fmt::Display for IngestError {
 
 impl std::error::Error for IngestError {}
 
+/// The records a reader's `next` gives (`Ok(None)` at the end of its input) as an iterator
+/// that ends after the first error, which is its last item.
+pub fn until_error<T>(mut next: impl FnMut() -> Result<Option<T>, IngestError>) -> impl Iterator<Item = Result<T, IngestError>> {
+    let mut failed = false;
+    std::iter::from_fn(move || {
+        if failed {
+            return None;
+        }
+        let record = next();
+        failed = record.is_err();
+        record.transpose()
+    })
+}
+
 /// What is wrong with one field, record or byte range, in words: what the crate's inner
 /// parsers return. The reader that knows the file and line turns it into an [`IngestError`];
 /// nothing public returns it.

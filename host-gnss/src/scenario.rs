@@ -28,7 +28,7 @@
 //! `undifferenced = true` at the top level processes the scenario in UD mode although it has a
 //! base (for example simulated drives meant to look like base-less ones).
 
-use crate::error::IngestError;
+use crate::error::{until_error, IngestError};
 use crate::initial_fix_run::{differenced, BaseWindow, EpochSource, InitialFixOptions, ReceiverStreams};
 use crate::rinex::nav::{read_nav, NavData};
 use crate::rinex::obs::{ObsFile, ObsReader};
@@ -182,8 +182,9 @@ fn llh_point(v: [f64; 3]) -> Vec3 {
 /// they are used, or a u-blox or RTCM 3 log decoded whole (its navigation data must be known
 /// before its first epoch is processed).
 pub enum ObsSource {
-    /// A RINEX observation file, its header read, with the epoch read ahead for its time.
-    Rinex { reader: Box<ObsReader<Box<dyn BufRead + Send>>>, first: Option<Box<ObsEpoch>> },
+    /// A RINEX observation file, its header read, with the epoch read ahead for its time and
+    /// the bytes of the file read so far.
+    Rinex { reader: Box<ObsReader<Box<dyn BufRead + Send>>>, first: Option<Box<ObsEpoch>>, bytes: ByteCount },
     /// A decoded log.
     Decoded(ObsFile),
 }
@@ -200,7 +201,7 @@ impl ObsSource {
     /// Every epoch, read whole.
     pub fn into_file(self) -> Result<ObsFile, IngestError> {
         match self {
-            ObsSource::Rinex { reader, first } => {
+            ObsSource::Rinex { reader, first, .. } => {
                 let mut file = reader.read_all()?;
                 file.epochs.splice(0..0, first.map(|e| *e));
                 Ok(file)
@@ -209,10 +210,18 @@ impl ObsSource {
         }
     }
 
+    /// Bytes of the file read so far, for a file streamed (RINEX).
+    pub fn bytes_read(&self) -> Option<ByteCount> {
+        match self {
+            ObsSource::Rinex { bytes, .. } => Some(bytes.clone()),
+            ObsSource::Decoded(_) => None,
+        }
+    }
+
     /// The epochs in file order, read as they are taken.
     pub fn into_epochs(self) -> EpochSource<'static> {
         match self {
-            ObsSource::Rinex { reader, first } => Box::new(first.map(|e| Ok(*e)).into_iter().chain(*reader)),
+            ObsSource::Rinex { mut reader, first, .. } => Box::new(first.map(|e| Ok(*e)).into_iter().chain(until_error(move || reader.next_epoch()))),
             ObsSource::Decoded(file) => Box::new(file.epochs.into_iter().map(Ok)),
         }
     }
@@ -230,23 +239,20 @@ struct Observations {
 
 /// Opens `path` by its name ([`is_ubx_log`], [`is_rtcm_log`], else RINEX); `reference` (the
 /// rover's first epoch) resolves an RTCM log's times.
-fn open_observations(path: &Path, reference: Option<GpsTime>) -> Result<(Observations, Option<ByteCount>), IngestError> {
+fn open_observations(path: &Path, reference: Option<GpsTime>) -> Result<Observations, IngestError> {
     if is_ubx_log(path) {
         let log = read_ubx_log(path)?;
-        let obs = ObsSource::Decoded(log.obs);
-        return Ok((Observations { obs, nav: log.nav, stated_position: log.survey_in, receiver_fixes: log.receiver_fixes }, None));
+        return Ok(Observations { obs: ObsSource::Decoded(log.obs), nav: log.nav, stated_position: log.survey_in, receiver_fixes: log.receiver_fixes });
     }
     if is_rtcm_log(path) {
         let reference = reference.ok_or_else(|| IngestError::file(path, "an RTCM 3 log can only be a base (its times need the rover's)"))?;
         let log = read_rtcm_log(path, reference)?;
-        return Ok((Observations { obs: ObsSource::Decoded(log.obs), nav: log.nav, stated_position: log.station, receiver_fixes: Vec::new() }, None));
+        return Ok(Observations { obs: ObsSource::Decoded(log.obs), nav: log.nav, stated_position: log.station, receiver_fixes: Vec::new() });
     }
-    let (mut reader, count) = ObsReader::open(path)?;
-    let first = reader.next().transpose()?.map(Box::new);
-    Ok((
-        Observations { obs: ObsSource::Rinex { reader: Box::new(reader), first }, nav: NavData::default(), stated_position: None, receiver_fixes: Vec::new() },
-        Some(count),
-    ))
+    let (mut reader, bytes) = ObsReader::open(path)?;
+    let first = reader.next_epoch()?.map(Box::new);
+    let obs = ObsSource::Rinex { reader: Box::new(reader), first, bytes };
+    Ok(Observations { obs, nav: NavData::default(), stated_position: None, receiver_fixes: Vec::new() })
 }
 
 /// Reads a manifest and everything it names.
@@ -276,9 +282,7 @@ pub struct OpenScenario {
     pub manifest_path: PathBuf,
     /// Rover observations (at least one epoch).
     pub rover: ObsSource,
-    /// Bytes read of the rover file, when it is streamed (for progress against its size).
-    pub rover_bytes: Option<ByteCount>,
-    /// Size of the rover file (bytes).
+    /// Size of the rover file (bytes; progress against [`ObsSource::bytes_read`]).
     pub rover_file_size: u64,
     /// Base observations and surveyed position (m, ECEF), if any.
     pub base: Option<(ObsSource, Vec3)>,
@@ -322,7 +326,7 @@ pub fn open_manifest(manifest: Manifest, manifest_path: &Path) -> Result<OpenSce
     let dir = path.parent().unwrap_or(Path::new("."));
     let rel = |p: &Path| dir.join(p);
     let rover_path = rel(&manifest.rover);
-    let (Observations { obs: rover, mut nav, receiver_fixes, .. }, rover_bytes) = open_observations(&rover_path, None)?;
+    let Observations { obs: rover, mut nav, receiver_fixes, .. } = open_observations(&rover_path, None)?;
     let Some(rover_start) = rover.first_time() else {
         return Err(IngestError::file(&rover_path, "no observation epochs"));
     };
@@ -334,7 +338,7 @@ pub fn open_manifest(manifest: Manifest, manifest_path: &Path) -> Result<OpenSce
     let base = match &manifest.base {
         None => None,
         Some(b) => {
-            let (observed, _) = open_observations(&rel(&b.observations), Some(rover_start))?;
+            let observed = open_observations(&rel(&b.observations), Some(rover_start))?;
             nav.merge(observed.nav);
             let position = match (b.position_ecef, b.position_llh, &b.position_file, observed.stated_position) {
                 (Some(xyz), None, None, _) => Vec3::new(xyz[0], xyz[1], xyz[2]),
@@ -360,7 +364,7 @@ pub fn open_manifest(manifest: Manifest, manifest_path: &Path) -> Result<OpenSce
         time_offset_s: t.time_offset_s,
         is_static: t.is_static,
     });
-    Ok(OpenScenario { manifest, manifest_path: path.to_path_buf(), rover, rover_bytes, rover_file_size, base, nav, truth, receiver_fixes })
+    Ok(OpenScenario { manifest, manifest_path: path.to_path_buf(), rover, rover_file_size, base, nav, truth, receiver_fixes })
 }
 
 #[cfg(test)]

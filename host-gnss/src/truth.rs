@@ -1,7 +1,7 @@
 //! Ground truth: a static surveyed point or a time-tagged trajectory, read from the formats
 //! of the shared data sets or from a generic CSV, and interpolated to epoch times.
 
-use crate::error::IngestError;
+use crate::error::{until_error, IngestError};
 use crate::text::{parse_real, read_text, TextLines};
 use crate::time_window::{TimeWindow, Timed};
 use serde::Deserialize;
@@ -148,25 +148,20 @@ impl TruthFile {
         read_truth(&self.path, self.format, self.week, self.time_offset_s, self.is_static)
     }
 
-    /// The file for streaming ([`open_truth`]).
+    /// The file for streaming: a static point or a file averaged into one is read whole, a
+    /// trajectory sample by sample.
     pub fn open(&self) -> Result<TruthStream, IngestError> {
-        open_truth(&self.path, self.format, self.week, self.time_offset_s, self.is_static)
+        if self.format == TruthFormat::LlhPoint || self.is_static {
+            return match self.read()? {
+                Truth::Static(p) => Ok(TruthStream::Static(p)),
+                Truth::Track(_) => Err(IngestError::file(&self.path, "expected one point")),
+            };
+        }
+        let mut samples = TruthSamples::open(&self.path, self.format, self.week, self.time_offset_s)?;
+        let first = samples.next_sample()?.ok_or_else(|| IngestError::file(&self.path, "no ground-truth samples"))?;
+        let source: TruthSource = Box::new(std::iter::once(Ok(first)).chain(until_error(move || samples.next_sample())));
+        Ok(TruthStream::Track(TimeWindow::new(source, TRUTH_WINDOW, TRUTH_WINDOW)))
     }
-}
-
-/// Opens ground truth for streaming (the arguments of [`read_truth`]): a static point or a
-/// file averaged into one is read whole, a trajectory sample by sample.
-pub fn open_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offset_s: f64, is_static: bool) -> Result<TruthStream, IngestError> {
-    if format == TruthFormat::LlhPoint || is_static {
-        return match read_truth(path, format, week, time_offset_s, is_static)? {
-            Truth::Static(p) => Ok(TruthStream::Static(p)),
-            Truth::Track(_) => Err(IngestError::file(path, "expected one point")),
-        };
-    }
-    let mut samples = TruthSamples::open(path, format, week, time_offset_s)?;
-    let first = samples.next().transpose()?.ok_or_else(|| IngestError::file(path, "no ground-truth samples"))?;
-    let source: TruthSource = Box::new(std::iter::once(Ok(first)).chain(samples));
-    Ok(TruthStream::Track(TimeWindow::new(source, TRUTH_WINDOW, TRUTH_WINDOW)))
 }
 
 fn llh(lat: f64, lon: f64, h: f64) -> Vec3 {
@@ -184,7 +179,8 @@ pub fn read_truth(path: &Path, format: TruthFormat, week: Option<i32>, time_offs
         let [lat, lon, h] = v[..] else { return Err(too_short(path, i + 1, 3)) };
         return Ok(Truth::Static(llh(lat, lon, h)));
     }
-    let mut samples = TruthSamples::open(path, format, week, time_offset_s)?.collect::<Result<Vec<_>, _>>()?;
+    let mut reader = TruthSamples::open(path, format, week, time_offset_s)?;
+    let mut samples = until_error(|| reader.next_sample()).collect::<Result<Vec<_>, _>>()?;
     if samples.is_empty() {
         return Err(IngestError::file(path, "no ground-truth samples"));
     }
@@ -218,12 +214,11 @@ enum Layout {
 }
 
 /// The samples of a trajectory file (every format but [`TruthFormat::LlhPoint`]) in file
-/// order, one line at a time. After an error it yields nothing more.
+/// order, one line at a time.
 struct TruthSamples {
     lines: TextLines<Box<dyn BufRead + Send>>,
     layout: Layout,
     time_offset_s: f64,
-    failed: bool,
 }
 
 impl TruthSamples {
@@ -243,7 +238,7 @@ impl TruthSamples {
             TruthFormat::Gsdc2022 => Layout::Named(NamedColumns::read(&mut lines, TimeColumns::UnixMillisUtc)?),
             TruthFormat::LlhPoint => return Err(IngestError::file(path, "a single point is not a trajectory")),
         };
-        Ok(TruthSamples { lines, layout, time_offset_s, failed: false })
+        Ok(TruthSamples { lines, layout, time_offset_s })
     }
 
     /// The next sample, `None` at the end of the file.
@@ -276,19 +271,6 @@ impl TruthSamples {
             return Ok(Some(sample));
         }
         Ok(None)
-    }
-}
-
-impl Iterator for TruthSamples {
-    type Item = Result<TruthSample, IngestError>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
-        }
-        let next = self.next_sample();
-        self.failed = next.is_err();
-        next.transpose()
     }
 }
 

@@ -128,6 +128,7 @@ fn run_scenario(path: &Path, args: &BaselineArgs, opts: &InitialFixOptions) -> a
     let mut scenario = open_scenario(path)?;
     let name = scenario.manifest.name.clone();
     let bar = progress_bar(&scenario);
+    let bytes = scenario.rover.bytes_read();
     let streams = scenario.streams(opts);
     let mode = streams.mode();
     let mut pos = OutputFile::create(&args.out, &name, "pos")?;
@@ -138,7 +139,6 @@ fn run_scenario(path: &Path, args: &BaselineArgs, opts: &InitialFixOptions) -> a
     let spill = args.out.join(format!("{name}.track.tmp"));
     let mut track = SpilledTrack::create(&spill, format!("initial WLS {name}")).with_context(|| format!("cannot write {}", spill.display()))?;
     let mut tally = RunTally::default();
-    let bytes = scenario.rover_bytes.clone();
     let mut truth = scenario.truth.as_ref().map(TruthFile::open).transpose()?;
     let truth_at = |t| truth.as_mut().map_or(Ok(None), |truth| truth.at(t));
     let counts = for_each_initial_fix(streams, &scenario.nav, truth_at, opts, |e| -> anyhow::Result<()> {
@@ -174,10 +174,9 @@ fn run_scenario(path: &Path, args: &BaselineArgs, opts: &InitialFixOptions) -> a
 
 /// Progress through the rover file's bytes when it is streamed, else through its epochs.
 fn progress_bar(scenario: &OpenScenario) -> ProgressBar {
-    let (length, unit) = match (&scenario.rover_bytes, &scenario.rover) {
-        (Some(_), _) => (scenario.rover_file_size, "{bytes}/{total_bytes} {bytes_per_sec}"),
-        (None, ObsSource::Decoded(f)) => (f.epochs.len() as u64, "{pos}/{len} epochs {per_sec}"),
-        (None, ObsSource::Rinex { .. }) => (0, "{pos} epochs"),
+    let (length, unit) = match &scenario.rover {
+        ObsSource::Rinex { .. } => (scenario.rover_file_size, "{bytes}/{total_bytes} {bytes_per_sec}"),
+        ObsSource::Decoded(f) => (f.epochs.len() as u64, "{pos}/{len} epochs {per_sec}"),
     };
     let bar = ProgressBar::new(length);
     let template = format!("{{msg:30}} [{{bar:40}}] {unit}");

@@ -173,13 +173,13 @@ pub fn parse_obs(path: &Path, text: &str) -> Result<ObsFile, IngestError> {
 
 /// A RINEX 2.11 or 3.x observation file read epoch by epoch: the header when opened, then one
 /// [`ObsEpoch`] per data epoch in file order (event epochs skipped and counted), holding one
-/// epoch's lines at a time. After an error it yields nothing more.
+/// epoch's lines at a time.
 pub struct ObsReader<R> {
+    /// The file (`lines` has it too, but is borrowed while an epoch is read).
     path: PathBuf,
     lines: TextLines<R>,
     header: Header,
     counts: ObsCounts,
-    failed: bool,
 }
 
 impl ObsReader<Box<dyn BufRead + Send>> {
@@ -204,7 +204,7 @@ impl<R: BufRead> ObsReader<R> {
         }
         let refs: Vec<&str> = header_lines.iter().map(String::as_str).collect();
         let header = parse_header(&path, &refs)?;
-        Ok(ObsReader { path, lines, header, counts: ObsCounts::default(), failed: false })
+        Ok(ObsReader { path, lines, header, counts: ObsCounts::default() })
     }
 
     /// The rest of the file, whole.
@@ -217,7 +217,7 @@ impl<R: BufRead> ObsReader<R> {
     }
 
     /// The next data epoch, `None` at the end of the file.
-    fn next_epoch(&mut self) -> Result<Option<ObsEpoch>, IngestError> {
+    pub fn next_epoch(&mut self) -> Result<Option<ObsEpoch>, IngestError> {
         while let Some(line) = self.lines.next_owned()? {
             if line.trim().is_empty() {
                 continue;
@@ -298,19 +298,6 @@ impl<R: BufRead> ObsReader<R> {
             push_record(&mut self.counts, &mut epoch, sat, &values, &self.header).map_err(|p| IngestError::at(path, first_line, p))?;
         }
         Ok(Some(epoch))
-    }
-}
-
-impl<R: BufRead> Iterator for ObsReader<R> {
-    type Item = Result<ObsEpoch, IngestError>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
-        }
-        let next = self.next_epoch();
-        self.failed = next.is_err();
-        next.transpose()
     }
 }
 
