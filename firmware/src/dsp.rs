@@ -7,7 +7,7 @@
 //! checks that on the MCU itself at every boot.
 
 use crate::model;
-use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, DotI8};
+use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, IntKernels};
 
 /// The DSP kernel.
 #[derive(Clone, Copy, Debug, Default)]
@@ -330,7 +330,7 @@ fn dot_rows_wide(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
     true
 }
 
-impl DotI8 for DspDot {
+impl IntKernels for DspDot {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
         if stride == n {

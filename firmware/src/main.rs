@@ -2,10 +2,15 @@
 //!
 //! Boot: the `shared-model` self-test (a known broadcast ephemeris, raw f64 bits logged for
 //! the host to compare) and the DSP dot-product kernel against the reference kernel
-//! ([`dsp::self_test`]). Then, when the host provides `rover.ubx` (and optionally
-//! `base.rtcm`), the DLE-PVT engine with the integer network runs over the streams
-//! ([`shared_model::engine::stream::run`]) and writes the result frames and NMEA to `out.bin`, then
-//! logs its counters, the SysTick ticks spent per engine stage and the stack high-water mark.
+//! ([`dsp::self_test`]). Then the DLE-PVT engine with the integer network runs over the
+//! streams ([`shared_model::engine::stream::run`]):
+//! - by default from the host's files through semihosting (QEMU): when the host provides
+//!   `rover.ubx` (and optionally `base.rtcm`), it writes the result frames and NMEA to
+//!   `out.bin`, then logs its counters, the SysTick ticks spent per engine stage and the stack
+//!   high-water mark;
+//! - with the feature `serial`, from the receiver's UBX on USART1, writing the result frames
+//!   and NMEA to USART3 as each epoch is done, for as long as bytes come ([`serial`]).
+//!
 //! Logging is `defmt` ([`log`]: frames in the host file `defmt.bin`). Static memory only;
 //! malformed bytes are counted and skipped, never a panic.
 #![no_std]
@@ -14,15 +19,19 @@
 mod clock;
 mod dsp;
 mod float;
+#[cfg(not(feature = "serial"))]
 mod host_io;
 mod log;
 mod model;
+#[cfg(feature = "serial")]
+mod serial;
 mod stack;
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::debug;
 use defmt::{error, println};
 use dsp::DspDot;
+#[cfg(not(feature = "serial"))]
 use host_io::HostFile;
 use shared_model::engine::stream::StreamState;
 use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
@@ -51,7 +60,62 @@ fn self_test() -> bool {
     }
 }
 
+/// The weights, or `None` (logged) when the blob is refused.
+fn weights() -> Option<Blob<'static>> {
+    match Blob::parse(model::BLOB) {
+        Ok(b) => Some(b),
+        Err(e) => {
+            error!("weights refused: {}", defmt::Display2Format(&e));
+            None
+        }
+    }
+}
+
+/// Baud rate of the receiver's and the results' serial lines.
+#[cfg(feature = "serial")]
+const BAUD: u32 = 115_200;
+
+/// Runs the engine over the receiver's UBX on USART1 (undifferenced: no base link yet),
+/// writing to USART3; returns only when the blob is refused or the stream engine fails.
+#[cfg(feature = "serial")]
+fn run_streams() -> bool {
+    let Some(blob) = weights() else { return false };
+    let mut out = serial::SerialOut(serial::USART3);
+    // Listening from here on; announced on the results' line, as receivers do at boot.
+    serial::USART1.enable(BAUD, true);
+    serial::USART3.enable(BAUD, false);
+    let mut banner: heapless::String<96> = heapless::String::new();
+    let _ = shared_model::wire::nmea::txt("DLE-PVT co-processor ready", &mut banner);
+    serial::USART3.send(banner.as_bytes());
+    // SAFETY: called once, from `main` only: these are the only references to the statics.
+    let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
+    let mut engine = Engine::new(blob, work, EngineConfig::device());
+    engine.set_clock(clock::now);
+    let result = shared_model::engine::stream::run(
+        streams,
+        &mut serial::SerialIn { usart: serial::USART1, ring: &serial::ROVER_RING },
+        None::<&mut serial::SerialIn>,
+        &mut engine,
+        &mut out,
+    );
+    error!(
+        "serial stream ended: {}, rover bytes lost {}, stack high water {} bytes",
+        defmt::Debug2Format(&result),
+        serial::ROVER_RING.lost(),
+        stack::high_water_bytes()
+    );
+    false
+}
+
+/// The device interrupts: the USARTs' reception ([`serial::on_interrupt`]).
+#[cfg(feature = "serial")]
+#[cortex_m_rt::exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    serial::on_interrupt(irqn);
+}
+
 /// Runs the engine over the host's streams; `false` on a failure worth a non-zero exit.
+#[cfg(not(feature = "serial"))]
 fn run_streams() -> bool {
     let Ok(mut rover) = HostFile::read_only(b"rover.ubx\0") else {
         println!("no rover.ubx: self-test only");
@@ -62,13 +126,7 @@ fn run_streams() -> bool {
         error!("cannot create out.bin");
         return false;
     };
-    let blob = match Blob::parse(model::BLOB) {
-        Ok(b) => b,
-        Err(e) => {
-            error!("weights refused: {}", defmt::Display2Format(&e));
-            return false;
-        }
-    };
+    let Some(blob) = weights() else { return false };
     // SAFETY: called once, from `main` only: these are the only references to the statics.
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::device());

@@ -5,6 +5,7 @@
 
 use crate::dle_run::{run_dle, ScenarioEval};
 use crate::evaluation::error_stats;
+use crate::host_kernels::HostKernels;
 use crate::initial_fix_run::{InitialFixOptions, PositionError};
 use crate::scenario::{Category, Scenario};
 use crate::split::{Split, SplitName};
@@ -70,7 +71,10 @@ pub fn evaluate_scenario(blob: Blob<'_>, scenario: &Scenario, setup: Setup<'_>, 
     let opts = InitialFixOptions::default();
     match precision {
         Precision::F32 => run_dle(scenario, split, which, Engine::new(blob, &mut Box::new(Workspace::new(F32Network::new())), config), &opts, progress),
-        Precision::Integer => run_dle(scenario, split, which, Engine::new(blob, &mut Box::new(Workspace::new(IntegerNetwork::new())), config), &opts, progress),
+        Precision::Integer => {
+            let network = IntegerNetwork::<HostKernels>::with_kernel();
+            run_dle(scenario, split, which, Engine::new(blob, &mut Box::new(Workspace::new(network)), config), &opts, progress)
+        }
     }
 }
 

@@ -12,6 +12,7 @@ pub mod dataset;
 pub mod dle_run;
 pub mod error;
 pub mod evaluation;
+pub mod host_kernels;
 pub mod initial_fix_run;
 pub mod labels;
 pub mod orbit_check;

@@ -144,3 +144,125 @@ fn a_simulated_four_constellation_scenario_is_bit_identical_on_the_firmware() {
     // MSM5 base observations: standard resolution (as MSM4) with the Doppler the tokens need.
     bit_identical(&s, MsmKind::new(5).unwrap(), "sim");
 }
+
+/// The first `epochs` rover epochs of a UBX stream of whole frames: its bytes up to the end
+/// of the `epochs`-th RXM-RAWX frame.
+fn first_epochs(rover: &[u8], epochs: usize) -> &[u8] {
+    use shared_model::wire::ubx::{Frame, FrameDecoder, RXM_RAWX};
+    let (mut end, mut seen, mut cut) = (0, 0, rover.len());
+    FrameDecoder::<4096>::new().decode_all(rover, |f| {
+        end += f.len();
+        let g = Frame::of(f);
+        if (g.class, g.id) == RXM_RAWX {
+            seen += 1;
+            if seen == epochs {
+                cut = cut.min(end);
+            }
+        }
+    });
+    &rover[..cut]
+}
+
+/// The NMEA sentences of a stream engine's output (UBX frames and `\r\n`-ended sentences
+/// in turn), in order.
+fn nmea_sentences(out: &[u8]) -> Vec<String> {
+    let (mut sentences, mut i) = (Vec::new(), 0);
+    while i < out.len() {
+        let rest = &out[i..];
+        if rest.starts_with(&[0xB5, 0x62]) && rest.len() >= 6 {
+            i += 8 + usize::from(u16::from_le_bytes([rest[4], rest[5]]));
+        } else {
+            let end = rest.windows(2).position(|w| w == b"\r\n").map_or(rest.len(), |p| p + 2);
+            sentences.push(String::from_utf8(rest[..end].to_vec()).expect("NMEA is ASCII"));
+            i += end;
+        }
+    }
+    sentences
+}
+
+/// The serial firmware (`--features serial`) on QEMU's netduinoplus2 with its USARTs on Unix
+/// sockets: a real scenario's receiver stream (the Nagoya replay's first 60 epochs, rover
+/// only: undifferenced, GPS from the receiver's own subframes) goes into USART1 as a receiver
+/// sends it once the firmware's ready sentence has come, and what comes out of USART3 (result
+/// frames and NMEA, epoch by epoch) must be the host stream engine's output over the same
+/// bytes, byte for byte. The ready sentence and every NMEA sentence are read back by the
+/// `nmea` crate.
+#[test]
+fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
+    use std::io::{Read, Write};
+    use std::os::unix::net::UnixStream;
+    let Some(elf) = firmware("serial-netduinoplus2") else { return };
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let streams = replay(&s, true, MsmKind::MSM7).unwrap();
+    let rover = first_epochs(&streams.rover, 60).to_vec();
+    let (host, summary) = host_stream_run(&rover, &[]);
+    assert!(summary.epochs == 60 && summary.dle_fixes > 50, "{summary:?}");
+    let dir = temp_dir("serial");
+    let (rover_socket, out_socket) = (dir.join("rover.sock"), dir.join("out.sock"));
+    let chardev = |path: &Path| format!("unix:{},server=on,wait=on", path.display());
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-machine", "netduinoplus2", "-display", "none", "-monitor", "none", "-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(&elf)
+        .args(["-serial", &chardev(&rover_socket), "-serial", "null", "-serial", &chardev(&out_socket)])
+        .current_dir(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // QEMU listens on each socket in turn and starts the firmware once both are connected.
+    let connect = |path: &Path| {
+        let start = Instant::now();
+        loop {
+            match UnixStream::connect(path) {
+                Ok(s) => return s,
+                Err(e) if start.elapsed() < Duration::from_secs(20) => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => panic!("cannot connect to {}: {e}", path.display()),
+            }
+        }
+    };
+    let mut rover_in = connect(&rover_socket);
+    let mut out = connect(&out_socket);
+    // The firmware listens once it has announced itself (bytes before are dropped, as by a
+    // USART that is not enabled yet); a receiver would be talking already.
+    out.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    let mut banner = Vec::new();
+    while !banner.ends_with(b"\r\n") {
+        let mut byte = [0u8];
+        out.read_exact(&mut byte).expect("no ready sentence on USART3");
+        banner.push(byte[0]);
+    }
+    let banner = String::from_utf8(banner).unwrap();
+    assert!(matches!(nmea::parse_str(banner.trim_end()), Ok(nmea::ParseResult::TXT(_))), "{banner}");
+    let sender = std::thread::spawn(move || rover_in.write_all(&rover).map(|_| rover_in));
+    out.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let (mut received, start, mut last) = (Vec::new(), Instant::now(), Instant::now());
+    let mut chunk = [0u8; 4096];
+    // Until the host's output is matched in length, or nothing came for 60 s.
+    while received.len() < host.len() && last.elapsed() < Duration::from_secs(60) {
+        match out.read(&mut chunk) {
+            Ok(0) => break,
+            Ok(n) => {
+                received.extend_from_slice(&chunk[..n]);
+                last = Instant::now();
+            }
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+            Err(e) => panic!("reading USART3: {e}"),
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(sender.join().unwrap().is_ok(), "the rover stream was not taken whole");
+    eprintln!("serial: {} epochs, {} output bytes in {:?}", summary.epochs, received.len(), start.elapsed());
+    let first_difference = host.iter().zip(&received).position(|(a, b)| a != b);
+    assert_eq!((first_difference, received.len()), (None, host.len()), "USART3 output differs from the host's");
+    // The NMEA between the frames, read back by an independent parser.
+    let sentences = nmea_sentences(&received);
+    assert!(sentences.len() >= 2 * summary.dle_fixes as usize, "{} sentences", sentences.len());
+    for line in &sentences {
+        nmea::parse_str(line.trim_end()).unwrap_or_else(|e| panic!("{line}: {e:?}"));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

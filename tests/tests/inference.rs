@@ -45,6 +45,34 @@ fn burn_outputs(model: &DleModel, seqs: &[Sequence]) -> Vec<f32> {
     model.forward(&batch.inputs, None).output.into_data().try_to_vec::<f32>().unwrap()
 }
 
+/// The host's SIMD kernels (what `dlepvt eval`, `audit` and `solve` run at integer precision)
+/// give the reference kernels' head outputs bit for bit on every real window of the Berlin
+/// excerpt, with a blob of this build's dimensions exported from a fresh model and (in the
+/// firmware's dimensions) with the firmware's trained blob.
+#[test]
+fn the_host_kernels_give_the_reference_kernels_outputs_on_real_windows() {
+    use host_gnss::host_kernels::HostKernels;
+    let (seqs, stats) = windows();
+    let calibration: Vec<_> = seqs.iter().step_by(3).map(|s| &s.tensors).collect();
+    let exported = export_blob(&model(), &stats, &calibration).unwrap();
+    let firmware = system_tests::firmware_blob();
+    let blobs: Vec<Blob<'_>> = [&exported, &firmware].into_iter().filter_map(|b| Blob::parse(b).ok()).collect();
+    assert!(!blobs.is_empty());
+    let (mut scratch, mut host_scratch) = (Box::new(IntScratch::new()), Box::new(IntScratch::new()));
+    let (mut reference_out, mut host_out): (Box<HeadOutputs>, Box<HeadOutputs>) = (Box::new([[0.0; OUTPUTS]; WINDOW]), Box::new([[1.0; OUTPUTS]; WINDOW]));
+    let bits = |o: &HeadOutputs| o.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let mut compared = 0;
+    for blob in &blobs {
+        for seq in &seqs {
+            integer::forward(blob, &seq.tensors, &mut scratch, &mut reference_out).unwrap();
+            integer::forward_from_with::<HostKernels>(blob, &seq.tensors, 0, &mut host_scratch, &mut host_out).unwrap();
+            assert_eq!(bits(&reference_out), bits(&host_out));
+            compared += seq.tensors.len;
+        }
+    }
+    assert!(compared > 10_000 * blobs.len(), "{compared} tokens");
+}
+
 #[test]
 fn f32_and_integer_passes_follow_the_burn_model_on_real_windows() {
     let (seqs, stats) = windows();

@@ -101,6 +101,7 @@ fn random_window(k: usize) -> shared_model::learned::window::WindowTensors {
 
 /// Windows per second of the f32 and integer passes of `shared-model` on full windows, one core.
 fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<()> {
+    use host_gnss::host_kernels::HostKernels;
     use shared_model::learned::inference::blob::Blob;
     use shared_model::learned::inference::{integer, reference, HeadOutputs, OUTPUTS};
     let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
@@ -126,8 +127,13 @@ fn bench_inference(args: &BenchArgs, path: &std::path::Path) -> anyhow::Result<(
     let int_rate = time(&mut |w, o| {
         let _ = integer::forward(&blob, w, &mut int_scratch, o);
     });
-    println!("shared-model f32 reference, full {}-token windows, one core: {f32_rate:.1} windows/s", shared_model::learned::window::WINDOW);
-    println!("shared-model integer, full {}-token windows, one core: {int_rate:.1} windows/s", shared_model::learned::window::WINDOW);
+    let host_rate = time(&mut |w, o| {
+        let _ = integer::forward_from_with::<HostKernels>(&blob, w, 0, &mut int_scratch, o);
+    });
+    let window = shared_model::learned::window::WINDOW;
+    println!("shared-model f32 reference, full {window}-token windows, one core: {f32_rate:.1} windows/s");
+    println!("shared-model integer, reference dot kernel, full {window}-token windows, one core: {int_rate:.1} windows/s");
+    println!("shared-model integer, host kernels (host_gnss::host_kernels), full {window}-token windows, one core: {host_rate:.1} windows/s");
     Ok(())
 }
 

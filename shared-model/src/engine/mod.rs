@@ -23,7 +23,7 @@ use crate::gnss::ephemeris::Ephemeris;
 use crate::gnss::observables::{Measurement, ObsEpoch};
 use crate::learned::inference::blob::{Blob, BlobError};
 use crate::learned::inference::integer::{self, IntScratch};
-use crate::learned::inference::kernels::{DotI8, ReferenceDot};
+use crate::learned::inference::kernels::{IntKernels, ReferenceKernels};
 use crate::learned::inference::reference::{self, Scratch};
 use crate::learned::inference::{HeadOutputs, Prediction, OUTPUTS};
 use crate::learned::tokens::{Cn0Template, Token, EXCLUDED_SIGMA_M, TEMPLATE_BINS};
@@ -56,7 +56,7 @@ impl Network for F32Network {
 
 /// The integer network (what the MCU runs), its linears on dot-product kernel `K`.
 #[derive(Clone, Debug, Default)]
-pub struct IntegerNetwork<K = ReferenceDot>(pub IntScratch, PhantomData<K>);
+pub struct IntegerNetwork<K = ReferenceKernels>(pub IntScratch, PhantomData<K>);
 
 impl IntegerNetwork {
     /// With zeroed scratch and the reference kernel (`const`: firmware can place it in a
@@ -73,7 +73,7 @@ impl<K> IntegerNetwork<K> {
     }
 }
 
-impl<K: DotI8> Network for IntegerNetwork<K> {
+impl<K: IntKernels> Network for IntegerNetwork<K> {
     fn forward(&mut self, blob: &Blob<'_>, window: &crate::learned::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
         integer::forward_from_with::<K>(blob, window, first, &mut self.0, out)
     }

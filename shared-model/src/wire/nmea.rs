@@ -142,6 +142,20 @@ fn sentence<W: Write>(out: &mut W, body: impl FnOnce(&mut heapless::String<96>) 
     write!(out, "${b}*{ck:02X}\r\n")
 }
 
+/// TXT: one notice (`$GNTXT,01,01,02,<text>`), as receivers announce themselves at boot;
+/// `text` is cut to what the sentence's 82 characters hold, and its characters that NMEA
+/// reserves (`$ * ! , \ ^ ~`) or cannot carry (control and non-ASCII) are left out.
+pub fn txt<W: Write>(text: &str, out: &mut W) -> fmt::Result {
+    sentence(out, |b| {
+        b.push_str("GNTXT,01,01,02,").map_err(|_| fmt::Error)?;
+        let allowed = |c: &char| (c.is_ascii_graphic() || *c == ' ') && !"$*!,\\^~".contains(*c);
+        for c in text.chars().filter(allowed).take(61) {
+            b.push(c).map_err(|_| fmt::Error)?;
+        }
+        Ok(())
+    })
+}
+
 /// GGA: time, position, quality, satellites, HDOP, altitude (module documentation).
 pub fn gga<W: Write>(fix: &NmeaFix<'_>, out: &mut W) -> fmt::Result {
     let g = ecef_to_geodetic(&fix.pos);
@@ -249,6 +263,16 @@ pub fn gst<W: Write>(fix: &NmeaFix<'_>, out: &mut W) -> fmt::Result {
 mod tests {
     use super::*;
     use crate::gnss::geometry::{geodetic_to_ecef, Geodetic};
+
+    #[test]
+    fn a_notice_is_one_checksummed_txt_sentence_cut_to_length() {
+        let mut out: heapless::String<128> = heapless::String::new();
+        txt("DLE-PVT ready", &mut out).unwrap();
+        assert_eq!(out.as_str(), "$GNTXT,01,01,02,DLE-PVT ready*2A\r\n");
+        let mut long: heapless::String<128> = heapless::String::new();
+        txt(&"x*$,".repeat(40), &mut long).unwrap();
+        assert!(long.len() <= 82 && !long[1..long.len() - 5].contains(['*', '$']) && long.matches(',').count() == 4, "{long}");
+    }
 
     fn sat(c: Constellation, prn: u8) -> SatId {
         SatId::new(c, prn).unwrap()

@@ -70,6 +70,11 @@ fn test() -> Result<(), String> {
     std::fs::copy(release.join("firmware"), release.join("firmware-netduinoplus2")).map_err(|e| format!("cannot copy the firmware ELF: {e}"))?;
     sizes::check(&release.join("firmware-netduinoplus2"), &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../firmware/size-snapshot.txt"))?;
     run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--", "-D", "warnings"]))?;
+    // The serial build (the rover's UBX on USART1, the results on USART3: firmware/src/serial.rs)
+    // for the serial system test, copied to firmware-serial-netduinoplus2.
+    run(cargo().args(["build", "-p", "firmware", "--release", "--target", TARGET, "--features", "serial"]))?;
+    std::fs::copy(release.join("firmware"), release.join("firmware-serial-netduinoplus2")).map_err(|e| format!("cannot copy the serial firmware ELF: {e}"))?;
+    run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--features", "serial", "--", "-D", "warnings"]))?;
     run(cargo().args(["clippy", "--workspace", "--exclude", "firmware", "--all-targets", "--", "-D", "warnings"]))?;
     if ensure_qemu() && ensure_defmt_print() {
         std::env::set_var("DLEPVT_REQUIRE_QEMU", "1");

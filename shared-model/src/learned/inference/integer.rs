@@ -3,7 +3,7 @@
 //! ([`super::requant`]); attention scores from int8 queries and keys, probabilities quantized
 //! to `round(p · 32767)` (15 bits: with a hundred tokens most weights are near 1 %, too fine
 //! for 8 bits) and multiplied with int8 values in int32 (at most 32767 · 127 · 100 < 2³¹).
-//! Every integer product runs on the dot kernel `K` ([`DotI8`]). The softmax takes the
+//! Every integer product runs on the dot kernel `K` ([`IntKernels`]). The softmax takes the
 //! exponentials of the integer distances to the row's largest score from the tables of
 //! [`ExpTable`] and does one division per row. The token embedding, residual sums and
 //! LayerNorm stay in f32, computed in a fixed order with `libm`, hence deterministic across
@@ -11,7 +11,7 @@
 //! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, softmax_quantized, widen, DotI8, ExpTable, ReferenceDot};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, widen, ExpTable, IntKernels, ReferenceKernels};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
@@ -77,7 +77,7 @@ impl<'a> Readers<'a, '_> {
     }
 }
 
-fn attention_block<K: DotI8>(
+fn attention_block<K: IntKernels>(
     r: &mut Readers<'_, '_>,
     x: &mut Activations,
     memory: Option<&Activations>,
@@ -126,7 +126,7 @@ fn attention_block<K: DotI8>(
             let mut query = [0i16; HEAD_DIM];
             widen(qh, &mut query);
             let max = K::dot_rows_max(head_keys.as_flattened(), HEAD_DIM, &query, products);
-            softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
+            K::softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
             let mut acc = [0i32; HEAD_DIM];
             K::dot_rows(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
             for (a, o) in acc.iter().zip(out.iter_mut()) {
@@ -143,7 +143,7 @@ fn attention_block<K: DotI8>(
     Ok(())
 }
 
-fn feed_forward_block<K: DotI8>(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
+fn feed_forward_block<K: IntKernels>(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
     let (inner, outer) = (r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
@@ -168,12 +168,12 @@ pub fn forward(blob: &Blob<'_>, t: &WindowTensors, s: &mut IntScratch, out: &mut
 
 /// Head outputs for positions `first..` only (as [`super::reference::forward_from`]).
 pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
-    forward_from_with::<ReferenceDot>(blob, t, first, s, out)
+    forward_from_with::<ReferenceKernels>(blob, t, first, s, out)
 }
 
 /// [`forward_from`] with the integer linears on dot-product kernel `K` (the same outputs
 /// for any kernel that equals the reference).
-pub fn forward_from_with<K: DotI8>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+pub fn forward_from_with<K: IntKernels>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
     let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut r.floats, t, &mut s.embedded)?;

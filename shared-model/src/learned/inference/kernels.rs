@@ -55,9 +55,10 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     series * f32::from_bits(((k + 127) as u32) << 23)
 }
 
-/// Entries of the fine and coarse tables of [`ExpTable`].
-const EXP_FINE: usize = 64;
-const EXP_COARSE: usize = 128;
+/// Entries of the fine table of [`ExpTable`].
+pub const EXP_FINE: usize = 64;
+/// Entries of the coarse table.
+pub const EXP_COARSE: usize = 128;
 
 /// `e^(−d·factor)` for integer `d ≥ 0` from two tables, `e^(−(d mod 64)·factor)` ·
 /// `e^(−64·⌊d/64⌋·factor)`, each entry from [`exp_nonpositive`] (so within about 4·10⁻⁶
@@ -78,6 +79,12 @@ impl ExpTable {
         ExpTable { factor, fine: core::array::from_fn(entry), coarse: core::array::from_fn(|j| entry(j * EXP_FINE)) }
     }
 
+    /// The factor, the fine table `e^(−j·factor)` (`j < 64`) and the coarse table
+    /// `e^(−64·j·factor)` (`j < 128`): for a kernel that computes [`Self::exp`] its own way.
+    pub fn tables(&self) -> (f32, &[f32; EXP_FINE], &[f32; EXP_COARSE]) {
+        (self.factor, &self.fine, &self.coarse)
+    }
+
     /// `e^(−d·factor)`.
     #[inline]
     pub fn exp(&self, d: u32) -> f32 {
@@ -92,7 +99,7 @@ impl ExpTable {
 /// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
 /// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
 /// probabilities, the exponentials of the integer distances to the largest product `max`
-/// (which the score kernel returns, [`DotI8::dot_rows_max`]) from `table` (kept in `work`),
+/// (which the score kernel returns, [`IntKernels::dot_rows_max`]) from `table` (kept in `work`),
 /// one division per row.
 pub fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
     let mut sum = 0.0;
@@ -123,14 +130,17 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
     }
 }
 
-/// The int8 rows × int16 vector products the integer network runs on: weights times widened
-/// int8 activations in the linears, keys times a query head in the attention scores, and values
-/// times quantized probabilities. [`ReferenceDot`] here; a target may bring a faster kernel
-/// (the firmware's DSP kernel), which must return [`dot_rows_reference`]'s values for every
-/// input — integer sums wrap the same in any order, so this is a testable equality, not an
-/// approximation. The linears pass their weight matrix whole as `rows` (stride = its input
-/// width = `x.len()`) and a word-aligned `x`.
-pub trait DotI8 {
+/// The kernels the integer network runs on, each with a reference here that a target may
+/// replace by a faster one (the firmware's DSP dot kernel, the host's SIMD kernels) returning
+/// the reference's values bit for bit on every input:
+/// - the int8 rows × int16 vector products: weights times widened int8 activations in the
+///   linears, keys times a query head in the attention scores, and values times quantized
+///   probabilities ([`dot_rows_reference`]; integer sums wrap the same in any order, so this
+///   is a testable equality, not an approximation). The linears pass their weight matrix
+///   whole as `rows` (stride = its input width = `x.len()`) and a word-aligned `x`;
+/// - the attention's quantized softmax ([`softmax_quantized`]: the same f32 operations in the
+///   same order give the same bits on any IEEE-754 machine).
+pub trait IntKernels {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
 
@@ -139,6 +149,11 @@ pub trait DotI8 {
     fn dot_rows_max(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
         Self::dot_rows(rows, stride, x, out);
         out.iter().copied().max().unwrap_or(i32::MIN)
+    }
+
+    /// [`softmax_quantized`].
+    fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
+        softmax_quantized(products, max, table, one, work, out);
     }
 }
 
@@ -169,9 +184,9 @@ pub fn widen(row: &[i8], wide: &mut [i16]) {
 
 /// The reference kernel, [`dot_rows_reference`].
 #[derive(Clone, Copy, Debug, Default)]
-pub struct ReferenceDot;
+pub struct ReferenceKernels;
 
-impl DotI8 for ReferenceDot {
+impl IntKernels for ReferenceKernels {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         dot_rows_reference(rows, stride, x, out);
     }
@@ -189,7 +204,7 @@ const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 /// integer dot product of its weight row with `x` (zero-padded or cut to the layer's input
 /// width), in buffers of `W` entries; nothing for a layer wider than `W`, which the blob never
 /// holds.
-fn accumulate<K: DotI8, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+fn accumulate<K: IntKernels, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
     let mut wide = WordAligned([0i16; W]);
     let mut acc = [0i32; W];
     let (Some(wide), Some(acc)) = (wide.0.get_mut(..l.inputs), acc.get_mut(..outputs)) else { return };
@@ -203,7 +218,7 @@ fn accumulate<K: DotI8, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs: usi
 
 /// [`accumulate`] with the smaller of the network's widths that holds the layer (the
 /// buffers are zeroed per call, which costs on the MCU).
-fn with_accumulators<K: DotI8>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+fn with_accumulators<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
     if l.inputs.max(outputs) <= D_MODEL {
         accumulate::<K, D_MODEL>(l, x, outputs, epilogue);
     } else {
@@ -213,7 +228,7 @@ fn with_accumulators<K: DotI8>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilo
 
 /// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
 /// (clamped at 0) when `relu` is set.
-pub fn linear_i8_requantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
+pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
     with_accumulators::<K>(l, x, y.len(), |acc| {
         let outputs = y.iter_mut().zip(acc).zip(l.multiplier.iter().zip(l.shift.iter()));
         if relu {
@@ -229,7 +244,7 @@ pub fn linear_i8_requantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8],
 }
 
 /// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
-pub fn linear_i8_dequantized<K: DotI8>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
+pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
     with_accumulators::<K>(l, x, y.len(), |acc| {
         for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
             *out = *a as f32 * d;
@@ -280,11 +295,11 @@ mod tests {
             let mut xq = vec![0i8; inputs];
             quantize_row(&x, s_x, &mut xq);
             let mut deq = vec![0.0f32; outputs];
-            linear_i8_dequantized::<ReferenceDot>(&layer, &xq, &mut deq);
+            linear_i8_dequantized::<ReferenceKernels>(&layer, &xq, &mut deq);
             let mut req = vec![0i8; outputs];
-            linear_i8_requantized::<ReferenceDot>(&layer, &xq, &mut req, false);
+            linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut req, false);
             let mut relu_q = vec![0i8; outputs];
-            linear_i8_requantized::<ReferenceDot>(&layer, &xq, &mut relu_q, true);
+            linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut relu_q, true);
             for o in 0..outputs {
                 let row = &w[o * inputs..(o + 1) * inputs];
                 let bound: f32 = row.iter().zip(&x).map(|(wi, xi)| wi.abs() * s_x / 2.0 + xi.abs() * s_w[o] / 2.0 + s_w[o] * s_x / 4.0).sum::<f32>() + acc_scale[o] / 2.0 + 1e-4;

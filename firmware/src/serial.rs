@@ -1,0 +1,266 @@
+//! The STM32F405/F407 USARTs as `embedded_io` streams: the rover's reception
+//! interrupt-driven into a ring buffer (the interrupt takes each byte as it arrives, so none
+//! is lost while the network runs, up to the ring's size; losses are counted), transmission
+//! polled.
+//!
+//! Registers are written directly (RM0090 §30.6): `SR`, `DR`, `BRR`, `CR1`. Clocks and pins
+//! are switched on through the RCC and GPIO (USART1 on PA9/PA10, USART3 on PB10/PB11,
+//! alternate function 7), with the core on its reset clock, the 16 MHz HSI, which sets the
+//! baud divisor (USART2 on PA2/PA3, the base's correction link, is not wired yet). QEMU's
+//! netduinoplus2 models the USARTs and the NVIC but not the RCC or the GPIO ports (writes
+//! there are ignored), and its USART holds back the next byte until the last one is read, so
+//! nothing is lost under it.
+
+use core::cell::UnsafeCell;
+use core::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
+
+/// The core clock at reset (HSI), which clocks the USARTs' baud generators.
+const PCLK_HZ: u32 = 16_000_000;
+
+/// `SR` bits.
+const SR_ORE: u32 = 1 << 3;
+const SR_RXNE: u32 = 1 << 5;
+const SR_TXE: u32 = 1 << 7;
+/// `CR1` bits: receiver, transmitter, reception interrupt, USART enable.
+const CR1_RE: u32 = 1 << 2;
+const CR1_TE: u32 = 1 << 3;
+const CR1_RXNEIE: u32 = 1 << 5;
+const CR1_UE: u32 = 1 << 13;
+
+/// Bytes of the reception ring (one less is held at most): what the STM32F405's SRAM has to
+/// spare beside the engine (a board would put a larger one in its 64 KiB CCM, which QEMU
+/// does not model).
+pub const RING: usize = 512;
+
+/// One of the chip's USARTs.
+#[derive(Clone, Copy)]
+pub struct Usart {
+    base: usize,
+    /// NVIC interrupt number.
+    irq: u16,
+    /// RCC enable register (offset from the RCC's base) and bit.
+    clock: (usize, u32),
+    /// GPIO port base and the TX, RX pin numbers.
+    pins: (usize, u32, u32),
+}
+
+const RCC: usize = 0x4002_3800;
+const RCC_AHB1ENR: usize = 0x30;
+const RCC_APB1ENR: usize = 0x40;
+const RCC_APB2ENR: usize = 0x44;
+const GPIOA: usize = 0x4002_0000;
+const GPIOB: usize = 0x4002_0400;
+
+/// USART1 (PA9 TX, PA10 RX): the rover receiver.
+pub const USART1: Usart = Usart { base: 0x4001_1000, irq: 37, clock: (RCC_APB2ENR, 1 << 4), pins: (GPIOA, 9, 10) };
+/// USART3 (PB10 TX, PB11 RX): the results (result frames and NMEA).
+pub const USART3: Usart = Usart { base: 0x4000_4800, irq: 39, clock: (RCC_APB1ENR, 1 << 18), pins: (GPIOB, 10, 11) };
+
+/// The NVIC's number of a device interrupt.
+#[derive(Clone, Copy)]
+struct Irq(u16);
+
+// SAFETY: the numbers are the STM32F405's USART interrupt lines (37-39), all below 240.
+unsafe impl cortex_m::interrupt::InterruptNumber for Irq {
+    fn number(self) -> u16 {
+        self.0
+    }
+}
+
+fn read(address: usize) -> u32 {
+    // SAFETY: a peripheral register of this chip, 4-byte aligned.
+    unsafe { core::ptr::read_volatile(address as *const u32) }
+}
+
+fn write(address: usize, value: u32) {
+    // SAFETY: a peripheral register of this chip, 4-byte aligned.
+    unsafe { core::ptr::write_volatile(address as *mut u32, value) }
+}
+
+fn modify(address: usize, clear: u32, set: u32) {
+    write(address, read(address) & !clear | set);
+}
+
+impl Usart {
+    /// Clocks, pins, `baud` 8N1, transmitter and receiver on; with `rx_interrupt`, reception
+    /// into this port's ring from its interrupt (see [`on_interrupt`]).
+    pub fn enable(&self, baud: u32, rx_interrupt: bool) {
+        let port_bit = if self.pins.0 == GPIOA { 1 } else { 1 << 1 };
+        modify(RCC + RCC_AHB1ENR, 0, port_bit);
+        modify(RCC + self.clock.0, 0, self.clock.1);
+        let (port, tx, rx) = self.pins;
+        for pin in [tx, rx] {
+            // MODER: alternate function (0b10); AFRL / AFRH: AF7.
+            modify(port, 0b11 << (2 * pin), 0b10 << (2 * pin));
+            let (afr, shift) = (port + 0x20 + 4 * (pin as usize / 8), 4 * (pin % 8));
+            modify(afr, 0xF << shift, 7 << shift);
+        }
+        write(self.base + 0x08, PCLK_HZ / baud.max(1));
+        write(self.base + 0x0C, CR1_UE | CR1_TE | CR1_RE | if rx_interrupt { CR1_RXNEIE } else { 0 });
+        if rx_interrupt {
+            // SAFETY: the handler ([`on_interrupt`]) only touches this port's ring.
+            unsafe { cortex_m::peripheral::NVIC::unmask(Irq(self.irq)) };
+        }
+    }
+
+    /// Sends `bytes`, waiting for the transmit register to empty before each.
+    pub fn send(&self, bytes: &[u8]) {
+        for b in bytes {
+            while read(self.base) & SR_TXE == 0 {}
+            write(self.base + 0x04, u32::from(*b));
+        }
+    }
+}
+
+/// A single-producer (the interrupt), single-consumer (the main loop) byte ring.
+pub struct Ring {
+    bytes: UnsafeCell<[u8; RING]>,
+    /// Next slot the interrupt writes, next slot the reader reads (both `< RING`).
+    head: AtomicUsize,
+    tail: AtomicUsize,
+    /// Bytes lost: the ring was full, or the USART overran before the interrupt ran.
+    lost: AtomicU32,
+}
+
+// SAFETY: the interrupt only writes the slot at `head` before publishing it, the reader only
+// reads slots before `head` and publishes `tail` after; the indices are atomic.
+unsafe impl Sync for Ring {}
+
+impl Ring {
+    const fn new() -> Ring {
+        Ring { bytes: UnsafeCell::new([0; RING]), head: AtomicUsize::new(0), tail: AtomicUsize::new(0), lost: AtomicU32::new(0) }
+    }
+
+    /// Whether no byte fits.
+    fn full(&self) -> bool {
+        (self.head.load(Ordering::Relaxed) + 1) % RING == self.tail.load(Ordering::Acquire)
+    }
+
+    /// From the interrupt: stores `byte` (the ring is not [`Self::full`]).
+    fn push(&self, byte: u8) {
+        let head = self.head.load(Ordering::Relaxed);
+        // SAFETY: slot `head` is not readable by the consumer until `head` moves past it.
+        unsafe { (*self.bytes.get())[head] = byte };
+        self.head.store((head + 1) % RING, Ordering::Release);
+    }
+
+    /// Moves the bytes held into `buf` (as many as fit); returns how many.
+    fn pop_into(&self, buf: &mut [u8]) -> usize {
+        let (head, mut tail) = (self.head.load(Ordering::Acquire), self.tail.load(Ordering::Relaxed));
+        let mut n = 0;
+        while tail != head && n < buf.len() {
+            // SAFETY: slots from `tail` up to `head` were published by the producer.
+            if let Some(slot) = buf.get_mut(n) {
+                *slot = unsafe { (*self.bytes.get())[tail] };
+            }
+            tail = (tail + 1) % RING;
+            n += 1;
+        }
+        self.tail.store(tail, Ordering::Release);
+        n
+    }
+
+    /// Bytes lost so far.
+    pub fn lost(&self) -> u32 {
+        self.lost.load(Ordering::Relaxed)
+    }
+}
+
+/// The reception ring of USART1 (the rover).
+pub static ROVER_RING: Ring = Ring::new();
+
+/// The USART and the ring of a reception interrupt line.
+fn port(irqn: i16) -> Option<(Usart, &'static Ring)> {
+    (i32::from(irqn) == i32::from(USART1.irq)).then_some((USART1, &ROVER_RING))
+}
+
+/// The device interrupt `irqn`: a USART1 reception moves the byte into its ring
+/// (an overrun flagged by the USART counts as one lost byte). With the ring full the byte is
+/// left in the USART and its interrupt masked until the reader makes room
+/// ([`SerialIn`]): the line then overruns on a real receiver (counted), and QEMU, which sends
+/// the next byte only once the last was read, waits. Other interrupts are ignored.
+pub fn on_interrupt(irqn: i16) {
+    let Some((usart, ring)) = port(irqn) else { return };
+    let sr = read(usart.base);
+    if sr & (SR_RXNE | SR_ORE) == 0 {
+        return;
+    }
+    if ring.full() {
+        // Masked in the NVIC rather than in the USART: QEMU 7.2 keeps its interrupt line
+        // raised until the data register is read.
+        cortex_m::peripheral::NVIC::mask(Irq(usart.irq));
+        return;
+    }
+    if sr & SR_ORE != 0 {
+        ring.lost.fetch_add(1, Ordering::Relaxed);
+    }
+    // Reading DR clears RXNE and, after the SR read, ORE.
+    ring.push(read(usart.base + 0x04) as u8);
+}
+
+/// A reception ring as a blocking `embedded_io` reader: waits (asleep) for at least one byte;
+/// a serial line never ends, so it never returns 0 for a non-empty buffer. `usart` is the
+/// ring's port, whose reception interrupt it unmasks again once it has taken bytes.
+pub struct SerialIn {
+    /// The port.
+    pub usart: Usart,
+    /// Its reception ring.
+    pub ring: &'static Ring,
+}
+
+/// A USART's transmitter as an `embedded_io` writer.
+pub struct SerialOut(pub Usart);
+
+/// Serial I/O does not fail (losses are counted in the ring).
+#[derive(Debug, Clone, Copy)]
+pub struct Never;
+
+impl embedded_io::Error for Never {
+    fn kind(&self) -> embedded_io::ErrorKind {
+        embedded_io::ErrorKind::Other
+    }
+}
+
+impl embedded_io::ErrorType for SerialIn {
+    type Error = Never;
+}
+
+impl embedded_io::Read for SerialIn {
+    fn read(&mut self, buf: &mut [u8]) -> Result<usize, Never> {
+        if buf.is_empty() {
+            return Ok(0);
+        }
+        loop {
+            // Checked with interrupts masked, so that a byte arriving between the check and
+            // the sleep still wakes it (WFI wakes on a pending interrupt).
+            cortex_m::interrupt::disable();
+            let n = self.ring.pop_into(buf);
+            if n == 0 {
+                cortex_m::asm::wfi();
+            } else {
+                // Room again: the interrupt unmasked (a byte held back raises it at once).
+                // SAFETY: its handler only touches this port's ring.
+                unsafe { cortex_m::peripheral::NVIC::unmask(Irq(self.usart.irq)) };
+            }
+            // SAFETY: interrupts were on before (the main loop runs with them on).
+            unsafe { cortex_m::interrupt::enable() };
+            if n > 0 {
+                return Ok(n);
+            }
+        }
+    }
+}
+
+impl embedded_io::ErrorType for SerialOut {
+    type Error = Never;
+}
+
+impl embedded_io::Write for SerialOut {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Never> {
+        self.0.send(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> Result<(), Never> {
+        Ok(())
+    }
+}

@@ -1,0 +1,317 @@
+//! The host's kernels for the integer network ([`IntKernels`]): x86-64's AVX2 when the CPU
+//! has it (asked at each call; the answer is cached), the reference kernels otherwise.
+//!
+//! Contract: [`HostKernels`] returns the reference kernels' values for every input, bit for
+//! bit. The dot products: integer sums wrap the same in any order, and each 16-bit pair
+//! product of `VPMADDWD` (an int8 weight times an int16 value, at most 2²² in magnitude)
+//! cannot overflow. The softmax: its exponentials and quantization are the reference's f32
+//! operations lane by lane (IEEE-754 arithmetic is the same in a vector lane), the sum
+//! stays sequential in index order, and every lane the vector path cannot take exactly (past
+//! the exponential's tables, out of the conversion's range) takes the reference's scalar
+//! code. The property tests below check this equality; the firmware has its own dot kernel
+//! (`firmware/src/dsp.rs`) under the same contract.
+
+use shared_model::learned::inference::kernels::{dot_rows_reference, softmax_quantized, ExpTable, IntKernels};
+
+/// The fastest kernels this host runs that equal the reference (see the module's contract).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct HostKernels;
+
+/// Whether the AVX2 kernels may run.
+fn avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    return false;
+}
+
+impl IntKernels for HostKernels {
+    fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::dot_rows(rows, stride, x, out) };
+            return;
+        }
+        dot_rows_reference(rows, stride, x, out);
+    }
+
+    fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::softmax_quantized(products, max, table, one, work, out) };
+            return;
+        }
+        softmax_quantized(products, max, table, one, work, out);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use shared_model::learned::inference::kernels::{ExpTable, EXP_COARSE, EXP_FINE};
+    use std::arch::x86_64::*;
+
+    /// [`super::dot_rows_reference`] on AVX2: rows of 8 values (the attention's query heads
+    /// against the keys) four rows a step, any other length four rows at a time over 16
+    /// values a step, the rest of each row in scalar code.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
+        let n = x.len();
+        // Rows that lie whole in `rows`: r · stride + n ≤ rows.len().
+        let whole = if stride < n || rows.len() < n {
+            0
+        } else {
+            // A zero stride (then n = 0 too) repeats the empty row 0 on every output.
+            (rows.len() - n).checked_div(stride).map_or(out.len(), |k| (k + 1).min(out.len()))
+        };
+        let (computed, zero) = out.split_at_mut(whole);
+        zero.fill(0);
+        let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
+        let mut done = 0;
+        if n == 8 && stride == 8 {
+            done = rows_of_eight(rows, x, computed);
+        } else {
+            for (k, o) in computed.chunks_exact_mut(4).enumerate() {
+                o.copy_from_slice(&dot4([row(4 * k), row(4 * k + 1), row(4 * k + 2), row(4 * k + 3)], x));
+                done += 4;
+            }
+        }
+        for (r, o) in computed.iter_mut().enumerate().skip(done) {
+            *o = dot4([row(r), &[], &[], &[]], x)[0];
+        }
+    }
+
+    /// The first `4·⌊out.len() / 4⌋` products of consecutive 8-byte rows; returns how many.
+    #[target_feature(enable = "avx2")]
+    fn rows_of_eight(rows: &[u8], x: &[i16], out: &mut [i32]) -> usize {
+        let Ok(x) = <&[i16; 8]>::try_from(x) else { return 0 };
+        // SAFETY: loads from a reference of 16 bytes.
+        let x = _mm256_broadcastsi128_si256(unsafe { _mm_loadu_si128(x.as_ptr().cast()) });
+        let mut done = 0;
+        for (block, o) in rows.chunks_exact(32).zip(out.chunks_exact_mut(4)) {
+            let Ok(block) = <&[u8; 32]>::try_from(block) else { break };
+            // SAFETY: loads from a reference of 32 bytes, in two halves of 16.
+            let (a, b) = unsafe { (_mm_loadu_si128(block.as_ptr().cast()), _mm_loadu_si128(block.as_ptr().add(16).cast())) };
+            // Rows 0 and 1 in the halves of the first product, 2 and 3 in the second.
+            let pa = _mm256_madd_epi16(_mm256_cvtepi8_epi16(a), x);
+            let pb = _mm256_madd_epi16(_mm256_cvtepi8_epi16(b), x);
+            // Low half: row 0's pair sums, row 2's; high half: row 1's, row 3's.
+            let h = _mm256_hadd_epi32(pa, pb);
+            // Low half: rows 0, 2, 0, 2; high half: rows 1, 3, 1, 3.
+            let h = _mm256_hadd_epi32(h, h);
+            let sums = _mm_unpacklo_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h));
+            store4(sums, o);
+            done += 4;
+        }
+        done
+    }
+
+    /// `Σⱼ rowₖ[j] · x[j]` (as int8 · int16, wrapping) for four rows, each of `x`'s length
+    /// (or empty: 0).
+    #[target_feature(enable = "avx2")]
+    fn dot4(rows: [&[u8]; 4], x: &[i16]) -> [i32; 4] {
+        let n = if rows.iter().all(|r| r.len() == x.len()) { x.len() } else { 0 };
+        let vectors = n / 16;
+        let mut acc = [_mm256_setzero_si256(); 4];
+        for c in 0..vectors {
+            let Some(v) = x.get(16 * c..16 * c + 16) else { break };
+            // SAFETY: loads from a slice of 16 values.
+            let v = unsafe { _mm256_loadu_si256(v.as_ptr().cast()) };
+            for (a, row) in acc.iter_mut().zip(rows) {
+                if let Some(w) = row.get(16 * c..16 * c + 16) {
+                    // SAFETY: loads from a slice of 16 bytes.
+                    let w = unsafe { _mm_loadu_si128(w.as_ptr().cast()) };
+                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(_mm256_cvtepi8_epi16(w), v));
+                }
+            }
+        }
+        // Per half: each row's four partial sums summed; then the halves added.
+        let h = _mm256_hadd_epi32(_mm256_hadd_epi32(acc[0], acc[1]), _mm256_hadd_epi32(acc[2], acc[3]));
+        let mut sums = [0i32; 4];
+        store4(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h)), &mut sums);
+        for (s, row) in sums.iter_mut().zip(rows) {
+            let tail = row.get(16 * vectors..).unwrap_or(&[]).iter().zip(x.get(16 * vectors..).unwrap_or(&[]));
+            *s = tail.fold(*s, |s, (w, v)| s.wrapping_add(i32::from(*w as i8) * i32::from(*v)));
+        }
+        sums
+    }
+
+    /// The four lanes of `v` into `out` (its first four entries).
+    #[target_feature(enable = "avx2")]
+    fn store4(v: __m128i, out: &mut [i32]) {
+        let mut four = [0i32; 4];
+        // SAFETY: stores into an array of 16 bytes.
+        unsafe { _mm_storeu_si128(four.as_mut_ptr().cast(), v) };
+        for (o, f) in out.iter_mut().zip(four) {
+            *o = f;
+        }
+    }
+
+    /// [`shared_model::learned::inference::kernels::softmax_quantized`], eight lanes a step
+    /// (see the module's contract).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
+        let (_, fine, coarse) = table.tables();
+        let n = products.len().min(work.len());
+        let (products, exponentials) = (products.get(..n).unwrap_or(&[]), work.get_mut(..n).unwrap_or(&mut []));
+        let max_lanes = _mm256_set1_epi32(max);
+        let (fine_mask, coarse_len) = (_mm256_set1_epi32(EXP_FINE as i32 - 1), _mm256_set1_epi32(EXP_COARSE as i32));
+        let mut p_chunks = products.chunks_exact(8);
+        let mut e_chunks = exponentials.chunks_exact_mut(8);
+        for (p, e) in (&mut p_chunks).zip(&mut e_chunks) {
+            let Some(p) = p.get(..8) else { break };
+            // SAFETY: loads from a slice of 8 values.
+            let d = _mm256_sub_epi32(max_lanes, unsafe { _mm256_loadu_si256(p.as_ptr().cast()) });
+            // d / 64 as unsigned (a logical shift): below 2²⁶, so a signed comparison holds.
+            let coarse_index = _mm256_srli_epi32::<6>(d);
+            let in_tables = _mm256_cmpgt_epi32(coarse_len, coarse_index);
+            // SAFETY: gathers at indices below 64 from the 64-entry fine table, and where
+            // `in_tables` below 128 from the 128-entry coarse table (the others masked and
+            // clamped to 0).
+            let (f, c) = unsafe {
+                (
+                    _mm256_i32gather_ps::<4>(fine.as_ptr(), _mm256_and_si256(d, fine_mask)),
+                    _mm256_mask_i32gather_ps::<4>(
+                        _mm256_setzero_ps(),
+                        coarse.as_ptr(),
+                        _mm256_and_si256(coarse_index, in_tables),
+                        _mm256_castsi256_ps(in_tables),
+                    ),
+                )
+            };
+            let mut lanes = [0f32; 8];
+            // SAFETY: stores into an array of 32 bytes.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), _mm256_mul_ps(c, f)) };
+            if _mm256_movemask_ps(_mm256_castsi256_ps(in_tables)) != 0xFF {
+                // Past the coarse table: the reference's own code for those lanes.
+                for (lane, q) in lanes.iter_mut().zip(p) {
+                    let d = max.wrapping_sub(*q) as u32;
+                    if d as usize / EXP_FINE >= EXP_COARSE {
+                        *lane = table.exp(d);
+                    }
+                }
+            }
+            e.copy_from_slice(&lanes);
+        }
+        for (e, p) in e_chunks.into_remainder().iter_mut().zip(p_chunks.remainder()) {
+            *e = table.exp(max.wrapping_sub(*p) as u32);
+        }
+        let sum = exponentials.iter().fold(0.0f32, |s, e| s + e);
+        let scale = one / sum;
+        let quantize = |e: &f32| (e * scale + 0.5) as i32 as i16;
+        let count = out.len().min(work.len());
+        let (out, work) = (out.get_mut(..count).unwrap_or(&mut []), work.get(..count).unwrap_or(&[]));
+        let (scale_lanes, half) = (_mm256_set1_ps(scale), _mm256_set1_ps(0.5));
+        let (low, high) = (_mm256_set1_ps(-32768.0), _mm256_set1_ps(32768.0));
+        let mut q_chunks = out.chunks_exact_mut(8);
+        let mut w_chunks = work.chunks_exact(8);
+        for (q, e) in (&mut q_chunks).zip(&mut w_chunks) {
+            let Some(e8) = e.get(..8) else { break };
+            // SAFETY: loads from a slice of 8 values.
+            let v = _mm256_add_ps(_mm256_mul_ps(unsafe { _mm256_loadu_ps(e8.as_ptr()) }, scale_lanes), half);
+            // Ordered comparisons: NaN is out of range.
+            let in_range = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(v, low), _mm256_cmp_ps::<_CMP_LT_OQ>(v, high));
+            if _mm256_movemask_ps(in_range) != 0xFF {
+                for (qi, ei) in q.iter_mut().zip(e) {
+                    *qi = quantize(ei);
+                }
+                continue;
+            }
+            // Truncation toward zero, as `as i32`; every lane within int16 (so the saturating
+            // pack is the narrowing).
+            let t = _mm256_cvttps_epi32(v);
+            let packed = _mm_packs_epi32(_mm256_castsi256_si128(t), _mm256_extracti128_si256::<1>(t));
+            let mut eight = [0i16; 8];
+            // SAFETY: stores into an array of 16 bytes.
+            unsafe { _mm_storeu_si128(eight.as_mut_ptr().cast(), packed) };
+            q.copy_from_slice(&eight);
+        }
+        for (qi, ei) in q_chunks.into_remainder().iter_mut().zip(w_chunks.remainder()) {
+            *qi = quantize(ei);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn equal_to_reference(rows: &[u8], stride: usize, x: &[i16], count: usize) -> Result<(), TestCaseError> {
+        let (mut fast, mut reference) = (vec![7i32; count], vec![-7i32; count]);
+        HostKernels::dot_rows(rows, stride, x, &mut fast);
+        dot_rows_reference(rows, stride, x, &mut reference);
+        prop_assert_eq!(&fast, &reference, "stride {} length {} rows {}", stride, x.len(), count);
+        let max = HostKernels::dot_rows_max(rows, stride, x, &mut fast);
+        prop_assert_eq!(max, reference.iter().copied().max().unwrap_or(i32::MIN));
+        Ok(())
+    }
+
+    proptest! {
+        /// Any bytes, strides, lengths and row counts (rows running past the bytes, strides
+        /// below the length, the 8-wide rows of the attention scores).
+        #[test]
+        fn equals_the_reference_on_any_input(
+            rows in proptest::collection::vec(any::<u8>(), 0..1200),
+            stride in 0usize..140,
+            x in proptest::collection::vec(any::<i16>(), 0..140),
+            count in 0usize..110,
+        ) {
+            equal_to_reference(&rows, stride, &x, count)?;
+            equal_to_reference(&rows, 8, x.get(..8).unwrap_or(&x), count)?;
+        }
+    }
+
+    fn softmax_equal_to_reference(products: &[i32], max: i32, factor: f32, work_len: usize, out_len: usize) -> Result<(), TestCaseError> {
+        let table = ExpTable::new(factor);
+        let (mut work, mut out) = (vec![0.25f32; work_len], vec![3i16; out_len]);
+        let (mut work_ref, mut out_ref) = (work.clone(), out.clone());
+        HostKernels::softmax_quantized(products, max, &table, 32767.0, &mut work, &mut out);
+        softmax_quantized(products, max, &table, 32767.0, &mut work_ref, &mut out_ref);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        prop_assert_eq!(bits(&work), bits(&work_ref));
+        prop_assert_eq!(out, out_ref);
+        Ok(())
+    }
+
+    proptest! {
+        /// The softmax on scores spread from tiny to far past the tables (factors from 10⁻⁶,
+        /// where every distance lies in them, to 1, where most lie past them), with the row's
+        /// maximum or any other value as the maximum, and buffers of any length.
+        #[test]
+        fn softmax_equals_the_reference_on_any_input(
+            products in proptest::collection::vec(-300_000i32..300_000, 0..110),
+            factor_exponent in -6.0f32..0.0,
+            other_max in any::<i32>(),
+            take_other_max in any::<bool>(),
+            work_len in 0usize..120,
+            out_len in 0usize..120,
+        ) {
+            let max = if take_other_max { other_max } else { products.iter().copied().max().unwrap_or(0) };
+            let factor = 10f32.powf(factor_exponent);
+            softmax_equal_to_reference(&products, max, factor, work_len, out_len)?;
+            softmax_equal_to_reference(&products, max, factor, products.len(), products.len())?;
+        }
+    }
+
+    /// Quantized values past int16 (stale work entries beyond the products, far above a
+    /// small sum), and a sum of 0 (every exponential past the tables' range).
+    #[test]
+    fn softmax_equals_the_reference_past_the_int16_range() {
+        softmax_equal_to_reference(&[0, 5], 1000, 0.01, 16, 16).unwrap();
+        softmax_equal_to_reference(&[0; 9], i32::MAX, 1.0, 9, 9).unwrap();
+    }
+
+    /// The network's own shapes at the extremes: every weight −128 or 127 times ±32767 and
+    /// −32768 values, 8-wide score rows, 100-wide value rows, 32- and 128-wide linears.
+    #[test]
+    fn equals_the_reference_at_the_extremes() {
+        for (n, stride, count) in [(8, 8, 100), (8, 8, 97), (100, 100, 8), (37, 100, 8), (32, 32, 128), (128, 128, 32)] {
+            for (w, v) in [(0x80u8, i16::MIN), (0x7F, i16::MAX), (0x80, i16::MAX), (0x7F, i16::MIN)] {
+                let rows = vec![w; stride * count];
+                equal_to_reference(&rows, stride, &vec![v; n], count).unwrap();
+            }
+        }
+    }
+}
