@@ -4,14 +4,16 @@
 //! Contract: [`HostKernels`] returns the reference kernels' values for every input, bit for
 //! bit. The dot products: integer sums wrap the same in any order, and each 16-bit pair
 //! product of `VPMADDWD` (an int8 weight times an int16 value, at most 2²² in magnitude)
-//! cannot overflow. The softmax: its exponentials and quantization are the reference's f32
-//! operations lane by lane (IEEE-754 arithmetic is the same in a vector lane), the sum
-//! stays sequential in index order, and every lane the vector path cannot take exactly (past
-//! the exponential's tables, out of the conversion's range) takes the reference's scalar
+//! cannot overflow. The softmax: its exponentials, partial sums (one per vector lane, the
+//! reference's [`SUM_LANES`](shared_model::learned::inference::kernels::SUM_LANES)) and
+//! quantization are the reference's f32 operations lane by lane (IEEE-754 arithmetic is the
+//! same in a vector lane), and every lane the vector path cannot take exactly (past the
+//! exponential's tables, out of the conversion's range) takes the reference's scalar
 //! code. The property tests below check this equality; the firmware has its own dot kernel
 //! (`firmware/src/dsp.rs`) under the same contract.
 
-use shared_model::learned::inference::kernels::{dot_rows_reference, softmax_quantized, ExpTable, IntKernels};
+use shared_model::learned::inference::blob::I32s;
+use shared_model::learned::inference::kernels::{dot_rows_reference, requantize_channels, softmax_quantized, ExpTable, IntKernels};
 
 /// The fastest kernels this host runs that equal the reference (see the module's contract).
 #[derive(Clone, Copy, Debug, Default)]
@@ -45,11 +47,22 @@ impl IntKernels for HostKernels {
         }
         softmax_quantized(products, max, table, one, work, out);
     }
+
+    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::requantize_channels(acc, multiplier, shift, relu, out) };
+            return;
+        }
+        requantize_channels(acc, multiplier, shift, relu, out);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use shared_model::learned::inference::kernels::{ExpTable, EXP_COARSE, EXP_FINE};
+    use shared_model::learned::inference::blob::I32s;
+    use shared_model::learned::inference::kernels::{lane_sum, ExpTable, EXP_COARSE, EXP_FINE, SUM_LANES};
     use std::arch::x86_64::*;
 
     /// [`super::dot_rows_reference`] on AVX2: rows of 8 values (the attention's query heads
@@ -148,17 +161,73 @@ mod avx2 {
         }
     }
 
+    /// [`shared_model::learned::inference::kernels::requantize_channels`], eight channels a
+    /// step where every shift of the eight lies in `33..=62` (the blob's shifts all do: the
+    /// reference's high-word path), the reference's code elsewhere.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+        let n = out.len().min(acc.len()).min(multiplier.words().len()).min(shift.words().len());
+        let (out, acc, m, s) = (&mut out[..n], &acc[..n], &multiplier.words()[..n], &shift.words()[..n]);
+        // ±127, and with ReLU at least 0.
+        let (low, high) = (_mm256_set1_epi32(if relu { 0 } else { -127 }), _mm256_set1_epi32(127));
+        let (lowest, highest) = (_mm256_set1_epi32(32), _mm256_set1_epi32(63));
+        let mut done = 0;
+        for (((o, a), m), s) in out.chunks_exact_mut(8).zip(acc.chunks_exact(8)).zip(m.chunks_exact(8)).zip(s.chunks_exact(8)) {
+            // SAFETY: loads of 8 values each (the words little-endian, as x86-64 is).
+            let (a, m, s) = unsafe { (_mm256_loadu_si256(a.as_ptr().cast()), _mm256_loadu_si256(m.as_ptr().cast()), _mm256_loadu_si256(s.as_ptr().cast())) };
+            let in_range = _mm256_and_si256(_mm256_cmpgt_epi32(s, lowest), _mm256_cmpgt_epi32(highest, s));
+            if _mm256_movemask_epi8(in_range) != -1 {
+                break;
+            }
+            // The 64-bit products' high words: even lanes from the even products, odd lanes
+            // from the odd ones.
+            let even = _mm256_srli_epi64::<32>(_mm256_mul_epi32(a, m));
+            let odd = _mm256_mul_epi32(_mm256_srli_epi64::<32>(a), _mm256_srli_epi64::<32>(m));
+            let high_words = _mm256_blend_epi32::<0b1010_1010>(even, odd);
+            // ((high >> (shift − 33)) + 1) >> 1, clamped.
+            let shifted = _mm256_srav_epi32(high_words, _mm256_sub_epi32(s, _mm256_set1_epi32(33)));
+            let rounded = _mm256_srai_epi32::<1>(_mm256_add_epi32(shifted, _mm256_set1_epi32(1)));
+            let clamped = _mm256_min_epi32(_mm256_max_epi32(rounded, low), high);
+            let halves = _mm_packs_epi32(_mm256_castsi256_si128(clamped), _mm256_extracti128_si256::<1>(clamped));
+            let mut bytes = [0i8; 16];
+            // SAFETY: stores into an array of 16 bytes.
+            unsafe { _mm_storeu_si128(bytes.as_mut_ptr().cast(), _mm_packs_epi16(halves, halves)) };
+            o.copy_from_slice(&bytes[..8]);
+            done += 8;
+        }
+        super::requantize_channels(&acc[done..], I32s::new(m[done..].as_flattened()), I32s::new(s[done..].as_flattened()), relu, &mut out[done..]);
+    }
+
+    /// [`shared_model::learned::inference::kernels::exp_nonpositive`] in each lane: the same
+    /// f32 operations in the same order.
+    #[target_feature(enable = "avx2")]
+    fn exp_nonpositive(x: __m256) -> __m256 {
+        // NaN or at most −87: 0 (an ordered comparison, false for NaN).
+        let kept = _mm256_cmp_ps::<_CMP_GT_OQ>(x, _mm256_set1_ps(-87.0));
+        let t = _mm256_mul_ps(_mm256_min_ps(x, _mm256_setzero_ps()), _mm256_set1_ps(core::f32::consts::LOG2_E));
+        let truncated = _mm256_cvttps_epi32(t);
+        // k = ⌊t⌋: one less where the truncation rounded up (the comparison's mask is −1).
+        let k = _mm256_add_epi32(truncated, _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_cvtepi32_ps(truncated), t)));
+        let y = _mm256_mul_ps(_mm256_sub_ps(t, _mm256_cvtepi32_ps(k)), _mm256_set1_ps(core::f32::consts::LN_2));
+        let coefficients = [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0];
+        let series = coefficients.iter().fold(_mm256_set1_ps(1.0 / 5040.0), |a, c| _mm256_add_ps(_mm256_set1_ps(*c), _mm256_mul_ps(y, a)));
+        let power = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(k, _mm256_set1_epi32(127))));
+        _mm256_and_ps(_mm256_mul_ps(series, power), kept)
+    }
+
     /// [`shared_model::learned::inference::kernels::softmax_quantized`], eight lanes a step
     /// (see the module's contract).
     #[target_feature(enable = "avx2")]
     pub(super) fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
-        let (_, fine, coarse) = table.tables();
+        let (factor, fine, coarse) = table.tables();
         let n = products.len().min(work.len());
         let (products, exponentials) = (products.get(..n).unwrap_or(&[]), work.get_mut(..n).unwrap_or(&mut []));
         let max_lanes = _mm256_set1_epi32(max);
         let (fine_mask, coarse_len) = (_mm256_set1_epi32(EXP_FINE as i32 - 1), _mm256_set1_epi32(EXP_COARSE as i32));
         let mut p_chunks = products.chunks_exact(8);
         let mut e_chunks = exponentials.chunks_exact_mut(8);
+        // Lane k holds partial sum k (SUM_LANES = 8).
+        let mut partial_lanes = _mm256_setzero_ps();
         for (p, e) in (&mut p_chunks).zip(&mut e_chunks) {
             let Some(p) = p.get(..8) else { break };
             // SAFETY: loads from a slice of 8 values.
@@ -180,25 +249,37 @@ mod avx2 {
                     ),
                 )
             };
+            let mut e_lanes = _mm256_mul_ps(c, f);
+            if _mm256_movemask_ps(_mm256_castsi256_ps(in_tables)) != 0xFF {
+                // Past the coarse table: `exp_nonpositive(−(d as f32) · factor)` in the lanes.
+                let past = exp_nonpositive(_mm256_mul_ps(_mm256_xor_ps(_mm256_cvtepi32_ps(d), _mm256_set1_ps(-0.0)), _mm256_set1_ps(factor)));
+                e_lanes = _mm256_blendv_ps(past, e_lanes, _mm256_castsi256_ps(in_tables));
+            }
             let mut lanes = [0f32; 8];
             // SAFETY: stores into an array of 32 bytes.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), _mm256_mul_ps(c, f)) };
-            if _mm256_movemask_ps(_mm256_castsi256_ps(in_tables)) != 0xFF {
-                // Past the coarse table: the reference's own code for those lanes.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), e_lanes) };
+            // Distances of 2³¹ or more (negative as i32, where the signed conversion differs):
+            // the reference's own code.
+            if _mm256_movemask_ps(_mm256_castsi256_ps(d)) != 0 {
                 for (lane, q) in lanes.iter_mut().zip(p) {
                     let d = max.wrapping_sub(*q) as u32;
-                    if d as usize / EXP_FINE >= EXP_COARSE {
+                    if d >= 1 << 31 {
                         *lane = table.exp(d);
                     }
                 }
             }
             e.copy_from_slice(&lanes);
+            // SAFETY: loads from an array of 8 values.
+            partial_lanes = _mm256_add_ps(partial_lanes, unsafe { _mm256_loadu_ps(lanes.as_ptr()) });
         }
-        for (e, p) in e_chunks.into_remainder().iter_mut().zip(p_chunks.remainder()) {
+        let mut partial = [0f32; SUM_LANES];
+        // SAFETY: stores into an array of 32 bytes.
+        unsafe { _mm256_storeu_ps(partial.as_mut_ptr(), partial_lanes) };
+        for ((s, e), p) in partial.iter_mut().zip(e_chunks.into_remainder()).zip(p_chunks.remainder()) {
             *e = table.exp(max.wrapping_sub(*p) as u32);
+            *s += *e;
         }
-        let sum = exponentials.iter().fold(0.0f32, |s, e| s + e);
-        let scale = one / sum;
+        let scale = one / lane_sum(&partial);
         let quantize = |e: &f32| (e * scale + 0.5) as i32 as i16;
         let count = out.len().min(work.len());
         let (out, work) = (out.get_mut(..count).unwrap_or(&mut []), work.get(..count).unwrap_or(&[]));
@@ -292,6 +373,30 @@ mod tests {
             let factor = 10f32.powf(factor_exponent);
             softmax_equal_to_reference(&products, max, factor, work_len, out_len)?;
             softmax_equal_to_reference(&products, max, factor, products.len(), products.len())?;
+        }
+    }
+
+    fn words(v: &[i32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    proptest! {
+        /// Requantization of any accumulators, multipliers and shifts (the blob's range
+        /// 33..=62 mostly, every other path of the reference too), with and without ReLU, the
+        /// four lengths unequal.
+        #[test]
+        fn requantization_equals_the_reference_on_any_input(
+            acc in proptest::collection::vec(any::<i32>(), 0..300),
+            multiplier in proptest::collection::vec(any::<i32>(), 0..300),
+            shift in proptest::collection::vec(prop_oneof![8 => 33i32..=62, 1 => -5i32..80], 0..300),
+            relu in any::<bool>(),
+            out_len in 0usize..300,
+        ) {
+            let (m, s) = (words(&multiplier), words(&shift));
+            let (mut fast, mut reference) = (vec![5i8; out_len], vec![5i8; out_len]);
+            HostKernels::requantize_channels(&acc, I32s::new(&m), I32s::new(&s), relu, &mut fast);
+            requantize_channels(&acc, I32s::new(&m), I32s::new(&s), relu, &mut reference);
+            prop_assert_eq!(fast, reference);
         }
     }
 

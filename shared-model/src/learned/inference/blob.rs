@@ -253,6 +253,10 @@ impl<'a> I32s<'a> {
     pub fn iter(&self) -> impl Iterator<Item = i32> + 'a {
         words(self.0).iter().map(|c| i32::from_le_bytes(*c))
     }
+    /// The whole little-endian words (for a kernel that loads them itself).
+    pub fn words(&self) -> &'a [[u8; 4]] {
+        words(self.0)
+    }
 }
 
 /// The whole 4-byte words of `bytes` (a trailing partial word left out).

@@ -2,7 +2,7 @@
 //! for clarity (sequential sums in index order, `libm` transcendental functions) so that host
 //! and MCU give bit-identical results.
 
-use super::blob::{LinearF32, LinearI8, NormF32};
+use super::blob::{I32s, LinearF32, LinearI8, NormF32};
 use super::requant::{quantize, requantize};
 use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
 
@@ -96,19 +96,43 @@ impl ExpTable {
     }
 }
 
+/// Partial sums of the softmax's denominator: exponential `i` goes into partial sum
+/// `i mod SUM_LANES` (each in index order), and [`lane_sum`] adds them, so that a vector unit
+/// adds `SUM_LANES` exponentials at a time with the same bits.
+pub const SUM_LANES: usize = 8;
+
+/// The partial sums added in one fixed tree: `((p₀ + p₄) + (p₂ + p₆)) + ((p₁ + p₅) + (p₃ + p₇))`
+/// (the halves of a vector of eight, then of four, then of two).
+#[inline]
+pub fn lane_sum(p: &[f32; SUM_LANES]) -> f32 {
+    let [p0, p1, p2, p3, p4, p5, p6, p7] = *p;
+    ((p0 + p4) + (p2 + p6)) + ((p1 + p5) + (p3 + p7))
+}
+
 /// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
 /// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
 /// probabilities, the exponentials of the integer distances to the largest product `max`
 /// (which the score kernel returns, [`IntKernels::dot_rows_max`]) from `table` (kept in `work`),
-/// one division per row.
+/// summed in [`SUM_LANES`] partial sums, one division per row.
 pub fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
-    let mut sum = 0.0;
-    for (e, p) in work.iter_mut().zip(products) {
-        // max − p ≥ 0 and below 2³² (|p| < 2³¹).
-        *e = table.exp(max.wrapping_sub(*p) as u32);
-        sum += *e;
+    let mut partial = [0.0f32; SUM_LANES];
+    let n = products.len().min(work.len());
+    let (Some(exponentials), Some(products)) = (work.get_mut(..n), products.get(..n)) else { return };
+    let mut e_chunks = exponentials.chunks_exact_mut(SUM_LANES);
+    let mut p_chunks = products.chunks_exact(SUM_LANES);
+    // max − p ≥ 0 and below 2³² (|p| < 2³¹).
+    let exp = |p: &i32| table.exp(max.wrapping_sub(*p) as u32);
+    for (e, p) in (&mut e_chunks).zip(&mut p_chunks) {
+        for ((s, e), p) in partial.iter_mut().zip(e).zip(p) {
+            *e = exp(p);
+            *s += *e;
+        }
     }
-    let scale = one / sum;
+    for ((s, e), p) in partial.iter_mut().zip(e_chunks.into_remainder()).zip(p_chunks.remainder()) {
+        *e = exp(p);
+        *s += *e;
+    }
+    let scale = one / lane_sum(&partial);
     for (q, e) in out.iter_mut().zip(work.iter()) {
         // At most 32767.5 (e ≤ sum): the i32 conversion (one instruction) then the
         // narrowing lose nothing.
@@ -139,7 +163,8 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
 ///   is a testable equality, not an approximation). The linears pass their weight matrix
 ///   whole as `rows` (stride = its input width = `x.len()`) and a word-aligned `x`;
 /// - the attention's quantized softmax ([`softmax_quantized`]: the same f32 operations in the
-///   same order give the same bits on any IEEE-754 machine).
+///   same order give the same bits on any IEEE-754 machine);
+/// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic).
 pub trait IntKernels {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
@@ -154,6 +179,26 @@ pub trait IntKernels {
     /// [`softmax_quantized`].
     fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
         softmax_quantized(products, max, table, one, work, out);
+    }
+
+    /// [`requantize_channels`].
+    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+        requantize_channels(acc, multiplier, shift, relu, out);
+    }
+}
+
+/// Per output channel `c`: `out[c] = requantize(acc[c], multiplier[c], shift[c])`, clamped at
+/// 0 when `relu` is set (over the shortest of the four).
+pub fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+    let outputs = out.iter_mut().zip(acc).zip(multiplier.iter().zip(shift.iter()));
+    if relu {
+        for ((out, a), (m, s)) in outputs {
+            *out = requantize(*a, m, s).max(0);
+        }
+    } else {
+        for ((out, a), (m, s)) in outputs {
+            *out = requantize(*a, m, s);
+        }
     }
 }
 
@@ -229,18 +274,7 @@ fn with_accumulators<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], outputs: usize, 
 /// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
 /// (clamped at 0) when `relu` is set.
 pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
-    with_accumulators::<K>(l, x, y.len(), |acc| {
-        let outputs = y.iter_mut().zip(acc).zip(l.multiplier.iter().zip(l.shift.iter()));
-        if relu {
-            for ((out, a), (m, s)) in outputs {
-                *out = requantize(*a, m, s).max(0);
-            }
-        } else {
-            for ((out, a), (m, s)) in outputs {
-                *out = requantize(*a, m, s);
-            }
-        }
-    });
+    with_accumulators::<K>(l, x, y.len(), |acc| K::requantize_channels(acc, l.multiplier, l.shift, relu, y));
 }
 
 /// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
