@@ -5,6 +5,7 @@
 pub mod atmosphere;
 pub mod clock_jump;
 pub mod ephemeris;
+pub mod geoid;
 pub mod geometry;
 pub mod observables;
 pub mod satellite;

@@ -4,9 +4,9 @@
 //! 2 GLONASS, 3 Galileo, 4 BeiDou; GLONASS slots numbered 65-96), at most 12 satellites per
 //! sentence. Times are UTC (GPS time less the leap seconds in force).
 //!
-//! Heights: GGA's altitude field carries the ellipsoidal height with a geoid separation of
-//! 0.0 (no geoid model yet), so altitude + separation is the WGS-84 ellipsoidal height, as
-//! NMEA defines it; it is not a height above mean sea level.
+//! Heights: GGA's altitude is above the geoid (mean sea level), its geoid separation the
+//! EGM2008 undulation from [`crate::gnss::geoid`] (a 3° grid), so altitude + separation is the
+//! WGS-84 ellipsoidal height, as NMEA defines it.
 
 use crate::fix::validity::Dops;
 use crate::gnss::geometry::{ecef_to_geodetic, enu_rotation};
@@ -159,17 +159,18 @@ pub fn txt<W: Write>(text: &str, out: &mut W) -> fmt::Result {
 /// GGA: time, position, quality, satellites, HDOP, altitude (module documentation).
 pub fn gga<W: Write>(fix: &NmeaFix<'_>, out: &mut W) -> fmt::Result {
     let g = ecef_to_geodetic(&fix.pos);
+    let separation = crate::gnss::geoid::undulation_m(g.lat, g.lon);
     let quality = if fix.differential { 2 } else { 1 };
     let n = fix.satellites.len().min(99);
     sentence(out, |b| {
         write!(
             b,
-            "{}GGA,{},{},{quality},{n:02},{},{:.3},M,0.0,M,,",
+            "{}GGA,{},{},{quality},{n:02},{},{:.3},M,{separation:.3},M,,",
             fix.talker(),
             Clock(utc(fix.time)),
             LatLon(g.lat.to_degrees(), g.lon.to_degrees()),
             Field(fix.dops.map(|d| d.hdop.min(99.9)), 1),
-            g.height
+            g.height - separation
         )
     })
 }
@@ -303,7 +304,12 @@ mod tests {
     #[test]
     fn one_system_gets_its_talker_and_several_get_gn() {
         let gps = [sat(Constellation::Gps, 3), sat(Constellation::Gps, 17)];
-        assert!(text(|s| gga(&fix(&gps), s)).starts_with("$GPGGA,010000.00,2218.00000,N,11410.80000,E,1,02,1.2,12.500,M,0.0,M,,*"));
+        // Altitude above the geoid and the separation, summing to the 12.5 m ellipsoidal height.
+        let n = crate::gnss::geoid::undulation_m(22.30_f64.to_radians(), 114.18_f64.to_radians());
+        let heights = format!("{:.3},M,{n:.3},M,,*", 12.5 - n);
+        assert!(n.abs() > 0.5, "Hong Kong's geoid is not the ellipsoid: {n}");
+        let gga_text = text(|s| gga(&fix(&gps), s));
+        assert!(gga_text.starts_with(&format!("$GPGGA,010000.00,2218.00000,N,11410.80000,E,1,02,1.2,{heights}")), "{gga_text}");
         let mixed = [sat(Constellation::Gps, 3), sat(Constellation::Glonass, 5), sat(Constellation::BeiDou, 14)];
         let gsa_text = text(|s| gsa(&fix(&mixed), s));
         let lines: heapless::Vec<&str, 8> = gsa_text.lines().collect();

@@ -150,11 +150,43 @@ fn ensure_defmt_print() -> bool {
     present()
 }
 
+/// Rows (latitudes −90° to 90°) and columns (longitudes −180° to 180°) of the 3° geoid grid.
+const GEOID_ROWS: usize = 61;
+const GEOID_COLUMNS: usize = 121;
+
+/// `geoid-grid`: writes `shared-model/src/gnss/geoid/grid.rs`, the EGM2008 geoid undulation in
+/// centimetres on a 3° grid, from the `egm2008` crate (its grid values, read at the nodes).
+fn geoid_grid() -> Result<(), String> {
+    use std::fmt::Write as _;
+    let mut rows = String::new();
+    for r in 0..GEOID_ROWS {
+        let lat = -90.0 + 3.0 * r as f32;
+        let row: Result<Vec<String>, String> = (0..GEOID_COLUMNS)
+            .map(|c| {
+                let lon = -180.0 + 3.0 * c as f32;
+                let n = egm2008::geoid_height(lat, lon).map_err(|e| format!("egm2008 at {lat}, {lon}: {e}"))?;
+                Ok(format!("{}", (f64::from(n) * 100.0).round() as i16))
+            })
+            .collect();
+        let _ = writeln!(rows, "    [{}],", row?.join(", "));
+    }
+    let text = format!(
+        "// Written by `cargo xtask geoid-grid` from the `egm2008` crate (BSD-3-Clause, flightaware/egm2008;\n\
+         // EGM2008 by the US National Geospatial-Intelligence Agency). Do not edit.\n\n\
+         /// EGM2008 geoid undulation (cm) at latitude −90° + 3°·row, longitude −180° + 3°·column.\n\
+         #[rustfmt::skip]\n\
+         pub(super) static GRID: [[i16; {GEOID_COLUMNS}]; {GEOID_ROWS}] = [\n{rows}];\n"
+    );
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared-model/src/gnss/geoid/grid.rs");
+    std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
 fn main() -> ExitCode {
     let task = std::env::args().nth(1).unwrap_or_default();
     let result = match task.as_str() {
         "test" => test(),
-        _ => Err("usage: cargo xtask test".to_string()),
+        "geoid-grid" => geoid_grid(),
+        _ => Err("usage: cargo xtask test | geoid-grid".to_string()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
