@@ -180,24 +180,16 @@ fn nmea_sentences(out: &[u8]) -> Vec<String> {
     sentences
 }
 
-/// The serial firmware (`--features serial`) on QEMU's netduinoplus2 with its USARTs on Unix
-/// sockets: a real scenario's receiver stream (the Nagoya replay's first 60 epochs, rover
-/// only: undifferenced, GPS from the receiver's own subframes) goes into USART1 as a receiver
-/// sends it once the firmware's ready sentence has come, and what comes out of USART3 (result
-/// frames and NMEA, epoch by epoch) must be the host stream engine's output over the same
-/// bytes, byte for byte. The ready sentence and every NMEA sentence are read back by the
-/// `nmea` crate.
-#[test]
-fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
+/// Runs the serial firmware (`--features serial`) on QEMU's netduinoplus2 with its USARTs on
+/// Unix sockets: once its ready sentence has come on USART3 (read back by the `nmea` crate),
+/// `pieces` of a receiver's stream go into USART1 in turn, each followed by its pause; returns
+/// what USART3 sent after the ready sentence, once that is `expected` bytes long or nothing
+/// more came for 60 s. `None` (test skipped) without the firmware or QEMU.
+fn serial_firmware_output(name: &str, pieces: Vec<(Vec<u8>, Duration)>, expected: usize) -> Option<Vec<u8>> {
     use std::io::{Read, Write};
     use std::os::unix::net::UnixStream;
-    let Some(elf) = firmware("serial-netduinoplus2") else { return };
-    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
-    let streams = replay(&s, true, MsmKind::MSM7).unwrap();
-    let rover = first_epochs(&streams.rover, 60).to_vec();
-    let (host, summary) = host_stream_run(&rover, &[]);
-    assert!(summary.epochs == 60 && summary.dle_fixes > 50, "{summary:?}");
-    let dir = temp_dir("serial");
+    let elf = firmware("serial-netduinoplus2")?;
+    let dir = temp_dir(name);
     let (rover_socket, out_socket) = (dir.join("rover.sock"), dir.join("out.sock"));
     let chardev = |path: &Path| format!("unix:{},server=on,wait=on", path.display());
     let mut child = Command::new("qemu-system-arm")
@@ -215,10 +207,7 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
         loop {
             match UnixStream::connect(path) {
                 Ok(s) => return s,
-                Err(e) if start.elapsed() < Duration::from_secs(20) => {
-                    let _ = e;
-                    std::thread::sleep(Duration::from_millis(20));
-                }
+                Err(_) if start.elapsed() < Duration::from_secs(20) => std::thread::sleep(Duration::from_millis(20)),
                 Err(e) => panic!("cannot connect to {}: {e}", path.display()),
             }
         }
@@ -236,12 +225,17 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
     }
     let banner = String::from_utf8(banner).unwrap();
     assert!(matches!(nmea::parse_str(banner.trim_end()), Ok(nmea::ParseResult::TXT(_))), "{banner}");
-    let sender = std::thread::spawn(move || rover_in.write_all(&rover).map(|_| rover_in));
+    let sender = std::thread::spawn(move || {
+        for (piece, pause) in pieces {
+            rover_in.write_all(&piece)?;
+            std::thread::sleep(pause);
+        }
+        Ok::<_, std::io::Error>(rover_in)
+    });
     out.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
     let (mut received, start, mut last) = (Vec::new(), Instant::now(), Instant::now());
     let mut chunk = [0u8; 4096];
-    // Until the host's output is matched in length, or nothing came for 60 s.
-    while received.len() < host.len() && last.elapsed() < Duration::from_secs(60) {
+    while received.len() < expected && last.elapsed() < Duration::from_secs(60) {
         match out.read(&mut chunk) {
             Ok(0) => break,
             Ok(n) => {
@@ -255,14 +249,94 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
     let _ = child.kill();
     let _ = child.wait();
     assert!(sender.join().unwrap().is_ok(), "the rover stream was not taken whole");
-    eprintln!("serial: {} epochs, {} output bytes in {:?}", summary.epochs, received.len(), start.elapsed());
-    let first_difference = host.iter().zip(&received).position(|(a, b)| a != b);
-    assert_eq!((first_difference, received.len()), (None, host.len()), "USART3 output differs from the host's");
-    // The NMEA between the frames, read back by an independent parser.
-    let sentences = nmea_sentences(&received);
-    assert!(sentences.len() >= 2 * summary.dle_fixes as usize, "{} sentences", sentences.len());
+    eprintln!("{name}: {} output bytes in {:?}", received.len(), start.elapsed());
+    let _ = std::fs::remove_dir_all(&dir);
+    Some(received)
+}
+
+/// The serial firmware's USART3 output against the host stream engine's over the same bytes:
+/// byte for byte, and every NMEA sentence read back by the `nmea` crate.
+fn assert_serial_output_is_the_hosts(serial: &[u8], host: &[u8], fixes: u32) {
+    let first_difference = host.iter().zip(serial).position(|(a, b)| a != b);
+    assert_eq!((first_difference, serial.len()), (None, host.len()), "USART3 output differs from the host's");
+    let sentences = nmea_sentences(serial);
+    assert!(sentences.len() >= 2 * fixes as usize, "{} sentences", sentences.len());
     for line in &sentences {
         nmea::parse_str(line.trim_end()).unwrap_or_else(|e| panic!("{line}: {e:?}"));
     }
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The Nagoya replay's first 60 epochs, rover only (undifferenced, GPS from the receiver's own
+/// subframes): 107 192 bytes of UBX.
+fn nagoya_rover_stream() -> Vec<u8> {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    let streams = replay(&s, true, MsmKind::MSM7).unwrap();
+    first_epochs(&streams.rover, 60).to_vec()
+}
+
+/// A real scenario's receiver stream through the serial ports (`serial_firmware_output`):
+/// USART3 sends what the host stream engine writes, epoch by epoch, byte for byte.
+#[test]
+fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
+    let rover = nagoya_rover_stream();
+    let (host, summary) = host_stream_run(&rover, &[]);
+    assert!(summary.epochs == 60 && summary.dle_fixes > 50, "{summary:?}");
+    let Some(serial) = serial_firmware_output("serial", vec![(rover, Duration::ZERO)], host.len()) else { return };
+    assert_serial_output_is_the_hosts(&serial, &host, summary.dle_fixes);
+}
+
+/// `rover` (whole UBX frames) damaged in its first two thirds: 40 bytes of garbage (sync
+/// bytes among them) after every 7th frame and one flipped bit in every 11th.
+fn damaged(rover: &[u8]) -> Vec<u8> {
+    let mut frames = Vec::new();
+    let mut i = 0;
+    while i + 6 <= rover.len() {
+        let end = (i + 8 + usize::from(u16::from_le_bytes([rover[i + 4], rover[i + 5]]))).min(rover.len());
+        frames.push(&rover[i..end]);
+        i = end;
+    }
+    let mut state = 0x2545_f491_u32;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        state
+    };
+    let mut out = Vec::new();
+    for (k, frame) in frames.iter().enumerate() {
+        let damaging = k < 2 * frames.len() / 3;
+        let mut f = frame.to_vec();
+        if damaging && k % 11 == 5 {
+            let at = next() as usize % f.len();
+            f[at] ^= 1 << (next() % 8);
+        }
+        out.extend_from_slice(&f);
+        if damaging && k % 7 == 3 {
+            out.extend((0..40).map(|j| {
+                if j % 13 == 0 {
+                    0xB5
+                } else if j % 13 == 1 {
+                    0x62
+                } else {
+                    next() as u8
+                }
+            }));
+        }
+    }
+    out
+}
+
+/// Faults on the serial line: garbage and flipped bits between and inside frames, and the
+/// receiver falling silent for 10 s halfway. No hang, and what comes out of USART3 is what the
+/// host stream engine makes of the same bytes: the epochs whose frames survive, byte for byte.
+#[test]
+fn a_damaged_and_interrupted_serial_stream_recovers_as_on_the_host() {
+    let rover = damaged(&nagoya_rover_stream());
+    let (host, summary) = host_stream_run(&rover, &[]);
+    assert!(summary.rover.bad_checksum > 0 && summary.epochs < 60 && summary.dle_fixes > 30, "{summary:?}");
+    eprintln!("damaged stream on the host: {summary:?}");
+    let half = rover.len() / 2;
+    let pieces = vec![(rover[..half].to_vec(), Duration::from_secs(10)), (rover[half..].to_vec(), Duration::ZERO)];
+    let Some(serial) = serial_firmware_output("serial-faults", pieces, host.len()) else { return };
+    assert_serial_output_is_the_hosts(&serial, &host, summary.dle_fixes);
 }
