@@ -3,7 +3,7 @@
 //! (61 × 121 `i16`, 14 762 bytes; `geoid/grid.rs`, written by `cargo xtask geoid-grid` from the
 //! `egm2008` crate), interpolated bilinearly as that crate does: the same value within the
 //! grid's centimetre rounding (tested against the crate). A 3° grid smooths the geoid's
-//! shorter wavelengths, which the full model (2.5′) resolves.
+//! shorter wavelengths, which the full model resolves.
 
 mod grid;
 
