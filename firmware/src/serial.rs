@@ -85,8 +85,8 @@ impl Usart {
     /// Clocks, pins, `baud` 8N1, transmitter and receiver on; with `rx_interrupt`, reception
     /// into this port's ring from its interrupt (see [`on_interrupt`]).
     pub fn enable(&self, baud: u32, rx_interrupt: bool) {
-        let port_bit = if self.pins.0 == GPIOA { 1 } else { 1 << 1 };
-        modify(RCC + RCC_AHB1ENR, 0, port_bit);
+        // GPIOx's clock: bit x of AHB1ENR (the ports lie 0x400 apart from GPIOA).
+        modify(RCC + RCC_AHB1ENR, 0, 1 << ((self.pins.0 - GPIOA) / 0x400));
         modify(RCC + self.clock.0, 0, self.clock.1);
         let (port, tx, rx) = self.pins;
         for pin in [tx, rx] {
@@ -118,7 +118,8 @@ pub struct Ring {
     /// Next slot the interrupt writes, next slot the reader reads (both `< RING`).
     head: AtomicUsize,
     tail: AtomicUsize,
-    /// Bytes lost: the ring was full, or the USART overran before the interrupt ran.
+    /// Overruns the USART flagged: bytes lost while its interrupt was masked (the ring full)
+    /// or late.
     lost: AtomicU32,
 }
 

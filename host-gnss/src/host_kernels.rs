@@ -124,8 +124,7 @@ mod avx2 {
     /// (or empty: 0).
     #[target_feature(enable = "avx2")]
     fn dot4(rows: [&[u8]; 4], x: &[i16]) -> [i32; 4] {
-        let n = if rows.iter().all(|r| r.len() == x.len()) { x.len() } else { 0 };
-        let vectors = n / 16;
+        let vectors = x.len() / 16;
         let mut acc = [_mm256_setzero_si256(); 4];
         for c in 0..vectors {
             let Some(v) = x.get(16 * c..16 * c + 16) else { break };
@@ -229,8 +228,7 @@ mod avx2 {
         // Lane k holds partial sum k (SUM_LANES = 8).
         let mut partial_lanes = _mm256_setzero_ps();
         for (p, e) in (&mut p_chunks).zip(&mut e_chunks) {
-            let Some(p) = p.get(..8) else { break };
-            // SAFETY: loads from a slice of 8 values.
+            // SAFETY: loads from a chunk of 8 values.
             let d = _mm256_sub_epi32(max_lanes, unsafe { _mm256_loadu_si256(p.as_ptr().cast()) });
             // d / 64 as unsigned (a logical shift): below 2²⁶, so a signed comparison holds.
             let coarse_index = _mm256_srli_epi32::<6>(d);
@@ -288,9 +286,8 @@ mod avx2 {
         let mut q_chunks = out.chunks_exact_mut(8);
         let mut w_chunks = work.chunks_exact(8);
         for (q, e) in (&mut q_chunks).zip(&mut w_chunks) {
-            let Some(e8) = e.get(..8) else { break };
-            // SAFETY: loads from a slice of 8 values.
-            let v = _mm256_add_ps(_mm256_mul_ps(unsafe { _mm256_loadu_ps(e8.as_ptr()) }, scale_lanes), half);
+            // SAFETY: loads from a chunk of 8 values.
+            let v = _mm256_add_ps(_mm256_mul_ps(unsafe { _mm256_loadu_ps(e.as_ptr()) }, scale_lanes), half);
             // Ordered comparisons: NaN is out of range.
             let in_range = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(v, low), _mm256_cmp_ps::<_CMP_LT_OQ>(v, high));
             if _mm256_movemask_ps(in_range) != 0xFF {

@@ -295,13 +295,8 @@ fn damaged(rover: &[u8]) -> Vec<u8> {
         frames.push(&rover[i..end]);
         i = end;
     }
-    let mut state = 0x2545_f491_u32;
-    let mut next = || {
-        state ^= state << 13;
-        state ^= state >> 17;
-        state ^= state << 5;
-        state
-    };
+    let mut rng = host_gnss::rng::Rng::new(0x2545_f491);
+    let mut next = || rng.next_u64() as u32;
     let mut out = Vec::new();
     for (k, frame) in frames.iter().enumerate() {
         let damaging = k < 2 * frames.len() / 3;

@@ -54,7 +54,7 @@ impl Network for F32Network {
     }
 }
 
-/// The integer network (what the MCU runs), its linears on dot-product kernel `K`.
+/// The integer network (what the MCU runs) on the integer kernels `K`.
 #[derive(Clone, Debug, Default)]
 pub struct IntegerNetwork<K = ReferenceKernels>(pub IntScratch, PhantomData<K>);
 

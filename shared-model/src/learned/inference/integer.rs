@@ -3,7 +3,8 @@
 //! ([`super::requant`]); attention scores from int8 queries and keys, probabilities quantized
 //! to `round(p · 32767)` (15 bits: with a hundred tokens most weights are near 1 %, too fine
 //! for 8 bits) and multiplied with int8 values in int32 (at most 32767 · 127 · 100 < 2³¹).
-//! Every integer product runs on the dot kernel `K` ([`IntKernels`]). The softmax takes the
+//! Every integer product, the softmax and the requantization run on the kernels `K`
+//! ([`IntKernels`]). The softmax takes the
 //! exponentials of the integer distances to the row's largest score from the tables of
 //! [`ExpTable`] and does one division per row. The token embedding, residual sums and
 //! LayerNorm stay in f32, computed in a fixed order with `libm`, hence deterministic across
@@ -171,8 +172,8 @@ pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut In
     forward_from_with::<ReferenceKernels>(blob, t, first, s, out)
 }
 
-/// [`forward_from`] with the integer linears on dot-product kernel `K` (the same outputs
-/// for any kernel that equals the reference).
+/// [`forward_from`] on the integer kernels `K` (the same outputs for any kernels that equal
+/// the reference).
 pub fn forward_from_with<K: IntKernels>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
     let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
