@@ -29,7 +29,9 @@ while i < len(lines):
         frames[current] = []
         i += 1
     else:
-        frames[current].append(re.sub(r"<.*?>", "", lines[i]).strip())
+        # `<T as Trait>::f` is T's `f`; other generic arguments are dropped.
+        name = re.sub(r"<([\w:]+) as [\w:]+(<.*?>)?>", r"\1", lines[i])
+        frames[current].append(re.sub(r"<.*?>", "", name).strip())
         i += 2
 ours = re.compile(r"^(shared_model|firmware|libm|compiler_builtins)::|DotI8")
 by_function = collections.Counter()

@@ -47,7 +47,7 @@ fn complete(epochs: &mut Vec<ObsEpoch>, epoch: Option<ObsEpoch>) {
 /// Reads `bytes` of an RTCM 3 log, times resolved against `reference` (moved along with the
 /// epochs read, so logs longer than half a week resolve too).
 pub fn parse_rtcm_log(bytes: &[u8], reference: GpsTime) -> RtcmLog {
-    let mut decoder: Box<FrameDecoder<{ 4 * rtcm::MAX_FRAME }>> = Box::new(FrameDecoder::new());
+    let mut decoder: Box<FrameDecoder<{ shared_model::engine::stream::BASE_BUFFER }>> = Box::new(FrameDecoder::new());
     let mut log = RtcmLog {
         obs: ObsFile { version: 0.0, epochs: Vec::new(), approx_position: None, counts: ObsCounts::default() },
         nav: NavData::default(),

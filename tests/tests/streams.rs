@@ -15,7 +15,7 @@ use shared_model::wire::EncodeError;
 use system_tests::{host_stream_run, result_frames as results, shipped_manifest};
 
 fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
-    let mut d = rtcm::FrameDecoder::<{ 2 * MAX_FRAME }>::new();
+    let mut d = rtcm::FrameDecoder::<{ shared_model::engine::stream::BASE_BUFFER }>::new();
     let mut out = Vec::new();
     let mut rest = bytes;
     while !rest.is_empty() {

@@ -42,6 +42,10 @@ pub struct BenchArgs {
     /// sequences every few bytes, each announcing the longest frame the decoder holds.
     #[arg(long)]
     decoders: bool,
+    /// Write the adversarial decoder inputs of `--decoders` (1 MiB each) into this directory
+    /// and stop (the firmware's instruction counts, `bench/decoder_instructions.sh`, read them).
+    #[arg(long, value_name = "DIR")]
+    write_attacks: Option<PathBuf>,
     /// Repetitions (the best is reported).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
@@ -201,6 +205,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     if let Some(blob) = &args.inference {
         bench_inference(args, blob)?;
+    }
+    if let Some(dir) = &args.write_attacks {
+        return crate::decoder_bench::write_adversarial_inputs(dir);
     }
     if args.decoders {
         return crate::decoder_bench::run(args.manifests.first().map(PathBuf::as_path), args.repeat);

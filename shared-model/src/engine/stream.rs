@@ -31,10 +31,12 @@ use crate::wire::rtcm::{self, BaseMessage};
 use crate::wire::ubx::{self, Frame};
 use embedded_io::{Read, Write};
 
-/// Rover decoder buffer (a RAWX frame of 64 measurements is 2 072 bytes).
+/// Rover decoder ring (a RAWX frame of 64 measurements is 2 072 bytes; the decoder takes frames
+/// of up to 4 016: the ring less five 16-byte checkpoint strides).
 pub const ROVER_BUFFER: usize = 4096;
-/// Base decoder buffer (one RTCM frame is at most 1 029 bytes).
-pub const BASE_BUFFER: usize = 2 * rtcm::MAX_FRAME;
+/// Base decoder ring (one RTCM frame is at most 1 029 bytes; the decoder takes frames of up
+/// to 1 240: the ring less five 8-byte checkpoint strides).
+pub const BASE_BUFFER: usize = 1280;
 pub use crate::engine::driver::MAX_BASE_AGE_S;
 
 /// The decoders, the rover's current epoch and the base state of a run (about 40 KiB:
@@ -112,36 +114,25 @@ pub enum StreamError {
     Write,
 }
 
-/// Bytes read from one input and not yet handed to its frame decoder.
-struct Pending {
-    buf: [u8; 256],
-    len: usize,
-    offset: usize,
-    ended: bool,
-}
-
-impl Pending {
-    const fn new() -> Self {
-        Pending { buf: [0; 256], len: 0, offset: 0, ended: false }
+/// Reads `input` straight into `decoder`'s ring, and tells it when the input has ended;
+/// `Ok(false)` once it has been told (`ended`).
+fn feed<R: Read, P: Protocol, const N: usize>(input: &mut R, decoder: &mut FrameDecoder<P, N>, ended: &mut bool) -> Result<bool, StreamError> {
+    if *ended {
+        return Ok(false);
     }
-
-    /// Hands `decoder` more bytes, reading `input` when none are left, and tells it when the
-    /// input has ended; `Ok(false)` once it has been told and every byte handed over.
-    fn feed<R: Read, P: Protocol, const N: usize>(&mut self, input: &mut R, decoder: &mut FrameDecoder<P, N>) -> Result<bool, StreamError> {
-        if self.offset >= self.len {
-            if self.ended {
-                return Ok(false);
-            }
-            self.len = input.read(&mut self.buf).map_err(|_| StreamError::Read)?;
-            self.offset = 0;
-            self.ended = self.len == 0;
-            if self.ended {
-                decoder.finish();
-            }
-        }
-        self.offset += decoder.push(self.buf.get(self.offset..self.len).unwrap_or(&[]));
-        Ok(true)
+    let space = decoder.free_space();
+    if space.is_empty() {
+        // A full ring: the decoder's next frame makes room.
+        return Ok(true);
     }
+    let n = input.read(space).map_err(|_| StreamError::Read)?;
+    if n == 0 {
+        *ended = true;
+        decoder.finish();
+    } else {
+        decoder.commit(n);
+    }
+    Ok(true)
 }
 
 fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
@@ -163,7 +154,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
     let StreamState { rover, base, state, lnav, epoch, klobuchar } = streams;
     state.ended = base_in.is_none();
     let mut summary = StreamSummary::default();
-    let (mut rover_pending, mut base_pending) = (Pending::new(), Pending::new());
+    let (mut rover_ended, mut base_ended) = (false, false);
     loop {
         // The next rover epoch.
         let found = loop {
@@ -190,7 +181,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
                 }
                 continue;
             }
-            if !rover_pending.feed(rover_in, rover)? {
+            if !feed(rover_in, rover, &mut rover_ended)? {
                 break false;
             }
         };
@@ -219,7 +210,7 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
                 continue;
             }
             let Some(input) = base_in.as_deref_mut() else { break };
-            if !base_pending.feed(input, base)? {
+            if !feed(input, base, &mut base_ended)? {
                 state.ended = true;
                 state.complete();
                 break;

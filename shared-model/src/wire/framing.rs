@@ -3,38 +3,43 @@
 //! one byte on and searches the next sync sequence, so one bad frame costs only itself; once
 //! the stream has ended ([`FrameDecoder::finish`]) a frame start whose announced length runs
 //! past the last byte is such a bad frame, so the whole frames behind it are still found. It
-//! never panics and holds at most `N` bytes; a frame announcing more than `N` bytes is skipped.
+//! never panics and holds at most `N` bytes; a frame announcing more than
+//! [`FrameDecoder::MAX_FRAME`] bytes is skipped.
 //!
-//! Time is linear in the input, whatever the bytes: each candidate frame start costs O(N /
-//! [`CHECKPOINTS`]) checksum work however long the frame it announces, because the
-//! protocols' checksums over a byte range follow from the stream's running checksum state (its
-//! digest) at the range's two ends, and the decoder keeps that digest every `N / CHECKPOINTS`
-//! bytes of its buffer; bytes move only when new ones would not fit.
+//! Time is linear in the input, whatever the bytes. The buffer is a ring, so bytes never move
+//! while candidate frame starts fail (only a verified frame that wraps past the ring's end is
+//! rotated to the front, once per frame, and few undecoded bytes move to the front before they
+//! would wrap). Each candidate costs at most `2 N / CHECKPOINTS` digest steps of checksum work
+//! however long the frame it announces, because the protocols' checksums over a byte range
+//! follow from the stream's running checksum state (its digest) at the range's two ends, and
+//! the decoder keeps that digest every `N / CHECKPOINTS` bytes of its ring; moving on from a
+//! failed candidate costs no digest work at all.
 
 use core::marker::PhantomData;
 
-/// Running digests the decoder keeps over its buffer (one every `N / CHECKPOINTS` bytes).
-pub const CHECKPOINTS: usize = 128;
+/// Running digests the decoder keeps over its ring (one every `N / CHECKPOINTS` bytes).
+pub const CHECKPOINTS: usize = 256;
 
 /// A framed protocol whose checksum over any byte range follows from the running digest of the
 /// stream before the range's first and after its last byte.
 pub trait Protocol {
     /// First bytes of every frame.
     const SYNC: &'static [u8];
-    /// Bytes from the frame start needed to know its length (≥ `SYNC.len()`).
+    /// Bytes from the frame start needed to know its length (≥ `SYNC.len()`, ≤ 8).
     const HEADER: usize;
     /// Running checksum state of a byte stream.
     type Digest: Copy;
     /// The digest of the empty stream.
     const EMPTY: Self::Digest;
-    /// The digest after one more byte.
-    fn advance(digest: Self::Digest, byte: u8) -> Self::Digest;
+    /// The digest after `bytes` more.
+    fn advance(digest: Self::Digest, bytes: &[u8]) -> Self::Digest;
     /// Whole frame length (checksum included) from its first [`Self::HEADER`] bytes; 0 for
     /// a header that cannot start a frame.
     fn frame_len(header: &[u8]) -> usize;
-    /// Whether a whole frame's checksum holds, given `digest_at(i)`, the running digest of the
-    /// stream before frame byte `i`, for any `i` in `0..=frame.len()`.
-    fn verify(frame: &[u8], digest_at: impl Fn(usize) -> Self::Digest) -> bool;
+    /// Whether the checksum of a whole frame of `len` bytes holds, given `byte_at(i)`, the
+    /// frame's byte `i`, and `digest_at(i)`, the running digest of the stream before frame
+    /// byte `i`, for any `i` in `0..=len`.
+    fn verify(len: usize, byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> Self::Digest) -> bool;
 }
 
 /// Counters of what the decoder dropped.
@@ -53,20 +58,22 @@ pub struct DecoderStats {
     pub skipped_bytes: u32,
 }
 
-/// Streaming decoder of protocol `P` with an `N`-byte buffer.
+/// Streaming decoder of protocol `P` with an `N`-byte ring.
 #[derive(Debug)]
 pub struct FrameDecoder<P: Protocol, const N: usize> {
-    buf: [u8; N],
-    /// The bytes not yet decoded: `buf[start..end]`.
+    ring: [u8; N],
+    /// Ring index of the first undecoded byte.
     start: usize,
-    end: usize,
-    /// The running digest before `buf[start]`, carried along as `start` moves on.
-    start_digest: P::Digest,
+    /// Undecoded bytes, from `start` on (wrapping at `N`); at most [`Self::CAPACITY`].
+    len: usize,
+    /// The running digest after the last byte pushed.
+    end_digest: P::Digest,
     /// Bytes of a frame already handed out (from `start`), dropped at the next call.
     consumed: usize,
-    /// `checkpoints[j]`: the running digest before `buf[j * STRIDE]`, kept for every
-    /// `j * STRIDE <= end`.
-    checkpoints: [P::Digest; CHECKPOINTS + 1],
+    /// `checkpoints[j]`: the running digest before the byte at ring index `j * STRIDE`, written
+    /// when that byte is; meaningful while that byte is undecoded or in the first undecoded
+    /// byte's stride.
+    checkpoints: [P::Digest; CHECKPOINTS],
     /// Whether the stream has ended ([`Self::finish`]).
     ended: bool,
     stats: DecoderStats,
@@ -80,22 +87,29 @@ impl<P: Protocol, const N: usize> Default for FrameDecoder<P, N> {
 }
 
 impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
-    /// Buffer bytes between two checkpoints.
-    const STRIDE: usize = if N > CHECKPOINTS { N.div_ceil(CHECKPOINTS) } else { 1 };
-    /// Bytes the buffer's content moves by at least (four strides).
-    const MIN_MOVE: usize = 4 * Self::STRIDE;
-    /// The longest frame decoded (checksum included); longer ones are skipped as oversize.
-    pub const MAX_FRAME: usize = N - Self::MIN_MOVE;
+    /// Ring bytes between two checkpoints, a power of two (strides never wrap: `N` is a
+    /// multiple).
+    pub const STRIDE: usize = N.div_ceil(CHECKPOINTS).next_power_of_two();
+    /// The most undecoded bytes held: the bytes of the first undecoded byte's stride are never
+    /// overwritten.
+    const CAPACITY: usize = N - Self::STRIDE;
+    /// The longest frame decoded (checksum included); longer ones are skipped as oversize. A
+    /// frame this long lies whole in the ring once rotated to its first stride, and four
+    /// strides more than it fit, so that frame starts announcing the longest frame are
+    /// verified several at a time, not one per [`Self::push`].
+    pub const MAX_FRAME: usize = Self::CAPACITY - 4 * Self::STRIDE;
 
-    /// An empty decoder (`const`, for a firmware `static`).
+    /// An empty decoder (`const`, for a firmware `static`). `N` must be a multiple of
+    /// [`Self::STRIDE`] and hold a frame header besides five strides (checked at compile time).
     pub const fn new() -> Self {
+        const { assert!(N.is_multiple_of(Self::STRIDE) && N > 5 * Self::STRIDE + P::HEADER && P::HEADER <= 8) };
         FrameDecoder {
-            buf: [0; N],
+            ring: [0; N],
             start: 0,
-            end: 0,
+            len: 0,
             consumed: 0,
-            start_digest: P::EMPTY,
-            checkpoints: [P::EMPTY; CHECKPOINTS + 1],
+            end_digest: P::EMPTY,
+            checkpoints: [P::EMPTY; CHECKPOINTS],
             ended: false,
             stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, truncated: 0, skipped_bytes: 0 },
             protocol: PhantomData,
@@ -105,9 +119,9 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
     /// Forgets every byte and counter (in place), ready for a new stream.
     pub fn reset(&mut self) {
         self.start = 0;
-        self.end = 0;
+        self.len = 0;
         self.consumed = 0;
-        self.start_digest = self.checkpoints.first().copied().unwrap_or(P::EMPTY);
+        self.end_digest = P::EMPTY;
         self.ended = false;
         self.stats = DecoderStats::default();
     }
@@ -124,65 +138,111 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
         self.ended = true;
     }
 
-    /// The running digest before `buf[i]`, from checkpoint `j` (at `j * STRIDE ≤ i`) on.
-    fn digest_from(&self, j: usize, i: usize) -> P::Digest {
-        let d = self.checkpoints.get(j).copied().unwrap_or(P::EMPTY);
-        self.buf.get(j * Self::STRIDE..i).unwrap_or(&[]).iter().fold(d, |d, &b| P::advance(d, b))
-    }
-
-    /// The running digest before `buf[i]` (`start ≤ i ≤ end`), from `start` or from the
-    /// checkpoint before `i`, whichever is nearer.
-    fn digest_at(&self, i: usize) -> P::Digest {
-        if i - self.start <= i % Self::STRIDE {
-            self.buf.get(self.start..i).unwrap_or(&[]).iter().fold(self.start_digest, |d, &b| P::advance(d, b))
+    /// Ring index of the undecoded byte `offset` (`offset ≤ N`) bytes after the first.
+    #[inline(always)]
+    fn index(&self, offset: usize) -> usize {
+        let i = self.start + offset;
+        if i >= N {
+            i - N
         } else {
-            self.digest_from(i / Self::STRIDE, i)
+            i
         }
     }
 
-    /// Moves the first undecoded byte `k` bytes on (one copy of the code: it is called at
-    /// every turn of the search).
-    #[inline(never)]
-    fn skip(&mut self, k: usize) {
-        let i = (self.start + k).min(self.end);
-        self.start_digest = self.digest_at(i);
-        self.start = i;
+    /// The undecoded byte `offset` bytes after the first (0 past the ring).
+    #[inline(always)]
+    fn byte(&self, offset: usize) -> u8 {
+        self.ring.get(self.index(offset)).copied().unwrap_or(0)
     }
 
-    /// Fills the checkpoints of `buf[..end]` after the one at `first * STRIDE`.
-    fn update_checkpoints(&mut self, first: usize) {
-        for j in first + 1..=self.end / Self::STRIDE {
-            let d = self.digest_from(j - 1, j * Self::STRIDE);
-            if let Some(c) = self.checkpoints.get_mut(j) {
-                *c = d;
+    /// `d` advanced over the ring bytes `from..to` (one stride at most: they never wrap).
+    #[inline(always)]
+    fn advance_over(&self, d: P::Digest, from: usize, to: usize) -> P::Digest {
+        P::advance(d, self.ring.get(from..to).unwrap_or(&[]))
+    }
+
+    /// The running digest before the undecoded byte `offset` (`offset ≤ len`), from the
+    /// checkpoint of the byte's stride (fewer than `STRIDE` steps).
+    #[inline(always)]
+    fn digest_at(&self, offset: usize) -> P::Digest {
+        if offset >= self.len {
+            return self.end_digest;
+        }
+        let i = self.index(offset);
+        let base = i - i % Self::STRIDE;
+        self.advance_over(self.checkpoints.get(base / Self::STRIDE).copied().unwrap_or(P::EMPTY), base, i)
+    }
+
+    /// Moves the first undecoded byte `k` bytes on.
+    fn skip(&mut self, k: usize) {
+        let k = k.min(self.len);
+        self.start = self.index(k);
+        self.len -= k;
+    }
+
+    /// The ring's free bytes after the undecoded ones, contiguous (at most up to the ring's
+    /// end): read new bytes straight into it, then [`Self::commit`] how many. Empty only when
+    /// the ring is full, and then [`Self::next_frame`] always makes progress.
+    pub fn free_space(&mut self) -> &mut [u8] {
+        let consumed = core::mem::take(&mut self.consumed);
+        self.skip(consumed);
+        self.move_to_front_before_wrapping();
+        let at = self.index(self.len);
+        let room = (Self::CAPACITY - self.len).min(N - at);
+        self.ring.get_mut(at..at + room).unwrap_or(&mut [])
+    }
+
+    /// Takes the first `n` bytes of [`Self::free_space`] (as many of them as there are) as
+    /// the next bytes of the stream.
+    pub fn commit(&mut self, n: usize) {
+        let mut at = self.index(self.len);
+        let end = at + n.min(Self::CAPACITY - self.len).min(N - at);
+        self.len += end - at;
+        // The digests, stride by stride.
+        while at < end {
+            let into_stride = at % Self::STRIDE;
+            if into_stride == 0 {
+                if let Some(c) = self.checkpoints.get_mut(at / Self::STRIDE) {
+                    *c = self.end_digest;
+                }
             }
+            let to = end.min(at - into_stride + Self::STRIDE);
+            self.end_digest = self.advance_over(self.end_digest, at, to);
+            at = to;
         }
     }
 
     /// Appends as many of `bytes` as fit; returns how many were taken (call
     /// [`Self::next_frame`] until it returns `None`, then push the rest).
     pub fn push(&mut self, bytes: &[u8]) -> usize {
-        let consumed = core::mem::take(&mut self.consumed);
-        self.skip(consumed);
-        // Move the undecoded bytes to the front when the new ones would not fit, by whole
-        // checkpoint strides (the checkpoints move along unchanged) and by at least MIN_MOVE
-        // bytes per move of at most N; a frame start in the first MIN_MOVE bytes has
-        // MAX_FRAME bytes of room without a move.
-        let shift = self.start / Self::STRIDE * Self::STRIDE;
-        if shift >= Self::MIN_MOVE && N - self.end < bytes.len() {
-            self.buf.copy_within(shift..self.end, 0);
-            self.checkpoints.copy_within(shift / Self::STRIDE..=self.end / Self::STRIDE, 0);
-            self.end -= shift;
-            self.start -= shift;
+        let mut taken = 0;
+        loop {
+            let rest = bytes.get(taken..).unwrap_or(&[]);
+            let space = self.free_space();
+            let n = space.len().min(rest.len());
+            if let (Some(dst), Some(src)) = (space.get_mut(..n), rest.get(..n)) {
+                dst.copy_from_slice(src);
+            }
+            if n == 0 {
+                return taken;
+            }
+            self.commit(n);
+            taken += n;
         }
-        let n = bytes.len().min(N - self.end);
-        if let (Some(dst), Some(src)) = (self.buf.get_mut(self.end..self.end + n), bytes.get(..n)) {
-            dst.copy_from_slice(src);
-            let first = self.end / Self::STRIDE;
-            self.end += n;
-            self.update_checkpoints(first);
+    }
+
+    /// Keeps frames contiguous in the common case: when fewer than a quarter of the ring is
+    /// left before its end and the undecoded bytes (not wrapped) are at most half the ring,
+    /// they move to the front (from their stride's start, the checkpoints along).
+    fn move_to_front_before_wrapping(&mut self) {
+        let end = self.start + self.len;
+        if end > N || N - end >= N / 4 || self.len > N / 2 {
+            return;
         }
-        n
+        let base = self.start - self.start % Self::STRIDE;
+        self.ring.copy_within(base..end, 0);
+        self.checkpoints.copy_within(base / Self::STRIDE..end.div_ceil(Self::STRIDE), 0);
+        self.start -= base;
     }
 
     /// Decodes the whole of a finished input `bytes` (pushed, every frame handed to `frame`,
@@ -204,54 +264,115 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
         }
     }
 
+    /// Where the first whole sync sequence at or after undecoded byte `from` starts (`Ok`),
+    /// or how many undecoded bytes cannot begin one (`Err`: all but a tail that may be the
+    /// beginning of one).
+    fn find_sync(&self, from: usize) -> Result<usize, usize> {
+        let sync = P::SYNC;
+        let first = sync.first().copied().unwrap_or(0);
+        let mut offset = from;
+        while offset < self.len {
+            let i = self.index(offset);
+            let segment = (N - i).min(self.len - offset);
+            match self.ring.get(i..i + segment).and_then(|s| s.iter().position(|&b| b == first)) {
+                None => offset += segment,
+                Some(p) => {
+                    offset += p;
+                    // The rest of the sequence: in the segment, or byte by byte across the
+                    // ring's end.
+                    let rest = i + p + 1;
+                    if sync.iter().skip(1).zip(rest..).all(|(&b, k)| k < i + segment && self.ring.get(k) == Some(&b)) {
+                        return Ok(offset);
+                    }
+                    let matched = (1..sync.len()).take_while(|&k| offset + k < self.len && sync.get(k) == Some(&self.byte(offset + k))).count() + 1;
+                    if matched == sync.len() {
+                        return Ok(offset);
+                    }
+                    if offset + matched == self.len {
+                        return Err(offset);
+                    }
+                    offset += 1;
+                }
+            }
+        }
+        Err(self.len)
+    }
+
+    /// The length the frame header at the first undecoded byte announces (`None` while
+    /// fewer than [`Protocol::HEADER`] bytes are there).
+    fn announced_len(&self) -> Option<usize> {
+        if self.len < P::HEADER {
+            return None;
+        }
+        if let Some(header) = self.ring.get(self.start..self.start + P::HEADER) {
+            return Some(P::frame_len(header));
+        }
+        let mut h = [0u8; 8];
+        for (k, slot) in h.iter_mut().enumerate().take(P::HEADER) {
+            *slot = self.byte(k);
+        }
+        Some(P::frame_len(h.get(..P::HEADER).unwrap_or(&[])))
+    }
+
+    /// Rotates the ring so that the stride of the first undecoded byte comes first (the
+    /// checkpoints along), making the next [`Self::MAX_FRAME`] bytes contiguous.
+    fn rotate_to_front(&mut self) {
+        let base = self.start - self.start % Self::STRIDE;
+        self.ring.rotate_left(base);
+        if let Some(used) = self.checkpoints.get_mut(..N / Self::STRIDE) {
+            used.rotate_left(base / Self::STRIDE);
+        }
+        self.start -= base;
+    }
+
     /// The next verified whole frame in the buffer (sync to checksum), if one is there.
     pub fn next_frame(&mut self) -> Option<&[u8]> {
-        let consumed = core::mem::take(&mut self.consumed);
-        self.skip(consumed);
-        let sync = P::SYNC;
+        // Bytes to pass over before searching: a frame handed out, or the one byte of a frame
+        // start that failed.
+        let mut from = core::mem::take(&mut self.consumed);
+        let mut skipped = 0;
         loop {
-            let pending = self.buf.get(self.start..self.end).unwrap_or(&[]);
-            match pending.windows(sync.len()).position(|w| w == sync) {
-                Some(s) => {
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(s as u32);
+            match self.find_sync(from.min(self.len)) {
+                Ok(s) => {
+                    skipped += s - from.min(s);
                     self.skip(s);
                 }
-                None => {
-                    // Keep a tail that may be the beginning of the next sync sequence.
-                    let tail = |k: &usize| *k <= pending.len() && pending.get(pending.len() - k..) == sync.get(..*k);
-                    let keep = if self.ended { 0 } else { (1..sync.len()).rev().find(tail).unwrap_or(0) };
-                    let dropped = pending.len() - keep;
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(dropped as u32);
-                    self.skip(dropped);
+                Err(s) => {
+                    let dropped = if self.ended { self.len } else { s };
+                    skipped += dropped - from.min(dropped);
+                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(skipped as u32);
+                    self.skip(dropped.max(from));
                     return None;
                 }
             }
-            // The announced length; `None` while the header is incomplete.
-            let pending = self.buf.get(self.start..self.end).unwrap_or(&[]);
-            let total = match pending.get(..P::HEADER).map(P::frame_len) {
+            from = 1;
+            let total = match self.announced_len() {
                 Some(t) if t > Self::MAX_FRAME || t < P::HEADER => {
                     self.stats.oversize = self.stats.oversize.saturating_add(1);
-                    self.skip(1);
                     continue;
                 }
-                Some(t) if t <= pending.len() => t,
+                Some(t) if t <= self.len => t,
                 // Incomplete: wait for more bytes, or after the end of the stream, move on.
                 _ if self.ended => {
                     self.stats.truncated = self.stats.truncated.saturating_add(1);
-                    self.skip(1);
                     continue;
                 }
-                _ => return None,
+                _ => {
+                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(skipped as u32);
+                    return None;
+                }
             };
-            let frame = self.buf.get(self.start..self.start + total).unwrap_or(&[]);
-            if !P::verify(frame, |i| self.digest_at(self.start + i)) {
+            if !P::verify(total, |k| self.byte(k), |k| self.digest_at(k)) {
                 self.stats.bad_checksum = self.stats.bad_checksum.saturating_add(1);
-                self.skip(1);
                 continue;
             }
+            if self.start + total > N {
+                self.rotate_to_front();
+            }
+            self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(skipped as u32);
             self.stats.frames = self.stats.frames.saturating_add(1);
             self.consumed = total;
-            return self.buf.get(self.start..self.start + total);
+            return self.ring.get(self.start..self.start + total);
         }
     }
 }
@@ -340,7 +461,7 @@ mod tests {
         let frames: Vec<Vec<u8>> = (0..3u8).map(|k| rtcm_frame(&[k; 40])).collect();
         let mut corrupt = rtcm_frame(&[9; 40]);
         corrupt[1] = 0x01; // 296 + 40 bytes announced
-        let (found, stats) = decode::<Rtcm3, 2058>(&[corrupt, frames.concat()].concat(), 64);
+        let (found, stats) = decode::<Rtcm3, { crate::engine::stream::BASE_BUFFER }>(&[corrupt, frames.concat()].concat(), 64);
         assert_eq!(found, frames);
         assert_eq!(stats.truncated, 1);
     }
@@ -358,19 +479,19 @@ mod tests {
             const HEADER: usize = Rtcm3::HEADER;
             type Digest = u32;
             const EMPTY: u32 = 0;
-            fn advance(d: u32, b: u8) -> u32 {
-                STEPS.fetch_add(1, Ordering::Relaxed);
-                Rtcm3::advance(d, b)
+            fn advance(d: u32, bytes: &[u8]) -> u32 {
+                STEPS.fetch_add(bytes.len(), Ordering::Relaxed);
+                Rtcm3::advance(d, bytes)
             }
             fn frame_len(h: &[u8]) -> usize {
                 Rtcm3::frame_len(h)
             }
-            fn verify(f: &[u8], digest_at: impl Fn(usize) -> u32) -> bool {
-                Rtcm3::verify(f, digest_at)
+            fn verify(n: usize, byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> u32) -> bool {
+                Rtcm3::verify(n, byte_at, digest_at)
             }
         }
         let attack: Vec<u8> = [0xD3, 0x03, 0xFF].iter().copied().cycle().take(300_000).collect();
-        let (found, stats) = decode::<Counted, 2058>(&attack, 256);
+        let (found, stats) = decode::<Counted, { crate::engine::stream::BASE_BUFFER }>(&attack, 256);
         assert!(found.is_empty());
         assert!(stats.bad_checksum > 99_000);
         let per_byte = STEPS.load(Ordering::Relaxed) as f64 / attack.len() as f64;

@@ -47,19 +47,25 @@ impl Protocol for Ubx {
     /// The running Fletcher sums of the stream.
     type Digest = [u8; 2];
     const EMPTY: [u8; 2] = [0, 0];
-    fn advance(sums: [u8; 2], byte: u8) -> [u8; 2] {
-        fletcher(sums, byte)
+    /// The sums in 32-bit registers, reduced once at the end (exact: 256 divides 2^32).
+    #[inline(always)]
+    fn advance([a, b]: [u8; 2], bytes: &[u8]) -> [u8; 2] {
+        let (mut a, mut b) = (u32::from(a), u32::from(b));
+        for &x in bytes {
+            a = a.wrapping_add(u32::from(x));
+            b = b.wrapping_add(a);
+        }
+        [a as u8, b as u8]
     }
     /// The checksum over bytes `2..n − 2` from the running sums `s` before and `e` after them:
     /// `a = e.a − s.a` and `b = e.b − s.b − (n − 4)·s.a` (mod 256).
-    fn verify(frame: &[u8], digest_at: impl Fn(usize) -> [u8; 2]) -> bool {
-        let n = frame.len();
+    fn verify(n: usize, byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> [u8; 2]) -> bool {
         if n < 8 {
             return false;
         }
         let ([sa, sb], [ea, eb]) = (digest_at(2), digest_at(n - 2));
         let span = (n - 4) as u8; // mod 256 on purpose
-        frame.get(n - 2..) == Some(&[ea.wrapping_sub(sa), eb.wrapping_sub(sb).wrapping_sub(span.wrapping_mul(sa))][..])
+        byte_at(n - 2) == ea.wrapping_sub(sa) && byte_at(n - 1) == eb.wrapping_sub(sb).wrapping_sub(span.wrapping_mul(sa))
     }
 }
 

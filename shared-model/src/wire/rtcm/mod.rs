@@ -58,22 +58,8 @@ static CRC24Q_TABLE: [u32; 256] = {
     t
 };
 
-/// `x^(8n) mod G` for `n` in `0..=MAX_FRAME`: what `n` more bytes do to a CRC state.
-const BYTE_SHIFTS: [u32; MAX_FRAME + 1] = {
-    let mut t = [1; MAX_FRAME + 1];
-    let mut n = 1;
-    while n <= MAX_FRAME {
-        #[allow(clippy::indexing_slicing)] // constant evaluation: an index error fails the build
-        {
-            t[n] = times_x8(t[n - 1]);
-        }
-        n += 1;
-    }
-    t
-};
-
 /// `r · x mod G` for a remainder `r` of 24 bits.
-fn times_x(r: u32) -> u32 {
+const fn times_x(r: u32) -> u32 {
     let r = r << 1;
     if r & 0x0100_0000 != 0 {
         r ^ CRC24Q_POLY
@@ -82,25 +68,80 @@ fn times_x(r: u32) -> u32 {
     }
 }
 
-/// `a · b mod G` (carry-less) for remainders of 24 bits: Horner's rule over the six 4-bit
-/// digits of `a`, with the sixteen multiples of `b` by a polynomial of degree < 4 and the
-/// byte table reducing each step's carry (about a third of the bitwise product's work).
-fn times_mod(a: u32, b: u32) -> u32 {
-    let mut multiples = [0u32; 16];
-    for k in 1..16 {
-        let m = |i: usize| multiples.get(i).copied().unwrap_or(0);
-        let v = if k % 2 == 0 { times_x(m(k / 2)) } else { m(k - 1) ^ b };
-        if let Some(slot) = multiples.get_mut(k) {
-            *slot = v;
+/// `a · b mod G` bit by bit (carry-less, remainders of 24 bits): the definition, used to build
+/// the product tables.
+const fn times_mod_bitwise(mut a: u32, mut b: u32) -> u32 {
+    let mut r = 0;
+    while b != 0 {
+        if b & 1 != 0 {
+            r ^= a;
         }
-    }
-    let mut r = 0u32;
-    for digit in (0..6).rev() {
-        let carry = CRC24Q_TABLE.get(((r >> 20) & 0xF) as usize).copied().unwrap_or(0);
-        let multiple = multiples.get(((a >> (4 * digit)) & 0xF) as usize).copied().unwrap_or(0);
-        r = ((r << 4) & 0x00FF_FFFF) ^ carry ^ multiple;
+        b >>= 1;
+        a = times_x(a);
     }
     r
+}
+
+/// The product by a constant remainder `p`: entry `[k][d]` is `d · x^(4k) · p mod G`, so
+/// that `a · p` is the XOR of one entry per 4-bit digit of `a`.
+type ProductTable = [[u32; 16]; 6];
+
+const fn product_table(p: u32) -> ProductTable {
+    let mut t = [[0; 16]; 6];
+    let mut k = 0;
+    while k < 6 {
+        let mut d = 0;
+        while d < 16 {
+            #[allow(clippy::indexing_slicing)] // constant evaluation: an index error fails the build
+            {
+                t[k][d] = times_mod_bitwise(times_mod_bitwise(d as u32, 1 << (4 * k)), p);
+            }
+            d += 1;
+        }
+        k += 1;
+    }
+    t
+}
+
+/// Frame lengths as `n = 32·h + l`: the products by `x^(8l)` for `l` in `0..32` (`LOW`) and by
+/// `x^(256h)` for `h` in `0..=MAX_FRAME / 32` (`HIGH`), 25 KiB of flash together.
+const LENGTH_DIGIT: usize = 32;
+
+const fn shift_tables<const M: usize>(bytes_per_step: usize) -> [ProductTable; M] {
+    let mut t = [[[0; 16]; 6]; M];
+    let mut power = 1; // x^(8 · bytes_per_step · m) mod G
+    let mut m = 0;
+    while m < M {
+        #[allow(clippy::indexing_slicing)] // constant evaluation: an index error fails the build
+        {
+            t[m] = product_table(power);
+        }
+        let mut b = 0;
+        while b < bytes_per_step {
+            power = times_x8(power);
+            b += 1;
+        }
+        m += 1;
+    }
+    t
+}
+
+static LOW_SHIFTS: [ProductTable; LENGTH_DIGIT] = shift_tables(1);
+static HIGH_SHIFTS: [ProductTable; MAX_FRAME / LENGTH_DIGIT + 1] = shift_tables(LENGTH_DIGIT);
+
+/// `a · p mod G` from the table of `p`.
+fn times(a: u32, table: &ProductTable) -> u32 {
+    table.iter().enumerate().fold(0, |r, (k, digits)| r ^ digits.get(((a >> (4 * k)) & 0xF) as usize).copied().unwrap_or(0))
+}
+
+/// `a · x^(8n) mod G`: what `n` more bytes do to a CRC state `a` (two table products; `None`
+/// for `n` past [`MAX_FRAME`]).
+fn shifted_by_bytes(a: u32, n: usize) -> Option<u32> {
+    if n > MAX_FRAME {
+        return None;
+    }
+    let (low, high) = (LOW_SHIFTS.get(n % LENGTH_DIGIT)?, HIGH_SHIFTS.get(n / LENGTH_DIGIT)?);
+    Some(times(times(a, low), high))
 }
 
 /// The CRC-24Q state after one more byte (table-driven).
@@ -128,18 +169,19 @@ impl Protocol for Rtcm3 {
             _ => 0,
         }
     }
-    /// The running CRC-24Q state of the stream.
+    /// The running CRC-24Q state of the stream, shifted into the word's top 24 bits: a byte
+    /// step is then `(s ^ T[(s >> 24) ^ byte]) << 8`, with no masking.
     type Digest = u32;
     const EMPTY: u32 = 0;
-    fn advance(crc: u32, byte: u8) -> u32 {
-        crc24q_advance(crc, byte)
+    #[inline(always)]
+    fn advance(shifted: u32, bytes: &[u8]) -> u32 {
+        bytes.iter().fold(shifted, |s, &b| (s ^ CRC24Q_TABLE.get(((s >> 24) ^ u32::from(b)) as usize).copied().unwrap_or(0)) << 8)
     }
     /// A frame with its CRC appended leaves a zero CRC: the state after it equals the state
     /// `s` before it times `x^(8n) mod G` (the CRC is linear in the bytes).
-    fn verify(frame: &[u8], digest_at: impl Fn(usize) -> u32) -> bool {
-        let n = frame.len();
-        match BYTE_SHIFTS.get(n) {
-            Some(&shift) if n >= 6 => digest_at(n) == times_mod(digest_at(0), shift),
+    fn verify(n: usize, _byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> u32) -> bool {
+        match shifted_by_bytes(digest_at(0) >> 8, n) {
+            Some(shifted) if n >= 6 => digest_at(n) >> 8 == shifted,
             _ => false,
         }
     }
@@ -474,23 +516,11 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// The carry-less product `a · b mod G` bit by bit, the definition.
-    fn times_mod_bitwise(mut a: u32, mut b: u32) -> u32 {
-        let mut r = 0;
-        while b != 0 {
-            if b & 1 != 0 {
-                r ^= a;
-            }
-            b >>= 1;
-            a = times_x(a);
-        }
-        r
-    }
-
     proptest! {
         #[test]
-        fn the_digit_product_equals_the_bitwise_one(a in 0u32..1 << 24, b in 0u32..1 << 24) {
-            prop_assert_eq!(times_mod(a, b), times_mod_bitwise(a, b));
+        fn the_table_products_equal_zero_bytes_through_the_crc(a in 0u32..1 << 24, n in 0usize..=MAX_FRAME) {
+            let zeros = (0..n).fold(a, |d, _| crc24q_advance(d, 0));
+            prop_assert_eq!(shifted_by_bytes(a, n), Some(zeros));
         }
     }
 
@@ -502,6 +532,6 @@ mod tests {
         frame.extend_from_slice(&crc.to_be_bytes()[1..]);
         let before = 0x00AB_CDEF;
         let after = frame.iter().fold(before, |d, &b| crc24q_advance(d, b));
-        assert_eq!(after, times_mod(before, BYTE_SHIFTS[frame.len()]));
+        assert_eq!(Some(after), shifted_by_bytes(before, frame.len()));
     }
 }
