@@ -16,7 +16,9 @@ WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 cc -shared -fPIC -O2 -o "$WORK/libtbcount.so" bench/qemu_tb_count.c
 CARGO_PROFILE_RELEASE_DEBUG=2 cargo build -q -p firmware --release --target thumbv7em-none-eabihf --features board-mps2
-ELF=$PWD/${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/firmware
+TARGET_DIR=${CARGO_TARGET_DIR:-target}
+[[ $TARGET_DIR = /* ]] || TARGET_DIR=$PWD/$TARGET_DIR
+ELF=$TARGET_DIR/thumbv7em-none-eabihf/release/firmware
 $DLEPVT replay data/matrtklib_static_nagoya/scenario.toml --out "$WORK/clean" > /dev/null
 $DLEPVT bench --write-attacks "$WORK/attacks"
 mkdir -p "$WORK/clean-rover"

@@ -8,8 +8,9 @@
 //!   `rover.ubx` (and optionally `base.rtcm`), it writes the result frames and NMEA to
 //!   `out.bin`, then logs its counters, the SysTick ticks spent per engine stage and the stack
 //!   high-water mark;
-//! - with the feature `serial`, from the receiver's UBX on USART1, writing the result frames
-//!   and NMEA to USART3 as each epoch is done, for as long as bytes come ([`serial`]).
+//! - with the feature `serial`, from the receiver's UBX on USART1 once it is configured
+//!   ([`shared_model::wire::ubx_config`], the outcome as a `$GNTXT`), writing the result
+//!   frames and NMEA to USART3 as each epoch is done, for as long as bytes come ([`serial`]).
 //!
 //! Logging is `defmt` ([`log`]: frames in the host file `defmt.bin`). Static memory only;
 //! malformed bytes are counted and skipped, never a panic.
@@ -75,8 +76,59 @@ fn weights() -> Option<Blob<'static>> {
 #[cfg(feature = "serial")]
 const BAUD: u32 = 115_200;
 
+/// The receiver's measurement period asked for at boot.
+#[cfg(feature = "serial")]
+const PERIOD_MS: u16 = 1000;
+
+/// SysTick ticks a configuration command waits for its answer: 500 ms of the core's reset
+/// clock (16 MHz HSI).
+#[cfg(feature = "serial")]
+const ANSWER_TIMEOUT_TICKS: u64 = 8_000_000;
+
+/// Sends `text` as a `$GNTXT` sentence on the results' line.
+#[cfg(feature = "serial")]
+fn announce(text: &str) {
+    let mut sentence: heapless::String<96> = heapless::String::new();
+    let _ = shared_model::wire::nmea::txt(text, &mut sentence);
+    serial::USART3.send(sentence.as_bytes());
+}
+
+/// Configures the receiver on USART1 for RXM-RAWX and RXM-SFRBX
+/// ([`shared_model::wire::ubx_config`]: VALSET, or CFG-MSG and CFG-RATE for an M8, each
+/// resent twice when not answered) and announces the outcome on USART3. Bytes that are not
+/// an answer are dropped: the stream is read once this returns.
+#[cfg(feature = "serial")]
+fn configure_receiver(rover: &mut serial::SerialIn) {
+    use core::fmt::Write;
+    use shared_model::wire::ubx_config::{ConfigStatus, Configurator, Step};
+    let mut configurator = Configurator::new(PERIOD_MS, ANSWER_TIMEOUT_TICKS, 2);
+    let mut decoder = shared_model::wire::ubx::FrameDecoder::<256>::new();
+    let status = loop {
+        match configurator.step(clock::now()) {
+            Step::Send(command) => serial::USART1.send(command.bytes()),
+            Step::Wait => {
+                let n = rover.read_available(decoder.free_space());
+                decoder.commit(n);
+                while let Some(frame) = decoder.next_frame() {
+                    configurator.on_frame(frame);
+                }
+            }
+            Step::Done(status) => break status,
+        }
+    };
+    let mut text: heapless::String<64> = heapless::String::new();
+    let _ = match status {
+        ConfigStatus::Configured { generation9: true } => write!(text, "u-blox configured: CFG-VALSET (F9)"),
+        ConfigStatus::Configured { generation9: false } => write!(text, "u-blox configured: CFG-MSG and CFG-RATE (M8)"),
+        ConfigStatus::Refused((class, id)) => write!(text, "u-blox refused UBX {class:02X} {id:02X}: stream as it is"),
+        ConfigStatus::NoAnswer((class, id)) => write!(text, "u-blox did not answer UBX {class:02X} {id:02X}: stream as it is"),
+    };
+    announce(&text);
+}
+
 /// Runs the engine over the receiver's UBX on USART1 (undifferenced: no base link yet),
-/// writing to USART3; returns only when the blob is refused or the stream engine fails.
+/// writing to USART3, once the receiver is configured; returns only when the blob is refused
+/// or the stream engine fails.
 #[cfg(feature = "serial")]
 fn run_streams() -> bool {
     let Some(blob) = weights() else { return false };
@@ -84,20 +136,14 @@ fn run_streams() -> bool {
     // Listening from here on; announced on the results' line, as receivers do at boot.
     serial::USART1.enable(BAUD, true);
     serial::USART3.enable(BAUD, false);
-    let mut banner: heapless::String<96> = heapless::String::new();
-    let _ = shared_model::wire::nmea::txt("DLE-PVT co-processor ready", &mut banner);
-    serial::USART3.send(banner.as_bytes());
+    announce("DLE-PVT co-processor ready");
+    let mut rover = serial::SerialIn { usart: serial::USART1, ring: &serial::ROVER_RING };
+    configure_receiver(&mut rover);
     // SAFETY: called once, from `main` only: these are the only references to the statics.
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
-    let result = shared_model::engine::stream::run(
-        streams,
-        &mut serial::SerialIn { usart: serial::USART1, ring: &serial::ROVER_RING },
-        None::<&mut serial::SerialIn>,
-        &mut engine,
-        &mut out,
-    );
+    let result = shared_model::engine::stream::run(streams, &mut rover, None::<&mut serial::SerialIn>, &mut engine, &mut out);
     error!(
         "serial stream ended: {}, rover bytes lost {}, stack high water {} bytes",
         defmt::Debug2Format(&result),

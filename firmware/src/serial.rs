@@ -226,6 +226,23 @@ impl embedded_io::ErrorType for SerialIn {
     type Error = Never;
 }
 
+impl SerialIn {
+    /// Moves the bytes received so far into `buf` (as many as fit) without waiting; returns
+    /// how many.
+    pub fn read_available(&mut self, buf: &mut [u8]) -> usize {
+        cortex_m::interrupt::disable();
+        let n = self.ring.pop_into(buf);
+        if n > 0 {
+            // Room again: the interrupt unmasked (a byte held back raises it at once).
+            // SAFETY: its handler only touches this port's ring.
+            unsafe { cortex_m::peripheral::NVIC::unmask(Irq(self.usart.irq)) };
+        }
+        // SAFETY: interrupts were on before (the main loop runs with them on).
+        unsafe { cortex_m::interrupt::enable() };
+        n
+    }
+}
+
 impl embedded_io::Read for SerialIn {
     fn read(&mut self, buf: &mut [u8]) -> Result<usize, Never> {
         if buf.is_empty() {

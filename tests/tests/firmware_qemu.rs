@@ -9,6 +9,7 @@
 use host_gnss::replay::replay;
 use host_gnss::scenario::{load_scenario, Scenario};
 use shared_model::wire::rtcm::MsmKind;
+use shared_model::wire::ubx_config::{CFG_MSG, CFG_RATE, CFG_VALSET};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -180,12 +181,83 @@ fn nmea_sentences(out: &[u8]) -> Vec<String> {
     sentences
 }
 
+/// How the u-blox at the other end of USART1 answers the firmware's configuration commands.
+#[derive(Clone, Copy, PartialEq)]
+enum Receiver {
+    /// Acknowledges UBX-CFG-VALSET.
+    F9,
+    /// Refuses VALSET (ACK-NAK), acknowledges CFG-MSG and CFG-RATE.
+    M8,
+    /// Never answers.
+    Silent,
+}
+
+/// The UBX frame `class, id, payload`.
+fn ubx_frame(class_id: (u8, u8), payload: &[u8]) -> Vec<u8> {
+    let mut f = vec![0xB5, 0x62, class_id.0, class_id.1];
+    f.extend_from_slice(&(payload.len() as u16).to_le_bytes());
+    f.extend_from_slice(payload);
+    let ck = shared_model::wire::ubx::checksum(&f[2..]);
+    f.extend_from_slice(&ck);
+    f
+}
+
+/// Acts as `receiver` during the firmware's boot-time configuration: reads its commands from
+/// USART1's socket and answers them, until the configuration's `$GNTXT` comes on USART3 (read
+/// back by the `nmea` crate). Returns that sentence and the commands' class and id in order.
+fn answer_configuration(receiver: Receiver, rover: &mut std::os::unix::net::UnixStream, out: &mut std::os::unix::net::UnixStream) -> (String, Vec<(u8, u8)>) {
+    use shared_model::wire::ubx::{Frame, FrameDecoder};
+    use shared_model::wire::ubx_config::{ACK_ACK, ACK_NAK, CFG_VALSET};
+    use std::io::{Read, Write};
+    rover.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
+    out.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
+    let (mut decoder, mut commands, mut status) = (Box::new(FrameDecoder::<1024>::new()), Vec::new(), Vec::new());
+    let start = Instant::now();
+    while !status.ends_with(b"\r\n") {
+        assert!(start.elapsed() < Duration::from_secs(60), "no configuration sentence on USART3");
+        let mut chunk = [0u8; 256];
+        if let Ok(n) = rover.read(&mut chunk) {
+            decoder.push(&chunk[..n]);
+        }
+        while let Some(frame) = decoder.next_frame() {
+            let f = Frame::of(frame);
+            commands.push((f.class, f.id));
+            let answer = match receiver {
+                Receiver::Silent => None,
+                Receiver::F9 => Some(ACK_ACK),
+                Receiver::M8 => Some(if (f.class, f.id) == CFG_VALSET { ACK_NAK } else { ACK_ACK }),
+            };
+            if let Some(kind) = answer {
+                rover.write_all(&ubx_frame(kind, &[f.class, f.id])).unwrap();
+            }
+        }
+        let mut byte = [0u8];
+        if let Ok(1) = out.read(&mut byte) {
+            status.push(byte[0]);
+        }
+    }
+    let status = String::from_utf8(status).unwrap();
+    assert!(matches!(nmea::parse_str(status.trim_end()), Ok(nmea::ParseResult::TXT(_))), "{status}");
+    (status, commands)
+}
+
+/// What the serial firmware did in [`serial_firmware_output`].
+struct SerialRun {
+    /// The configuration's `$GNTXT` sentence.
+    status: String,
+    /// The configuration commands it sent: class and id, in order.
+    commands: Vec<(u8, u8)>,
+    /// What USART3 sent after the configuration's sentence.
+    output: Vec<u8>,
+}
+
 /// Runs the serial firmware (`--features serial`) on QEMU's netduinoplus2 with its USARTs on
 /// Unix sockets: once its ready sentence has come on USART3 (read back by the `nmea` crate),
-/// `pieces` of a receiver's stream go into USART1 in turn, each followed by its pause; returns
-/// what USART3 sent after the ready sentence, once that is `expected` bytes long or nothing
-/// more came for 60 s. `None` (test skipped) without the firmware or QEMU.
-fn serial_firmware_output(name: &str, pieces: Vec<(Vec<u8>, Duration)>, expected: usize) -> Option<Vec<u8>> {
+/// `receiver` answers its configuration ([`answer_configuration`]), then `pieces` of a
+/// receiver's stream go into USART1 in turn, each followed by its pause. Returns the run once
+/// USART3's output after the configuration is `expected` bytes long or nothing more came for
+/// 60 s. `None` (test skipped) without the firmware or QEMU.
+fn serial_firmware_output(name: &str, receiver: Receiver, pieces: Vec<(Vec<u8>, Duration)>, expected: usize) -> Option<SerialRun> {
     use std::io::{Read, Write};
     use std::os::unix::net::UnixStream;
     let elf = firmware("serial-netduinoplus2")?;
@@ -225,6 +297,8 @@ fn serial_firmware_output(name: &str, pieces: Vec<(Vec<u8>, Duration)>, expected
     }
     let banner = String::from_utf8(banner).unwrap();
     assert!(matches!(nmea::parse_str(banner.trim_end()), Ok(nmea::ParseResult::TXT(_))), "{banner}");
+    let (status, commands) = answer_configuration(receiver, &mut rover_in, &mut out);
+    eprintln!("{name}: {} after {commands:02X?}", status.trim_end());
     let sender = std::thread::spawn(move || {
         for (piece, pause) in pieces {
             rover_in.write_all(&piece)?;
@@ -251,7 +325,7 @@ fn serial_firmware_output(name: &str, pieces: Vec<(Vec<u8>, Duration)>, expected
     assert!(sender.join().unwrap().is_ok(), "the rover stream was not taken whole");
     eprintln!("{name}: {} output bytes in {:?}", received.len(), start.elapsed());
     let _ = std::fs::remove_dir_all(&dir);
-    Some(received)
+    Some(SerialRun { status, commands, output: received })
 }
 
 /// The serial firmware's USART3 output against the host stream engine's over the same bytes:
@@ -281,8 +355,21 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
     let rover = nagoya_rover_stream();
     let (host, summary) = host_stream_run(&rover, &[]);
     assert!(summary.epochs == 60 && summary.dle_fixes > 50, "{summary:?}");
-    let Some(serial) = serial_firmware_output("serial", vec![(rover, Duration::ZERO)], host.len()) else { return };
-    assert_serial_output_is_the_hosts(&serial, &host, summary.dle_fixes);
+    let Some(run) = serial_firmware_output("serial", Receiver::F9, vec![(rover, Duration::ZERO)], host.len()) else { return };
+    assert!(run.status.contains("u-blox configured: CFG-VALSET (F9)") && run.commands == [CFG_VALSET], "{} {:?}", run.status, run.commands);
+    assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
+}
+
+/// A receiver that never answers the configuration: the firmware sends VALSET three times
+/// (500 ms apart on the core's reset clock), says so on USART3, and then reads the stream as it
+/// comes, with the host's results byte for byte.
+#[test]
+fn a_receiver_that_never_answers_is_given_up_on_and_its_stream_still_read() {
+    let rover = nagoya_rover_stream();
+    let (host, summary) = host_stream_run(&rover, &[]);
+    let Some(run) = serial_firmware_output("serial-silent", Receiver::Silent, vec![(rover, Duration::ZERO)], host.len()) else { return };
+    assert!(run.status.contains("u-blox did not answer UBX 06 8A") && run.commands == [CFG_VALSET; 3], "{} {:?}", run.status, run.commands);
+    assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
 }
 
 /// `rover` (whole UBX frames) damaged in its first two thirds: 40 bytes of garbage (sync
@@ -332,6 +419,7 @@ fn a_damaged_and_interrupted_serial_stream_recovers_as_on_the_host() {
     eprintln!("damaged stream on the host: {summary:?}");
     let half = rover.len() / 2;
     let pieces = vec![(rover[..half].to_vec(), Duration::from_secs(10)), (rover[half..].to_vec(), Duration::ZERO)];
-    let Some(serial) = serial_firmware_output("serial-faults", pieces, host.len()) else { return };
-    assert_serial_output_is_the_hosts(&serial, &host, summary.dle_fixes);
+    let Some(run) = serial_firmware_output("serial-faults", Receiver::M8, pieces, host.len()) else { return };
+    assert!(run.status.contains("(M8)") && run.commands == [CFG_VALSET, CFG_MSG, CFG_MSG, CFG_RATE], "{} {:?}", run.status, run.commands);
+    assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
 }

@@ -8,6 +8,7 @@ pub mod lnav;
 pub mod nmea;
 pub mod rtcm;
 pub mod ubx;
+pub mod ubx_config;
 
 /// Why an encoder wrote no frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
