@@ -10,11 +10,15 @@ const RELOAD: u32 = 0x00FF_FFFF;
 static mut LAST: u32 = RELOAD;
 static mut TOTAL: u64 = 0;
 
-/// Starts SysTick from the core clock, free-running.
+/// Starts SysTick from the core clock, free-running; in the serial build with its interrupt
+/// at every wrap (handled by doing nothing), so that the reader's sleep wakes up to feed the
+/// watchdog while the line is silent.
 pub fn start(mut syst: SYST) {
     syst.set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
     syst.set_reload(RELOAD);
     syst.clear_current();
+    #[cfg(feature = "serial")]
+    syst.enable_interrupt();
     syst.enable_counter();
 }
 

@@ -17,11 +17,14 @@
 #![no_std]
 #![no_main]
 
+#[cfg(feature = "serial")]
+mod board;
 mod clock;
 mod dsp;
 mod float;
 #[cfg(not(feature = "serial"))]
 mod host_io;
+#[cfg(not(feature = "rtt"))]
 mod log;
 mod model;
 #[cfg(feature = "serial")]
@@ -29,8 +32,9 @@ mod serial;
 mod stack;
 
 use cortex_m_rt::entry;
-use cortex_m_semihosting::debug;
 use defmt::{error, println};
+#[cfg(feature = "rtt")]
+use defmt_rtt as _;
 use dsp::DspDot;
 #[cfg(not(feature = "serial"))]
 use host_io::HostFile;
@@ -80,11 +84,6 @@ const BAUD: u32 = 115_200;
 #[cfg(feature = "serial")]
 const PERIOD_MS: u16 = 1000;
 
-/// SysTick ticks a configuration command waits for its answer: 500 ms of the core's reset
-/// clock (16 MHz HSI).
-#[cfg(feature = "serial")]
-const ANSWER_TIMEOUT_TICKS: u64 = 8_000_000;
-
 /// Sends `text` as a `$GNTXT` sentence on the results' line.
 #[cfg(feature = "serial")]
 fn announce(text: &str) {
@@ -95,15 +94,17 @@ fn announce(text: &str) {
 
 /// Configures the receiver on USART1 for RXM-RAWX and RXM-SFRBX
 /// ([`shared_model::wire::ubx_config`]: VALSET, or CFG-MSG and CFG-RATE for an M8, each
-/// resent twice when not answered) and announces the outcome on USART3. Bytes that are not
-/// an answer are dropped: the stream is read once this returns.
+/// resent three times when not answered within 1 s of SysTick at `core_hz`) and announces the
+/// outcome on USART3. Bytes that are not an answer are dropped: the stream is read once this
+/// returns.
 #[cfg(feature = "serial")]
-fn configure_receiver(rover: &mut serial::SerialIn) {
+fn configure_receiver(rover: &mut serial::SerialIn, core_hz: u32) {
     use core::fmt::Write;
     use shared_model::wire::ubx_config::{ConfigStatus, Configurator, Step};
-    let mut configurator = Configurator::new(PERIOD_MS, ANSWER_TIMEOUT_TICKS, 2);
+    let mut configurator = Configurator::new(PERIOD_MS, u64::from(core_hz), 3);
     let mut decoder = shared_model::wire::ubx::FrameDecoder::<256>::new();
     let status = loop {
+        board::feed_watchdog();
         match configurator.step(clock::now()) {
             Step::Send(command) => serial::USART1.send(command.bytes()),
             Step::Wait => {
@@ -133,12 +134,14 @@ fn configure_receiver(rover: &mut serial::SerialIn) {
 fn run_streams() -> bool {
     let Some(blob) = weights() else { return false };
     let mut out = serial::SerialOut(serial::USART3);
+    let clocks = board::start_clocks();
+    board::start_watchdog();
     // Listening from here on; announced on the results' line, as receivers do at boot.
-    serial::USART1.enable(BAUD, true);
-    serial::USART3.enable(BAUD, false);
-    announce("DLE-PVT co-processor ready");
+    serial::USART1.enable(BAUD, &clocks, true);
+    serial::USART3.enable(BAUD, &clocks, false);
+    announce(if clocks.pll { "DLE-PVT co-processor ready, core 168 MHz (PLL)" } else { "DLE-PVT co-processor ready, core 16 MHz HSI (no PLL lock)" });
     let mut rover = serial::SerialIn { usart: serial::USART1, ring: &serial::ROVER_RING };
-    configure_receiver(&mut rover);
+    configure_receiver(&mut rover, clocks.core_hz);
     // SAFETY: called once, from `main` only: these are the only references to the statics.
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::device());
@@ -206,12 +209,22 @@ fn run_streams() -> bool {
 #[entry]
 fn main() -> ! {
     stack::paint();
+    #[cfg(not(feature = "rtt"))]
     log::init();
     if let Some(p) = cortex_m::Peripherals::take() {
         clock::start(p.SYST);
     }
     let ok = self_test() && run_streams();
-    debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
+    stop(ok)
+}
+
+/// Ends the run: under QEMU the semihosting exit with `ok`'s status; on a board (`rtt`) the
+/// core sleeps and the watchdog, no longer fed, resets it (serial build).
+fn stop(ok: bool) -> ! {
+    #[cfg(not(feature = "rtt"))]
+    cortex_m_semihosting::debug::exit(if ok { cortex_m_semihosting::debug::EXIT_SUCCESS } else { cortex_m_semihosting::debug::EXIT_FAILURE });
+    #[cfg(feature = "rtt")]
+    let _ = ok;
     loop {
         cortex_m::asm::wfi();
     }
@@ -220,8 +233,5 @@ fn main() -> ! {
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
     error!("panic");
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
+    stop(false)
 }

@@ -5,17 +5,14 @@
 //!
 //! Registers are written directly (RM0090 §30.6): `SR`, `DR`, `BRR`, `CR1`. Clocks and pins
 //! are switched on through the RCC and GPIO (USART1 on PA9/PA10, USART3 on PB10/PB11,
-//! alternate function 7), with the core on its reset clock, the 16 MHz HSI, which sets the
-//! baud divisor (USART2 on PA2/PA3, the base's correction link, is not wired yet). QEMU's
+//! alternate function 7), the baud divisors from the bus clocks [`crate::board`] set (USART2
+//! on PA2/PA3, the base's correction link, is not wired yet). QEMU's
 //! netduinoplus2 models the USARTs and the NVIC but not the RCC or the GPIO ports (writes
 //! there are ignored), and its USART holds back the next byte until the last one is read, so
 //! nothing is lost under it.
 
 use core::cell::UnsafeCell;
 use core::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
-
-/// The core clock at reset (HSI), which clocks the USARTs' baud generators.
-const PCLK_HZ: u32 = 16_000_000;
 
 /// `SR` bits.
 const SR_ORE: u32 = 1 << 3;
@@ -82,9 +79,10 @@ fn modify(address: usize, clear: u32, set: u32) {
 }
 
 impl Usart {
-    /// Clocks, pins, `baud` 8N1, transmitter and receiver on; with `rx_interrupt`, reception
-    /// into this port's ring from its interrupt (see [`on_interrupt`]).
-    pub fn enable(&self, baud: u32, rx_interrupt: bool) {
+    /// Clocks, pins, `baud` 8N1 from the port's bus clock in `clocks`, transmitter and
+    /// receiver on; with `rx_interrupt`, reception into this port's ring from its interrupt
+    /// (see [`on_interrupt`]).
+    pub fn enable(&self, baud: u32, clocks: &crate::board::Clocks, rx_interrupt: bool) {
         // GPIOx's clock: bit x of AHB1ENR (the ports lie 0x400 apart from GPIOA).
         modify(RCC + RCC_AHB1ENR, 0, 1 << ((self.pins.0 - GPIOA) / 0x400));
         modify(RCC + self.clock.0, 0, self.clock.1);
@@ -95,7 +93,8 @@ impl Usart {
             let (afr, shift) = (port + 0x20 + 4 * (pin as usize / 8), 4 * (pin % 8));
             modify(afr, 0xF << shift, 7 << shift);
         }
-        write(self.base + 0x08, PCLK_HZ / baud.max(1));
+        let bus_hz = if self.clock.0 == RCC_APB2ENR { clocks.apb2_hz } else { clocks.apb1_hz };
+        write(self.base + 0x08, bus_hz / baud.max(1));
         write(self.base + 0x0C, CR1_UE | CR1_TE | CR1_RE | if rx_interrupt { CR1_RXNEIE } else { 0 });
         if rx_interrupt {
             // SAFETY: the handler ([`on_interrupt`]) only touches this port's ring.
@@ -249,6 +248,9 @@ impl embedded_io::Read for SerialIn {
             return Ok(0);
         }
         loop {
+            // Woken at least by SysTick's interrupt (crate::clock): the watchdog is fed while
+            // the line is silent too.
+            crate::board::feed_watchdog();
             // Checked with interrupts masked, so that a byte arriving between the check and
             // the sleep still wakes it (WFI wakes on a pending interrupt).
             cortex_m::interrupt::disable();

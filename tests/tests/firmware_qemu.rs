@@ -204,7 +204,9 @@ fn ubx_frame(class_id: (u8, u8), payload: &[u8]) -> Vec<u8> {
 
 /// Acts as `receiver` during the firmware's boot-time configuration: reads its commands from
 /// USART1's socket and answers them, until the configuration's `$GNTXT` comes on USART3 (read
-/// back by the `nmea` crate). Returns that sentence and the commands' class and id in order.
+/// back by the `nmea` crate). Returns that sentence and the commands' class and id in order, a
+/// command resent at once (its answer came after the firmware's timeout: the host may be
+/// loaded) counted once.
 fn answer_configuration(receiver: Receiver, rover: &mut std::os::unix::net::UnixStream, out: &mut std::os::unix::net::UnixStream) -> (String, Vec<(u8, u8)>) {
     use shared_model::wire::ubx::{Frame, FrameDecoder};
     use shared_model::wire::ubx_config::{ACK_ACK, ACK_NAK, CFG_VALSET};
@@ -212,6 +214,7 @@ fn answer_configuration(receiver: Receiver, rover: &mut std::os::unix::net::Unix
     rover.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
     out.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
     let (mut decoder, mut commands, mut status) = (Box::new(FrameDecoder::<1024>::new()), Vec::new(), Vec::new());
+    let mut last: Vec<u8> = Vec::new();
     let start = Instant::now();
     while !status.ends_with(b"\r\n") {
         assert!(start.elapsed() < Duration::from_secs(60), "no configuration sentence on USART3");
@@ -221,7 +224,10 @@ fn answer_configuration(receiver: Receiver, rover: &mut std::os::unix::net::Unix
         }
         while let Some(frame) = decoder.next_frame() {
             let f = Frame::of(frame);
-            commands.push((f.class, f.id));
+            if frame != last.as_slice() {
+                commands.push((f.class, f.id));
+                last = frame.to_vec();
+            }
             let answer = match receiver {
                 Receiver::Silent => None,
                 Receiver::F9 => Some(ACK_ACK),
@@ -243,6 +249,8 @@ fn answer_configuration(receiver: Receiver, rover: &mut std::os::unix::net::Unix
 
 /// What the serial firmware did in [`serial_firmware_output`].
 struct SerialRun {
+    /// The ready sentence.
+    banner: String,
     /// The configuration's `$GNTXT` sentence.
     status: String,
     /// The configuration commands it sent: class and id, in order.
@@ -325,7 +333,7 @@ fn serial_firmware_output(name: &str, receiver: Receiver, pieces: Vec<(Vec<u8>, 
     assert!(sender.join().unwrap().is_ok(), "the rover stream was not taken whole");
     eprintln!("{name}: {} output bytes in {:?}", received.len(), start.elapsed());
     let _ = std::fs::remove_dir_all(&dir);
-    Some(SerialRun { status, commands, output: received })
+    Some(SerialRun { banner, status, commands, output: received })
 }
 
 /// The serial firmware's USART3 output against the host stream engine's over the same bytes:
@@ -357,18 +365,20 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
     assert!(summary.epochs == 60 && summary.dle_fixes > 50, "{summary:?}");
     let Some(run) = serial_firmware_output("serial", Receiver::F9, vec![(rover, Duration::ZERO)], host.len()) else { return };
     assert!(run.status.contains("u-blox configured: CFG-VALSET (F9)") && run.commands == [CFG_VALSET], "{} {:?}", run.status, run.commands);
+    // QEMU models no RCC: the PLL never reports lock, and the bounded wait leaves the HSI on.
+    assert!(run.banner.contains("core 16 MHz HSI (no PLL lock)"), "{}", run.banner);
     assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
 }
 
-/// A receiver that never answers the configuration: the firmware sends VALSET three times
-/// (500 ms apart on the core's reset clock), says so on USART3, and then reads the stream as it
-/// comes, with the host's results byte for byte.
+/// A receiver that never answers the configuration: the firmware sends VALSET (four times,
+/// 1 s apart on the core's clock: the state machine's unit tests count them), says so on
+/// USART3, and then reads the stream as it comes, with the host's results byte for byte.
 #[test]
 fn a_receiver_that_never_answers_is_given_up_on_and_its_stream_still_read() {
     let rover = nagoya_rover_stream();
     let (host, summary) = host_stream_run(&rover, &[]);
     let Some(run) = serial_firmware_output("serial-silent", Receiver::Silent, vec![(rover, Duration::ZERO)], host.len()) else { return };
-    assert!(run.status.contains("u-blox did not answer UBX 06 8A") && run.commands == [CFG_VALSET; 3], "{} {:?}", run.status, run.commands);
+    assert!(run.status.contains("u-blox did not answer UBX 06 8A") && run.commands == [CFG_VALSET], "{} {:?}", run.status, run.commands);
     assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
 }
 

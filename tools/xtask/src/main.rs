@@ -75,6 +75,10 @@ fn test() -> Result<(), String> {
     run(cargo().args(["build", "-p", "firmware", "--release", "--target", TARGET, "--features", "serial"]))?;
     std::fs::copy(release.join("firmware"), release.join("firmware-serial-netduinoplus2")).map_err(|e| format!("cannot copy the serial firmware ELF: {e}"))?;
     run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--features", "serial", "--", "-D", "warnings"]))?;
+    // The board build (serial, the log over RTT, no semihosting: firmware/README.md): built and
+    // checked only, as no probe is attached here.
+    run(cargo().args(["build", "-p", "firmware", "--release", "--target", TARGET, "--features", "serial,rtt"]))?;
+    run(cargo().args(["clippy", "-p", "firmware", "--release", "--target", TARGET, "--features", "serial,rtt", "--", "-D", "warnings"]))?;
     run(cargo().args(["clippy", "--workspace", "--exclude", "firmware", "--all-targets", "--", "-D", "warnings"]))?;
     if ensure_qemu() && ensure_defmt_print() {
         std::env::set_var("DLEPVT_REQUIRE_QEMU", "1");
