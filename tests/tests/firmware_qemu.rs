@@ -351,18 +351,22 @@ fn assert_serial_output_is_the_hosts(serial: &[u8], host: &[u8], fixes: u32) {
 /// The Nagoya replay's first 60 epochs, rover only (undifferenced, GPS from the receiver's own
 /// subframes): 107 192 bytes of UBX.
 fn nagoya_rover_stream() -> Vec<u8> {
-    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
-    let streams = replay(&s, true, MsmKind::MSM7).unwrap();
-    first_epochs(&streams.rover, 60).to_vec()
+    first_epochs(&nagoya_whole_rover_stream(), 60).to_vec()
 }
 
-/// A real scenario's receiver stream through the serial ports (`serial_firmware_output`):
+/// The whole Nagoya replay, rover only: 301 epochs, 524 016 bytes of UBX.
+fn nagoya_whole_rover_stream() -> Vec<u8> {
+    let s = load_scenario(&shipped_manifest("matrtklib_static_nagoya")).unwrap();
+    replay(&s, true, MsmKind::MSM7).unwrap().rover
+}
+
+/// A whole real scenario's receiver stream through the serial ports (`serial_firmware_output`):
 /// USART3 sends what the host stream engine writes, epoch by epoch, byte for byte.
 #[test]
 fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
-    let rover = nagoya_rover_stream();
+    let rover = nagoya_whole_rover_stream();
     let (host, summary) = host_stream_run(&rover, &[]);
-    assert!(summary.epochs == 60 && summary.dle_fixes > 50, "{summary:?}");
+    assert!(summary.epochs == 301 && summary.dle_fixes > 290, "{summary:?}");
     let Some(run) = serial_firmware_output("serial", Receiver::F9, vec![(rover, Duration::ZERO)], host.len()) else { return };
     assert!(run.status.contains("u-blox configured: CFG-VALSET (F9)") && run.commands == [CFG_VALSET], "{} {:?}", run.status, run.commands);
     // QEMU models no RCC: the PLL never reports lock, and the bounded wait leaves the HSI on.
