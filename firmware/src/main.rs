@@ -10,7 +10,8 @@
 //!   high-water mark;
 //! - with the feature `serial`, from the receiver's UBX on USART1 once it is configured
 //!   ([`shared_model::wire::ubx_config`], the outcome as a `$GNTXT`), writing the result
-//!   frames and NMEA to USART3 as each epoch is done, for as long as bytes come ([`serial`]).
+//!   frames and NMEA to USART3 as each epoch is done, and the counters as a `$GNTXT` every
+//!   20 epochs, for as long as bytes come ([`serial`]).
 //!
 //! Logging is `defmt` ([`log`]: frames in the host file `defmt.bin`). Static memory only;
 //! malformed bytes are counted and skipped, never a panic.
@@ -146,7 +147,10 @@ fn run_streams() -> bool {
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
-    let result = shared_model::engine::stream::run(streams, &mut rover, None::<&mut serial::SerialIn>, &mut engine, &mut out);
+    // The counters every REPORT_EPOCHS epochs, as the run never ends.
+    let result = shared_model::engine::stream::run_reporting(streams, &mut rover, None::<&mut serial::SerialIn>, &mut engine, &mut out, |summary, out| {
+        shared_model::engine::stream::write_counters(summary, serial::ROVER_RING.lost(), out)
+    });
     error!(
         "serial stream ended: {}, rover bytes lost {}, stack high water {} bytes",
         defmt::Debug2Format(&result),

@@ -68,6 +68,16 @@ pub fn firmware_blob() -> Vec<u8> {
 /// Runs the host's stream engine with the firmware's blob and integer network over `rover`
 /// and `base` bytes: what the firmware writes to out.bin, and the counters.
 pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::engine::stream::StreamSummary) {
+    host_stream_run_reporting(rover, base, |_, _| Ok(()))
+}
+
+/// [`host_stream_run`] with `report` after each epoch's output (as
+/// `shared_model::engine::stream::run_reporting`).
+pub fn host_stream_run_reporting(
+    rover: &[u8],
+    base: &[u8],
+    report: impl FnMut(&shared_model::engine::stream::StreamSummary, &mut Sink) -> Result<(), shared_model::engine::stream::StreamError>,
+) -> (Vec<u8>, shared_model::engine::stream::StreamSummary) {
     use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
     let bytes = firmware_blob();
     let blob = shared_model::learned::inference::blob::Blob::parse(&bytes).expect("firmware blob");
@@ -76,7 +86,7 @@ pub fn host_stream_run(rover: &[u8], base: &[u8]) -> (Vec<u8>, shared_model::eng
     let mut out = Sink(Vec::new());
     let (mut r, mut b) = (rover, base);
     let mut streams = Box::<shared_model::engine::stream::StreamState>::default();
-    let summary = shared_model::engine::stream::run(&mut streams, &mut r, Some(&mut b), &mut engine, &mut out).expect("host stream run");
+    let summary = shared_model::engine::stream::run_reporting(&mut streams, &mut r, Some(&mut b), &mut engine, &mut out, report).expect("host stream run");
     (out.0, summary)
 }
 

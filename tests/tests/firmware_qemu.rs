@@ -13,7 +13,7 @@ use shared_model::wire::ubx_config::{CFG_MSG, CFG_RATE, CFG_VALSET};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use system_tests::{host_stream_run, repo_root, shipped_manifest};
+use system_tests::{host_stream_run, host_stream_run_reporting, repo_root, shipped_manifest};
 
 /// The firmware ELF for `board`, or `None` (test skipped) when it, QEMU or defmt-print is
 /// missing.
@@ -338,14 +338,23 @@ fn serial_firmware_output(name: &str, receiver: Receiver, pieces: Vec<(Vec<u8>, 
 
 /// The serial firmware's USART3 output against the host stream engine's over the same bytes:
 /// byte for byte, and every NMEA sentence read back by the `nmea` crate.
-fn assert_serial_output_is_the_hosts(serial: &[u8], host: &[u8], fixes: u32) {
+fn assert_serial_output_is_the_hosts(serial: &[u8], host: &[u8], summary: &shared_model::engine::stream::StreamSummary) {
     let first_difference = host.iter().zip(serial).position(|(a, b)| a != b);
     assert_eq!((first_difference, serial.len()), (None, host.len()), "USART3 output differs from the host's");
     let sentences = nmea_sentences(serial);
-    assert!(sentences.len() >= 2 * fixes as usize, "{} sentences", sentences.len());
+    assert!(sentences.len() >= 2 * summary.dle_fixes as usize, "{} sentences", sentences.len());
     for line in &sentences {
         nmea::parse_str(line.trim_end()).unwrap_or_else(|e| panic!("{line}: {e:?}"));
     }
+    // The counters, every REPORT_EPOCHS epochs: the same as the host's at the same epochs.
+    let counters = sentences.iter().filter(|l| l.starts_with("$GNTXT,01,01,02,ep ")).count();
+    assert_eq!(counters as u32, summary.epochs / shared_model::engine::stream::REPORT_EPOCHS, "counter sentences");
+}
+
+/// The host stream engine over `rover` as the serial build runs it: the counters' `$GNTXT`
+/// every `REPORT_EPOCHS` epochs (nothing lost on the host's line).
+fn host_serial_run(rover: &[u8]) -> (Vec<u8>, shared_model::engine::stream::StreamSummary) {
+    host_stream_run_reporting(rover, &[], |summary, out| shared_model::engine::stream::write_counters(summary, 0, out))
 }
 
 /// The Nagoya replay's first 60 epochs, rover only (undifferenced, GPS from the receiver's own
@@ -365,13 +374,13 @@ fn nagoya_whole_rover_stream() -> Vec<u8> {
 #[test]
 fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
     let rover = nagoya_whole_rover_stream();
-    let (host, summary) = host_stream_run(&rover, &[]);
+    let (host, summary) = host_serial_run(&rover);
     assert!(summary.epochs == 301 && summary.dle_fixes > 290, "{summary:?}");
     let Some(run) = serial_firmware_output("serial", Receiver::F9, vec![(rover, Duration::ZERO)], host.len()) else { return };
     assert!(run.status.contains("u-blox configured: CFG-VALSET (F9)") && run.commands == [CFG_VALSET], "{} {:?}", run.status, run.commands);
     // QEMU models no RCC: the PLL never reports lock, and the bounded wait leaves the HSI on.
     assert!(run.banner.contains("core 16 MHz HSI (no PLL lock)"), "{}", run.banner);
-    assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
+    assert_serial_output_is_the_hosts(&run.output, &host, &summary);
 }
 
 /// A receiver that never answers the configuration: the firmware sends VALSET (four times,
@@ -380,10 +389,10 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
 #[test]
 fn a_receiver_that_never_answers_is_given_up_on_and_its_stream_still_read() {
     let rover = nagoya_rover_stream();
-    let (host, summary) = host_stream_run(&rover, &[]);
+    let (host, summary) = host_serial_run(&rover);
     let Some(run) = serial_firmware_output("serial-silent", Receiver::Silent, vec![(rover, Duration::ZERO)], host.len()) else { return };
     assert!(run.status.contains("u-blox did not answer UBX 06 8A") && run.commands == [CFG_VALSET], "{} {:?}", run.status, run.commands);
-    assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
+    assert_serial_output_is_the_hosts(&run.output, &host, &summary);
 }
 
 /// `rover` (whole UBX frames) damaged in its first two thirds: 40 bytes of garbage (sync
@@ -428,12 +437,12 @@ fn damaged(rover: &[u8]) -> Vec<u8> {
 #[test]
 fn a_damaged_and_interrupted_serial_stream_recovers_as_on_the_host() {
     let rover = damaged(&nagoya_rover_stream());
-    let (host, summary) = host_stream_run(&rover, &[]);
+    let (host, summary) = host_serial_run(&rover);
     assert!(summary.rover.bad_checksum > 0 && summary.epochs < 60 && summary.dle_fixes > 30, "{summary:?}");
     eprintln!("damaged stream on the host: {summary:?}");
     let half = rover.len() / 2;
     let pieces = vec![(rover[..half].to_vec(), Duration::from_secs(10)), (rover[half..].to_vec(), Duration::ZERO)];
     let Some(run) = serial_firmware_output("serial-faults", Receiver::M8, pieces, host.len()) else { return };
     assert!(run.status.contains("(M8)") && run.commands == [CFG_VALSET, CFG_MSG, CFG_MSG, CFG_RATE], "{} {:?}", run.status, run.commands);
-    assert_serial_output_is_the_hosts(&run.output, &host, summary.dle_fixes);
+    assert_serial_output_is_the_hosts(&run.output, &host, &summary);
 }

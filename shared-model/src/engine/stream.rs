@@ -139,15 +139,52 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
     out.write_all(bytes).map_err(|_| StreamError::Write)
 }
 
+/// Epochs between two counter reports ([`write_counters`]).
+pub const REPORT_EPOCHS: u32 = 20;
+
+/// After every [`REPORT_EPOCHS`]th epoch of `summary`, the run's counters as a `$GNTXT`
+/// sentence into `out`: what a run that never ends (a serial line) reports instead of its
+/// final summary. Epochs, DLE fixes, and of the rover stream: frames, bad checksums, oversize
+/// lengths, bytes skipped, and `lost` bytes of the line (counted by the caller).
+pub fn write_counters<W: Write>(summary: &StreamSummary, lost: u32, out: &mut W) -> Result<(), StreamError> {
+    use core::fmt::Write as _;
+    if summary.epochs == 0 || !summary.epochs.is_multiple_of(REPORT_EPOCHS) {
+        return Ok(());
+    }
+    let r = &summary.rover;
+    let mut text: heapless::String<64> = heapless::String::new();
+    let mut sentence: heapless::String<96> = heapless::String::new();
+    write!(
+        text,
+        "ep {} fix {} frames {} bad {} over {} skip {} lost {}",
+        summary.epochs, summary.dle_fixes, r.frames, r.bad_checksum, r.oversize, r.skipped_bytes, lost
+    )
+    .and_then(|()| crate::wire::nmea::txt(&text, &mut sentence))
+    .map_err(|_| StreamError::Write)?;
+    write_all(out, sentence.as_bytes())
+}
+
 /// Runs the engine over a rover stream and an optional base stream; writes one result frame
 /// and (for epochs with a fix) the NMEA sentences per rover epoch. Returns the counters.
 /// `streams` and `engine` are reset first (a fresh run).
 pub fn run<R: Read, B: Read, W: Write, N: Network>(
     streams: &mut StreamState,
     rover_in: &mut R,
+    base_in: Option<&mut B>,
+    engine: &mut Engine<'_, N>,
+    out: &mut W,
+) -> Result<StreamSummary, StreamError> {
+    run_reporting(streams, rover_in, base_in, engine, out, |_, _| Ok(()))
+}
+
+/// [`run`], calling `report` with the counters so far and `out` after each epoch's output.
+pub fn run_reporting<R: Read, B: Read, W: Write, N: Network>(
+    streams: &mut StreamState,
+    rover_in: &mut R,
     mut base_in: Option<&mut B>,
     engine: &mut Engine<'_, N>,
     out: &mut W,
+    mut report: impl FnMut(&StreamSummary, &mut W) -> Result<(), StreamError>,
 ) -> Result<StreamSummary, StreamError> {
     streams.reset();
     engine.reset();
@@ -236,11 +273,24 @@ pub fn run<R: Read, B: Read, W: Write, N: Network>(
             };
             write_all(out, nmea(&fix).as_bytes())?;
         }
+        report(&counters(&summary, rover, base, state), out)?;
     }
-    summary.rover = rover.stats();
-    summary.base = base.stats();
-    summary.dropped_observations = summary.dropped_observations.saturating_add(state.dropped_observations);
-    summary.evicted_ephemerides = state.evicted_ephemerides;
-    summary.inconsistent_base_epochs = state.inconsistent_epochs;
-    Ok(summary)
+    Ok(counters(&summary, rover, base, state))
+}
+
+/// `summary` with the decoders' and the base state's counters.
+fn counters<P: Protocol, Q: Protocol, const N: usize, const M: usize>(
+    summary: &StreamSummary,
+    rover: &FrameDecoder<P, N>,
+    base: &FrameDecoder<Q, M>,
+    state: &BaseState,
+) -> StreamSummary {
+    StreamSummary {
+        rover: rover.stats(),
+        base: base.stats(),
+        dropped_observations: summary.dropped_observations.saturating_add(state.dropped_observations),
+        evicted_ephemerides: state.evicted_ephemerides,
+        inconsistent_base_epochs: state.inconsistent_epochs,
+        ..*summary
+    }
 }
