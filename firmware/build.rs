@@ -1,6 +1,7 @@
 //! Puts the board's memory layout on the linker search path as memory.x for cortex-m-rt's
 //! link.x: memory.x (STM32F405 / QEMU netduinoplus2) by default, memory-mps2.x with the
-//! `board-mps2` feature (QEMU mps2-an386). Widens the integer linears' int8 weights of
+//! `board-mps2` feature (QEMU mps2-an386); with `rtt` (the board build) also ccm.x, which puts
+//! the reception ring in the core-coupled RAM. Widens the integer linears' int8 weights of
 //! model.dleb to int16 for the DSP kernel (`src/model.rs`): `wide_weights.bin` (every
 //! linear's weights in compute order, little-endian int16) and `wide_index.rs` (where each
 //! linear's weights lie in the blob and in that table).
@@ -13,6 +14,11 @@ fn main() {
     if fs::write(out.join("memory.x"), layout).is_ok() {
         println!("cargo:rustc-link-search={}", out.display());
     }
+    // The board build's reception ring in the CCM (ccm.x).
+    if env::var_os("CARGO_FEATURE_RTT").is_some() && fs::write(out.join("ccm.x"), include_bytes!("ccm.x")).is_ok() {
+        println!("cargo:rustc-link-arg=-Tccm.x");
+    }
+    println!("cargo:rerun-if-changed=ccm.x");
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=memory-mps2.x");
     println!("cargo:rerun-if-changed=model.dleb");

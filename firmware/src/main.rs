@@ -138,6 +138,7 @@ fn run_streams() -> bool {
     let clocks = board::start_clocks();
     board::start_watchdog();
     // Listening from here on; announced on the results' line, as receivers do at boot.
+    serial::ROVER_RING.reset();
     serial::USART1.enable(BAUD, &clocks, true);
     serial::USART3.enable(BAUD, &clocks, false);
     announce(if clocks.pll { "DLE-PVT co-processor ready, core 168 MHz (PLL)" } else { "DLE-PVT co-processor ready, core 16 MHz HSI (no PLL lock)" });

@@ -24,9 +24,14 @@ const CR1_TE: u32 = 1 << 3;
 const CR1_RXNEIE: u32 = 1 << 5;
 const CR1_UE: u32 = 1 << 13;
 
-/// Bytes of the reception ring (one less is held at most): what the STM32F405's SRAM has to
-/// spare beside the engine (a board would put a larger one in its 64 KiB CCM, which QEMU
-/// does not model).
+/// Bytes of the reception ring (one less is held at most). The board build (`rtt`) keeps it in
+/// the 64 KiB CCM (ccm.x): 4 KiB, more than an epoch's UBX at 115 200 baud while the network
+/// runs (about 2.9 KiB in 0.25 s). Under QEMU, which does not model the CCM, 512 bytes, what the
+/// SRAM has to spare beside the engine (QEMU's USART holds bytes back instead of losing them).
+#[cfg(feature = "rtt")]
+pub const RING: usize = 4096;
+/// See above.
+#[cfg(not(feature = "rtt"))]
 pub const RING: usize = 512;
 
 /// One of the chip's USARTs.
@@ -160,6 +165,14 @@ impl Ring {
         n
     }
 
+    /// Empties the ring and its loss count (at boot: the board build's ring is not zeroed by
+    /// the runtime). Called before its interrupt is enabled.
+    pub fn reset(&self) {
+        self.head.store(0, Ordering::Relaxed);
+        self.tail.store(0, Ordering::Relaxed);
+        self.lost.store(0, Ordering::Relaxed);
+    }
+
     /// Bytes lost so far.
     pub fn lost(&self) -> u32 {
         self.lost.load(Ordering::Relaxed)
@@ -167,6 +180,7 @@ impl Ring {
 }
 
 /// The reception ring of USART1 (the rover).
+#[cfg_attr(feature = "rtt", link_section = ".ccmram")]
 pub static ROVER_RING: Ring = Ring::new();
 
 /// The USART and the ring of a reception interrupt line.
