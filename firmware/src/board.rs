@@ -4,7 +4,10 @@
 //!   for USB), the flash at 5 wait states with prefetch and both caches on first, the AHB at
 //!   168 MHz, APB1 at 42 MHz (USART3), APB2 at 84 MHz (USART1);
 //! - the independent watchdog from the LSI (about 32 kHz, 17-47 kHz) divided by 256, reloaded
-//!   at 1 000: about 8 s, at least 5.4 s, longer than an epoch on the HSI (2.6 s).
+//!   at 1 000: about 8 s, at least 5.4 s, longer than an epoch on the HSI (2.6 s);
+//! - the status LED on PC1 (the Adafruit Feather STM32F405's red LED): it toggles at every
+//!   epoch with a DLE fix and stays lit through epochs without one, so a receiver running at
+//!   1 Hz blinks it at 0.5 Hz while fixing.
 //!
 //! Every wait for the hardware is bounded: QEMU 7.2 models neither the RCC, the flash
 //! interface nor the IWDG (reads give 0, writes do nothing), so there the PLL never reports
@@ -28,6 +31,10 @@ const RCC_CR: usize = 0x4002_3800;
 const RCC_PLLCFGR: usize = 0x4002_3804;
 const RCC_CFGR: usize = 0x4002_3808;
 const FLASH_ACR: usize = 0x4002_3C00;
+const RCC_AHB1ENR: usize = 0x4002_3830;
+const GPIOC: usize = 0x4002_0800;
+/// The LED's pin on GPIOC.
+const LED_PIN: u32 = 1;
 const IWDG_KR: usize = 0x4000_3000;
 const IWDG_PR: usize = 0x4000_3004;
 const IWDG_RLR: usize = 0x4000_3008;
@@ -99,4 +106,16 @@ pub fn start_watchdog() {
 /// Reloads the watchdog's counter.
 pub fn feed_watchdog() {
     write(IWDG_KR, 0xAAAA);
+}
+
+/// The status LED's pin as a push-pull output, off.
+pub fn start_led() {
+    write(RCC_AHB1ENR, read(RCC_AHB1ENR) | 1 << 2); // GPIOC's clock
+    write(GPIOC, read(GPIOC) & !(0b11 << (2 * LED_PIN)) | 0b01 << (2 * LED_PIN)); // MODER: output
+    led(false);
+}
+
+/// The status LED on or off (GPIOC's BSRR: set or reset the pin).
+pub fn led(on: bool) {
+    write(GPIOC + 0x18, if on { 1 << LED_PIN } else { 1 << (LED_PIN + 16) });
 }

@@ -137,6 +137,7 @@ fn run_streams() -> bool {
     let mut out = serial::SerialOut(serial::USART3);
     let clocks = board::start_clocks();
     board::start_watchdog();
+    board::start_led();
     // Listening from here on; announced on the results' line, as receivers do at boot.
     serial::ROVER_RING.reset();
     serial::USART1.enable(BAUD, &clocks, true);
@@ -148,8 +149,17 @@ fn run_streams() -> bool {
     let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
     let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
-    // The counters every REPORT_EPOCHS epochs, as the run never ends.
+    // After every epoch: the status LED (toggled by a fix, lit without one); every
+    // REPORT_EPOCHS epochs the counters on USART3 and the stack's high-water mark in the log,
+    // as the run never ends.
+    let (mut fixes, mut lit) = (0, false);
     let result = shared_model::engine::stream::run_reporting(streams, &mut rover, None::<&mut serial::SerialIn>, &mut engine, &mut out, |summary, out| {
+        lit = summary.dle_fixes == fixes || !lit;
+        fixes = summary.dle_fixes;
+        board::led(lit);
+        if summary.epochs.is_multiple_of(shared_model::engine::stream::REPORT_EPOCHS) {
+            println!("stack_high_water_bytes {}", stack::high_water_bytes());
+        }
         shared_model::engine::stream::write_counters(summary, serial::ROVER_RING.lost(), out)
     });
     error!(

@@ -55,6 +55,18 @@ fn qemu(machine: &str, elf: &Path, dir: &Path, limit: Duration) -> String {
     log
 }
 
+/// The deepest stack a firmware log reports (`stack_high_water_bytes` lines) is within the
+/// size snapshot's `stack_high_water`.
+fn assert_stack_within_the_snapshot(log: &str) {
+    let stack: u64 =
+        log.lines().filter_map(|l| l.strip_prefix("stack_high_water_bytes ")).filter_map(|v| v.trim().parse().ok()).max().expect("stack high-water line");
+    let snapshot = std::fs::read_to_string(repo_root().join("firmware/size-snapshot.txt")).unwrap();
+    let limit: u64 =
+        snapshot.lines().find_map(|l| l.strip_prefix("stack_high_water ")).and_then(|v| v.trim().parse().ok()).expect("stack_high_water in the snapshot");
+    assert!(stack <= limit, "stack high-water {stack} bytes grew past the snapshot's {limit}: explain it and update firmware/size-snapshot.txt");
+    eprintln!("stack high-water {stack} bytes (snapshot {limit})");
+}
+
 /// The firmware's defmt frames in `dir/defmt.bin` as text.
 fn decode_log(elf: &Path, dir: &Path) -> String {
     let frames = std::fs::File::open(dir.join("defmt.bin")).expect("the firmware wrote no defmt.bin");
@@ -114,11 +126,7 @@ fn bit_identical(scenario: &Scenario, msm: MsmKind, name: &str) {
         log.lines().filter(|l| l.starts_with("epochs") || l.starts_with("stack")).collect::<Vec<_>>().join("; ")
     );
     assert!(summary.epochs as usize == streams.epochs && summary.dle_fixes as f64 > 0.9 * summary.epochs as f64, "{summary:?}");
-    let stack: u64 = log.lines().find_map(|l| l.strip_prefix("stack_high_water_bytes ")).and_then(|v| v.trim().parse().ok()).expect("stack high-water line");
-    let snapshot = std::fs::read_to_string(repo_root().join("firmware/size-snapshot.txt")).unwrap();
-    let limit: u64 =
-        snapshot.lines().find_map(|l| l.strip_prefix("stack_high_water ")).and_then(|v| v.trim().parse().ok()).expect("stack_high_water in the snapshot");
-    assert!(stack <= limit, "stack high-water {stack} bytes grew past the snapshot's {limit}: explain it and update firmware/size-snapshot.txt");
+    assert_stack_within_the_snapshot(&log);
     let first_difference = host.iter().zip(&firmware_out).position(|(a, b)| a != b);
     assert_eq!((first_difference, firmware_out.len()), (None, host.len()), "firmware output differs from the host's");
     let _ = std::fs::remove_dir_all(&dir);
@@ -257,6 +265,8 @@ struct SerialRun {
     commands: Vec<(u8, u8)>,
     /// What USART3 sent after the configuration's sentence.
     output: Vec<u8>,
+    /// The defmt log, decoded.
+    log: String,
 }
 
 /// Runs the serial firmware (`--features serial`) on QEMU's netduinoplus2 with its USARTs on
@@ -332,8 +342,9 @@ fn serial_firmware_output(name: &str, receiver: Receiver, pieces: Vec<(Vec<u8>, 
     let _ = child.wait();
     assert!(sender.join().unwrap().is_ok(), "the rover stream was not taken whole");
     eprintln!("{name}: {} output bytes in {:?}", received.len(), start.elapsed());
+    let log = decode_log(&elf, &dir);
     let _ = std::fs::remove_dir_all(&dir);
-    Some(SerialRun { banner, status, commands, output: received })
+    Some(SerialRun { banner, status, commands, output: received, log })
 }
 
 /// The serial firmware's USART3 output against the host stream engine's over the same bytes:
@@ -381,6 +392,8 @@ fn a_real_scenario_through_the_serial_ports_is_bit_identical_to_the_host() {
     // QEMU models no RCC: the PLL never reports lock, and the bounded wait leaves the HSI on.
     assert!(run.banner.contains("core 16 MHz HSI (no PLL lock)"), "{}", run.banner);
     assert_serial_output_is_the_hosts(&run.output, &host, &summary);
+    // The serial build's statics plus this stack fit the SRAM as the snapshot's do.
+    assert_stack_within_the_snapshot(&run.log);
 }
 
 /// A receiver that never answers the configuration: the firmware sends VALSET (four times,
