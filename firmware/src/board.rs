@@ -27,11 +27,18 @@ pub struct Clocks {
     pub pll: bool,
 }
 
-const RCC_CR: usize = 0x4002_3800;
-const RCC_PLLCFGR: usize = 0x4002_3804;
-const RCC_CFGR: usize = 0x4002_3808;
+/// The RCC's base, and its registers' offsets.
+pub const RCC: usize = 0x4002_3800;
+const RCC_CR: usize = RCC;
+const RCC_PLLCFGR: usize = RCC + 0x04;
+const RCC_CFGR: usize = RCC + 0x08;
+pub const RCC_AHB1ENR: usize = 0x30;
+pub const RCC_APB1ENR: usize = 0x40;
+pub const RCC_APB2ENR: usize = 0x44;
 const FLASH_ACR: usize = 0x4002_3C00;
-const RCC_AHB1ENR: usize = 0x4002_3830;
+/// GPIO ports (0x400 apart).
+pub const GPIOA: usize = 0x4002_0000;
+pub const GPIOB: usize = 0x4002_0400;
 const GPIOC: usize = 0x4002_0800;
 /// The LED's pin on GPIOC.
 const LED_PIN: u32 = 1;
@@ -54,14 +61,21 @@ const CFGR_SWS_PLL: u32 = 0b10 << 2;
 /// the HSI.
 const READY_POLLS: u32 = 100_000;
 
-fn read(address: usize) -> u32 {
-    // SAFETY: a memory-mapped register of the STM32F405 (RM0090 §2.3).
+/// A peripheral register of the STM32F405 (RM0090 §2.3), read.
+pub fn read(address: usize) -> u32 {
+    // SAFETY: `address` is one of this chip's memory-mapped registers, 4-byte aligned.
     unsafe { core::ptr::read_volatile(address as *const u32) }
 }
 
-fn write(address: usize, value: u32) {
+/// A peripheral register written.
+pub fn write(address: usize, value: u32) {
     // SAFETY: as in `read`.
     unsafe { core::ptr::write_volatile(address as *mut u32, value) }
+}
+
+/// A peripheral register's `clear` bits cleared and `set` bits set.
+pub fn modify(address: usize, clear: u32, set: u32) {
+    write(address, read(address) & !clear | set);
 }
 
 /// Whether `done(read(address))` holds within [`READY_POLLS`] reads.
@@ -74,7 +88,7 @@ fn becomes(address: usize, done: impl Fn(u32) -> bool) -> bool {
 pub fn start_clocks() -> Clocks {
     const HSI: Clocks = Clocks { core_hz: 16_000_000, apb1_hz: 16_000_000, apb2_hz: 16_000_000, pll: false };
     write(RCC_PLLCFGR, PLLCFGR);
-    write(RCC_CR, read(RCC_CR) | CR_PLLON);
+    modify(RCC_CR, 0, CR_PLLON);
     if !becomes(RCC_CR, |cr| cr & CR_PLLRDY != 0) {
         return HSI;
     }
@@ -110,8 +124,8 @@ pub fn feed_watchdog() {
 
 /// The status LED's pin as a push-pull output, off.
 pub fn start_led() {
-    write(RCC_AHB1ENR, read(RCC_AHB1ENR) | 1 << 2); // GPIOC's clock
-    write(GPIOC, read(GPIOC) & !(0b11 << (2 * LED_PIN)) | 0b01 << (2 * LED_PIN)); // MODER: output
+    modify(RCC + RCC_AHB1ENR, 0, 1 << 2); // GPIOC's clock
+    modify(GPIOC, 0b11 << (2 * LED_PIN), 0b01 << (2 * LED_PIN)); // MODER: output
     led(false);
 }
 

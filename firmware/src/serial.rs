@@ -11,6 +11,7 @@
 //! there are ignored), and its USART holds back the next byte until the last one is read, so
 //! nothing is lost under it.
 
+use crate::board::{modify, read, write, GPIOA, GPIOB, RCC, RCC_AHB1ENR, RCC_APB1ENR, RCC_APB2ENR};
 use core::cell::UnsafeCell;
 use core::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 
@@ -46,13 +47,6 @@ pub struct Usart {
     pins: (usize, u32, u32),
 }
 
-const RCC: usize = 0x4002_3800;
-const RCC_AHB1ENR: usize = 0x30;
-const RCC_APB1ENR: usize = 0x40;
-const RCC_APB2ENR: usize = 0x44;
-const GPIOA: usize = 0x4002_0000;
-const GPIOB: usize = 0x4002_0400;
-
 /// USART1 (PA9 TX, PA10 RX): the rover receiver.
 pub const USART1: Usart = Usart { base: 0x4001_1000, irq: 37, clock: (RCC_APB2ENR, 1 << 4), pins: (GPIOA, 9, 10) };
 /// USART3 (PB10 TX, PB11 RX): the results (result frames and NMEA).
@@ -67,20 +61,6 @@ unsafe impl cortex_m::interrupt::InterruptNumber for Irq {
     fn number(self) -> u16 {
         self.0
     }
-}
-
-fn read(address: usize) -> u32 {
-    // SAFETY: a peripheral register of this chip, 4-byte aligned.
-    unsafe { core::ptr::read_volatile(address as *const u32) }
-}
-
-fn write(address: usize, value: u32) {
-    // SAFETY: a peripheral register of this chip, 4-byte aligned.
-    unsafe { core::ptr::write_volatile(address as *mut u32, value) }
-}
-
-fn modify(address: usize, clear: u32, set: u32) {
-    write(address, read(address) & !clear | set);
 }
 
 impl Usart {
