@@ -27,11 +27,11 @@ pub struct Clocks {
     pub pll: bool,
 }
 
-/// The RCC's base, and its registers' offsets.
+/// The RCC's base, and its registers' offsets from it.
 pub const RCC: usize = 0x4002_3800;
-const RCC_CR: usize = RCC;
-const RCC_PLLCFGR: usize = RCC + 0x04;
-const RCC_CFGR: usize = RCC + 0x08;
+const RCC_CR: usize = 0x00;
+const RCC_PLLCFGR: usize = 0x04;
+const RCC_CFGR: usize = 0x08;
 pub const RCC_AHB1ENR: usize = 0x30;
 pub const RCC_APB1ENR: usize = 0x40;
 pub const RCC_APB2ENR: usize = 0x44;
@@ -87,9 +87,9 @@ fn becomes(address: usize, done: impl Fn(u32) -> bool) -> bool {
 /// lock or the switch is not confirmed.
 pub fn start_clocks() -> Clocks {
     const HSI: Clocks = Clocks { core_hz: 16_000_000, apb1_hz: 16_000_000, apb2_hz: 16_000_000, pll: false };
-    write(RCC_PLLCFGR, PLLCFGR);
-    modify(RCC_CR, 0, CR_PLLON);
-    if !becomes(RCC_CR, |cr| cr & CR_PLLRDY != 0) {
+    write(RCC + RCC_PLLCFGR, PLLCFGR);
+    modify(RCC + RCC_CR, 0, CR_PLLON);
+    if !becomes(RCC + RCC_CR, |cr| cr & CR_PLLRDY != 0) {
         return HSI;
     }
     // Wait states before the faster clock; the prescalers before the switch.
@@ -97,11 +97,11 @@ pub fn start_clocks() -> Clocks {
     if !becomes(FLASH_ACR, |acr| acr & 0xF == ACR & 0xF) {
         return HSI;
     }
-    write(RCC_CFGR, CFGR_PRESCALERS);
-    write(RCC_CFGR, CFGR_PRESCALERS | CFGR_SW_PLL);
-    if !becomes(RCC_CFGR, |cfgr| cfgr & (0b11 << 2) == CFGR_SWS_PLL) {
+    write(RCC + RCC_CFGR, CFGR_PRESCALERS);
+    write(RCC + RCC_CFGR, CFGR_PRESCALERS | CFGR_SW_PLL);
+    if !becomes(RCC + RCC_CFGR, |cfgr| cfgr & (0b11 << 2) == CFGR_SWS_PLL) {
         // Back to the HSI with undivided buses.
-        write(RCC_CFGR, 0);
+        write(RCC + RCC_CFGR, 0);
         return HSI;
     }
     Clocks { core_hz: 168_000_000, apb1_hz: 42_000_000, apb2_hz: 84_000_000, pll: true }

@@ -157,7 +157,7 @@ fn run_streams() -> bool {
         lit = summary.dle_fixes == fixes || !lit;
         fixes = summary.dle_fixes;
         board::led(lit);
-        if summary.epochs.is_multiple_of(shared_model::engine::stream::REPORT_EPOCHS) {
+        if shared_model::engine::stream::report_due(summary) {
             println!("stack_high_water_bytes {}", stack::high_water_bytes());
         }
         shared_model::engine::stream::write_counters(summary, serial::ROVER_RING.lost(), out)

@@ -142,13 +142,18 @@ fn write_all<W: Write>(out: &mut W, bytes: &[u8]) -> Result<(), StreamError> {
 /// Epochs between two counter reports ([`write_counters`]).
 pub const REPORT_EPOCHS: u32 = 20;
 
-/// After every [`REPORT_EPOCHS`]th epoch of `summary`, the run's counters as a `$GNTXT`
+/// Whether `summary` ends a report period: every [`REPORT_EPOCHS`]th epoch.
+pub fn report_due(summary: &StreamSummary) -> bool {
+    summary.epochs > 0 && summary.epochs.is_multiple_of(REPORT_EPOCHS)
+}
+
+/// When a report is due ([`report_due`]), the run's counters as a `$GNTXT`
 /// sentence into `out`: what a run that never ends (a serial line) reports instead of its
 /// final summary. Epochs, DLE fixes, and of the rover stream: frames, bad checksums, oversize
 /// lengths, bytes skipped, and `lost` bytes of the line (counted by the caller).
 pub fn write_counters<W: Write>(summary: &StreamSummary, lost: u32, out: &mut W) -> Result<(), StreamError> {
     use core::fmt::Write as _;
-    if summary.epochs == 0 || !summary.epochs.is_multiple_of(REPORT_EPOCHS) {
+    if !report_due(summary) {
         return Ok(());
     }
     let r = &summary.rover;
