@@ -12,7 +12,7 @@ use crate::text::read_bytes;
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::gnss::time::GpsTime;
 use shared_model::wire::framing::DecoderStats;
-use shared_model::wire::rtcm::{self, msm, BaseMessage, FrameDecoder};
+use shared_model::wire::rtcm::{self, msm, BaseMessage};
 use shared_model::Vec3;
 use std::path::Path;
 
@@ -47,7 +47,7 @@ fn complete(epochs: &mut Vec<ObsEpoch>, epoch: Option<ObsEpoch>) {
 /// Reads `bytes` of an RTCM 3 log, times resolved against `reference` (moved along with the
 /// epochs read, so logs longer than half a week resolve too).
 pub fn parse_rtcm_log(bytes: &[u8], reference: GpsTime) -> RtcmLog {
-    let mut decoder: Box<FrameDecoder<{ shared_model::engine::stream::BASE_BUFFER }>> = Box::new(FrameDecoder::new());
+    let mut decoder = Box::new(shared_model::engine::stream::BaseDecoder::new());
     let mut log = RtcmLog {
         obs: ObsFile { version: 0.0, epochs: Vec::new(), approx_position: None, counts: ObsCounts::default() },
         nav: NavData::default(),

@@ -16,8 +16,8 @@
 use shared_model::engine::stream;
 use shared_model::gnss::time::GpsTime;
 use shared_model::learned::inference::blob::Blob;
-use shared_model::wire::rtcm::{self, FrameDecoder as RtcmDecoder};
-use shared_model::wire::ubx::{self, Frame, FrameDecoder as UbxDecoder};
+use shared_model::wire::rtcm;
+use shared_model::wire::ubx::{self, Frame};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 /// A xorshift64* generator: deterministic campaigns from a seed.
@@ -192,8 +192,8 @@ pub fn mutate_text(text: &[u8], other: &[u8], rng: &mut Rng) -> Vec<u8> {
 
 /// The frames `decoder` finds in `bytes`, which must be the same whether the bytes come in
 /// chunks of random sizes (as a serial line delivers them) or all at once.
-fn chunking_independent_frames<P: shared_model::wire::framing::Protocol, const N: usize>(
-    decoder: &mut shared_model::wire::framing::FrameDecoder<P, N>,
+fn chunking_independent_frames<P: shared_model::wire::framing::Protocol, const N: usize, const C: usize>(
+    decoder: &mut shared_model::wire::framing::FrameDecoder<P, N, C>,
     bytes: &[u8],
     rng: &mut Rng,
 ) -> Result<Vec<Vec<u8>>, String> {
@@ -430,7 +430,7 @@ impl Target {
         match self {
             Target::Ubx => {
                 // Every frame verifies and parses without panicking.
-                for f in &chunking_independent_frames(&mut Box::new(UbxDecoder::<{ stream::ROVER_BUFFER }>::new()), input, rng)? {
+                for f in &chunking_independent_frames(&mut Box::new(stream::RoverDecoder::new()), input, rng)? {
                     if ubx::checksum(&f[2..f.len() - 2]) != f[f.len() - 2..] {
                         return Err("a frame with a bad checksum came out".into());
                     }
@@ -447,7 +447,7 @@ impl Target {
                 Ok(())
             }
             Target::Rtcm => {
-                for f in &chunking_independent_frames(&mut Box::new(RtcmDecoder::<{ stream::BASE_BUFFER }>::new()), input, rng)? {
+                for f in &chunking_independent_frames(&mut Box::new(stream::BaseDecoder::new()), input, rng)? {
                     let _ = rtcm::decode(f, GpsTime::new(2100, 3600.0));
                 }
                 Ok(())

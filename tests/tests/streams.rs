@@ -9,13 +9,13 @@ use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
 use shared_model::gnss::ephemeris::{Ephemeris, KeplerEphemeris};
 use shared_model::gnss::observables::ObsEpoch;
 use shared_model::gnss::satellite::{Constellation, SatId};
-use shared_model::wire::rtcm::{self, decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
+use shared_model::wire::rtcm::{decode, encode_ephemeris, encode_observations, msm, BaseMessage, MsmKind, MAX_FRAME};
 use shared_model::wire::ubx::{self, Frame};
 use shared_model::wire::EncodeError;
 use system_tests::{host_stream_run, result_frames as results, shipped_manifest};
 
 fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
-    let mut d = rtcm::FrameDecoder::<{ shared_model::engine::stream::BASE_BUFFER }>::new();
+    let mut d = shared_model::engine::stream::BaseDecoder::new();
     let mut out = Vec::new();
     let mut rest = bytes;
     while !rest.is_empty() {

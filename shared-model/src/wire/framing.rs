@@ -9,15 +9,16 @@
 //! Time is linear in the input, whatever the bytes. The buffer is a ring, so bytes never move
 //! while candidate frame starts fail (only a verified frame that wraps past the ring's end is
 //! rotated to the front, once per frame, and few undecoded bytes move to the front before they
-//! would wrap). Each candidate costs at most `2 N / CHECKPOINTS` digest steps of checksum work
+//! would wrap). Each candidate costs at most `2 N / C` digest steps of checksum work
 //! however long the frame it announces, because the protocols' checksums over a byte range
 //! follow from the stream's running checksum state (its digest) at the range's two ends, and
-//! the decoder keeps that digest every `N / CHECKPOINTS` bytes of its ring; moving on from a
+//! the decoder keeps that digest every `N / C` bytes of its ring (`C` checkpoints); moving on from a
 //! failed candidate costs no digest work at all.
 
 use core::marker::PhantomData;
 
-/// Running digests the decoder keeps over its ring (one every `N / CHECKPOINTS` bytes).
+/// Running digests a decoder keeps over its ring unless told otherwise (one every `N / C`
+/// bytes, rounded up to a power of two).
 pub const CHECKPOINTS: usize = 256;
 
 /// A framed protocol whose checksum over any byte range follows from the running digest of the
@@ -33,13 +34,25 @@ pub trait Protocol {
     const EMPTY: Self::Digest;
     /// The digest after `bytes` more.
     fn advance(digest: Self::Digest, bytes: &[u8]) -> Self::Digest;
+    /// The digest before `bytes`, from the digest after them (the inverse of
+    /// [`Self::advance`]: `retreat(advance(d, bytes), bytes) == Some(d)`), for a protocol
+    /// whose step back costs about what a step on does; `None` (the default) where it would
+    /// cost more, and digests are only taken forward.
+    fn retreat(_digest: Self::Digest, _bytes: &[u8]) -> Option<Self::Digest> {
+        None
+    }
     /// Whole frame length (checksum included) from its first [`Self::HEADER`] bytes; 0 for
     /// a header that cannot start a frame.
     fn frame_len(header: &[u8]) -> usize;
-    /// Whether the checksum of a whole frame of `len` bytes holds, given `byte_at(i)`, the
-    /// frame's byte `i`, and `digest_at(i)`, the running digest of the stream before frame
-    /// byte `i`, for any `i` in `0..=len`.
-    fn verify(len: usize, byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> Self::Digest) -> bool;
+    /// The frame byte the checksummed range starts at.
+    const CHECKED_FROM: usize;
+    /// Bytes after the checksummed range, at the frame's end (≤ 2): the checksum, where it is
+    /// compared rather than run through.
+    const TRAILER: usize;
+    /// Whether the checksum of a whole frame of `len` bytes (`len ≥ HEADER`) holds, given the
+    /// running digests of the stream before frame byte [`Self::CHECKED_FROM`] (`start`) and
+    /// before frame byte `len − TRAILER` (`end`), and the frame's last two bytes (`last`).
+    fn verify(len: usize, start: Self::Digest, end: Self::Digest, last: [u8; 2]) -> bool;
 }
 
 /// Counters of what the decoder dropped.
@@ -58,9 +71,9 @@ pub struct DecoderStats {
     pub skipped_bytes: u32,
 }
 
-/// Streaming decoder of protocol `P` with an `N`-byte ring.
+/// Streaming decoder of protocol `P` with an `N`-byte ring and `C` checkpoint digests.
 #[derive(Debug)]
-pub struct FrameDecoder<P: Protocol, const N: usize> {
+pub struct FrameDecoder<P: Protocol, const N: usize, const C: usize = CHECKPOINTS> {
     ring: [u8; N],
     /// Ring index of the first undecoded byte.
     start: usize,
@@ -73,23 +86,23 @@ pub struct FrameDecoder<P: Protocol, const N: usize> {
     /// `checkpoints[j]`: the running digest before the byte at ring index `j * STRIDE`, written
     /// when that byte is; meaningful while that byte is undecoded or in the first undecoded
     /// byte's stride.
-    checkpoints: [P::Digest; CHECKPOINTS],
+    checkpoints: [P::Digest; C],
     /// Whether the stream has ended ([`Self::finish`]).
     ended: bool,
     stats: DecoderStats,
     protocol: PhantomData<P>,
 }
 
-impl<P: Protocol, const N: usize> Default for FrameDecoder<P, N> {
+impl<P: Protocol, const N: usize, const C: usize> Default for FrameDecoder<P, N, C> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
+impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
     /// Ring bytes between two checkpoints, a power of two (strides never wrap: `N` is a
     /// multiple).
-    pub const STRIDE: usize = N.div_ceil(CHECKPOINTS).next_power_of_two();
+    pub const STRIDE: usize = N.div_ceil(C).next_power_of_two();
     /// The most undecoded bytes held: the bytes of the first undecoded byte's stride are never
     /// overwritten.
     const CAPACITY: usize = N - Self::STRIDE;
@@ -109,7 +122,7 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
             len: 0,
             consumed: 0,
             end_digest: P::EMPTY,
-            checkpoints: [P::EMPTY; CHECKPOINTS],
+            checkpoints: [P::EMPTY; C],
             ended: false,
             stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, truncated: 0, skipped_bytes: 0 },
             protocol: PhantomData,
@@ -141,18 +154,20 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
     /// Ring index of the undecoded byte `offset` (`offset ≤ N`) bytes after the first.
     #[inline(always)]
     fn index(&self, offset: usize) -> usize {
-        let i = self.start + offset;
-        if i >= N {
+        Self::wrap(self.start + offset)
+    }
+
+    /// Ring index `i < 2 N`, or `i − N` past the ring's end (a mask where `N` is a power of
+    /// two, which lets the compiler drop the bounds checks after it).
+    #[inline(always)]
+    fn wrap(i: usize) -> usize {
+        if N.is_power_of_two() {
+            i & (N - 1)
+        } else if i >= N {
             i - N
         } else {
             i
         }
-    }
-
-    /// The undecoded byte `offset` bytes after the first (0 past the ring).
-    #[inline(always)]
-    fn byte(&self, offset: usize) -> u8 {
-        self.ring.get(self.index(offset)).copied().unwrap_or(0)
     }
 
     /// `d` advanced over the ring bytes `from..to` (one stride at most: they never wrap).
@@ -162,14 +177,29 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
     }
 
     /// The running digest before the undecoded byte `offset` (`offset ≤ len`), from the
-    /// checkpoint of the byte's stride (fewer than `STRIDE` steps).
+    /// checkpoint of the byte's stride (fewer than `STRIDE` steps) or, for a protocol that
+    /// steps back ([`Protocol::retreat`]) and a byte in the stride's second half, back from
+    /// the next stride's checkpoint (or the end digest) where that one is written.
     #[inline(always)]
     fn digest_at(&self, offset: usize) -> P::Digest {
         if offset >= self.len {
             return self.end_digest;
         }
         let i = self.index(offset);
-        let base = i - i % Self::STRIDE;
+        let into = i % Self::STRIDE;
+        let base = i - into;
+        let ahead = Self::STRIDE - into;
+        if into > ahead && offset + ahead <= self.len {
+            let after = if offset + ahead == self.len {
+                self.end_digest
+            } else {
+                let next = base + Self::STRIDE;
+                self.checkpoints.get(if next == N { 0 } else { next / Self::STRIDE }).copied().unwrap_or(P::EMPTY)
+            };
+            if let Some(d) = P::retreat(after, self.ring.get(i..base + Self::STRIDE).unwrap_or(&[])) {
+                return d;
+            }
+        }
         self.advance_over(self.checkpoints.get(base / Self::STRIDE).copied().unwrap_or(P::EMPTY), base, i)
     }
 
@@ -264,54 +294,97 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
         }
     }
 
-    /// Where the first whole sync sequence at or after undecoded byte `from` starts (`Ok`),
-    /// or how many undecoded bytes cannot begin one (`Err`: all but a tail that may be the
-    /// beginning of one).
-    fn find_sync(&self, from: usize) -> Result<usize, usize> {
-        let sync = P::SYNC;
-        let first = sync.first().copied().unwrap_or(0);
-        let mut offset = from;
-        while offset < self.len {
-            let i = self.index(offset);
-            let segment = (N - i).min(self.len - offset);
-            match self.ring.get(i..i + segment).and_then(|s| s.iter().position(|&b| b == first)) {
-                None => offset += segment,
-                Some(p) => {
-                    offset += p;
-                    // The rest of the sequence: in the segment, or byte by byte across the
-                    // ring's end.
-                    let rest = i + p + 1;
-                    if sync.iter().skip(1).zip(rest..).all(|(&b, k)| k < i + segment && self.ring.get(k) == Some(&b)) {
-                        return Ok(offset);
-                    }
-                    let matched = (1..sync.len()).take_while(|&k| offset + k < self.len && sync.get(k) == Some(&self.byte(offset + k))).count() + 1;
-                    if matched == sync.len() {
-                        return Ok(offset);
-                    }
-                    if offset + matched == self.len {
-                        return Err(offset);
-                    }
-                    offset += 1;
-                }
-            }
-        }
-        Err(self.len)
+    /// The ring byte at index `i` or, past the ring's end (`i < 2 N`), `i − N`.
+    #[inline(always)]
+    fn ring_at(&self, i: usize) -> u8 {
+        self.ring.get(Self::wrap(i)).copied().unwrap_or(0)
     }
 
-    /// The length the frame header at the first undecoded byte announces (`None` while
-    /// fewer than [`Protocol::HEADER`] bytes are there).
-    fn announced_len(&self) -> Option<usize> {
-        if self.len < P::HEADER {
-            return None;
+    /// What the frame start at undecoded byte `offset` (ring index `i`, whose byte is the
+    /// sync sequence's first) is.
+    #[inline(always)]
+    fn candidate(&self, offset: usize, i: usize) -> Candidate {
+        let incomplete = if self.ended { Candidate::Truncated } else { Candidate::Wait };
+        for (k, &b) in P::SYNC.iter().enumerate().skip(1) {
+            if offset + k >= self.len {
+                return if self.ended { Candidate::NoSync } else { Candidate::Wait };
+            }
+            if self.ring_at(i + k) != b {
+                return Candidate::NoSync;
+            }
         }
-        if let Some(header) = self.ring.get(self.start..self.start + P::HEADER) {
-            return Some(P::frame_len(header));
+        if offset + P::HEADER > self.len {
+            return incomplete;
         }
-        let mut h = [0u8; 8];
-        for (k, slot) in h.iter_mut().enumerate().take(P::HEADER) {
-            *slot = self.byte(k);
+        let total = match self.ring.get(i..i + P::HEADER) {
+            Some(header) => P::frame_len(header),
+            None => {
+                let mut h = [0u8; 8];
+                for (k, slot) in h.iter_mut().enumerate().take(P::HEADER) {
+                    *slot = self.ring_at(i + k);
+                }
+                P::frame_len(h.get(..P::HEADER).unwrap_or(&[]))
+            }
+        };
+        if total > Self::MAX_FRAME || total < P::HEADER {
+            return Candidate::Oversize;
         }
-        Some(P::frame_len(h.get(..P::HEADER).unwrap_or(&[])))
+        if offset + total > self.len {
+            return incomplete;
+        }
+        if self.checksum_holds(offset, i, total) {
+            Candidate::Frame(total)
+        } else {
+            Candidate::BadChecksum
+        }
+    }
+
+    /// Whether the checksum of the frame of `total` bytes at undecoded byte `offset` (ring
+    /// index `i`) holds. Out of line: inlined, the two digests' loops crowd the search's
+    /// registers.
+    #[inline(never)]
+    fn checksum_holds(&self, offset: usize, i: usize, total: usize) -> bool {
+        let (start, end) = (self.digest_at(offset + P::CHECKED_FROM), self.digest_at(offset + total - P::TRAILER));
+        P::verify(total, start, end, [self.ring_at(i + total - 2), self.ring_at(i + total - 1)])
+    }
+
+    /// Tries the frame starts from the first undecoded byte on, counting what fails in
+    /// `tally`: the first verified frame (`Ok`: its offset and length), or `Err(keep)`: the
+    /// undecoded bytes before `keep` hold none and the rest must wait for more bytes. Every
+    /// byte passed over is a failed frame start or skipped.
+    fn search(&self, tally: &mut DecoderStats) -> Result<(usize, usize), usize> {
+        let first = P::SYNC.first().copied().unwrap_or(0);
+        let (mut bad, mut oversize, mut truncated) = (0u32, 0u32, 0u32);
+        let mut found = Err(self.len);
+        // The undecoded bytes in at most two pieces: to the ring's end, then from its start.
+        let mut offset = 0;
+        'pieces: while offset < self.len {
+            let i = self.index(offset);
+            let piece = self.ring.get(i..N.min(i + self.len - offset)).unwrap_or(&[]);
+            for (k, _) in piece.iter().enumerate().filter(|&(_, &b)| b == first) {
+                match self.candidate(offset + k, i + k) {
+                    Candidate::NoSync => {}
+                    Candidate::Frame(len) => {
+                        found = Ok((offset + k, len));
+                        break 'pieces;
+                    }
+                    Candidate::Wait => {
+                        found = Err(offset + k);
+                        break 'pieces;
+                    }
+                    Candidate::Oversize => oversize += 1,
+                    Candidate::Truncated => truncated += 1,
+                    Candidate::BadChecksum => bad += 1,
+                }
+            }
+            offset += piece.len().max(1);
+        }
+        let passed = match found {
+            Ok((at, _)) | Err(at) => at as u32,
+        };
+        tally.skipped_bytes = passed - bad - oversize - truncated;
+        (tally.bad_checksum, tally.oversize, tally.truncated) = (bad, oversize, truncated);
+        found
     }
 
     /// Rotates the ring so that the stride of the first undecoded byte comes first (the
@@ -326,60 +399,56 @@ impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
     }
 
     /// The next verified whole frame in the buffer (sync to checksum), if one is there.
+    /// Frame starts are tried at offsets from the first undecoded byte, which moves once, to
+    /// the frame found or to where the search must wait for more bytes.
     pub fn next_frame(&mut self) -> Option<&[u8]> {
-        // Bytes to pass over before searching: a frame handed out, or the one byte of a frame
-        // start that failed.
-        let mut from = core::mem::take(&mut self.consumed);
-        let mut skipped = 0;
-        loop {
-            match self.find_sync(from.min(self.len)) {
-                Ok(s) => {
-                    skipped += s - from.min(s);
-                    self.skip(s);
-                }
-                Err(s) => {
-                    let dropped = if self.ended { self.len } else { s };
-                    skipped += dropped - from.min(dropped);
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(skipped as u32);
-                    self.skip(dropped.max(from));
-                    return None;
-                }
+        let consumed = core::mem::take(&mut self.consumed);
+        self.skip(consumed);
+        let mut tally = DecoderStats::default();
+        let found = self.search(&mut tally);
+        let stats = &mut self.stats;
+        stats.skipped_bytes = stats.skipped_bytes.saturating_add(tally.skipped_bytes);
+        stats.bad_checksum = stats.bad_checksum.saturating_add(tally.bad_checksum);
+        stats.oversize = stats.oversize.saturating_add(tally.oversize);
+        stats.truncated = stats.truncated.saturating_add(tally.truncated);
+        match found {
+            Err(keep) => {
+                self.skip(keep);
+                None
             }
-            from = 1;
-            let total = match self.announced_len() {
-                Some(t) if t > Self::MAX_FRAME || t < P::HEADER => {
-                    self.stats.oversize = self.stats.oversize.saturating_add(1);
-                    continue;
+            Ok((s, total)) => {
+                self.skip(s);
+                if self.start + total > N {
+                    self.rotate_to_front();
                 }
-                Some(t) if t <= self.len => t,
-                // Incomplete: wait for more bytes, or after the end of the stream, move on.
-                _ if self.ended => {
-                    self.stats.truncated = self.stats.truncated.saturating_add(1);
-                    continue;
-                }
-                _ => {
-                    self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(skipped as u32);
-                    return None;
-                }
-            };
-            if !P::verify(total, |k| self.byte(k), |k| self.digest_at(k)) {
-                self.stats.bad_checksum = self.stats.bad_checksum.saturating_add(1);
-                continue;
+                self.stats.frames = self.stats.frames.saturating_add(1);
+                self.consumed = total;
+                self.ring.get(self.start..self.start + total)
             }
-            if self.start + total > N {
-                self.rotate_to_front();
-            }
-            self.stats.skipped_bytes = self.stats.skipped_bytes.saturating_add(skipped as u32);
-            self.stats.frames = self.stats.frames.saturating_add(1);
-            self.consumed = total;
-            return self.ring.get(self.start..self.start + total);
         }
     }
+}
+
+/// What a frame start is.
+enum Candidate {
+    /// The sync sequence's first byte only.
+    NoSync,
+    /// A frame of this many bytes that passed its checksum.
+    Frame(usize),
+    /// Its checksum failed.
+    BadChecksum,
+    /// It announces more than [`FrameDecoder::MAX_FRAME`] bytes or an impossible length.
+    Oversize,
+    /// Its bytes run past the end of the ended stream.
+    Truncated,
+    /// Its bytes are not all there yet.
+    Wait,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::stream::{BaseDecoder, RoverDecoder, BASE_BUFFER, BASE_CHECKPOINTS, ROVER_BUFFER, ROVER_CHECKPOINTS};
     use crate::wire::rtcm::{crc24q, Rtcm3};
     use crate::wire::ubx::{checksum, Ubx};
     use proptest::prelude::*;
@@ -428,8 +497,8 @@ mod tests {
     }
 
     /// Every frame the decoder finds in `bytes` pushed in `chunk`-byte pieces, then finished.
-    fn decode<P: Protocol, const N: usize>(bytes: &[u8], chunk: usize) -> (Vec<Vec<u8>>, DecoderStats) {
-        let mut d = FrameDecoder::<P, N>::new();
+    fn decode<P: Protocol, const N: usize, const C: usize>(bytes: &[u8], chunk: usize) -> (Vec<Vec<u8>>, DecoderStats) {
+        let mut d = FrameDecoder::<P, N, C>::new();
         let mut out = Vec::new();
         for piece in bytes.chunks(chunk.max(1)) {
             let mut rest = piece;
@@ -455,13 +524,13 @@ mod tests {
         let frames: Vec<Vec<u8>> = (0..3u8).map(|k| ubx_frame(&[k; 40])).collect();
         let mut corrupt = ubx_frame(&[9; 40]);
         corrupt[4..6].copy_from_slice(&400u16.to_le_bytes());
-        let (found, stats) = decode::<Ubx, 1024>(&[corrupt, frames.concat()].concat(), 64);
+        let (found, stats) = decode::<Ubx, 1024, CHECKPOINTS>(&[corrupt, frames.concat()].concat(), 64);
         assert_eq!(found, frames);
         assert_eq!(stats.truncated, 1);
         let frames: Vec<Vec<u8>> = (0..3u8).map(|k| rtcm_frame(&[k; 40])).collect();
         let mut corrupt = rtcm_frame(&[9; 40]);
         corrupt[1] = 0x01; // 296 + 40 bytes announced
-        let (found, stats) = decode::<Rtcm3, { crate::engine::stream::BASE_BUFFER }>(&[corrupt, frames.concat()].concat(), 64);
+        let (found, stats) = decode::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&[corrupt, frames.concat()].concat(), 64);
         assert_eq!(found, frames);
         assert_eq!(stats.truncated, 1);
     }
@@ -486,12 +555,14 @@ mod tests {
             fn frame_len(h: &[u8]) -> usize {
                 Rtcm3::frame_len(h)
             }
-            fn verify(n: usize, byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> u32) -> bool {
-                Rtcm3::verify(n, byte_at, digest_at)
+            const CHECKED_FROM: usize = Rtcm3::CHECKED_FROM;
+            const TRAILER: usize = Rtcm3::TRAILER;
+            fn verify(n: usize, start: u32, end: u32, last: [u8; 2]) -> bool {
+                Rtcm3::verify(n, start, end, last)
             }
         }
         let attack: Vec<u8> = [0xD3, 0x03, 0xFF].iter().copied().cycle().take(300_000).collect();
-        let (found, stats) = decode::<Counted, { crate::engine::stream::BASE_BUFFER }>(&attack, 256);
+        let (found, stats) = decode::<Counted, BASE_BUFFER, BASE_CHECKPOINTS>(&attack, 256);
         assert!(found.is_empty());
         assert!(stats.bad_checksum > 99_000);
         let per_byte = STEPS.load(Ordering::Relaxed) as f64 / attack.len() as f64;
@@ -530,10 +601,15 @@ mod tests {
                         stream[i] ^= x;
                     }
                 }
+                // Rings small enough that frames wrap and rotate (strides of 1 and 2 bytes), and
+                // the engine's, whose 8-byte strides take UBX digests back from the next
+                // checkpoint.
                 if rtcm {
-                    prop_assert_eq!(decode::<Rtcm3, 512>(&stream, chunk).0, frames_by_definition::<Rtcm3>(&stream, FrameDecoder::<Rtcm3, 512>::MAX_FRAME, rtcm_checksum_holds));
+                    prop_assert_eq!(decode::<Rtcm3, 512, CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Rtcm3>(&stream, FrameDecoder::<Rtcm3, 512>::MAX_FRAME, rtcm_checksum_holds));
+                    prop_assert_eq!(decode::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Rtcm3>(&stream, BaseDecoder::MAX_FRAME, rtcm_checksum_holds));
                 } else {
-                    prop_assert_eq!(decode::<Ubx, 200>(&stream, chunk).0, frames_by_definition::<Ubx>(&stream, FrameDecoder::<Ubx, 200>::MAX_FRAME, ubx_checksum_holds));
+                    prop_assert_eq!(decode::<Ubx, 200, CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Ubx>(&stream, FrameDecoder::<Ubx, 200>::MAX_FRAME, ubx_checksum_holds));
+                    prop_assert_eq!(decode::<Ubx, ROVER_BUFFER, ROVER_CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Ubx>(&stream, RoverDecoder::MAX_FRAME, ubx_checksum_holds));
                 }
             }
         }

@@ -57,20 +57,29 @@ impl Protocol for Ubx {
         }
         [a as u8, b as u8]
     }
+    /// Byte by byte from the last: `b` loses the `a` after the byte, `a` the byte.
+    #[inline(always)]
+    fn retreat([a, b]: [u8; 2], bytes: &[u8]) -> Option<[u8; 2]> {
+        let (mut a, mut b) = (u32::from(a), u32::from(b));
+        for &x in bytes.iter().rev() {
+            b = b.wrapping_sub(a);
+            a = a.wrapping_sub(u32::from(x));
+        }
+        Some([a as u8, b as u8])
+    }
+    const CHECKED_FROM: usize = 2;
+    const TRAILER: usize = 2;
     /// The checksum over bytes `2..n − 2` from the running sums `s` before and `e` after them:
     /// `a = e.a − s.a` and `b = e.b − s.b − (n − 4)·s.a` (mod 256).
-    fn verify(n: usize, byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> [u8; 2]) -> bool {
-        if n < 8 {
-            return false;
-        }
-        let ([sa, sb], [ea, eb]) = (digest_at(2), digest_at(n - 2));
-        let span = (n - 4) as u8; // mod 256 on purpose
-        byte_at(n - 2) == ea.wrapping_sub(sa) && byte_at(n - 1) == eb.wrapping_sub(sb).wrapping_sub(span.wrapping_mul(sa))
+    #[inline(always)]
+    fn verify(n: usize, [sa, sb]: [u8; 2], [ea, eb]: [u8; 2], [ck_a, ck_b]: [u8; 2]) -> bool {
+        let span = n.wrapping_sub(4) as u8; // mod 256 on purpose
+        n >= 8 && ck_a == ea.wrapping_sub(sa) && ck_b == eb.wrapping_sub(sb).wrapping_sub(span.wrapping_mul(sa))
     }
 }
 
-/// Streaming UBX frame decoder with an `N`-byte buffer.
-pub type FrameDecoder<const N: usize> = framing::FrameDecoder<Ubx, N>;
+/// Streaming UBX frame decoder with an `N`-byte buffer and `C` checkpoints.
+pub type FrameDecoder<const N: usize, const C: usize = { framing::CHECKPOINTS }> = framing::FrameDecoder<Ubx, N, C>;
 
 /// A verified frame: class, id and payload.
 #[derive(Debug, PartialEq, Eq)]

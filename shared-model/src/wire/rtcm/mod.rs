@@ -177,18 +177,22 @@ impl Protocol for Rtcm3 {
     fn advance(shifted: u32, bytes: &[u8]) -> u32 {
         bytes.iter().fold(shifted, |s, &b| (s ^ CRC24Q_TABLE.get(((s >> 24) ^ u32::from(b)) as usize).copied().unwrap_or(0)) << 8)
     }
+    const CHECKED_FROM: usize = 0;
+    const TRAILER: usize = 0;
     /// A frame with its CRC appended leaves a zero CRC: the state after it equals the state
     /// `s` before it times `x^(8n) mod G` (the CRC is linear in the bytes).
-    fn verify(n: usize, _byte_at: impl Fn(usize) -> u8, digest_at: impl Fn(usize) -> u32) -> bool {
-        match shifted_by_bytes(digest_at(0) >> 8, n) {
-            Some(shifted) if n >= 6 => digest_at(n) >> 8 == shifted,
+    #[inline(always)]
+    fn verify(n: usize, start: u32, end: u32, _last: [u8; 2]) -> bool {
+        match shifted_by_bytes(start >> 8, n) {
+            Some(shifted) if n >= 6 => end >> 8 == shifted,
             _ => false,
         }
     }
 }
 
-/// Streaming RTCM 3 frame decoder with an `N`-byte buffer (≥ [`MAX_FRAME`] for every frame).
-pub type FrameDecoder<const N: usize> = framing::FrameDecoder<Rtcm3, N>;
+/// Streaming RTCM 3 frame decoder with an `N`-byte buffer (≥ [`MAX_FRAME`] for every frame)
+/// and `C` checkpoints.
+pub type FrameDecoder<const N: usize, const C: usize = { framing::CHECKPOINTS }> = framing::FrameDecoder<Rtcm3, N, C>;
 
 /// What a base frame carries.
 #[derive(Clone, Debug, PartialEq)]
