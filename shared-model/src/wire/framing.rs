@@ -176,16 +176,17 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
         P::advance(d, self.ring.get(from..to).unwrap_or(&[]))
     }
 
-    /// The running digest before the undecoded byte `offset` (`offset ≤ len`), from the
+    /// The running digest before the undecoded byte `offset` (`offset ≤ len`, at ring index
+    /// `i < 2 N` unwrapped), from the
     /// checkpoint of the byte's stride (fewer than `STRIDE` steps) or, for a protocol that
     /// steps back ([`Protocol::retreat`]) and a byte in the stride's second half, back from
     /// the next stride's checkpoint (or the end digest) where that one is written.
     #[inline(always)]
-    fn digest_at(&self, offset: usize) -> P::Digest {
+    fn digest_at(&self, offset: usize, i: usize) -> P::Digest {
         if offset >= self.len {
             return self.end_digest;
         }
-        let i = self.index(offset);
+        let i = Self::wrap(i);
         let into = i % Self::STRIDE;
         let base = i - into;
         let ahead = Self::STRIDE - into;
@@ -225,21 +226,29 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
     /// Takes the first `n` bytes of [`Self::free_space`] (as many of them as there are) as
     /// the next bytes of the stream.
     pub fn commit(&mut self, n: usize) {
-        let mut at = self.index(self.len);
+        let at = self.index(self.len);
         let end = at + n.min(Self::CAPACITY - self.len).min(N - at);
         self.len += end - at;
-        // The digests, stride by stride.
-        while at < end {
-            let into_stride = at % Self::STRIDE;
-            if into_stride == 0 {
-                if let Some(c) = self.checkpoints.get_mut(at / Self::STRIDE) {
-                    *c = self.end_digest;
-                }
+        // The digests: to the end of the stride the bytes begin in, over the whole strides (a
+        // checkpoint before each), then into the stride they end in.
+        let mut d = self.end_digest;
+        let first_full = at.next_multiple_of(Self::STRIDE).min(end);
+        d = P::advance(d, self.ring.get(at..first_full).unwrap_or(&[]));
+        let last_full = end - end % Self::STRIDE;
+        if first_full < last_full {
+            let strides = self.ring.get(first_full..last_full).unwrap_or(&[]).chunks_exact(Self::STRIDE);
+            for (stride, c) in strides.zip(self.checkpoints.iter_mut().skip(first_full / Self::STRIDE)) {
+                *c = d;
+                d = P::advance(d, stride);
             }
-            let to = end.min(at - into_stride + Self::STRIDE);
-            self.end_digest = self.advance_over(self.end_digest, at, to);
-            at = to;
         }
+        if last_full >= first_full && last_full < end {
+            if let Some(c) = self.checkpoints.get_mut(last_full / Self::STRIDE) {
+                *c = d;
+            }
+            d = P::advance(d, self.ring.get(last_full..end).unwrap_or(&[]));
+        }
+        self.end_digest = d;
     }
 
     /// Appends as many of `bytes` as fit; returns how many were taken (call
@@ -344,7 +353,7 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
     /// registers.
     #[inline(never)]
     fn checksum_holds(&self, offset: usize, i: usize, total: usize) -> bool {
-        let (start, end) = (self.digest_at(offset + P::CHECKED_FROM), self.digest_at(offset + total - P::TRAILER));
+        let (start, end) = (self.digest_at(offset + P::CHECKED_FROM, i + P::CHECKED_FROM), self.digest_at(offset + total - P::TRAILER, i + total - P::TRAILER));
         P::verify(total, start, end, [self.ring_at(i + total - 2), self.ring_at(i + total - 1)])
     }
 
@@ -361,15 +370,19 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
         'pieces: while offset < self.len {
             let i = self.index(offset);
             let piece = self.ring.get(i..N.min(i + self.len - offset)).unwrap_or(&[]);
-            for (k, _) in piece.iter().enumerate().filter(|&(_, &b)| b == first) {
-                match self.candidate(offset + k, i + k) {
+            let mut k = 0;
+            while let Some(p) = piece.get(k..).and_then(|rest| rest.iter().position(|&b| b == first)) {
+                k += p;
+                let at = k;
+                k += 1;
+                match self.candidate(offset + at, i + at) {
                     Candidate::NoSync => {}
                     Candidate::Frame(len) => {
-                        found = Ok((offset + k, len));
+                        found = Ok((offset + at, len));
                         break 'pieces;
                     }
                     Candidate::Wait => {
-                        found = Err(offset + k);
+                        found = Err(offset + at);
                         break 'pieces;
                     }
                     Candidate::Oversize => oversize += 1,
