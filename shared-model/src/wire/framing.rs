@@ -9,11 +9,12 @@
 //! Time is linear in the input, whatever the bytes. The buffer is a ring, so bytes never move
 //! while candidate frame starts fail (only a verified frame that wraps past the ring's end is
 //! rotated to the front, once per frame, and few undecoded bytes move to the front before they
-//! would wrap). Each candidate costs at most `2 N / C` digest steps of checksum work
-//! however long the frame it announces, because the protocols' checksums over a byte range
-//! follow from the stream's running checksum state (its digest) at the range's two ends, and
-//! the decoder keeps that digest every `N / C` bytes of its ring (`C` checkpoints); moving on from a
-//! failed candidate costs no digest work at all.
+//! would wrap). Each candidate costs at most two strides of digest steps however long the
+//! frame it announces, because the protocols' checksums over a byte range follow from the
+//! stream's running checksum state (its digest) at the range's two ends, and the decoder keeps
+//! that digest at the start of every stride of its ring (`C` checkpoints, a stride `N / C`
+//! bytes rounded up to a power of two); moving on from a failed candidate costs no digest work
+//! at all. The candidates of one call are tried in one pass over the ring.
 
 use core::marker::PhantomData;
 
