@@ -10,7 +10,9 @@ set -euo pipefail
 # DLEPVT: the command that runs dlepvt (default: cargo run of the release build).
 DLEPVT=${DLEPVT:-"cargo run --release -q -p tools --bin dlepvt --"}
 cargo build -q -p firmware --release --target thumbv7em-none-eabihf --features board-mps2
-ELF=${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/firmware
+TARGET_DIR=${CARGO_TARGET_DIR:-target}
+[[ $TARGET_DIR = /* ]] || TARGET_DIR=$PWD/$TARGET_DIR
+ELF=$TARGET_DIR/thumbv7em-none-eabihf/release/firmware
 WORK=$(mktemp -d)
 $DLEPVT replay data/matrtklib_static_nagoya/scenario.toml --out "$WORK/nagoya" > /dev/null
 $DLEPVT replay data/matrtklib_static_nagoya/scenario.toml --ud --out "$WORK/nagoya-ud" > /dev/null
@@ -20,7 +22,7 @@ echo "| scenario | epochs | I/O | baseline | tokens | model | MAPA | total | at 
 echo "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
 for s in nagoya nagoya-ud sim; do
   (cd "$WORK/$s" && qemu-system-arm -machine mps2-an386 -icount shift=0 -nographic \
-        -semihosting-config enable=on,target=native -kernel "$OLDPWD/$ELF" > /dev/null)
+        -semihosting-config enable=on,target=native -kernel "$ELF" > /dev/null)
   defmt-print -e "$ELF" < "$WORK/$s/defmt.bin" | awk -v name="$s" '
     /^epochs/ {epochs=$2}
     /^stage_ticks/ {io=$3; bl=$5; tk=$7; md=$9; mp=$11}
