@@ -32,9 +32,9 @@ fn decode_rate<P: Protocol, const N: usize, const C: usize>(bytes: &[u8], repeat
 }
 
 /// The adversarial inputs, one MiB each: (name, file name, bytes). Every pattern is a run of
-/// frame starts none of which verifies, each announcing the longest frame the decoder holds, so
-/// that each one waits for its far end and costs a checksum check there.
-pub fn adversarial_inputs() -> [(&'static str, &'static str, Vec<u8>); 4] {
+/// frame starts none of which verifies, each announcing a long frame (most the longest the
+/// pattern allows), so that each one waits for its far end and costs a checksum check there.
+pub fn adversarial_inputs() -> [(&'static str, &'static str, Vec<u8>); 5] {
     let fill = |pattern: &[u8]| pattern.iter().copied().cycle().take(1 << 20).collect::<Vec<u8>>();
     let longest = RoverDecoder::MAX_FRAME;
     let le = |total: usize| ((total - 8) as u16).to_le_bytes();
@@ -44,6 +44,13 @@ pub fn adversarial_inputs() -> [(&'static str, &'static str, Vec<u8>); 4] {
         // The densest: `B5 62 0F` repeated, a frame start every 3 bytes (class 0x0F, id 0xB5,
         // announcing 0x0F62 payload bytes: each start's length is the next one's sync).
         ("UBX, adversarial worst case (B5 62 0F repeated: a frame start every 3 bytes)", "ubx-densest.ubx", fill(&[0xB5, 0x62, 0x0F])),
+        // As dense with the class byte (the next start's length high byte) stepping through
+        // 0..16, so that the announced lengths (98 to 3 938 bytes) and far ends scatter.
+        (
+            "UBX, adversarial (B5 62 and a class stepping through 0-15: lengths scattered)",
+            "ubx-scattered.ubx",
+            (0..1 << 20).map(|k| [0xB5, 0x62, (7 * (k / 3) % 16) as u8][k % 3]).collect(),
+        ),
         // RTCM 3: preamble, a 1023-byte length (reserved bits zero), repeated every 3 bytes.
         ("RTCM 3, adversarial (D3 03 FF repeated)", "rtcm-every-3.rtcm", fill(&[0xD3, 0x03, 0xFF])),
         // The densest: `D3 03` repeated, a frame start every 2 bytes announcing 0x3D3 bytes.
