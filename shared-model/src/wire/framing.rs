@@ -485,21 +485,37 @@ mod tests {
     }
 
     /// The frames of a whole stream by the definition, checking every byte position in turn
-    /// with the checksum computed over the frame (quadratic, independent of the digests).
-    fn frames_by_definition<P: Protocol>(bytes: &[u8], n: usize, checksum_holds: fn(&[u8]) -> bool) -> Vec<Vec<u8>> {
-        let mut out = Vec::new();
+    /// with the checksum computed over the frame (quadratic, independent of the digests), and
+    /// the counters of what a finished decoder drops on the way.
+    fn frames_by_definition<P: Protocol>(bytes: &[u8], n: usize, checksum_holds: fn(&[u8]) -> bool) -> (Vec<Vec<u8>>, DecoderStats) {
+        let (mut out, mut stats) = (Vec::new(), DecoderStats::default());
         let mut i = 0;
         while i < bytes.len() {
             let rest = &bytes[i..];
-            let total = if rest.starts_with(P::SYNC) && rest.len() >= P::HEADER { P::frame_len(&rest[..P::HEADER]) } else { 0 };
-            if total >= P::HEADER && total <= n && total <= rest.len() && checksum_holds(&rest[..total]) {
-                out.push(rest[..total].to_vec());
-                i += total;
-            } else {
+            if !rest.starts_with(P::SYNC) {
+                stats.skipped_bytes += 1;
                 i += 1;
+                continue;
             }
+            let total = if rest.len() >= P::HEADER { P::frame_len(&rest[..P::HEADER]) } else { 0 };
+            let counter = if rest.len() < P::HEADER {
+                &mut stats.truncated
+            } else if total < P::HEADER || total > n {
+                &mut stats.oversize
+            } else if total > rest.len() {
+                &mut stats.truncated
+            } else if !checksum_holds(&rest[..total]) {
+                &mut stats.bad_checksum
+            } else {
+                out.push(rest[..total].to_vec());
+                stats.frames += 1;
+                i += total;
+                continue;
+            };
+            *counter += 1;
+            i += 1;
         }
-        out
+        (out, stats)
     }
 
     fn ubx_checksum_holds(f: &[u8]) -> bool {
@@ -586,7 +602,8 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
         /// Frames, garbage, flipped bytes and rewritten length fields, pushed in random pieces:
-        /// the decoder finds exactly the frames of the definition.
+        /// the decoder finds exactly the frames of the definition, and counts what it drops as
+        /// the definition does.
         #[test]
         fn the_decoder_finds_the_frames_of_the_definition(
             pieces in proptest::collection::vec((0usize..300, any::<u8>(), 0u8..4), 1..12),
@@ -619,11 +636,11 @@ mod tests {
                 // the engine's, whose 8-byte strides take UBX digests back from the next
                 // checkpoint.
                 if rtcm {
-                    prop_assert_eq!(decode::<Rtcm3, 512, CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Rtcm3>(&stream, FrameDecoder::<Rtcm3, 512>::MAX_FRAME, rtcm_checksum_holds));
-                    prop_assert_eq!(decode::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Rtcm3>(&stream, BaseDecoder::MAX_FRAME, rtcm_checksum_holds));
+                    prop_assert_eq!(decode::<Rtcm3, 512, CHECKPOINTS>(&stream, chunk), frames_by_definition::<Rtcm3>(&stream, FrameDecoder::<Rtcm3, 512>::MAX_FRAME, rtcm_checksum_holds));
+                    prop_assert_eq!(decode::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&stream, chunk), frames_by_definition::<Rtcm3>(&stream, BaseDecoder::MAX_FRAME, rtcm_checksum_holds));
                 } else {
-                    prop_assert_eq!(decode::<Ubx, 200, CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Ubx>(&stream, FrameDecoder::<Ubx, 200>::MAX_FRAME, ubx_checksum_holds));
-                    prop_assert_eq!(decode::<Ubx, ROVER_BUFFER, ROVER_CHECKPOINTS>(&stream, chunk).0, frames_by_definition::<Ubx>(&stream, RoverDecoder::MAX_FRAME, ubx_checksum_holds));
+                    prop_assert_eq!(decode::<Ubx, 200, CHECKPOINTS>(&stream, chunk), frames_by_definition::<Ubx>(&stream, FrameDecoder::<Ubx, 200>::MAX_FRAME, ubx_checksum_holds));
+                    prop_assert_eq!(decode::<Ubx, ROVER_BUFFER, ROVER_CHECKPOINTS>(&stream, chunk), frames_by_definition::<Ubx>(&stream, RoverDecoder::MAX_FRAME, ubx_checksum_holds));
                 }
             }
         }
