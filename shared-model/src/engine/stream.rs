@@ -35,8 +35,8 @@ use embedded_io::{Read, Write};
 /// of up to 4 016: the ring less five 16-byte checkpoint strides).
 pub const ROVER_BUFFER: usize = 4096;
 /// Checkpoints of the rover decoder: one every 16 bytes (512 bytes of digests; one every 8
-/// bytes measured 40 % more instructions a byte on clean streams for 5 % fewer on the densest
-/// frame starts).
+/// bytes measured 8 % more instructions a byte on clean streams for 9 % fewer on the densest
+/// frame starts, and 512 bytes more RAM).
 pub const ROVER_CHECKPOINTS: usize = ROVER_BUFFER / 16;
 /// Base decoder ring (one RTCM frame is at most 1 029 bytes; the decoder takes frames of up
 /// to 1 240: the ring less five 8-byte checkpoint strides).

@@ -171,17 +171,11 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
         }
     }
 
-    /// `d` advanced over the ring bytes `from..to` (one stride at most: they never wrap).
-    #[inline(always)]
-    fn advance_over(&self, d: P::Digest, from: usize, to: usize) -> P::Digest {
-        P::advance(d, self.ring.get(from..to).unwrap_or(&[]))
-    }
-
     /// The running digest before the undecoded byte `offset` (`offset ≤ len`, at ring index
-    /// `i < 2 N` unwrapped), from the
-    /// checkpoint of the byte's stride (fewer than `STRIDE` steps) or, for a protocol that
-    /// steps back ([`Protocol::retreat`]) and a byte in the stride's second half, back from
-    /// the next stride's checkpoint (or the end digest) where that one is written.
+    /// `i < 2 N` unwrapped), from the checkpoint of the byte's stride (fewer than `STRIDE`
+    /// steps) or, for a protocol that steps back ([`Protocol::retreat`]) and a byte in the
+    /// stride's second half, back from the next stride's checkpoint (or the end digest) where
+    /// that one is written.
     #[inline(always)]
     fn digest_at(&self, offset: usize, i: usize) -> P::Digest {
         if offset >= self.len {
@@ -202,7 +196,7 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
                 return d;
             }
         }
-        self.advance_over(self.checkpoints.get(base / Self::STRIDE).copied().unwrap_or(P::EMPTY), base, i)
+        P::advance(self.checkpoints.get(base / Self::STRIDE).copied().unwrap_or(P::EMPTY), self.ring.get(base..i).unwrap_or(&[]))
     }
 
     /// Moves the first undecoded byte `k` bytes on.
