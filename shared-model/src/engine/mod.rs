@@ -16,7 +16,7 @@ pub mod stream;
 
 use crate::engine::driver::{BaseCandidates, EpochDriver, EpochFailure};
 use crate::fix::initial::{InitialFix, InitialFixError, Mode};
-use crate::fix::solver::{solve_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
+use crate::fix::solver::{refit_into, Atmosphere, Pvt, Solution, SolveError, SolverConfig};
 use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::clock_jump::InconsistentEpoch;
 use crate::gnss::ephemeris::Ephemeris;
@@ -332,7 +332,6 @@ impl<'a, N: Network> Engine<'a, N> {
         }
         let atmosphere = Atmosphere { klobuchar: *klobuchar, tow: rover.time.tow() };
         let atmosphere = (initial.epoch.mode == Mode::Undifferenced).then_some(&atmosphere);
-        let start = Some(initial.pvt.pos);
         let mapa = &self.config.mapa;
         // MAPA works on the initial measurements in place (no copy of them on the MCU's
         // stack) and restores their codes afterwards, bit for bit (their σ is the modelled one,
@@ -355,7 +354,7 @@ impl<'a, N: Network> Engine<'a, N> {
                     None => m.code_sigma = Some(EXCLUDED_SIGMA_M),
                 }
             }
-            solve_into(meas, atmosphere, mapa, start, fit_output).map(|()| fit_output.solution())
+            refit_into(meas, atmosphere, mapa, &result.initial.pvt, fit_output).map(|()| fit_output.solution())
         };
         let meas = &mut result.initial.epoch.measurements;
         result.reference_fit = if self.config.reference_fit { Some(fit(false, meas)) } else { None };

@@ -155,6 +155,10 @@ pub struct Pvt {
     pub validity: Validity,
     /// Per measurement, same order as the input.
     pub sats: heapless::Vec<SatFit, MAX_SATS>,
+    /// Where the satellites' UD atmospheric delays ([`SatFit::atmosphere`]) were computed:
+    /// within [`ATMOSPHERE_REUSE_M`] of `pos` unless the fit ran out of refreshes; `None` in
+    /// SD mode. A later fit of the same measurements starts from them ([`refit_into`]).
+    pub atmosphere_at: Option<Vec3>,
 }
 
 /// goGPS C/N0 variance factor: 1 at ≥ 50 dB-Hz, 30 at 10 dB-Hz.
@@ -232,15 +236,34 @@ struct GeometryAt {
     /// The receiver site of that state ([`site_of`]).
     site: Option<Site>,
     entries: [Geometry; MAX_SATS],
+    /// Where the entries' UD atmospheric delays were computed; `None` before the first
+    /// state with a site, after [`Self::settle`] moved them, or in SD mode.
+    delays_at: Option<Vec3>,
 }
+
+/// Receiver motion (m) within which a converged fit keeps the atmospheric delays it
+/// computed. The delays follow the receiver's height through the troposphere's pressure
+/// (0.27 mm of zenith delay per metre, 1.1 mm at the 15° mask); the elevation and the
+/// ionospheric pierce point move by 5·10⁻⁸ rad and 1 m per metre, which changes the delays
+/// by micrometres. So a delay kept over 1 m is within about 1 mm of the exact one, far below
+/// the models' own error (Klobuchar removes about half of the ionosphere: decimetres to
+/// metres).
+const ATMOSPHERE_REUSE_M: f64 = 1.0;
+
+/// How often one Gauss-Newton run recomputes the delays at a converged state: each costs
+/// one more iteration; the bound ends an alternation that a discontinuity of the models
+/// (the troposphere's height range) could cause on hostile input.
+const ATMOSPHERE_REFRESHES: u8 = 2;
 
 impl GeometryAt {
     fn new() -> Self {
-        GeometryAt { state: None, site: None, entries: [Geometry::EMPTY; MAX_SATS] }
+        GeometryAt { state: None, site: None, entries: [Geometry::EMPTY; MAX_SATS], delays_at: None }
     }
 
-    /// The geometry of each measurement of `p` at `state` (the same values, bit for bit, as
-    /// computing it afresh).
+    /// The geometry of each measurement of `p` at `state`: the same values, bit for bit, as
+    /// computing it afresh, except the UD delays, which are those of the first state with a
+    /// site since the last [`Self::settle`] (the iterates of one fit move by metres at most
+    /// once its position is known, which changes the delays by millimetres).
     fn of(&mut self, p: &Problem<'_>, state: &PosVec) -> &[Geometry] {
         self.with_site(p, state).1
     }
@@ -250,14 +273,37 @@ impl GeometryAt {
         let bits: [u64; POSITION_STATES] = core::array::from_fn(|i| state.get(i).map_or(0, |v| v.to_bits()));
         if self.state != Some(bits) {
             self.site = site_of(state);
-            let troposphere = p.atmosphere.and(self.site.as_ref()).map(|s| Troposphere::at(&s.geodetic));
-            let atmosphere = p.atmosphere.zip(troposphere.as_ref());
+            let atmosphere = p.atmosphere.zip(self.site.as_ref());
+            if atmosphere.is_none() {
+                self.delays_at = None;
+            }
+            let refresh = atmosphere.filter(|_| self.delays_at.is_none()).map(|(a, s)| (a, s, Troposphere::at(&s.geodetic)));
             for ((e, m), q) in self.entries.iter_mut().zip(p.meas).zip(p.cn0_factors) {
-                *e = geometry(m, state, self.site.as_ref(), atmosphere, p.cfg, *q);
+                let kept = e.atmosphere;
+                *e = geometry(m, state, self.site.as_ref(), p.cfg, *q);
+                if atmosphere.is_some() {
+                    let delay = refresh.as_ref().map_or(kept, |(a, s, t)| atmosphere_delay(m, s, &e.los, a, t));
+                    e.atmosphere = delay;
+                    e.predicted += delay;
+                }
+            }
+            if refresh.is_some() {
+                self.delays_at = Some(position_of(state));
             }
             self.state = Some(bits);
         }
         (self.site.as_ref(), self.entries.get(..p.meas.len()).unwrap_or(&[]))
+    }
+
+    /// At a converged `state`: whether its UD delays were computed more than
+    /// [`ATMOSPHERE_REUSE_M`] away, in which case they are recomputed at the next
+    /// [`Self::of`] (the fit then iterates on).
+    fn settle(&mut self, state: &PosVec) -> bool {
+        let moved = self.delays_at.is_some_and(|at| (at - position_of(state)).norm() > ATMOSPHERE_REUSE_M);
+        if moved {
+            (self.delays_at, self.state) = (None, None);
+        }
+        moved
     }
 }
 
@@ -277,23 +323,20 @@ fn site_of(state: &PosVec) -> Option<Site> {
 }
 
 /// One measurement's geometry at `state`, whose site is `site` ([`site_of`], computed once
-/// per state for all measurements, as the troposphere there in UD mode); `q` is its C/N0
-/// factor.
-fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, atmosphere: Option<(&Atmosphere, &Troposphere)>, cfg: &SolverConfig, q: f64) -> Geometry {
+/// per state for all measurements), without the atmosphere; `q` is its C/N0 factor.
+fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, cfg: &SolverConfig, q: f64) -> Geometry {
     let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
-    let k = m.sat.constellation.index();
-    let Some(site) = site else {
-        // At the zenith while the position is unknown.
-        return Geometry { los, sin_el: 1.0, atmosphere: 0.0, predicted: range + clock_of(state, k), sigma: cfg.code_sigma_with(m, q, 1.0) };
-    };
-    let sin_el = site.up(&los);
-    let g = &site.geodetic;
-    let delay = atmosphere.map_or(0.0, |(a, t)| {
-        let enu = site.to_enu(&los);
-        let el = elevation_of_enu(&enu);
-        a.klobuchar.delay(a.tow, g, azimuth_of_enu(&enu), el, m.frequency) + t.slant_delay(el)
-    });
-    Geometry { los, sin_el, atmosphere: delay, predicted: range + clock_of(state, k) + delay, sigma: cfg.code_sigma_with(m, q, sin_el) }
+    // At the zenith while the position is unknown.
+    let sin_el = site.map_or(1.0, |s| s.up(&los));
+    Geometry { los, sin_el, atmosphere: 0.0, predicted: range + clock_of(state, m.sat.constellation.index()), sigma: cfg.code_sigma_with(m, q, sin_el) }
+}
+
+/// The UD atmosphere's delay (m) of measurement `m` along `los` from `site`, whose
+/// troposphere is `troposphere`.
+fn atmosphere_delay(m: &Measurement, site: &Site, los: &Vec3, atmosphere: &Atmosphere, troposphere: &Troposphere) -> f64 {
+    let enu = site.to_enu(los);
+    let el = elevation_of_enu(&enu);
+    atmosphere.klobuchar.delay(atmosphere.tow, &site.geodetic, azimuth_of_enu(&enu), el, m.frequency) + troposphere.slant_delay(el)
 }
 
 fn solve_normal<const N: usize>(normal: &SMatrix<f64, N, N>, rhs: &SVector<f64, N>) -> Result<SVector<f64, N>, SolveError> {
@@ -455,7 +498,9 @@ fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mu
     let cfg = p.cfg;
     let mut damping = cfg.levenberg_marquardt.then_some(LM_INITIAL_DAMPING);
     let mut lin = linearize(p, at, robust_weights, &state)?;
-    for iteration in 1..=cfg.max_iterations {
+    let (mut iteration, mut limit, mut refreshes) = (0u8, cfg.max_iterations, 0u8);
+    while iteration < limit {
+        iteration += 1;
         let mut normal = lin.normal;
         if let Some(l) = damping {
             for i in 0..POSITION_STATES {
@@ -467,7 +512,7 @@ fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mu
         let step = solve_normal(&normal, &lin.rhs)?;
         let candidate = state + step;
         let converged = step.norm() < CONVERGED_STEP_M;
-        if !converged && iteration == cfg.max_iterations {
+        if !converged && iteration == limit {
             break;
         }
         let next = linearize(p, at, robust_weights, &candidate);
@@ -488,6 +533,12 @@ fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mu
         state = candidate;
         lin = next;
         if converged {
+            if refreshes < ATMOSPHERE_REFRESHES && at.settle(&state) {
+                // The delays where the fit converged, and one more iteration from them.
+                lin = linearize(p, at, robust_weights, &state)?;
+                (refreshes, limit) = (refreshes + 1, limit.saturating_add(1));
+                continue;
+            }
             return Ok((state, iteration, lin.normal));
         }
     }
@@ -533,6 +584,7 @@ impl Pvt {
         pos_covariance: nalgebra::Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
         validity: Validity::NONE,
         sats: heapless::Vec::new(),
+        atmosphere_at: None,
     };
 }
 
@@ -548,22 +600,50 @@ pub fn solve(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &Solver
 /// [`solve`] writing the solution into `out` (no stack copy on the MCU); `out` holds no
 /// meaningful solution after an error.
 pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, initial: Option<Vec3>, out: &mut Pvt) -> Result<(), SolveError> {
-    let meas = meas.get(..meas.len().min(MAX_SATS)).unwrap_or(&[]);
-    let n = meas.len();
-    let mut weights = [1.0; MAX_SATS];
-    let weights = weights.get_mut(..n).unwrap_or(&mut []);
     let mut state = PosVec::zeros();
     if let Some(p) = initial {
         state.fixed_rows_mut::<3>(0).copy_from(&p);
     }
+    fit_into(meas, atmosphere, cfg, state, &mut GeometryAt::new(), out)
+}
+
+/// [`solve_into`] of the measurements `from` was fitted to, with other codes or σ (MAPA's
+/// fits after the initial fix): from `from`'s position, and in UD mode from its atmospheric
+/// delays where it gives one per measurement.
+pub fn refit_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &SolverConfig, from: &Pvt, out: &mut Pvt) -> Result<(), SolveError> {
+    let mut state = PosVec::zeros();
+    state.fixed_rows_mut::<3>(0).copy_from(&from.pos);
+    let mut at = GeometryAt::new();
+    if from.sats.len() == meas.len().min(MAX_SATS) {
+        at.delays_at = from.atmosphere_at;
+        for (e, s) in at.entries.iter_mut().zip(&from.sats) {
+            e.atmosphere = s.atmosphere;
+        }
+    }
+    fit_into(meas, atmosphere, cfg, state, &mut at, out)
+}
+
+/// The fit of [`solve_into`] from `state`, with the geometry `at` (empty, or carrying a
+/// previous fit's delays).
+fn fit_into(
+    meas: &[Measurement],
+    atmosphere: Option<&Atmosphere>,
+    cfg: &SolverConfig,
+    state: PosVec,
+    at: &mut GeometryAt,
+    out: &mut Pvt,
+) -> Result<(), SolveError> {
+    let meas = meas.get(..meas.len().min(MAX_SATS)).unwrap_or(&[]);
+    let n = meas.len();
+    let mut weights = [1.0; MAX_SATS];
+    let weights = weights.get_mut(..n).unwrap_or(&mut []);
     let mut cn0_factors = [1.0; MAX_SATS];
     for (q, m) in cn0_factors.iter_mut().zip(meas) {
         *q = cfg.cn0_factor(m.cn0);
     }
     let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
     let problem = Problem { meas, cn0_factors, atmosphere, cfg, sin_mask: libm::sin(cfg.elevation_mask) };
-    let mut at = GeometryAt::new();
-    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, &mut at, weights, state)?;
+    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, at, weights, state)?;
     if let Robust::Huber { k } = cfg.robust {
         for _ in 0..10 {
             let mut normalized = [0.0; MAX_SATS];
@@ -575,10 +655,11 @@ pub fn solve_into(meas: &[Measurement], atmosphere: Option<&Atmosphere>, cfg: &S
             if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
                 break;
             }
-            (state, iterations, normal) = gauss_newton(&problem, &mut at, weights, state)?;
+            (state, iterations, normal) = gauss_newton(&problem, at, weights, state)?;
         }
     }
     let pos = position_of(&state);
+    out.atmosphere_at = at.delays_at;
     let sats = &mut out.sats;
     sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
@@ -821,6 +902,56 @@ mod tests {
         }
         let once = SolverConfig { max_iterations: 1, ..cfg };
         assert_eq!(solve(&wild, None, &once, None), Err(SolveError::NoConvergence));
+    }
+
+    /// The UD delay of `m` at `pos`, computed afresh.
+    fn exact_delay(m: &Measurement, pos: &Vec3, atmosphere: &Atmosphere) -> f64 {
+        let site = Site::at(pos);
+        let (_, los) = range_with_sagnac(&m.sat_pos, pos);
+        atmosphere_delay(m, &site, &los, atmosphere, &Troposphere::at(&site.geodetic))
+    }
+
+    /// UD measurements of `rx` with the exact delays of the broadcast ionosphere and the
+    /// troposphere added to the codes.
+    fn with_delays(rx: &Vec3, atmosphere: &Atmosphere) -> heapless::Vec<Measurement, MAX_SATS> {
+        let mut meas = synthetic(rx, [3.0e4; 4], &Vec3::zeros(), 0.0, 14);
+        for m in meas.iter_mut() {
+            m.code += exact_delay(m, rx, atmosphere);
+        }
+        meas
+    }
+
+    #[test]
+    fn kept_atmospheric_delays_stay_within_a_millimetre_of_the_exact_ones() {
+        let atmosphere = Atmosphere { klobuchar: Klobuchar::DEFAULT, tow: 50_000.0 };
+        let rx = receiver();
+        let meas = with_delays(&rx, &atmosphere);
+        for levenberg_marquardt in [false, true] {
+            let cfg = SolverConfig { levenberg_marquardt, ..SolverConfig::default() };
+            // From the Earth's centre the first delays are computed kilometres away: the
+            // converged fit recomputes them where it ended.
+            let pvt = solve(&meas, Some(&atmosphere), &cfg, None).unwrap();
+            assert!((pvt.pos - rx).norm() < 2e-3, "{} m", (pvt.pos - rx).norm());
+            let at = pvt.atmosphere_at.unwrap();
+            assert!((at - pvt.pos).norm() <= ATMOSPHERE_REUSE_M);
+            for (m, s) in meas.iter().zip(&pvt.sats) {
+                assert!(s.atmosphere > 2.0 && (s.atmosphere - exact_delay(m, &pvt.pos, &atmosphere)).abs() < 2e-3);
+            }
+            // A refit that stays put keeps the delays bit for bit; one whose codes move the
+            // receiver 30 m east converges there with delays computed there.
+            let mut kept = Pvt::EMPTY;
+            refit_into(&meas, Some(&atmosphere), &cfg, &pvt, &mut kept).unwrap();
+            assert!(kept.sats.iter().zip(&pvt.sats).all(|(a, b)| a.atmosphere.to_bits() == b.atmosphere.to_bits()));
+            let site = Site::at(&rx);
+            let moved_rx = rx + site.enu.row(0).transpose() * 30.0;
+            let moved = with_delays(&moved_rx, &atmosphere);
+            let mut refit = Pvt::EMPTY;
+            refit_into(&moved, Some(&atmosphere), &cfg, &pvt, &mut refit).unwrap();
+            assert!((refit.pos - moved_rx).norm() < 2e-3, "{} m", (refit.pos - moved_rx).norm());
+            assert!((refit.atmosphere_at.unwrap() - refit.pos).norm() <= ATMOSPHERE_REUSE_M);
+        }
+        // SD: no delays.
+        assert_eq!(solve(&synthetic(&rx, [0.0; 4], &Vec3::zeros(), 0.0, 12), None, &SolverConfig::default(), None).unwrap().atmosphere_at, None);
     }
 
     #[test]

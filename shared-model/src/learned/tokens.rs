@@ -310,6 +310,7 @@ mod tests {
                 pos_covariance: Mat3::identity(),
                 validity: crate::fix::validity::Validity::NONE,
                 sats: fits.iter().copied().collect(),
+                atmosphere_at: None,
             },
             time: t,
             rover_tag: t,
