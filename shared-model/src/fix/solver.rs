@@ -250,9 +250,9 @@ struct GeometryAt {
 /// metres).
 const ATMOSPHERE_REUSE_M: f64 = 1.0;
 
-/// How often one Gauss-Newton run recomputes the delays at a converged state: each costs
-/// one more iteration; the bound ends an alternation that a discontinuity of the models
-/// (the troposphere's height range) could cause on hostile input.
+/// How often one fit recomputes its delays where it converged and runs again ([`converge`]):
+/// the bound ends an alternation that a discontinuity of the models (the troposphere's
+/// height range) could cause on hostile input.
 const ATMOSPHERE_REFRESHES: u8 = 2;
 
 impl GeometryAt {
@@ -297,7 +297,7 @@ impl GeometryAt {
 
     /// At a converged `state`: whether its UD delays were computed more than
     /// [`ATMOSPHERE_REUSE_M`] away, in which case they are recomputed at the next
-    /// [`Self::of`] (the fit then iterates on).
+    /// [`Self::of`] (the fit then runs again).
     fn settle(&mut self, state: &PosVec) -> bool {
         let moved = self.delays_at.is_some_and(|at| (at - position_of(state)).norm() > ATMOSPHERE_REUSE_M);
         if moved {
@@ -498,9 +498,7 @@ fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mu
     let cfg = p.cfg;
     let mut damping = cfg.levenberg_marquardt.then_some(LM_INITIAL_DAMPING);
     let mut lin = linearize(p, at, robust_weights, &state)?;
-    let (mut iteration, mut limit, mut refreshes) = (0u8, cfg.max_iterations, 0u8);
-    while iteration < limit {
-        iteration += 1;
+    for iteration in 1..=cfg.max_iterations {
         let mut normal = lin.normal;
         if let Some(l) = damping {
             for i in 0..POSITION_STATES {
@@ -512,7 +510,7 @@ fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mu
         let step = solve_normal(&normal, &lin.rhs)?;
         let candidate = state + step;
         let converged = step.norm() < CONVERGED_STEP_M;
-        if !converged && iteration == limit {
+        if !converged && iteration == cfg.max_iterations {
             break;
         }
         let next = linearize(p, at, robust_weights, &candidate);
@@ -533,16 +531,24 @@ fn gauss_newton(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mu
         state = candidate;
         lin = next;
         if converged {
-            if refreshes < ATMOSPHERE_REFRESHES && at.settle(&state) {
-                // The delays where the fit converged, and one more iteration from them.
-                lin = linearize(p, at, robust_weights, &state)?;
-                (refreshes, limit) = (refreshes + 1, limit.saturating_add(1));
-                continue;
-            }
             return Ok((state, iteration, lin.normal));
         }
     }
     Err(SolveError::NoConvergence)
+}
+
+/// [`gauss_newton`] until its UD delays belong to where it converged: a fit that converged
+/// more than [`ATMOSPHERE_REUSE_M`] from where they were computed is run again from there
+/// with them recomputed ([`GeometryAt::settle`]), at most [`ATMOSPHERE_REFRESHES`] times.
+fn converge(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], mut state: PosVec) -> Result<(PosVec, u8, PosMat), SolveError> {
+    let mut refreshes = 0;
+    loop {
+        let fit = gauss_newton(p, at, robust_weights, state)?;
+        if refreshes == ATMOSPHERE_REFRESHES || !at.settle(&fit.0) {
+            return Ok(fit);
+        }
+        (state, refreshes) = (fit.0, refreshes + 1);
+    }
 }
 
 /// A fit's solution without the per-measurement details (what MAPA reports).
@@ -643,7 +649,7 @@ fn fit_into(
     }
     let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
     let problem = Problem { meas, cn0_factors, atmosphere, cfg, sin_mask: libm::sin(cfg.elevation_mask) };
-    let (mut state, mut iterations, mut normal) = gauss_newton(&problem, at, weights, state)?;
+    let (mut state, mut iterations, mut normal) = converge(&problem, at, weights, state)?;
     if let Robust::Huber { k } = cfg.robust {
         for _ in 0..10 {
             let mut normalized = [0.0; MAX_SATS];
@@ -655,7 +661,7 @@ fn fit_into(
             if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
                 break;
             }
-            (state, iterations, normal) = gauss_newton(&problem, at, weights, state)?;
+            (state, iterations, normal) = converge(&problem, at, weights, state)?;
         }
     }
     let pos = position_of(&state);
