@@ -23,7 +23,8 @@ echo "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
 for s in nagoya nagoya-ud sim; do
   (cd "$WORK/$s" && qemu-system-arm -machine mps2-an386 -icount shift=0 -nographic \
         -semihosting-config enable=on,target=native -kernel "$ELF" > /dev/null)
-  defmt-print -e "$ELF" < "$WORK/$s/defmt.bin" | awk -v name="$s" '
+  defmt-print -e "$ELF" < "$WORK/$s/defmt.bin" > "$WORK/$s/log.txt"
+  awk -v name="$s" '
     /^epochs/ {epochs=$2}
     /^stage_ticks/ {io=$3; bl=$5; tk=$7; md=$9; mp=$11}
     /^stack_high_water_bytes/ {stack=$2}
@@ -31,6 +32,24 @@ for s in nagoya nagoya-ud sim; do
       f = 40 / epochs / 1e6;  # million instructions per epoch
       total = (io+bl+tk+md+mp) * f;
       printf "| %s | %d | %.2fM | %.2fM | %.2fM | %.2fM | %.2fM | %.1fM | %.0f ms | %d B |\n", name, epochs, io*f, bl*f, tk*f, md*f, mp*f, total, total / 168 * 1000, stack
-    }'
+    }' "$WORK/$s/log.txt"
 done
+# The model stage by layer: the integer network's layers in compute order
+# (shared_model::learned::inference::integer::LAYERS; the firmware's 4 encoder and 2 decoder
+# blocks), M instructions per epoch.
+echo
+echo "| layer | nagoya | nagoya-ud | sim |"
+echo "|---|---:|---:|---:|"
+awk -v names="embedding,encoder 1 attention,encoder 1 feed-forward,encoder 2 attention,encoder 2 feed-forward,encoder 3 attention,encoder 3 feed-forward,encoder 4 attention,encoder 4 feed-forward,decoder 1 self-attention,decoder 1 cross-attention,decoder 1 feed-forward,decoder 2 self-attention,decoder 2 cross-attention,decoder 2 feed-forward,head" '
+  FNR == 1 {file++}
+  /^epochs/ {epochs[file] = $2}
+  /^layer_ticks/ {ticks[$2, file] = $3}
+  END {
+    layers = split(names, name, ",")
+    for (i = 0; i < layers; i++) {
+      printf "| %s |", name[i + 1]
+      for (f = 1; f <= file; f++) printf " %.2fM |", ticks[i, f] * 40 / epochs[f] / 1e6
+      printf "\n"
+    }
+  }' "$WORK/nagoya/log.txt" "$WORK/nagoya-ud/log.txt" "$WORK/sim/log.txt"
 rm -rf "$WORK"

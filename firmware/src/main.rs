@@ -6,7 +6,8 @@
 //! streams ([`shared_model::engine::stream::run`]):
 //! - by default from the host's files through semihosting (QEMU): when the host provides
 //!   `rover.ubx` (and optionally `base.rtcm`), it writes the result frames and NMEA to
-//!   `out.bin`, then logs its counters, the SysTick ticks spent per engine stage and the stack
+//!   `out.bin`, then logs its counters, the SysTick ticks spent per engine stage and per layer
+//!   of the network, and the stack
 //!   high-water mark;
 //! - with the feature `serial`, from the receiver's UBX on USART1 once it is configured
 //!   ([`shared_model::wire::ubx_config`], the outcome as a `$GNTXT`), writing the result
@@ -211,6 +212,9 @@ fn run_streams() -> bool {
             );
             let t = engine.stage_ticks();
             println!("stage_ticks io {} initial {} tokens {} model {} mapa {}", t[0], t[1], t[2], t[3], t[4]);
+            for (layer, ticks) in engine.layer_ticks().iter().enumerate() {
+                println!("layer_ticks {} {}", layer, ticks);
+            }
             println!("stack_high_water_bytes {}", stack::high_water_bytes());
             true
         }

@@ -192,3 +192,36 @@ fn the_newest_rows_alone_are_computed_bit_for_bit() {
     }
     assert!(compared > 5);
 }
+
+/// The integer pass tells its probe every layer once, in compute order, and computes the same
+/// outputs as without it (the firmware's per-layer profile).
+#[test]
+fn the_layer_probe_sees_every_layer_in_order() {
+    struct Record(Vec<usize>);
+    impl integer::LayerProbe for Record {
+        fn layer_done(&mut self, layer: usize) {
+            self.0.push(layer);
+        }
+    }
+    let (seqs, stats) = windows();
+    let calibration: Vec<_> = seqs.iter().step_by(5).map(|s| &s.tensors).collect();
+    let bytes = export_blob(&model(), &stats, &calibration).unwrap();
+    let blob = Blob::parse(&bytes).unwrap();
+    let mut scratch = Box::new(IntScratch::new());
+    let (mut plain, mut probed): (Box<HeadOutputs>, Box<HeadOutputs>) = (Box::new([[0.0; OUTPUTS]; WINDOW]), Box::new([[0.0; OUTPUTS]; WINDOW]));
+    let seq = seqs.iter().find(|s| s.tensors.len > 20).unwrap();
+    let first = seq.tensors.len - 9;
+    integer::forward_from(&blob, &seq.tensors, first, &mut scratch, &mut plain).unwrap();
+    let mut record = Record(Vec::new());
+    integer::forward_probed::<shared_model::learned::inference::kernels::ReferenceKernels, _>(
+        &blob,
+        &seq.tensors,
+        first,
+        &mut scratch,
+        &mut probed,
+        &mut record,
+    )
+    .unwrap();
+    assert_eq!(record.0, (0..integer::LAYERS).collect::<Vec<_>>());
+    assert_eq!(plain, probed);
+}

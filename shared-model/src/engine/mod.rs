@@ -22,7 +22,7 @@ use crate::gnss::clock_jump::InconsistentEpoch;
 use crate::gnss::ephemeris::Ephemeris;
 use crate::gnss::observables::{Measurement, ObsEpoch};
 use crate::learned::inference::blob::{Blob, BlobError};
-use crate::learned::inference::integer::{self, IntScratch};
+use crate::learned::inference::integer::{self, IntScratch, LayerProbe, LAYERS};
 use crate::learned::inference::kernels::{IntKernels, ReferenceKernels};
 use crate::learned::inference::reference::{self, Scratch};
 use crate::learned::inference::{HeadOutputs, Prediction, OUTPUTS};
@@ -35,6 +35,19 @@ use core::marker::PhantomData;
 pub trait Network {
     /// Head outputs of positions `first..` of one window (those of the newest epoch).
     fn forward(&mut self, blob: &Blob<'_>, window: &crate::learned::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError>;
+
+    /// [`Self::forward`] telling `probe` each layer's end where the network counts layers
+    /// (the integer one; the f32 one does not).
+    fn forward_probed(
+        &mut self,
+        blob: &Blob<'_>,
+        window: &crate::learned::window::WindowTensors,
+        first: usize,
+        out: &mut HeadOutputs,
+        _probe: &mut dyn LayerProbe,
+    ) -> Result<(), BlobError> {
+        self.forward(blob, window, first, out)
+    }
 }
 
 /// The f32 reference network.
@@ -76,6 +89,17 @@ impl<K> IntegerNetwork<K> {
 impl<K: IntKernels> Network for IntegerNetwork<K> {
     fn forward(&mut self, blob: &Blob<'_>, window: &crate::learned::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
         integer::forward_from_with::<K>(blob, window, first, &mut self.0, out)
+    }
+
+    fn forward_probed(
+        &mut self,
+        blob: &Blob<'_>,
+        window: &crate::learned::window::WindowTensors,
+        first: usize,
+        out: &mut HeadOutputs,
+        probe: &mut dyn LayerProbe,
+    ) -> Result<(), BlobError> {
+        integer::forward_probed::<K, dyn LayerProbe>(blob, window, first, &mut self.0, out, probe)
     }
 }
 
@@ -189,21 +213,43 @@ impl<N> Workspace<N> {
     }
 }
 
-/// Clock ticks charged to each [`Stage`].
+/// Clock ticks charged to each [`Stage`], and the model stage's to each layer of the integer
+/// network ([`LAYERS`]).
 struct Profile {
     clock: Option<fn() -> u64>,
     last_mark: u64,
     ticks: [u64; STAGES],
+    layer_ticks: [u64; LAYERS],
 }
 
 impl Profile {
+    /// The ticks since the last mark, and a new mark (0 without a clock).
+    fn lap(&mut self) -> u64 {
+        let Some(clock) = self.clock else { return 0 };
+        let now = clock();
+        let lap = now.wrapping_sub(self.last_mark);
+        self.last_mark = now;
+        lap
+    }
+
     fn charge(&mut self, stage: Stage) {
-        if let Some(clock) = self.clock {
-            let now = clock();
-            if let Some(t) = self.ticks.get_mut(stage as usize) {
-                *t += now.wrapping_sub(self.last_mark);
-            }
-            self.last_mark = now;
+        let lap = self.lap();
+        if let Some(t) = self.ticks.get_mut(stage as usize) {
+            *t += lap;
+        }
+    }
+}
+
+/// Each layer is charged as it finishes, to itself and to the model stage (the lap restarts
+/// the stage's mark, so the stage's total stays the forward pass's time).
+impl LayerProbe for Profile {
+    fn layer_done(&mut self, layer: usize) {
+        let lap = self.lap();
+        if let Some(t) = self.layer_ticks.get_mut(layer) {
+            *t += lap;
+        }
+        if let Some(t) = self.ticks.get_mut(Stage::Model as usize) {
+            *t += lap;
         }
     }
 }
@@ -238,7 +284,7 @@ pub struct Engine<'a, N: Network> {
 impl<'a, N: Network> Engine<'a, N> {
     /// A fresh engine (no epoch seen, empty window, rule counts zero) working in `work`.
     pub fn new(blob: Blob<'a>, work: &'a mut Workspace<N>, config: EngineConfig) -> Self {
-        let mut engine = Engine { blob, work, config, profile: Profile { clock: None, last_mark: 0, ticks: [0; STAGES] } };
+        let mut engine = Engine { blob, work, config, profile: Profile { clock: None, last_mark: 0, ticks: [0; STAGES], layer_ticks: [0; LAYERS] } };
         engine.reset();
         engine
     }
@@ -257,6 +303,13 @@ impl<'a, N: Network> Engine<'a, N> {
     /// Clock ticks per [`Stage`] so far.
     pub fn stage_ticks(&self) -> [u64; STAGES] {
         self.profile.ticks
+    }
+
+    /// Clock ticks per layer of the integer network so far ([`LAYERS`]; zero for the f32
+    /// one): the model stage's ticks without those between the last layer and the stage's
+    /// end.
+    pub fn layer_ticks(&self) -> [u64; LAYERS] {
+        self.profile.layer_ticks
     }
 
     /// A fresh run: forgets every earlier epoch (clock repair, solver seed, tokenizer and its
@@ -314,7 +367,7 @@ impl<'a, N: Network> Engine<'a, N> {
             window.tensors_into(&self.blob.feature_stats(), tensors);
             self.profile.charge(Stage::Tokens);
             let newest = window.len() - taken;
-            network.forward(&self.blob, tensors, newest, head).map_err(EngineError::Blob)?;
+            network.forward_probed(&self.blob, tensors, newest, head, &mut self.profile).map_err(EngineError::Blob)?;
             self.profile.charge(Stage::Model);
         }
         // The epoch's network tokens are the last `taken` positions of the window, in order.

@@ -172,22 +172,63 @@ pub fn forward_from(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut In
     forward_from_with::<ReferenceKernels>(blob, t, first, s, out)
 }
 
+/// Layers of the integer forward pass as a [`LayerProbe`] counts them, in compute order: the
+/// embedding, each encoder block's attention and feed-forward, each decoder block's
+/// self-attention, cross-attention and feed-forward, the head.
+pub const LAYERS: usize = 2 + 2 * ENCODER_BLOCKS + 3 * DECODER_BLOCKS;
+
+/// Told the index (`0..LAYERS`, [`LAYERS`]' order) of each layer of the integer forward pass
+/// as it finishes: the firmware's per-layer profile. `()` ignores it.
+pub trait LayerProbe {
+    /// Layer `layer` is done.
+    fn layer_done(&mut self, layer: usize);
+}
+
+impl LayerProbe for () {
+    fn layer_done(&mut self, _layer: usize) {}
+}
+
 /// [`forward_from`] on the integer kernels `K` (the same outputs for any kernels that equal
 /// the reference).
 pub fn forward_from_with<K: IntKernels>(blob: &Blob<'_>, t: &WindowTensors, first: usize, s: &mut IntScratch, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    forward_probed::<K, ()>(blob, t, first, s, out, &mut ())
+}
+
+/// [`forward_from_with`] telling `probe` each layer's end.
+pub fn forward_probed<K: IntKernels, P: LayerProbe + ?Sized>(
+    blob: &Blob<'_>,
+    t: &WindowTensors,
+    first: usize,
+    s: &mut IntScratch,
+    out: &mut HeadOutputs,
+    probe: &mut P,
+) -> Result<(), BlobError> {
     let mut r = Readers { blob, floats: blob.f32_cursor(), ints: blob.int8_cursor(), linear: 0, attention: 0 };
     let len = t.len.min(WINDOW);
     embed(&mut r.floats, t, &mut s.embedded)?;
     s.x = s.embedded;
+    let mut layer = 0;
+    let mut done = |probe: &mut P| {
+        probe.layer_done(layer);
+        layer += 1;
+    };
+    done(probe);
     for _ in 0..ENCODER_BLOCKS {
         attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.kv)?;
+        done(probe);
         feed_forward_block::<K>(&mut r, &mut s.x, 0..len)?;
+        done(probe);
     }
     for block in 0..DECODER_BLOCKS {
         let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
         attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.kv)?;
+        done(probe);
         attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.kv)?;
+        done(probe);
         feed_forward_block::<K>(&mut r, &mut s.embedded, rows)?;
+        done(probe);
     }
-    head(&mut r.floats, &s.embedded, first.min(len)..len, out)
+    head(&mut r.floats, &s.embedded, first.min(len)..len, out)?;
+    done(probe);
+    Ok(())
 }
