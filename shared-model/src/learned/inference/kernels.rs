@@ -46,7 +46,8 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     if x.is_nan() || x <= -87.0 {
         return 0.0;
     }
-    let t = x.min(0.0) * core::f32::consts::LOG2_E;
+    // min(x, 0) as libm's fminf gives it (0 for −0), without its call on the MCU.
+    let t = (if x < 0.0 { x } else { 0.0 }) * core::f32::consts::LOG2_E;
     let truncated = t as i32;
     let k = if truncated as f32 > t { truncated - 1 } else { truncated };
     let y = (t - k as f32) * core::f32::consts::LN_2;
