@@ -248,7 +248,7 @@ struct GeometryAt {
 /// by micrometres. So a delay kept over 1 m is within about 1 mm of the exact one, far below
 /// the models' own error (Klobuchar removes about half of the ionosphere: decimetres to
 /// metres).
-const ATMOSPHERE_REUSE_M: f64 = 1.0;
+pub const ATMOSPHERE_REUSE_M: f64 = 1.0;
 
 /// How often one fit recomputes its delays where it converged and runs again ([`converge`]):
 /// the bound ends an alternation that a discontinuity of the models (the troposphere's
@@ -262,8 +262,8 @@ impl GeometryAt {
 
     /// The geometry of each measurement of `p` at `state`: the same values, bit for bit, as
     /// computing it afresh, except the UD delays, which are those of the first state with a
-    /// site since the last [`Self::settle`] (the iterates of one fit move by metres at most
-    /// once its position is known, which changes the delays by millimetres).
+    /// site since the last [`Self::settle`] ([`converge`] recomputes them where a fit ends
+    /// more than [`ATMOSPHERE_REUSE_M`] from there).
     fn of(&mut self, p: &Problem<'_>, state: &PosVec) -> &[Geometry] {
         self.with_site(p, state).1
     }

@@ -205,7 +205,7 @@ fn measurement(obs: &Observation, eph: &Ephemeris, state: &SatState) -> Measurem
 
 /// Single-differenced measurement: rover observation minus the base's observation of the same
 /// satellite (base epoch tagged `t_base`, surveyed position `base_pos`), base geometry removed.
-/// The base's satellite state comes from the rover's ([`transmission_near`]: the two signals
+/// The base's satellite state comes from the rover's (`transmission_near`: the two signals
 /// left the satellite within the receivers' clock offsets of each other).
 pub fn single_differenced(
     rover: &Observation,
