@@ -15,6 +15,7 @@ use host_gnss::split::{Block, Split, SplitName};
 use shared_model::engine::{Engine, EngineConfig, F32Network, IntegerNetwork, Network, Workspace};
 use shared_model::gnss::clock_jump::MILLISECOND_RANGE;
 use shared_model::learned::inference::blob::{Blob, BlobError};
+use shared_model::learned::inference::integer::LayerProbe;
 use shared_model::learned::inference::{HeadOutputs, OUTPUTS};
 use shared_model::learned::tokens::Token;
 use shared_model::learned::window::{WindowTensors, WINDOW};
@@ -152,7 +153,7 @@ fn the_stream_engine_gives_the_host_runs_epochs_fixes_and_tokens() {
 struct ZeroNetwork;
 
 impl Network for ZeroNetwork {
-    fn forward(&mut self, _: &Blob<'_>, _: &WindowTensors, _: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    fn forward(&mut self, _: &Blob<'_>, _: &WindowTensors, _: usize, out: &mut HeadOutputs, _: &mut dyn LayerProbe) -> Result<(), BlobError> {
         *out = [[0.0; OUTPUTS]; WINDOW];
         Ok(())
     }

@@ -33,21 +33,10 @@ use core::marker::PhantomData;
 
 /// A forward pass with its working memory.
 pub trait Network {
-    /// Head outputs of positions `first..` of one window (those of the newest epoch).
-    fn forward(&mut self, blob: &Blob<'_>, window: &crate::learned::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError>;
-
-    /// [`Self::forward`] telling `probe` each layer's end where the network counts layers
-    /// (the integer one; the f32 one does not).
-    fn forward_probed(
-        &mut self,
-        blob: &Blob<'_>,
-        window: &crate::learned::window::WindowTensors,
-        first: usize,
-        out: &mut HeadOutputs,
-        _probe: &mut dyn LayerProbe,
-    ) -> Result<(), BlobError> {
-        self.forward(blob, window, first, out)
-    }
+    /// Head outputs of positions `first..` of one window (those of the newest epoch),
+    /// telling `probe` each layer's end where the network counts layers (the integer one,
+    /// [`integer::LAYERS`]; the f32 one does not).
+    fn forward(&mut self, blob: &Blob<'_>, window: &WindowTensors, first: usize, out: &mut HeadOutputs, probe: &mut dyn LayerProbe) -> Result<(), BlobError>;
 }
 
 /// The f32 reference network.
@@ -62,7 +51,7 @@ impl F32Network {
 }
 
 impl Network for F32Network {
-    fn forward(&mut self, blob: &Blob<'_>, window: &crate::learned::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
+    fn forward(&mut self, blob: &Blob<'_>, window: &WindowTensors, first: usize, out: &mut HeadOutputs, _probe: &mut dyn LayerProbe) -> Result<(), BlobError> {
         reference::forward_from(blob, window, first, &mut self.0, out)
     }
 }
@@ -87,18 +76,7 @@ impl<K> IntegerNetwork<K> {
 }
 
 impl<K: IntKernels> Network for IntegerNetwork<K> {
-    fn forward(&mut self, blob: &Blob<'_>, window: &crate::learned::window::WindowTensors, first: usize, out: &mut HeadOutputs) -> Result<(), BlobError> {
-        integer::forward_from_with::<K>(blob, window, first, &mut self.0, out)
-    }
-
-    fn forward_probed(
-        &mut self,
-        blob: &Blob<'_>,
-        window: &crate::learned::window::WindowTensors,
-        first: usize,
-        out: &mut HeadOutputs,
-        probe: &mut dyn LayerProbe,
-    ) -> Result<(), BlobError> {
+    fn forward(&mut self, blob: &Blob<'_>, window: &WindowTensors, first: usize, out: &mut HeadOutputs, probe: &mut dyn LayerProbe) -> Result<(), BlobError> {
         integer::forward_probed::<K, dyn LayerProbe>(blob, window, first, &mut self.0, out, probe)
     }
 }
@@ -367,7 +345,7 @@ impl<'a, N: Network> Engine<'a, N> {
             window.tensors_into(&self.blob.feature_stats(), tensors);
             self.profile.charge(Stage::Tokens);
             let newest = window.len() - taken;
-            network.forward_probed(&self.blob, tensors, newest, head, &mut self.profile).map_err(EngineError::Blob)?;
+            network.forward(&self.blob, tensors, newest, head, &mut self.profile).map_err(EngineError::Blob)?;
             self.profile.charge(Stage::Model);
         }
         // The epoch's network tokens are the last `taken` positions of the window, in order.
