@@ -1,7 +1,7 @@
-//! Puts the board's memory layout on the linker search path as memory.x for cortex-m-rt's
-//! link.x: memory.x (STM32F405 / QEMU netduinoplus2) by default, memory-mps2.x with the
-//! `board-mps2` feature (QEMU mps2-an386); with `rtt` (the board build) also ccm.x, which puts
-//! the reception ring in the core-coupled RAM. Widens the integer linears' int8 weights of
+//! Puts the memory layout on the linker search path as memory.x for cortex-m-rt's link.x:
+//! memory-netduino.x (QEMU netduinoplus2) by default, memory-mps2.x with the `board-mps2`
+//! feature (QEMU mps2-an386), memory.x (the STM32F405 board) with `rtt`; and ccm.x, which puts
+//! the `.ccmram` sections in the core-coupled RAM (or the QEMU layouts' stand-in). Widens the integer linears' int8 weights of
 //! model.dleb to int16 for the DSP kernel (`src/model.rs`): `wide_weights.bin` (every
 //! linear's weights in compute order, little-endian int16) and `wide_index.rs` (where each
 //! linear's weights lie in the blob and in that table).
@@ -10,17 +10,20 @@ use std::{env, fs, path::PathBuf};
 
 fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").unwrap_or_default());
-    let layout: &[u8] = if env::var_os("CARGO_FEATURE_BOARD_MPS2").is_some() { include_bytes!("memory-mps2.x") } else { include_bytes!("memory.x") };
-    if fs::write(out.join("memory.x"), layout).is_ok() {
-        println!("cargo:rustc-link-search={}", out.display());
+    let layout: &[u8] = if env::var_os("CARGO_FEATURE_BOARD_MPS2").is_some() {
+        include_bytes!("memory-mps2.x")
+    } else if env::var_os("CARGO_FEATURE_RTT").is_some() {
+        include_bytes!("memory.x")
+    } else {
+        include_bytes!("memory-netduino.x")
+    };
+    fs::write(out.join("memory.x"), layout).expect("OUT_DIR is writable");
+    fs::write(out.join("ccm.x"), include_bytes!("ccm.x")).expect("OUT_DIR is writable");
+    println!("cargo:rustc-link-search={}", out.display());
+    println!("cargo:rustc-link-arg=-Tccm.x");
+    for layout in ["ccm.x", "memory.x", "memory-netduino.x", "memory-mps2.x"] {
+        println!("cargo:rerun-if-changed={layout}");
     }
-    // The board build's reception ring in the CCM (ccm.x).
-    if env::var_os("CARGO_FEATURE_RTT").is_some() && fs::write(out.join("ccm.x"), include_bytes!("ccm.x")).is_ok() {
-        println!("cargo:rustc-link-arg=-Tccm.x");
-    }
-    println!("cargo:rerun-if-changed=ccm.x");
-    println!("cargo:rerun-if-changed=memory.x");
-    println!("cargo:rerun-if-changed=memory-mps2.x");
     println!("cargo:rerun-if-changed=model.dleb");
     let bytes = fs::read("model.dleb").expect("firmware/model.dleb (dlepvt export) is readable");
     let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("firmware/model.dleb is refused: {e}"));

@@ -1,5 +1,6 @@
-/* STM32F405RG: 1 MiB flash, 128 KiB SRAM, 64 KiB core-coupled RAM (CCM: used only by the
-   board build, `rtt`, through ccm.x; QEMU's netduinoplus2 does not model it). */
+/* STM32F405RG, the board build (`rtt`): 1 MiB flash, 128 KiB SRAM, 64 KiB core-coupled RAM
+   (CCM: the stream state and the reception ring, through ccm.x). The QEMU builds link
+   memory-netduino.x or memory-mps2.x. */
 MEMORY
 {
   FLASH  : ORIGIN = 0x08000000, LENGTH = 1024K

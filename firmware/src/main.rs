@@ -33,6 +33,7 @@ mod model;
 mod serial;
 mod stack;
 
+use core::mem::MaybeUninit;
 use cortex_m_rt::entry;
 use defmt::{error, println};
 #[cfg(feature = "rtt")]
@@ -44,9 +45,18 @@ use shared_model::engine::stream::StreamState;
 use shared_model::engine::{Engine, EngineConfig, IntegerNetwork, Workspace};
 use shared_model::learned::inference::blob::Blob;
 
-/// The engine's working memory and the stream decoders, built at compile time (no stack copy).
+/// The engine's working memory, built at compile time (no stack copy).
 static mut WORKSPACE: Workspace<IntegerNetwork<DspDot>> = Workspace::new(IntegerNetwork::with_kernel());
-static mut STREAMS: StreamState = StreamState::new();
+/// The stream state (the decoders' rings and digests, ephemerides, base epochs) in the
+/// core-coupled RAM (ccm.x), which the runtime neither loads nor zeroes: written at boot by [`statics`].
+#[link_section = ".ccmram.streams"]
+static mut STREAMS: MaybeUninit<StreamState> = MaybeUninit::uninit();
+
+/// The engine's working memory and a fresh stream state. Call once, from `main` only.
+fn statics() -> (&'static mut Workspace<IntegerNetwork<DspDot>>, &'static mut StreamState) {
+    // SAFETY: called once, from `main` only: these are the only references to the statics.
+    unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), (*core::ptr::addr_of_mut!(STREAMS)).write(StreamState::new())) }
+}
 
 fn self_test() -> bool {
     match shared_model::gnss::selftest::reference_state() {
@@ -146,8 +156,7 @@ fn run_streams() -> bool {
     announce(if clocks.pll { "DLE-PVT co-processor ready, core 168 MHz (PLL)" } else { "DLE-PVT co-processor ready, core 16 MHz HSI (no PLL lock)" });
     let mut rover = serial::SerialIn { usart: serial::USART1, ring: &serial::ROVER_RING };
     configure_receiver(&mut rover, clocks.core_hz);
-    // SAFETY: called once, from `main` only: these are the only references to the statics.
-    let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
+    let (work, streams) = statics();
     let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
     // After every epoch: the status LED (toggled by a fix, lit without one); every
@@ -192,8 +201,7 @@ fn run_streams() -> bool {
         return false;
     };
     let Some(blob) = weights() else { return false };
-    // SAFETY: called once, from `main` only: these are the only references to the statics.
-    let (work, streams) = unsafe { (&mut *core::ptr::addr_of_mut!(WORKSPACE), &mut *core::ptr::addr_of_mut!(STREAMS)) };
+    let (work, streams) = statics();
     let mut engine = Engine::new(blob, work, EngineConfig::device());
     engine.set_clock(clock::now);
     match shared_model::engine::stream::run(streams, &mut rover, base.as_mut(), &mut engine, &mut out) {

@@ -192,8 +192,8 @@ pub fn mutate_text(text: &[u8], other: &[u8], rng: &mut Rng) -> Vec<u8> {
 
 /// The frames `decoder` finds in `bytes`, which must be the same whether the bytes come in
 /// chunks of random sizes (as a serial line delivers them) or all at once.
-fn chunking_independent_frames<P: shared_model::wire::framing::Protocol, const N: usize, const C: usize>(
-    decoder: &mut shared_model::wire::framing::FrameDecoder<P, N, C>,
+fn chunking_independent_frames<P: shared_model::wire::framing::Protocol, const N: usize>(
+    decoder: &mut shared_model::wire::framing::FrameDecoder<P, N>,
     bytes: &[u8],
     rng: &mut Rng,
 ) -> Result<Vec<Vec<u8>>, String> {

@@ -3,18 +3,18 @@
 
 use anyhow::Context;
 use host_gnss::scenario::load_scenario;
-use shared_model::engine::stream::{RoverDecoder, BASE_BUFFER, BASE_CHECKPOINTS, ROVER_BUFFER, ROVER_CHECKPOINTS};
+use shared_model::engine::stream::{RoverDecoder, BASE_BUFFER, ROVER_BUFFER};
 use shared_model::wire::framing::{FrameDecoder, Protocol};
 use shared_model::wire::{rtcm::Rtcm3, ubx::Ubx};
 use std::path::Path;
 use std::time::Instant;
 
-/// Frames found in `bytes` by a fresh `FrameDecoder<P, N, C>` fed 256-byte chunks (the stream
+/// Frames found in `bytes` by a fresh `FrameDecoder<P, N>` fed 256-byte chunks (the stream
 /// engine's reads), and the best decoding rate of `repeat` passes in MB/s.
-fn decode_rate<P: Protocol, const N: usize, const C: usize>(bytes: &[u8], repeat: usize) -> (u32, f64) {
+fn decode_rate<P: Protocol, const N: usize>(bytes: &[u8], repeat: usize) -> (u32, f64) {
     let mut best = (0, 0.0_f64);
     for _ in 0..repeat.max(1) {
-        let mut decoder = FrameDecoder::<P, N, C>::new();
+        let mut decoder = FrameDecoder::<P, N>::new();
         let t0 = Instant::now();
         for chunk in bytes.chunks(256) {
             let mut rest = chunk;
@@ -79,15 +79,15 @@ pub fn run(manifest: Option<&Path>, repeat: usize) -> anyhow::Result<()> {
     let fill = |stream: &[u8]| stream.iter().copied().cycle().take(1 << 20).collect::<Vec<u8>>();
     println!("| decoder input (1 MiB) | frames | MB/s | of clean |");
     println!("|---|---:|---:|---:|");
-    let clean_ubx = decode_rate::<Ubx, ROVER_BUFFER, ROVER_CHECKPOINTS>(&fill(&streams.rover), repeat);
-    let clean_rtcm = decode_rate::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&fill(&streams.base), repeat);
+    let clean_ubx = decode_rate::<Ubx, ROVER_BUFFER>(&fill(&streams.rover), repeat);
+    let clean_rtcm = decode_rate::<Rtcm3, BASE_BUFFER>(&fill(&streams.base), repeat);
     println!("| UBX, replayed rover stream | {} | {:.2} | |", clean_ubx.0, clean_ubx.1);
     println!("| RTCM 3, replayed base stream (MSM7) | {} | {:.2} | |", clean_rtcm.0, clean_rtcm.1);
     for (name, file, bytes) in adversarial_inputs() {
         let ((frames, rate), clean) = if file.ends_with(".ubx") {
-            (decode_rate::<Ubx, ROVER_BUFFER, ROVER_CHECKPOINTS>(&bytes, repeat), clean_ubx.1)
+            (decode_rate::<Ubx, ROVER_BUFFER>(&bytes, repeat), clean_ubx.1)
         } else {
-            (decode_rate::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&bytes, repeat), clean_rtcm.1)
+            (decode_rate::<Rtcm3, BASE_BUFFER>(&bytes, repeat), clean_rtcm.1)
         };
         println!("| {name} | {frames} | {rate:.2} | {:.1} % |", 100.0 * rate / clean);
     }

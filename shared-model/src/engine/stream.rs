@@ -32,21 +32,15 @@ use crate::wire::ubx::{self, Frame};
 use embedded_io::{Read, Write};
 
 /// Rover decoder ring (a RAWX frame of 64 measurements is 2 072 bytes; the decoder takes frames
-/// of up to 4 016: the ring less five 16-byte checkpoint strides).
+/// of up to 4 032: the ring less 64 bytes), with a 2-byte digest before each of its bytes.
 pub const ROVER_BUFFER: usize = 4096;
-/// Checkpoints of the rover decoder: one every 16 bytes (512 bytes of digests; one every 8
-/// bytes measured 8 % more instructions a byte on clean streams for 9 % fewer on the densest
-/// frame starts, and 512 bytes more RAM).
-pub const ROVER_CHECKPOINTS: usize = ROVER_BUFFER / 16;
 /// Base decoder ring (one RTCM frame is at most 1 029 bytes; the decoder takes frames of up
-/// to 1 240: the ring less five 8-byte checkpoint strides).
-pub const BASE_BUFFER: usize = 1280;
-/// Checkpoints of the base decoder: one every 8 bytes (640 bytes of digests).
-pub const BASE_CHECKPOINTS: usize = BASE_BUFFER / 8;
+/// to 1 216: the ring less 64 bytes), with a 4-byte digest before each of its bytes.
+pub const BASE_BUFFER: usize = 2048;
 /// The engine's rover (UBX) decoder.
-pub type RoverDecoder = ubx::FrameDecoder<ROVER_BUFFER, ROVER_CHECKPOINTS>;
+pub type RoverDecoder = ubx::FrameDecoder<ROVER_BUFFER>;
 /// The engine's base (RTCM 3) decoder.
-pub type BaseDecoder = rtcm::FrameDecoder<BASE_BUFFER, BASE_CHECKPOINTS>;
+pub type BaseDecoder = rtcm::FrameDecoder<BASE_BUFFER>;
 pub use crate::engine::driver::MAX_BASE_AGE_S;
 
 /// The decoders, the rover's current epoch and the base state of a run (about 40 KiB:
@@ -126,11 +120,7 @@ pub enum StreamError {
 
 /// Reads `input` straight into `decoder`'s ring, and tells it when the input has ended;
 /// `Ok(false)` once it has been told (`ended`).
-fn feed<R: Read, P: Protocol, const N: usize, const C: usize>(
-    input: &mut R,
-    decoder: &mut FrameDecoder<P, N, C>,
-    ended: &mut bool,
-) -> Result<bool, StreamError> {
+fn feed<R: Read, P: Protocol, const N: usize>(input: &mut R, decoder: &mut FrameDecoder<P, N>, ended: &mut bool) -> Result<bool, StreamError> {
     if *ended {
         return Ok(false);
     }
@@ -298,10 +288,10 @@ pub fn run_reporting<R: Read, B: Read, W: Write, N: Network>(
 }
 
 /// `summary` with the decoders' and the base state's counters.
-fn counters<P: Protocol, Q: Protocol, const N: usize, const M: usize, const C: usize, const D: usize>(
+fn counters<P: Protocol, Q: Protocol, const N: usize, const M: usize>(
     summary: &StreamSummary,
-    rover: &FrameDecoder<P, N, C>,
-    base: &FrameDecoder<Q, M, D>,
+    rover: &FrameDecoder<P, N>,
+    base: &FrameDecoder<Q, M>,
     state: &BaseState,
 ) -> StreamSummary {
     StreamSummary {

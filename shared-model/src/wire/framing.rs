@@ -9,18 +9,13 @@
 //! Time is linear in the input, whatever the bytes. The buffer is a ring, so bytes never move
 //! while candidate frame starts fail (only a verified frame that wraps past the ring's end is
 //! rotated to the front, once per frame, and few undecoded bytes move to the front before they
-//! would wrap). Each candidate costs at most two strides of digest steps however long the
-//! frame it announces, because the protocols' checksums over a byte range follow from the
-//! stream's running checksum state (its digest) at the range's two ends, and the decoder keeps
-//! that digest at the start of every stride of its ring (`C` checkpoints, a stride `N / C`
-//! bytes rounded up to a power of two); moving on from a failed candidate costs no digest work
-//! at all. The candidates of one call are tried in one pass over the ring.
+//! would wrap). Each candidate costs a few steps however long the frame it announces, because
+//! the protocols' checksums over a byte range follow from the stream's running checksum state
+//! (its digest) at the range's two ends, and the decoder keeps that digest before every byte
+//! of its ring, computed once as the byte arrives; moving on from a failed candidate costs no
+//! digest work at all. The candidates of one call are tried in one pass over the ring.
 
 use core::marker::PhantomData;
-
-/// Running digests a decoder keeps over its ring unless told otherwise (one every `N / C`
-/// bytes, rounded up to a power of two).
-pub const CHECKPOINTS: usize = 256;
 
 /// A framed protocol whose checksum over any byte range follows from the running digest of the
 /// stream before the range's first and after its last byte.
@@ -33,15 +28,8 @@ pub trait Protocol {
     type Digest: Copy;
     /// The digest of the empty stream.
     const EMPTY: Self::Digest;
-    /// The digest after `bytes` more.
-    fn advance(digest: Self::Digest, bytes: &[u8]) -> Self::Digest;
-    /// The digest before `bytes`, from the digest after them (the inverse of
-    /// [`Self::advance`]: `retreat(advance(d, bytes), bytes) == Some(d)`), for a protocol
-    /// whose step back costs about what a step on does; `None` (the default) where it would
-    /// cost more, and digests are only taken forward.
-    fn retreat(_digest: Self::Digest, _bytes: &[u8]) -> Option<Self::Digest> {
-        None
-    }
+    /// The digest after one more byte.
+    fn step(digest: Self::Digest, byte: u8) -> Self::Digest;
     /// Whole frame length (checksum included) from its first [`Self::HEADER`] bytes; 0 for
     /// a header that cannot start a frame.
     fn frame_len(header: &[u8]) -> usize;
@@ -72,58 +60,53 @@ pub struct DecoderStats {
     pub skipped_bytes: u32,
 }
 
-/// Streaming decoder of protocol `P` with an `N`-byte ring and `C` checkpoint digests.
+/// Streaming decoder of protocol `P` with an `N`-byte ring and a digest before each ring byte.
 #[derive(Debug)]
-pub struct FrameDecoder<P: Protocol, const N: usize, const C: usize = CHECKPOINTS> {
+pub struct FrameDecoder<P: Protocol, const N: usize> {
     ring: [u8; N],
     /// Ring index of the first undecoded byte.
     start: usize,
-    /// Undecoded bytes, from `start` on (wrapping at `N`); at most [`Self::CAPACITY`].
+    /// Undecoded bytes, from `start` on (wrapping at `N`); at most `N`.
     len: usize,
     /// The running digest after the last byte pushed.
     end_digest: P::Digest,
     /// Bytes of a frame already handed out (from `start`), dropped at the next call.
     consumed: usize,
-    /// `checkpoints[j]`: the running digest before the byte at ring index `j * STRIDE`, written
-    /// when that byte is; meaningful while that byte is undecoded or in the first undecoded
-    /// byte's stride.
-    checkpoints: [P::Digest; C],
+    /// `digests[j]`: the running digest before the byte at ring index `j`, written when that
+    /// byte is; meaningful while that byte is undecoded.
+    digests: [P::Digest; N],
     /// Whether the stream has ended ([`Self::finish`]).
     ended: bool,
     stats: DecoderStats,
     protocol: PhantomData<P>,
 }
 
-impl<P: Protocol, const N: usize, const C: usize> Default for FrameDecoder<P, N, C> {
+impl<P: Protocol, const N: usize> Default for FrameDecoder<P, N> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
-    /// Ring bytes between two checkpoints, a power of two (strides never wrap: `N` is a
-    /// multiple).
-    pub const STRIDE: usize = N.div_ceil(C).next_power_of_two();
-    /// The most undecoded bytes held: the bytes of the first undecoded byte's stride are never
-    /// overwritten.
-    const CAPACITY: usize = N - Self::STRIDE;
+impl<P: Protocol, const N: usize> FrameDecoder<P, N> {
+    /// Ring bytes beyond the longest frame: a sixteenth of the ring, at most 64, so that frame
+    /// starts announcing the longest frame are verified several at a time, not one per
+    /// [`Self::push`].
+    const SLACK: usize = if N / 16 < 64 { N / 16 } else { 64 };
     /// The longest frame decoded (checksum included); longer ones are skipped as oversize. A
-    /// frame this long lies whole in the ring once rotated to its first stride, and four
-    /// strides more than it fit, so that frame starts announcing the longest frame are
-    /// verified several at a time, not one per [`Self::push`].
-    pub const MAX_FRAME: usize = Self::CAPACITY - 4 * Self::STRIDE;
+    /// frame this long lies whole in the ring once rotated to its front.
+    pub const MAX_FRAME: usize = N - Self::SLACK;
 
-    /// An empty decoder (`const`, for a firmware `static`). `N` must be a multiple of
-    /// [`Self::STRIDE`] and hold a frame header besides five strides (checked at compile time).
+    /// An empty decoder (`const`, for a firmware `static`). `N` must be at least 64 bytes
+    /// (checked at compile time).
     pub const fn new() -> Self {
-        const { assert!(N.is_multiple_of(Self::STRIDE) && N > 5 * Self::STRIDE + P::HEADER && P::HEADER <= 8) };
+        const { assert!(N >= 64 && P::HEADER <= 8) };
         FrameDecoder {
             ring: [0; N],
             start: 0,
             len: 0,
             consumed: 0,
             end_digest: P::EMPTY,
-            checkpoints: [P::EMPTY; C],
+            digests: [P::EMPTY; N],
             ended: false,
             stats: DecoderStats { frames: 0, bad_checksum: 0, oversize: 0, truncated: 0, skipped_bytes: 0 },
             protocol: PhantomData,
@@ -172,31 +155,14 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
     }
 
     /// The running digest before the undecoded byte `offset` (`offset ≤ len`, at ring index
-    /// `i < 2 N` unwrapped), from the checkpoint of the byte's stride (fewer than `STRIDE`
-    /// steps) or, for a protocol that steps back ([`Protocol::retreat`]) and a byte in the
-    /// stride's second half, back from the next stride's checkpoint (or the end digest) where
-    /// that one is written.
+    /// `i < 2 N` unwrapped).
     #[inline(always)]
     fn digest_at(&self, offset: usize, i: usize) -> P::Digest {
         if offset >= self.len {
-            return self.end_digest;
+            self.end_digest
+        } else {
+            self.digests.get(Self::wrap(i)).copied().unwrap_or(P::EMPTY)
         }
-        let i = Self::wrap(i);
-        let into = i % Self::STRIDE;
-        let base = i - into;
-        let ahead = Self::STRIDE - into;
-        if into > ahead && offset + ahead <= self.len {
-            let after = if offset + ahead == self.len {
-                self.end_digest
-            } else {
-                let next = base + Self::STRIDE;
-                self.checkpoints.get(if next == N { 0 } else { next / Self::STRIDE }).copied().unwrap_or(P::EMPTY)
-            };
-            if let Some(d) = P::retreat(after, self.ring.get(i..base + Self::STRIDE).unwrap_or(&[])) {
-                return d;
-            }
-        }
-        P::advance(self.checkpoints.get(base / Self::STRIDE).copied().unwrap_or(P::EMPTY), self.ring.get(base..i).unwrap_or(&[]))
     }
 
     /// Moves the first undecoded byte `k` bytes on.
@@ -214,7 +180,7 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
         self.skip(consumed);
         self.move_to_front_before_wrapping();
         let at = self.index(self.len);
-        let room = (Self::CAPACITY - self.len).min(N - at);
+        let room = (N - self.len).min(N - at);
         self.ring.get_mut(at..at + room).unwrap_or(&mut [])
     }
 
@@ -222,26 +188,14 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
     /// the next bytes of the stream.
     pub fn commit(&mut self, n: usize) {
         let at = self.index(self.len);
-        let end = at + n.min(Self::CAPACITY - self.len).min(N - at);
+        let end = at + n.min(N - self.len).min(N - at);
         self.len += end - at;
-        // The digests: to the end of the stride the bytes begin in, over the whole strides (a
-        // checkpoint before each), then into the stride they end in.
         let mut d = self.end_digest;
-        let first_full = at.next_multiple_of(Self::STRIDE).min(end);
-        d = P::advance(d, self.ring.get(at..first_full).unwrap_or(&[]));
-        let last_full = end - end % Self::STRIDE;
-        if first_full < last_full {
-            let strides = self.ring.get(first_full..last_full).unwrap_or(&[]).chunks_exact(Self::STRIDE);
-            for (stride, c) in strides.zip(self.checkpoints.iter_mut().skip(first_full / Self::STRIDE)) {
-                *c = d;
-                d = P::advance(d, stride);
+        if let (Some(bytes), Some(digests)) = (self.ring.get(at..end), self.digests.get_mut(at..end)) {
+            for (&byte, slot) in bytes.iter().zip(digests) {
+                *slot = d;
+                d = P::step(d, byte);
             }
-        }
-        if last_full >= first_full && last_full < end {
-            if let Some(c) = self.checkpoints.get_mut(last_full / Self::STRIDE) {
-                *c = d;
-            }
-            d = P::advance(d, self.ring.get(last_full..end).unwrap_or(&[]));
         }
         self.end_digest = d;
     }
@@ -267,16 +221,15 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
 
     /// Keeps frames contiguous in the common case: when fewer than a quarter of the ring is
     /// left before its end and the undecoded bytes (not wrapped) are at most half the ring,
-    /// they move to the front (from their stride's start, the checkpoints along).
+    /// they move to the front (their digests along).
     fn move_to_front_before_wrapping(&mut self) {
         let end = self.start + self.len;
         if end > N || N - end >= N / 4 || self.len > N / 2 {
             return;
         }
-        let base = self.start - self.start % Self::STRIDE;
-        self.ring.copy_within(base..end, 0);
-        self.checkpoints.copy_within(base / Self::STRIDE..end.div_ceil(Self::STRIDE), 0);
-        self.start -= base;
+        self.ring.copy_within(self.start..end, 0);
+        self.digests.copy_within(self.start..end, 0);
+        self.start = 0;
     }
 
     /// Decodes the whole of a finished input `bytes` (pushed, every frame handed to `frame`,
@@ -344,9 +297,8 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
     }
 
     /// Whether the checksum of the frame of `total` bytes at undecoded byte `offset` (ring
-    /// index `i`) holds. Out of line: inlined, the two digests' loops crowd the search's
-    /// registers.
-    #[inline(never)]
+    /// index `i`) holds.
+    #[inline(always)]
     fn checksum_holds(&self, offset: usize, i: usize, total: usize) -> bool {
         let (start, end) = (self.digest_at(offset + P::CHECKED_FROM, i + P::CHECKED_FROM), self.digest_at(offset + total - P::TRAILER, i + total - P::TRAILER));
         P::verify(total, start, end, [self.ring_at(i + total - 2), self.ring_at(i + total - 1)])
@@ -395,15 +347,12 @@ impl<P: Protocol, const N: usize, const C: usize> FrameDecoder<P, N, C> {
         found
     }
 
-    /// Rotates the ring so that the stride of the first undecoded byte comes first (the
-    /// checkpoints along), making the next [`Self::MAX_FRAME`] bytes contiguous.
+    /// Rotates the ring so that the first undecoded byte comes first (the digests along),
+    /// making the undecoded bytes contiguous.
     fn rotate_to_front(&mut self) {
-        let base = self.start - self.start % Self::STRIDE;
-        self.ring.rotate_left(base);
-        if let Some(used) = self.checkpoints.get_mut(..N / Self::STRIDE) {
-            used.rotate_left(base / Self::STRIDE);
-        }
-        self.start -= base;
+        self.ring.rotate_left(self.start);
+        self.digests.rotate_left(self.start);
+        self.start = 0;
     }
 
     /// The next verified whole frame in the buffer (sync to checksum), if one is there.
@@ -456,7 +405,7 @@ enum Candidate {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::stream::{BaseDecoder, RoverDecoder, BASE_BUFFER, BASE_CHECKPOINTS, ROVER_BUFFER, ROVER_CHECKPOINTS};
+    use crate::engine::stream::{BaseDecoder, RoverDecoder, BASE_BUFFER, ROVER_BUFFER};
     use crate::wire::rtcm::{crc24q, Rtcm3};
     use crate::wire::ubx::{checksum, Ubx};
     use proptest::prelude::*;
@@ -521,8 +470,8 @@ mod tests {
     }
 
     /// Every frame the decoder finds in `bytes` pushed in `chunk`-byte pieces, then finished.
-    fn decode<P: Protocol, const N: usize, const C: usize>(bytes: &[u8], chunk: usize) -> (Vec<Vec<u8>>, DecoderStats) {
-        let mut d = FrameDecoder::<P, N, C>::new();
+    fn decode<P: Protocol, const N: usize>(bytes: &[u8], chunk: usize) -> (Vec<Vec<u8>>, DecoderStats) {
+        let mut d = FrameDecoder::<P, N>::new();
         let mut out = Vec::new();
         for piece in bytes.chunks(chunk.max(1)) {
             let mut rest = piece;
@@ -548,22 +497,22 @@ mod tests {
         let frames: Vec<Vec<u8>> = (0..3u8).map(|k| ubx_frame(&[k; 40])).collect();
         let mut corrupt = ubx_frame(&[9; 40]);
         corrupt[4..6].copy_from_slice(&400u16.to_le_bytes());
-        let (found, stats) = decode::<Ubx, 1024, CHECKPOINTS>(&[corrupt, frames.concat()].concat(), 64);
+        let (found, stats) = decode::<Ubx, 1024>(&[corrupt, frames.concat()].concat(), 64);
         assert_eq!(found, frames);
         assert_eq!(stats.truncated, 1);
         let frames: Vec<Vec<u8>> = (0..3u8).map(|k| rtcm_frame(&[k; 40])).collect();
         let mut corrupt = rtcm_frame(&[9; 40]);
         corrupt[1] = 0x01; // 296 + 40 bytes announced
-        let (found, stats) = decode::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&[corrupt, frames.concat()].concat(), 64);
+        let (found, stats) = decode::<Rtcm3, BASE_BUFFER>(&[corrupt, frames.concat()].concat(), 64);
         assert_eq!(found, frames);
         assert_eq!(stats.truncated, 1);
     }
 
     #[test]
     fn adversarial_sync_runs_are_decoded_in_linear_time() {
-        // `D3 03 FF` repeated: a frame start every 3 bytes announcing 1029 bytes. Each start
-        // costs a bounded number of digest steps (counted through a protocol wrapper), not a
-        // CRC over 1029 bytes.
+        // `D3 03 FF` repeated: a frame start every 3 bytes announcing 1029 bytes. Each byte
+        // takes one digest step, as it arrives (counted through a protocol wrapper), however
+        // many frame starts fail: no start costs a CRC over 1029 bytes.
         use core::sync::atomic::{AtomicUsize, Ordering};
         static STEPS: AtomicUsize = AtomicUsize::new(0);
         struct Counted;
@@ -572,9 +521,9 @@ mod tests {
             const HEADER: usize = Rtcm3::HEADER;
             type Digest = u32;
             const EMPTY: u32 = 0;
-            fn advance(d: u32, bytes: &[u8]) -> u32 {
-                STEPS.fetch_add(bytes.len(), Ordering::Relaxed);
-                Rtcm3::advance(d, bytes)
+            fn step(d: u32, byte: u8) -> u32 {
+                STEPS.fetch_add(1, Ordering::Relaxed);
+                Rtcm3::step(d, byte)
             }
             fn frame_len(h: &[u8]) -> usize {
                 Rtcm3::frame_len(h)
@@ -586,11 +535,10 @@ mod tests {
             }
         }
         let attack: Vec<u8> = [0xD3, 0x03, 0xFF].iter().copied().cycle().take(300_000).collect();
-        let (found, stats) = decode::<Counted, BASE_BUFFER, BASE_CHECKPOINTS>(&attack, 256);
+        let (found, stats) = decode::<Counted, BASE_BUFFER>(&attack, 256);
         assert!(found.is_empty());
         assert!(stats.bad_checksum > 99_000);
-        let per_byte = STEPS.load(Ordering::Relaxed) as f64 / attack.len() as f64;
-        assert!(per_byte < 30.0, "{per_byte} digest steps per byte");
+        assert_eq!(STEPS.load(Ordering::Relaxed), attack.len());
     }
 
     proptest! {
@@ -626,15 +574,13 @@ mod tests {
                         stream[i] ^= x;
                     }
                 }
-                // Rings small enough that frames wrap and rotate (strides of 1 and 2 bytes), and
-                // the engine's, whose 8-byte strides take UBX digests back from the next
-                // checkpoint.
+                // Rings small enough that frames wrap and rotate, and the engine's.
                 if rtcm {
-                    prop_assert_eq!(decode::<Rtcm3, 512, CHECKPOINTS>(&stream, chunk), frames_by_definition::<Rtcm3>(&stream, FrameDecoder::<Rtcm3, 512>::MAX_FRAME, rtcm_checksum_holds));
-                    prop_assert_eq!(decode::<Rtcm3, BASE_BUFFER, BASE_CHECKPOINTS>(&stream, chunk), frames_by_definition::<Rtcm3>(&stream, BaseDecoder::MAX_FRAME, rtcm_checksum_holds));
+                    prop_assert_eq!(decode::<Rtcm3, 512>(&stream, chunk), frames_by_definition::<Rtcm3>(&stream, FrameDecoder::<Rtcm3, 512>::MAX_FRAME, rtcm_checksum_holds));
+                    prop_assert_eq!(decode::<Rtcm3, BASE_BUFFER>(&stream, chunk), frames_by_definition::<Rtcm3>(&stream, BaseDecoder::MAX_FRAME, rtcm_checksum_holds));
                 } else {
-                    prop_assert_eq!(decode::<Ubx, 200, CHECKPOINTS>(&stream, chunk), frames_by_definition::<Ubx>(&stream, FrameDecoder::<Ubx, 200>::MAX_FRAME, ubx_checksum_holds));
-                    prop_assert_eq!(decode::<Ubx, ROVER_BUFFER, ROVER_CHECKPOINTS>(&stream, chunk), frames_by_definition::<Ubx>(&stream, RoverDecoder::MAX_FRAME, ubx_checksum_holds));
+                    prop_assert_eq!(decode::<Ubx, 200>(&stream, chunk), frames_by_definition::<Ubx>(&stream, FrameDecoder::<Ubx, 200>::MAX_FRAME, ubx_checksum_holds));
+                    prop_assert_eq!(decode::<Ubx, ROVER_BUFFER>(&stream, chunk), frames_by_definition::<Ubx>(&stream, RoverDecoder::MAX_FRAME, ubx_checksum_holds));
                 }
             }
         }

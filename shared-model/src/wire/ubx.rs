@@ -47,25 +47,10 @@ impl Protocol for Ubx {
     /// The running Fletcher sums of the stream.
     type Digest = [u8; 2];
     const EMPTY: [u8; 2] = [0, 0];
-    /// The sums in 32-bit registers, reduced once at the end (exact: 256 divides 2^32).
     #[inline(always)]
-    fn advance([a, b]: [u8; 2], bytes: &[u8]) -> [u8; 2] {
-        let (mut a, mut b) = (u32::from(a), u32::from(b));
-        for &x in bytes {
-            a = a.wrapping_add(u32::from(x));
-            b = b.wrapping_add(a);
-        }
-        [a as u8, b as u8]
-    }
-    /// Byte by byte from the last: `b` loses the `a` after the byte, `a` the byte.
-    #[inline(always)]
-    fn retreat([a, b]: [u8; 2], bytes: &[u8]) -> Option<[u8; 2]> {
-        let (mut a, mut b) = (u32::from(a), u32::from(b));
-        for &x in bytes.iter().rev() {
-            b = b.wrapping_sub(a);
-            a = a.wrapping_sub(u32::from(x));
-        }
-        Some([a as u8, b as u8])
+    fn step([a, b]: [u8; 2], byte: u8) -> [u8; 2] {
+        let a = a.wrapping_add(byte);
+        [a, b.wrapping_add(a)]
     }
     const CHECKED_FROM: usize = 2;
     const TRAILER: usize = 2;
@@ -78,8 +63,8 @@ impl Protocol for Ubx {
     }
 }
 
-/// Streaming UBX frame decoder with an `N`-byte buffer and `C` checkpoints.
-pub type FrameDecoder<const N: usize, const C: usize = { framing::CHECKPOINTS }> = framing::FrameDecoder<Ubx, N, C>;
+/// Streaming UBX frame decoder with an `N`-byte buffer.
+pub type FrameDecoder<const N: usize> = framing::FrameDecoder<Ubx, N>;
 
 /// A verified frame: class, id and payload.
 #[derive(Debug, PartialEq, Eq)]

@@ -1,5 +1,6 @@
 //! Firmware size snapshot (rtic-style): the section sizes of the firmware ELF, summed into
-//! flash (vector table, code, read-only data, initialized data image), RAM data and bss, are
+//! flash (vector table, code, read-only data, initialized data image), RAM data and bss, and
+//! the core-coupled RAM's sections, are
 //! compared with `firmware/size-snapshot.txt`; growth past it fails until the snapshot is
 //! updated in the commit that explains it.
 
@@ -26,7 +27,7 @@ fn sections(elf: &[u8]) -> Result<BTreeMap<String, u64>, String> {
     Ok(out)
 }
 
-/// flash, data and bss of the firmware ELF.
+/// flash, data, bss and ccm of the firmware ELF.
 pub fn measure(elf: &Path) -> Result<BTreeMap<&'static str, u64>, String> {
     let bytes = std::fs::read(elf).map_err(|e| format!("{}: {e}", elf.display()))?;
     let s = sections(&bytes)?;
@@ -35,6 +36,7 @@ pub fn measure(elf: &Path) -> Result<BTreeMap<&'static str, u64>, String> {
         ("flash", get(".vector_table") + get(".text") + get(".rodata") + get(".data")),
         ("data", get(".data")),
         ("bss", get(".bss") + get(".uninit")),
+        ("ccm", get(".ccmram")),
     ]))
 }
 

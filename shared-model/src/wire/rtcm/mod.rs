@@ -174,8 +174,8 @@ impl Protocol for Rtcm3 {
     type Digest = u32;
     const EMPTY: u32 = 0;
     #[inline(always)]
-    fn advance(shifted: u32, bytes: &[u8]) -> u32 {
-        bytes.iter().fold(shifted, |s, &b| (s ^ CRC24Q_TABLE.get(((s >> 24) ^ u32::from(b)) as usize).copied().unwrap_or(0)) << 8)
+    fn step(shifted: u32, byte: u8) -> u32 {
+        (shifted ^ CRC24Q_TABLE.get(((shifted >> 24) ^ u32::from(byte)) as usize).copied().unwrap_or(0)) << 8
     }
     const CHECKED_FROM: usize = 0;
     const TRAILER: usize = 0;
@@ -190,9 +190,9 @@ impl Protocol for Rtcm3 {
     }
 }
 
-/// Streaming RTCM 3 frame decoder with an `N`-byte buffer (≥ [`MAX_FRAME`] for every frame)
-/// and `C` checkpoints.
-pub type FrameDecoder<const N: usize, const C: usize = { framing::CHECKPOINTS }> = framing::FrameDecoder<Rtcm3, N, C>;
+/// Streaming RTCM 3 frame decoder with an `N`-byte buffer (every frame, [`MAX_FRAME`] bytes,
+/// from `N` = 1 093 on: see [`framing::FrameDecoder::MAX_FRAME`]).
+pub type FrameDecoder<const N: usize> = framing::FrameDecoder<Rtcm3, N>;
 
 /// What a base frame carries.
 #[derive(Clone, Debug, PartialEq)]
