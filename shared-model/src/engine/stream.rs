@@ -35,7 +35,8 @@ use embedded_io::{Read, Write};
 /// of up to 4 032: the ring less 64 bytes), with a 2-byte digest before each of its bytes.
 pub const ROVER_BUFFER: usize = 4096;
 /// Base decoder ring (one RTCM frame is at most 1 029 bytes; the decoder takes frames of up
-/// to 1 216: the ring less 64 bytes), with a 4-byte digest before each of its bytes.
+/// to 1 984: the ring less 64 bytes; a power of two, so that ring indices wrap by a mask),
+/// with a 4-byte digest before each of its bytes.
 pub const BASE_BUFFER: usize = 2048;
 /// The engine's rover (UBX) decoder.
 pub type RoverDecoder = ubx::FrameDecoder<ROVER_BUFFER>;
