@@ -1,10 +1,10 @@
 //! Puts the memory layout on the linker search path as memory.x for cortex-m-rt's link.x:
 //! memory-netduino.x (QEMU netduinoplus2) by default, memory-mps2.x with the `board-mps2`
 //! feature (QEMU mps2-an386), memory.x (the STM32F405 board) with `rtt`; and ccm.x, which puts
-//! the `.ccmram` sections in the core-coupled RAM (or the QEMU layouts' stand-in). Widens the integer linears' int8 weights of
-//! model.dleb to int16 for the DSP kernel (`src/model.rs`): `wide_weights.bin` (every
-//! linear's weights in compute order, little-endian int16) and `wide_index.rs` (where each
-//! linear's weights lie in the blob and in that table).
+//! the `.ccmram` sections in the core-coupled RAM (or the QEMU layouts' stand-in). Widens the
+//! integer linears' int8 weights of model.dleb to int16 for the DSP kernel (`src/model.rs`):
+//! `wide_weights.bin` (every linear's weights in compute order, little-endian int16) and
+//! `wide_index.rs` (where each linear's weights lie in the blob and in that table).
 use shared_model::learned::inference::blob::{Blob, INT8_LINEARS};
 use std::{env, fs, path::PathBuf};
 

@@ -44,8 +44,8 @@ pub type RoverDecoder = ubx::FrameDecoder<ROVER_BUFFER>;
 pub type BaseDecoder = rtcm::FrameDecoder<BASE_BUFFER>;
 pub use crate::engine::driver::MAX_BASE_AGE_S;
 
-/// The decoders, the rover's current epoch and the base state of a run (about 40 KiB:
-/// firmware keeps it in a static).
+/// The decoders, the rover's current epoch and the base state of a run (about 52 KiB, 22 KiB of
+/// it the decoders' rings and digests: the firmware keeps it in a static in the CCM).
 #[derive(Debug)]
 pub struct StreamState {
     rover: RoverDecoder,
