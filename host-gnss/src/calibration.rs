@@ -1,13 +1,14 @@
 //! Is a fix's reported uncertainty honest? The horizontal error of each evaluated epoch
 //! against the fix's own formal covariance (east-north block at the truth): the share of
 //! epochs inside its 1σ and its 95 % error ellipse, per method and category, against the
-//! shares a calibrated Gaussian gives (39.3 % and 95 % in two dimensions); and the same with
-//! the covariance scaled by the fit's a-posteriori variance factor χ²/dof where it exceeds 1.
+//! shares a calibrated Gaussian gives (39.3 % and 95 % in two dimensions).
 //!
-//! A run's reported covariance is its formal covariance times the run's inflation factor for
-//! the fix's mode ([`Inflation`]), chosen on the validation split by
+//! A run's reported covariance is its formal covariance times the fit's a-posteriori variance
+//! factor (χ²/dof where it exceeds 1) times the run's inflation factor for the fix's mode
+//! ([`Inflation`], [`CovarianceScale`]), chosen on the validation split by
 //! [`inflation_for_95_everywhere`] (`dlepvt eval --on validation --calibrate-uncertainty`
-//! stores it in the run folder as [`UNCERTAINTY_FILE`]).
+//! stores it in the run folder as [`UNCERTAINTY_FILE`]). Files written before the a-posteriori
+//! factor was part of the rule keep their meaning: the factor alone.
 
 use crate::comparison::RunEvaluation;
 use crate::dle_run::{EpochFixes, ScenarioEval};
@@ -17,7 +18,7 @@ use crate::scenario::Category;
 use shared_model::fix::initial::Mode;
 use shared_model::fix::solver::Solution;
 use shared_model::gnss::geometry::{ecef_to_enu, ecef_to_geodetic};
-use shared_model::Vec3;
+use shared_model::{Mat3, Vec3};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -54,23 +55,20 @@ pub struct Coverage {
     pub inside_one_sigma: f64,
     /// Share inside the 95 % ellipse (calibrated: 0.95).
     pub inside_ninety_five: f64,
-    /// Share inside the 95 % ellipse of the covariance scaled by [`variance_factor`].
-    pub inside_ninety_five_scaled: f64,
     /// The factor on the covariance that would put 95 % of these epochs inside the 95 %
     /// ellipse: the 95th percentile of the squared distances over [`NINETY_FIVE`].
     pub inflation_for_95: f64,
 }
 
 impl Coverage {
-    /// The shares of the squared distances `d2`, each with its fit's variance factor.
-    pub fn of(d2: &[(f64, f64)]) -> Coverage {
-        let share = |inside: &dyn Fn(&(f64, f64)) -> bool| d2.iter().filter(|x| inside(x)).count() as f64 / d2.len().max(1) as f64;
+    /// The shares of the squared distances `d2`.
+    pub fn of(d2: &[f64]) -> Coverage {
+        let share = |quantile: f64| d2.iter().filter(|&&x| x <= quantile).count() as f64 / d2.len().max(1) as f64;
         Coverage {
             epochs: d2.len(),
-            inside_one_sigma: share(&|(x, _)| *x <= ONE_SIGMA),
-            inside_ninety_five: share(&|(x, _)| *x <= NINETY_FIVE),
-            inside_ninety_five_scaled: share(&|(x, factor)| *x <= NINETY_FIVE * factor),
-            inflation_for_95: percentile(&d2.iter().map(|x| x.0).collect::<Vec<_>>(), 95.0).map_or(f64::NAN, |q| q / NINETY_FIVE),
+            inside_one_sigma: share(ONE_SIGMA),
+            inside_ninety_five: share(NINETY_FIVE),
+            inflation_for_95: percentile(d2, 95.0).map_or(f64::NAN, |q| q / NINETY_FIVE),
         }
     }
 }
@@ -78,11 +76,44 @@ impl Coverage {
 /// The file in a run folder that holds the run's covariance inflation ([`Uncertainty`]).
 pub const UNCERTAINTY_FILE: &str = "uncertainty.json";
 
-/// The factor on the formal covariance of a run's DLE-PVT fixes, one per positioning mode:
+/// How a reported covariance follows from a fix's formal one: times `factor`, and where
+/// `a_posteriori` also times the fit's [`variance_factor`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CovarianceScale {
+    /// The constant factor.
+    pub factor: f64,
+    /// Whether the fit's a-posteriori variance factor multiplies it.
+    pub a_posteriori: bool,
+}
+
+impl CovarianceScale {
+    /// The formal covariance as it is.
+    pub const FORMAL: CovarianceScale = CovarianceScale { factor: 1.0, a_posteriori: false };
+
+    /// The whole factor on `fix`'s formal covariance.
+    pub fn of(&self, fix: &Solution) -> f64 {
+        self.factor * if self.a_posteriori { variance_factor(fix) } else { 1.0 }
+    }
+
+    /// `fix`'s reported covariance (ECEF, m²).
+    pub fn covariance(&self, fix: &Solution) -> Mat3 {
+        fix.pos_covariance * self.of(fix)
+    }
+}
+
+impl std::fmt::Display for CovarianceScale {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.2}{}", self.factor, if self.a_posteriori { " × χ²/dof" } else { "" })
+    }
+}
+
+/// The factor on the covariance of a run's DLE-PVT fixes, one per positioning mode:
 /// single-differenced fixes (with a base) and undifferenced ones are far apart in how much
-/// their formal covariance understates their errors. Stored as `{"single_differenced": …,
-/// "undifferenced": …}`; a single number (the files written before the modes were told
-/// apart) is read as that factor for both.
+/// their formal covariance understates their errors; with `a_posteriori`, the factor is on the
+/// formal covariance times each fit's [`variance_factor`]. Stored as `{"single_differenced": …,
+/// "undifferenced": …, "a_posteriori": …}`; without `a_posteriori` (the files written before
+/// it) the factor is on the formal covariance, and a single number (the files written before
+/// the modes were told apart) is read as that factor for both.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(from = "StoredInflation")]
 pub struct Inflation {
@@ -90,21 +121,28 @@ pub struct Inflation {
     pub single_differenced: f64,
     /// For undifferenced fixes.
     pub undifferenced: f64,
+    /// Whether each fit's a-posteriori variance factor multiplies the covariance too.
+    pub a_posteriori: bool,
 }
 
-/// The two forms an [`Inflation`] is read from.
+/// The forms an [`Inflation`] is read from.
 #[derive(serde::Deserialize)]
 #[serde(untagged)]
 enum StoredInflation {
     Both(f64),
-    PerMode { single_differenced: f64, undifferenced: f64 },
+    PerMode {
+        single_differenced: f64,
+        undifferenced: f64,
+        #[serde(default)]
+        a_posteriori: bool,
+    },
 }
 
 impl From<StoredInflation> for Inflation {
     fn from(stored: StoredInflation) -> Inflation {
         match stored {
             StoredInflation::Both(k) => Inflation::both(k),
-            StoredInflation::PerMode { single_differenced, undifferenced } => Inflation { single_differenced, undifferenced },
+            StoredInflation::PerMode { single_differenced, undifferenced, a_posteriori } => Inflation { single_differenced, undifferenced, a_posteriori },
         }
     }
 }
@@ -113,27 +151,32 @@ impl Inflation {
     /// The formal covariance as it is.
     pub const NONE: Inflation = Inflation::both(1.0);
 
-    /// The factor `k` in both modes.
+    /// The factor `k` on the formal covariance in both modes.
     pub const fn both(k: f64) -> Inflation {
-        Inflation { single_differenced: k, undifferenced: k }
+        Inflation { single_differenced: k, undifferenced: k, a_posteriori: false }
     }
 
-    /// The factor for a fix in `mode`.
-    pub fn of(&self, mode: Mode) -> f64 {
-        match mode {
+    /// The scale of a fix in `mode`.
+    pub fn of(&self, mode: Mode) -> CovarianceScale {
+        let factor = match mode {
             Mode::SingleDifferenced => self.single_differenced,
             Mode::Undifferenced => self.undifferenced,
-        }
+        };
+        CovarianceScale { factor, a_posteriori: self.a_posteriori }
     }
 }
 
 impl std::fmt::Display for Inflation {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         if self.single_differenced == self.undifferenced {
-            write!(f, "{:.2}", self.single_differenced)
+            write!(f, "{:.2}", self.single_differenced)?;
         } else {
-            write!(f, "{:.2} SD / {:.2} UD", self.single_differenced, self.undifferenced)
+            write!(f, "{:.2} SD / {:.2} UD", self.single_differenced, self.undifferenced)?;
         }
+        if self.a_posteriori {
+            write!(f, " × χ²/dof")?;
+        }
+        Ok(())
     }
 }
 
@@ -148,45 +191,51 @@ pub struct Uncertainty {
     pub split: String,
 }
 
-/// The squared distances of `fix`'s choice over `s`'s epochs with truth (the covariance times
-/// `inflation`), each with its fit's [`variance_factor`].
-fn distances<'a>(s: &'a ScenarioEval, fix: fn(&EpochFixes) -> Option<Solution>, inflation: f64) -> impl Iterator<Item = (f64, f64)> + 'a {
+/// The squared distances of `fix`'s choice over `s`'s epochs with truth, the covariance scaled
+/// by `scale`.
+fn distances<'a>(s: &'a ScenarioEval, fix: fn(&EpochFixes) -> Option<Solution>, scale: CovarianceScale) -> impl Iterator<Item = f64> + 'a {
     s.epochs.iter().filter_map(move |e| {
         let (truth, f) = (e.fixes.truth?, fix(&e.fixes)?);
-        Some((horizontal_mahalanobis(&f, &truth)? / inflation, variance_factor(&f)))
+        Some(horizontal_mahalanobis(&f, &truth)? / scale.of(&f))
     })
 }
 
-/// The smallest factor on the formal covariance of the DLE-PVT fixes of `evaluation`'s
-/// scenarios in `mode` (all scenarios: `None`) that puts 95 % of the epochs inside their 95 %
-/// ellipse in every category: the largest of the categories' [`Coverage::inflation_for_95`].
+/// The smallest factor on the formal covariance times the a-posteriori variance factor of the
+/// DLE-PVT fixes of `evaluation`'s scenarios in `mode` (all scenarios: `None`) that puts 95 %
+/// of the epochs inside their 95 % ellipse in every category: the largest of the categories'
+/// [`Coverage::inflation_for_95`].
 fn inflation_for_95_in(evaluation: &RunEvaluation, mode: Option<Mode>) -> Option<f64> {
-    let mut d2: BTreeMap<Category, Vec<(f64, f64)>> = BTreeMap::new();
+    let a_posteriori = CovarianceScale { factor: 1.0, a_posteriori: true };
+    let mut d2: BTreeMap<Category, Vec<f64>> = BTreeMap::new();
     for s in evaluation.scenarios.iter().filter(|s| mode.is_none_or(|m| s.mode == m)) {
-        d2.entry(s.category).or_default().extend(distances(s, |f| f.dle, 1.0));
+        d2.entry(s.category).or_default().extend(distances(s, |f| f.dle, a_posteriori));
     }
     d2.values().filter(|v| !v.is_empty()).map(|v| Coverage::of(v).inflation_for_95).reduce(f64::max)
 }
 
-/// Per mode, the smallest factor on the covariance of `evaluation`'s DLE-PVT fixes that puts
-/// 95 % of that mode's epochs inside their 95 % ellipse in every category, at least 1; a mode
-/// without any epoch to measure takes the factor over all of them. `None` without any epoch.
+/// The rule [`inflation_for_95_everywhere`] applies, in words (stored beside its factors).
+pub const INFLATION_RULE: &str = "per mode, the smallest factor (at least 1) on the formal covariance times the fit's a-posteriori variance factor (χ²/dof where above 1) that puts 95 % of that mode's horizontal errors inside their 95 % ellipse in every category";
+
+/// Per mode, the smallest factor on the covariance of `evaluation`'s DLE-PVT fixes times each
+/// fit's a-posteriori variance factor that puts 95 % of that mode's epochs inside their 95 %
+/// ellipse in every category, at least 1; a mode without any epoch to measure takes the factor
+/// over all of them. `None` without any epoch.
 pub fn inflation_for_95_everywhere(evaluation: &RunEvaluation) -> Option<Inflation> {
     let all = inflation_for_95_in(evaluation, None)?;
     let of = |mode| inflation_for_95_in(evaluation, Some(mode)).unwrap_or(all).max(1.0);
-    Some(Inflation { single_differenced: of(Mode::SingleDifferenced), undifferenced: of(Mode::Undifferenced) })
+    Some(Inflation { single_differenced: of(Mode::SingleDifferenced), undifferenced: of(Mode::Undifferenced), a_posteriori: true })
 }
 
 /// Coverage per (category, method) of the evaluations' DLE-PVT fixes (runs pooled; each
 /// run's covariance times its inflation for the scenario's mode), and of the reference fit
 /// ("baseline", from the first evaluation, its formal covariance).
 pub fn coverage(evaluations: &[RunEvaluation]) -> BTreeMap<(Category, String), Coverage> {
-    let mut d2: BTreeMap<(Category, String), Vec<(f64, f64)>> = BTreeMap::new();
+    let mut d2: BTreeMap<(Category, String), Vec<f64>> = BTreeMap::new();
     for (k, evaluation) in evaluations.iter().enumerate() {
         for s in &evaluation.scenarios {
             d2.entry((s.category, evaluation.method.clone())).or_default().extend(distances(s, |f| f.dle, evaluation.covariance_inflation.of(s.mode)));
             if k == 0 {
-                d2.entry((s.category, "baseline".to_string())).or_default().extend(distances(s, |f| f.reference_fit, 1.0));
+                d2.entry((s.category, "baseline".to_string())).or_default().extend(distances(s, |f| f.reference_fit, CovarianceScale::FORMAL));
             }
         }
     }
@@ -198,7 +247,7 @@ pub fn coverage(evaluations: &[RunEvaluation]) -> BTreeMap<(Category, String), C
 pub fn markdown_uncertainty(evaluations: &[RunEvaluation]) -> String {
     let inflations: Vec<String> = evaluations.iter().map(|e| format!("{} × {}", e.method, e.covariance_inflation)).collect();
     format!(
-        "Honest uncertainty: horizontal errors inside each fix's error ellipse (its formal east-north covariance at the truth times the run's inflation: {}):\n\n{}",
+        "Honest uncertainty: horizontal errors inside each fix's error ellipse (its formal east-north covariance at the truth times the run's inflation; \"× χ²/dof\": times the fit's a-posteriori variance factor too, where above 1. {}):\n\n{}",
         inflations.join(", "),
         markdown_coverage(&coverage(evaluations))
     )
@@ -207,11 +256,11 @@ pub fn markdown_uncertainty(evaluations: &[RunEvaluation]) -> String {
 /// The coverage table in Markdown.
 pub fn markdown_coverage(coverage: &BTreeMap<(Category, String), Coverage>) -> String {
     let mut out = String::from(
-        "| method | category | epochs | inside 1σ ellipse (calibrated 39.3 %) | inside 95 % ellipse (calibrated 95 %) | inside 95 % ellipse × χ²/dof | factor for 95 % |\n|---|---|---:|---:|---:|---:|---:|\n",
+        "| method | category | epochs | inside 1σ ellipse (calibrated 39.3 %) | inside 95 % ellipse (calibrated 95 %) | factor for 95 % |\n|---|---|---:|---:|---:|---:|\n",
     );
     let share = |x: f64| format!("{:.1} %", 100.0 * x);
     for ((category, method), c) in coverage {
-        let row = [share(c.inside_one_sigma), share(c.inside_ninety_five), share(c.inside_ninety_five_scaled)];
+        let row = [share(c.inside_one_sigma), share(c.inside_ninety_five)];
         let _ = writeln!(out, "| {method} | {} | {} | {} | {:.1} |", category.manifest_name(), c.epochs, row.join(" | "), c.inflation_for_95);
     }
     out
@@ -222,10 +271,14 @@ mod tests {
     use super::*;
     use shared_model::fix::validity::Validity;
     use shared_model::gnss::geometry::{enu_rotation, geodetic_to_ecef, Geodetic};
-    use shared_model::Mat3;
 
     fn fix(pos: Vec3, covariance: Mat3) -> Solution {
         Solution { pos, clocks: [None; 4], velocity: None, iterations: 1, pos_covariance: covariance, validity: Validity::NONE }
+    }
+
+    /// A fix whose fit had `chi_square_per_dof` (ten degrees of freedom).
+    fn fix_with_residuals(pos: Vec3, covariance: Mat3, chi_square_per_dof: f64) -> Solution {
+        Solution { validity: Validity { dops: None, chi_square: 10.0 * chi_square_per_dof, dof: 10, valid: true }, ..fix(pos, covariance) }
     }
 
     #[test]
@@ -247,19 +300,22 @@ mod tests {
         use shared_model::gnss::time::GpsTime;
         let truth = geodetic_to_ecef(&Geodetic { lat: 0.9, lon: 0.2, height: 50.0 });
         let r = enu_rotation(&ecef_to_geodetic(&truth));
-        // Unit covariance; 100 epochs per scenario, east errors 0.1, 0.2, ... in m, scaled.
-        let scenario = |category: Category, mode: Mode, scale: f64| ScenarioEval {
+        // Unit covariance; 100 epochs per scenario, east errors 0.1, 0.2, ... in m, scaled; the
+        // fits' χ²/dof.
+        let scenario_with = |category: Category, mode: Mode, scale: f64, chi_square_per_dof: f64| ScenarioEval {
             name: format!("{category:?}"),
             category,
             mode,
             epochs: (1..=100)
                 .map(|k| {
                     let pos = truth + r.transpose() * Vec3::new(scale * 0.1 * f64::from(k), 0.0, 0.0);
-                    let fixes = EpochFixes { initial: None, reference_fit: None, dle: Some(fix(pos, Mat3::identity())), truth: Some(truth) };
+                    let dle = fix_with_residuals(pos, Mat3::identity(), chi_square_per_dof);
+                    let fixes = EpochFixes { initial: None, reference_fit: None, dle: Some(dle), truth: Some(truth) };
                     DleEpoch { tag: GpsTime::new(2000, f64::from(k)), reference_fit: None, dle: None, fixes, tokens: Vec::new() }
                 })
                 .collect(),
         };
+        let scenario = |category, mode, scale| scenario_with(category, mode, scale, 1.0);
         let (sd, ud) = (Mode::SingleDifferenced, Mode::Undifferenced);
         let mut run = RunEvaluation {
             method: "SPRVO".into(),
@@ -276,10 +332,29 @@ mod tests {
         assert!(shares.iter().all(|&x| (0.95..0.97).contains(&x)), "{shares:?} with {k}");
         // Relative to an inflation already applied, the same factors come out.
         assert_eq!(inflation_for_95_everywhere(&run), Some(k));
+        // Fits whose χ²/dof tells errors twice as large (a variance four times as large) need no
+        // larger factor; below 1, χ²/dof does not shrink the covariance.
+        run.scenarios.push(scenario_with(Category::SlightOod, ud, 6.0, 4.0));
+        run.scenarios.push(scenario_with(Category::InDistribution, ud, 3.0, 0.25));
+        assert_eq!(inflation_for_95_everywhere(&run), Some(k));
+        run.scenarios.truncate(3);
         // Without undifferenced epochs, that mode takes the factor over all of them.
         run.scenarios.pop();
         let k = inflation_for_95_everywhere(&run).unwrap();
         assert_eq!(k.undifferenced, k.single_differenced);
+    }
+
+    #[test]
+    fn the_reported_covariance_follows_the_fit_residuals_only_where_the_rule_says_so() {
+        let one = fix_with_residuals(Vec3::zeros(), Mat3::identity(), 4.0);
+        let (sd, ud) = (Mode::SingleDifferenced, Mode::Undifferenced);
+        let rule = Inflation { single_differenced: 2.0, undifferenced: 3.0, a_posteriori: true };
+        assert_eq!((rule.of(sd).of(&one), rule.of(ud).covariance(&one)), (8.0, Mat3::identity() * 12.0));
+        // χ²/dof below 1 and fits without redundancy leave the factor alone.
+        assert_eq!(rule.of(sd).of(&fix_with_residuals(Vec3::zeros(), Mat3::identity(), 0.3)), 2.0);
+        assert_eq!(rule.of(sd).of(&fix(Vec3::zeros(), Mat3::identity())), 2.0);
+        assert_eq!((Inflation { a_posteriori: false, ..rule }.of(ud).of(&one), CovarianceScale::FORMAL.of(&one)), (3.0, 1.0));
+        assert_eq!((format!("{}", rule.of(ud)), format!("{}", CovarianceScale::FORMAL)), ("3.00 × χ²/dof".into(), "1.00".into()));
     }
 
     #[test]
@@ -288,19 +363,22 @@ mod tests {
             serde_json::from_str::<Uncertainty>(&format!(r#"{{"covariance_inflation": {text}, "rule": "", "split": ""}}"#)).unwrap().covariance_inflation
         };
         assert_eq!(read("3.5"), Inflation::both(3.5));
-        let per_mode = Inflation { single_differenced: 2.0, undifferenced: 9.0 };
+        let per_mode = Inflation { single_differenced: 2.0, undifferenced: 9.0, a_posteriori: false };
         assert_eq!(read(r#"{"single_differenced": 2.0, "undifferenced": 9.0}"#), per_mode);
-        assert_eq!(read(&serde_json::to_string(&per_mode).unwrap()), per_mode);
+        let a_posteriori = Inflation { a_posteriori: true, ..per_mode };
+        for k in [per_mode, a_posteriori] {
+            assert_eq!(read(&serde_json::to_string(&k).unwrap()), k);
+        }
         assert_eq!(
-            (per_mode.of(Mode::SingleDifferenced), format!("{per_mode}"), format!("{}", Inflation::both(3.5))),
-            (2.0, "2.00 SD / 9.00 UD".into(), "3.50".into())
+            (per_mode.of(Mode::SingleDifferenced).factor, format!("{per_mode}"), format!("{}", Inflation::both(3.5)), format!("{a_posteriori}")),
+            (2.0, "2.00 SD / 9.00 UD".into(), "3.50".into(), "2.00 SD / 9.00 UD × χ²/dof".into())
         );
     }
 
     #[test]
     fn shares_count_against_the_two_dimensional_quantiles() {
-        let c = Coverage::of(&[(0.5, 1.0), (1.0, 1.0), (3.0, 1.0), (5.9, 1.0), (7.0, 1.2)]);
-        assert_eq!((c.epochs, c.inside_one_sigma, c.inside_ninety_five, c.inside_ninety_five_scaled), (5, 0.4, 0.8, 1.0));
+        let c = Coverage::of(&[0.5, 1.0, 3.0, 5.9, 7.0]);
+        assert_eq!((c.epochs, c.inside_one_sigma, c.inside_ninety_five), (5, 0.4, 0.8));
         assert!(c.inflation_for_95 > 5.9 / NINETY_FIVE && c.inflation_for_95 <= 7.0 / NINETY_FIVE);
         // A calibrated Gaussian: 1 − e^(−q/2) of the epochs inside the quantile q.
         assert!((1.0 - (-ONE_SIGMA / 2.0f64).exp() - 0.393).abs() < 1e-3 && (1.0 - (-NINETY_FIVE / 2.0f64).exp() - 0.95).abs() < 1e-12);

@@ -1,6 +1,7 @@
 //! Solution files: RTKLIB-style `.pos` (readable by RTKPLOT and RTKLIB tools) and a CSV with
 //! every epoch, including the ones without a fix and the error against truth.
 
+use crate::calibration::CovarianceScale;
 use crate::dle_run::ScenarioEval;
 use crate::initial_fix_run::{EpochOutcome, InitialFixRun};
 use shared_model::engine::driver::EpochFailure;
@@ -145,12 +146,12 @@ pub fn pos_text(run: &InitialFixRun, scenario_name: &str, elevation_mask_deg: f6
 
 /// The `.pos` text of one evaluated scenario's fixes: DLE-PVT's, or the reference fit's when
 /// `reference_fit` (the engine's default mask, `program` naming the method), each covariance
-/// multiplied by `inflation` (the run's, [`crate::calibration`]).
-pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool, inflation: f64) -> String {
+/// scaled by `scale` (the run's, [`crate::calibration`]).
+pub fn evaluation_pos_text(s: &ScenarioEval, program: &str, reference_fit: bool, scale: CovarianceScale) -> String {
     let header = PosHeader { program, scenario: &s.name, mode: s.mode, elevation_mask_deg: SolverConfig::default().elevation_mask.to_degrees() };
     let records = s.epochs.iter().filter_map(|e| {
         let fix = if reference_fit { e.fixes.reference_fit } else { e.fixes.dle };
-        fix.map(|f| PosRecord { covariance: f.pos_covariance * inflation, ..PosRecord::of_solution(e.tag, &f) })
+        fix.map(|f| PosRecord { covariance: scale.covariance(&f), ..PosRecord::of_solution(e.tag, &f) })
     });
     pos_lines(&header, records)
 }

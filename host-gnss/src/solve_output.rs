@@ -5,6 +5,7 @@
 //! differences of the fixes to the receiver's own (NAV-PVT). Every covariance is the fix's
 //! formal one times the run's calibrated factor ([`crate::calibration`]).
 
+use crate::calibration::CovarianceScale;
 use crate::dle_run::{DleEpoch, EpochFixes, ScenarioEval};
 use crate::initial_fix_run::{error_against, EpochOutcome, InitialFixRun, PositionError};
 use crate::output::{enu_covariance, utc_iso8601};
@@ -37,10 +38,10 @@ fn geodetic_columns(fix: Option<&Solution>) -> String {
 
 /// One row per epoch: time (GPS week and seconds, UTC), status (`dle`: a DLE-PVT fix;
 /// `initial_only`: only the initial WLS fixed; `no_fix`), the DLE fix (geodetic, ECEF,
-/// velocity, the covariance times `inflation` as RTKLIB's sdn … sdun), the satellites of the
+/// velocity, the covariance scaled by `scale` as RTKLIB's sdn … sdun), the satellites of the
 /// initial fix and how many of them the network corrected, the initial fix beside it, and
 /// the errors against truth where it exists ([`EPOCHS_CSV_HEADER`]).
-pub fn epochs_csv_text(s: &ScenarioEval, inflation: f64) -> String {
+pub fn epochs_csv_text(s: &ScenarioEval, scale: CovarianceScale) -> String {
     let mut out = format!("{EPOCHS_CSV_HEADER}\n");
     for e in &s.epochs {
         let f = &e.fixes;
@@ -52,7 +53,7 @@ pub fn epochs_csv_text(s: &ScenarioEval, inflation: f64) -> String {
         let fix = f.dle.map(|d| {
             let p = d.pos;
             let v = d.velocity.map_or_else(|| ",,".into(), |(v, _)| format!("{:.4},{:.4},{:.4}", v.x, v.y, v.z));
-            let c = enu_covariance(&(d.pos_covariance * inflation), &ecef_to_geodetic(&p));
+            let c = enu_covariance(&scale.covariance(&d), &ecef_to_geodetic(&p));
             let signed = |x: f64| x.signum() * x.abs().sqrt();
             format!(
                 "{},{:.4},{:.4},{:.4},{v},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
@@ -107,9 +108,9 @@ pub fn satellites_csv_text(s: &ScenarioEval) -> String {
     out
 }
 
-/// Appends GGA, RMC, GSA and GST of `fix` at `tag` (its satellites, its covariance times
-/// `inflation`).
-fn push_solution(out: &mut String, tag: GpsTime, fix: &Solution, satellites: &[SatId], mode: Mode, inflation: f64) {
+/// Appends GGA, RMC, GSA and GST of `fix` at `tag` (its satellites, its covariance scaled by
+/// `scale`).
+fn push_solution(out: &mut String, tag: GpsTime, fix: &Solution, satellites: &[SatId], mode: Mode, scale: CovarianceScale) {
     let nmea = NmeaFix {
         time: tag,
         pos: fix.pos,
@@ -117,18 +118,18 @@ fn push_solution(out: &mut String, tag: GpsTime, fix: &Solution, satellites: &[S
         satellites,
         dops: fix.validity.dops,
         differential: mode == Mode::SingleDifferenced,
-        covariance: Some(fix.pos_covariance * inflation),
+        covariance: Some(scale.covariance(fix)),
     };
     let _ = gga(&nmea, out).and_then(|()| rmc(&nmea, out)).and_then(|()| gsa(&nmea, out)).and_then(|()| gst(&nmea, out));
 }
 
-/// GGA, RMC, GSA and GST of every epoch with a DLE-PVT fix (its covariance times
-/// `inflation` in GST), at the fix's rover time tag.
-pub fn nmea_text(s: &ScenarioEval, inflation: f64) -> String {
+/// GGA, RMC, GSA and GST of every epoch with a DLE-PVT fix (its covariance scaled by `scale`
+/// in GST), at the fix's rover time tag.
+pub fn nmea_text(s: &ScenarioEval, scale: CovarianceScale) -> String {
     let mut out = String::new();
     for e in &s.epochs {
         if let Some(d) = &e.fixes.dle {
-            push_solution(&mut out, e.tag, d, &satellites(e), s.mode, inflation);
+            push_solution(&mut out, e.tag, d, &satellites(e), s.mode, scale);
         }
     }
     out
@@ -145,7 +146,7 @@ pub fn initial_fix_nmea(e: &EpochOutcome, mode: Mode) -> String {
     let mut out = String::new();
     if let Ok(fix) = &e.result {
         let sats: Vec<SatId> = e.tokens.iter().map(|t| t.sat).collect();
-        push_solution(&mut out, e.tag, &fix.pvt.solution(), &sats, mode, 1.0);
+        push_solution(&mut out, e.tag, &fix.pvt.solution(), &sats, mode, CovarianceScale::FORMAL);
     }
     out
 }

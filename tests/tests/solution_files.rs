@@ -2,6 +2,7 @@
 //! `dlepvt eval --pos`, read back by a strict reader of RTKLIB's solution format (written here
 //! from the format, not from our writer), give the table's scores again against the truth.
 
+use host_gnss::calibration::CovarianceScale;
 use host_gnss::comparison::{engine_config, evaluate, pool, rows, Precision, Setup};
 use host_gnss::evaluation::error_stats;
 use host_gnss::output::evaluation_pos_text;
@@ -21,8 +22,8 @@ fn pos_files_of_an_evaluation_reproduce_its_scores() {
     let evaluation = evaluate("SPRVO".into(), Blob::parse(&blob_bytes).unwrap(), std::slice::from_ref(&scenario), setup, &mut || {});
     let table = rows(&pool(std::slice::from_ref(&evaluation)));
     let s = &evaluation.scenarios[0];
-    let dle = read_rtklib_pos(&evaluation_pos_text(s, "dlepvt eval (SPRVO)", false, 1.0));
-    let reference = read_rtklib_pos(&evaluation_pos_text(s, "dlepvt eval (baseline)", true, 1.0));
+    let dle = read_rtklib_pos(&evaluation_pos_text(s, "dlepvt eval (SPRVO)", false, CovarianceScale::FORMAL));
+    let reference = read_rtklib_pos(&evaluation_pos_text(s, "dlepvt eval (baseline)", true, CovarianceScale::FORMAL));
     assert!(dle.len() > 140 && reference.len() > 140, "{} / {} fixes of 150 epochs", dle.len(), reference.len());
     assert!(dle.values().all(|(_, _, q)| *q == 5), "UD fixes are RTKLIB's single (Q = 5)");
     let truth = scenario.truth.as_ref().unwrap();

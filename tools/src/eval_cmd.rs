@@ -106,9 +106,10 @@ pub struct EvalArgs {
     /// DIR/baseline/<scenario>.pos (the reference fit).
     #[arg(long, value_name = "DIR")]
     pos: Option<PathBuf>,
-    /// With `--on validation`: choose each run's covariance inflation (the smallest factor
-    /// that puts 95 % of the horizontal errors inside their 95 % ellipse in every category)
-    /// and store it in the run folder as uncertainty.json, which later evaluations and their
+    /// With `--on validation`: choose each run's covariance inflation (per mode, the smallest
+    /// factor on the formal covariance times each fit's χ²/dof, where above 1, that puts 95 %
+    /// of the horizontal errors inside their 95 % ellipse in every category) and store it in
+    /// the run folder as uncertainty.json, which later evaluations, `dlepvt solve` and their
     /// `.pos` files use.
     #[arg(long)]
     calibrate_uncertainty: bool,

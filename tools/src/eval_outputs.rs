@@ -3,7 +3,7 @@
 
 use crate::prepared::RunDir;
 use anyhow::Context;
-use host_gnss::calibration::{inflation_for_95_everywhere, Uncertainty, UNCERTAINTY_FILE};
+use host_gnss::calibration::{inflation_for_95_everywhere, CovarianceScale, Uncertainty, INFLATION_RULE, UNCERTAINTY_FILE};
 use host_gnss::comparison::RunEvaluation;
 use host_gnss::output::evaluation_pos_text;
 use std::path::{Path, PathBuf};
@@ -26,7 +26,7 @@ pub fn write_pos_files(dir: &Path, runs: &[RunDir], evaluations: &[RunEvaluation
         }
     }
     for s in evaluations.first().map_or(&[][..], |e| &e.scenarios[..]) {
-        write(dir.join("baseline"), &s.name, evaluation_pos_text(s, "dlepvt eval (baseline: the reference fit)", true, 1.0))?;
+        write(dir.join("baseline"), &s.name, evaluation_pos_text(s, "dlepvt eval (baseline: the reference fit)", true, CovarianceScale::FORMAL))?;
     }
     Ok(())
 }
@@ -35,12 +35,7 @@ pub fn write_pos_files(dir: &Path, runs: &[RunDir], evaluations: &[RunEvaluation
 pub fn calibrate(runs: &[RunDir], evaluations: &[RunEvaluation], split: &Path) -> anyhow::Result<()> {
     for (run, evaluation) in runs.iter().zip(evaluations) {
         let k = inflation_for_95_everywhere(evaluation).with_context(|| format!("{}: no validation epoch with a fix and truth", run.dir.display()))?;
-        let uncertainty = Uncertainty {
-            covariance_inflation: k,
-            rule: "per mode, the smallest factor (at least 1) that puts 95 % of that mode's horizontal errors inside their 95 % ellipse in every category"
-                .into(),
-            split: format!("{} (validation)", split.display()),
-        };
+        let uncertainty = Uncertainty { covariance_inflation: k, rule: INFLATION_RULE.into(), split: format!("{} (validation)", split.display()) };
         let path = run.dir.join(UNCERTAINTY_FILE);
         std::fs::write(&path, serde_json::to_string_pretty(&uncertainty)?).with_context(|| format!("cannot write {}", path.display()))?;
         eprintln!("{}: covariance inflation {k} written to {}", run.dir.display(), path.display());

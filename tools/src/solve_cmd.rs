@@ -203,7 +203,7 @@ pub fn run(args: &SolveArgs) -> anyhow::Result<()> {
         write_outputs(&args.out, s, &model, args.satellites)?;
         let mode = if s.mode == shared_model::fix::initial::Mode::SingleDifferenced { "SD" } else { "UD" };
         println!(
-            "{}: {mode}, {} epochs, {fixes} DLE-PVT fixes ({:.1} %), covariance × {:.2}",
+            "{}: {mode}, {} epochs, {fixes} DLE-PVT fixes ({:.1} %), covariance × {}",
             s.name,
             s.epochs.len(),
             100.0 * fixes as f64 / s.epochs.len() as f64,
