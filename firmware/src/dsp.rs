@@ -2,12 +2,16 @@
 //! call into halfword pairs `(x₀, x₂)` and `(x₁, x₃)` per group of four; each 32-bit load of
 //! four int8 row bytes is split into the matching sign-extended pairs (`SXTB16`, and
 //! `SXTB16 …, ROR #8` for the odd bytes) and multiply-accumulated two at a time (`SMLAD`).
-//! SMLAD's sum wraps like the reference kernel's, so the results equal
-//! [`shared_model::learned::inference::kernels::dot_rows_reference`] for every input; [`self_test`]
-//! checks that on the MCU itself at every boot.
+//! The attention's keys and values, kept as int16, and the linears' weights, widened to int16
+//! in flash, load as halfword pairs directly (`LDRD`, no unpacking).
+//! SMLAD's sum wraps like the reference kernels', so the results equal
+//! [`shared_model::learned::inference::kernels::dot_rows_reference`] and
+//! [`shared_model::learned::inference::kernels::dot_rows_wide_reference`] for every input;
+//! [`self_test`] checks that on the MCU itself at every boot.
 
 use crate::model;
-use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, IntKernels};
+use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, dot_rows_wide_reference, IntKernels};
+use shared_model::learned::window::WINDOW;
 
 /// The DSP kernel.
 #[derive(Clone, Copy, Debug, Default)]
@@ -157,58 +161,6 @@ fn dot_tail(row: &[u8], x: &[i16]) -> i32 {
     dot_reference(row.get(start..).unwrap_or(&[]), x.get(start..).unwrap_or(&[]))
 }
 
-/// `acc[r] = Σ row_r · x` for rows of exactly eight bytes (an attention head) at `stride`,
-/// `x` packed in registers for the whole loop; `rows` holds at least `acc.len()` of them.
-/// Returns the largest `acc[r]` (`i32::MIN` for none), tracked in the same loop.
-fn dot_rows_head(rows: &[u8], stride: usize, packed: &[(u32, u32); 2], acc: &mut [i32]) -> i32 {
-    let count = acc.len();
-    let mut max = i32::MIN;
-    if count == 0 || stride < 8 || rows.len() < (count - 1) * stride + 8 {
-        return max;
-    }
-    let [(e0, o0), (e1, o1)] = *packed;
-    // SAFETY: reads two words (LDR, unaligned allowed) at each of `count` row starts
-    // `r · stride`, whose last byte `(count − 1) · stride + 7` lies inside `rows` (checked
-    // above), and writes `count` words into `acc`.
-    unsafe {
-        core::arch::asm!(
-            "2:",
-            "ldr {w}, [{r}]",
-            "ldr {v}, [{r}, #4]",
-            "add {r}, {r}, {stride}",
-            "sxtb16 {t}, {w}",
-            "sxtb16 {w}, {w}, ror #8",
-            "smuad {a}, {t}, {e0}",
-            "smlad {a}, {w}, {o0}, {a}",
-            "sxtb16 {t}, {v}",
-            "sxtb16 {v}, {v}, ror #8",
-            "smlad {a}, {t}, {e1}, {a}",
-            "smlad {a}, {v}, {o1}, {a}",
-            "str {a}, [{out}], #4",
-            "cmp {a}, {m}",
-            "it gt",
-            "movgt {m}, {a}",
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            r = inout(reg) rows.as_ptr() => _,
-            out = inout(reg) acc.as_mut_ptr() => _,
-            n = inout(reg) count => _,
-            m = inout(reg) max,
-            stride = in(reg) stride,
-            e0 = in(reg) e0,
-            o0 = in(reg) o0,
-            e1 = in(reg) e1,
-            o1 = in(reg) o1,
-            w = out(reg) _,
-            v = out(reg) _,
-            t = out(reg) _,
-            a = out(reg) _,
-            options(nostack),
-        );
-    }
-    max
-}
-
 /// Rows of `x.len()` bytes at `stride`: the packed groups of two rows at a time in
 /// [`dot2_packed`] (of a last odd row in [`dot_packed`]), then [`dot_tail`] when the length
 /// is not a multiple of four; 0 for rows not whole in `rows`.
@@ -300,7 +252,7 @@ fn dot4_wide<const N: usize>(rows: &[u8], x: &[i16]) -> [i32; 4] {
 
 /// `out[r] = Σ wide_r · x` over the int16 rows of `wide` (`x.len()` values each, one of the
 /// network's widths), four rows at a time; `false` (nothing written) for another width.
-fn dot_rows_wide(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
+fn dot_rows_widened_weights(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
     let n = x.len();
     if !(x.as_ptr() as usize).is_multiple_of(4) || !(wide.as_ptr() as usize).is_multiple_of(4) {
         return false;
@@ -330,23 +282,119 @@ fn dot_rows_wide(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
     true
 }
 
+/// `acc[r] = Σ key_r · x` over consecutive int16 rows of eight (an attention head's keys,
+/// word-aligned, at least `acc.len()` of them), `x` the query's four halfword pairs in
+/// registers for the whole loop. Returns the largest `acc[r]` (`i32::MIN` for none), tracked
+/// in the same loop.
+fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
+    let count = acc.len();
+    let mut max = i32::MIN;
+    if count == 0 || keys.len() < 8 * count || !(keys.as_ptr() as usize).is_multiple_of(4) {
+        return max;
+    }
+    let [x0, x1, x2, x3] = x;
+    // SAFETY: reads `8 · count` int16 of `keys` (inside it, checked above) with LDRD at
+    // word-aligned addresses (the start is word-aligned, every step 8 bytes), and writes
+    // `count` words into `acc`.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldrd {w0}, {w1}, [{r}], #8",
+            "smuad {a}, {w0}, {x0}",
+            "smlad {a}, {w1}, {x1}, {a}",
+            "ldrd {w0}, {w1}, [{r}], #8",
+            "smlad {a}, {w0}, {x2}, {a}",
+            "smlad {a}, {w1}, {x3}, {a}",
+            "str {a}, [{out}], #4",
+            "cmp {a}, {m}",
+            "it gt",
+            "movgt {m}, {a}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            r = inout(reg) keys.as_ptr() => _,
+            out = inout(reg) acc.as_mut_ptr() => _,
+            n = inout(reg) count => _,
+            m = inout(reg) max,
+            x0 = in(reg) x0,
+            x1 = in(reg) x1,
+            x2 = in(reg) x2,
+            x3 = in(reg) x3,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            a = out(reg) _,
+            options(nostack),
+        );
+    }
+    max
+}
+
+/// Four int16 rows `S` values apart (`rows` word-aligned, holding `3·S + x.len()` values)
+/// times `x` (word-aligned): two halfword pairs of `x` and of each row a turn, the last
+/// `x.len() % 4` values in scalar code; zeros where `rows` is shorter or unaligned.
+fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
+    const { assert!(S.is_multiple_of(2) && 6 * S <= 1020) };
+    let mut acc = [0i32; 4];
+    let (n, groups) = (x.len(), x.len() / 4);
+    let aligned = |p: usize| p.is_multiple_of(4);
+    if rows.len() < 3 * S + n || !aligned(rows.as_ptr() as usize) || !aligned(x.as_ptr() as usize) {
+        return acc;
+    }
+    if groups > 0 {
+        let [aa, ab, ac, ad] = &mut acc;
+        // SAFETY: reads the first `4 · groups ≤ n` int16 of `x` and of each of the four rows
+        // (row k at byte 2·S·k), inside both slices (checked above), with LDRD at word-aligned
+        // addresses (the starts are word-aligned, the offsets and steps multiples of 4);
+        // writes registers only.
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                four_row_group!(),
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                px = inout(reg) x.as_ptr() => _,
+                pr = inout(reg) rows.as_ptr() => _,
+                n = inout(reg) groups => _,
+                b = const 2 * S,
+                c = const 4 * S,
+                d = const 6 * S,
+                x0 = out(reg) _,
+                x1 = out(reg) _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                aa = inout(reg) *aa,
+                ab = inout(reg) *ab,
+                ac = inout(reg) *ac,
+                ad = inout(reg) *ad,
+                options(readonly, nostack),
+            );
+        }
+    }
+    for (k, a) in acc.iter_mut().enumerate() {
+        let tail = rows.get(k * S + 4 * groups..k * S + n).unwrap_or(&[]).iter().zip(x.get(4 * groups..).unwrap_or(&[]));
+        *a = tail.fold(*a, |a, (w, v)| a.wrapping_add(i32::from(*w) * i32::from(*v)));
+    }
+    acc
+}
+
+/// The halfword pairs of a word-aligned int16 slice's first eight values.
+fn query_pairs(x: &[i16]) -> Option<[u32; 4]> {
+    let x: &[i16; 8] = x.try_into().ok()?;
+    let pair = |k: usize| u32::from(x[2 * k] as u16) | (u32::from(x[2 * k + 1] as u16) << 16);
+    Some([pair(0), pair(1), pair(2), pair(3)])
+}
+
 impl IntKernels for DspDot {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
         if stride == n {
             if let Some(wide) = model::widened(rows) {
-                if dot_rows_wide(wide, x, out) {
+                if dot_rows_widened_weights(wide, x, out) {
                     return;
                 }
             }
         }
         match n {
             _ if n > MAX_LEN || stride < n => dot_rows_reference(rows, stride, x, out),
-            8 => {
-                let (done, rest) = out.split_at_mut(whole_rows(rows.len(), stride, 8).min(out.len()));
-                rest.fill(0);
-                dot_rows_head(rows, stride, &pack::<2>(x), done);
-            }
             32 => dot_rows_packed(rows, stride, x, &pack::<8>(x), out),
             _ => {
                 let packed = pack::<{ MAX_LEN / 4 }>(x);
@@ -355,14 +403,36 @@ impl IntKernels for DspDot {
         }
     }
 
-    fn dot_rows_max(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
-        if x.len() != 8 || stride < 8 {
-            Self::dot_rows(rows, stride, x, out);
-            return out.iter().copied().max().unwrap_or(i32::MIN);
+    fn dot_rows_wide(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
+        let n = x.len();
+        if n == 8 && stride == 8 {
+            Self::dot_rows_wide_max(rows, stride, x, out);
+            return;
         }
-        let (done, rest) = out.split_at_mut(whole_rows(rows.len(), stride, 8).min(out.len()));
+        if stride != WINDOW || n > WINDOW || !(x.as_ptr() as usize).is_multiple_of(4) || !(rows.as_ptr() as usize).is_multiple_of(4) {
+            dot_rows_wide_reference(rows, stride, x, out);
+            return;
+        }
+        let count = whole_rows(rows.len(), stride, n).min(out.len());
+        let (done, rest) = out.split_at_mut(count);
         rest.fill(0);
-        let max = dot_rows_head(rows, stride, &pack::<2>(x), done);
+        let mut quads = done.chunks_exact_mut(4);
+        for (q, chunk) in quads.by_ref().enumerate() {
+            chunk.copy_from_slice(&dot4_strided::<WINDOW>(rows.get(4 * q * WINDOW..).unwrap_or(&[]), x));
+        }
+        let first = count / 4 * 4;
+        dot_rows_wide_reference(rows.get(first * WINDOW..).unwrap_or(&[]), stride, x, quads.into_remainder());
+    }
+
+    fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
+        let pairs = query_pairs(x).filter(|_| stride == 8 && (x.as_ptr() as usize).is_multiple_of(4) && (rows.as_ptr() as usize).is_multiple_of(4));
+        let Some(pairs) = pairs else {
+            dot_rows_wide_reference(rows, stride, x, out);
+            return out.iter().copied().max().unwrap_or(i32::MIN);
+        };
+        let (done, rest) = out.split_at_mut((rows.len() / 8).min(out.len()));
+        rest.fill(0);
+        let max = dot_keys_max(rows, pairs, done);
         if rest.is_empty() {
             max
         } else {
@@ -371,11 +441,12 @@ impl IntKernels for DspDot {
     }
 }
 
-/// Compares [`DspDot`] with the reference kernel on pseudo-random rows and vectors of every
+/// Compares [`DspDot`] with the reference kernels on pseudo-random rows and vectors of every
 /// length from 0 to 131 (past the packed maximum), at every start alignment, with strides
 /// equal to and longer than the length and more rows than the bytes hold, extremes (int8
-/// ±127 and −128, int16 ±32767 and −32768) included; returns the cases compared and the
-/// mismatches.
+/// ±127 and −128, int16 ±32767 and −32768) included; the attention's int16 rows (keys and
+/// values, with the scores' maximum) the same way up to past the window's length; then the
+/// network's weight matrices. Returns the cases compared and the mismatches.
 pub fn self_test() -> (u32, u32) {
     let mut state = 0x2545_F491_u32;
     let mut next = || {
@@ -408,10 +479,32 @@ pub fn self_test() -> (u32, u32) {
                 let (mut fast, mut reference) = ([0i32; 4], [0i32; 4]);
                 DspDot::dot_rows(rows, stride, xs, &mut fast);
                 dot_rows_reference(rows, stride, xs, &mut reference);
-                let mut with_max = [0i32; 4];
-                let max = DspDot::dot_rows_max(rows, stride, xs, &mut with_max);
                 cases += 1;
-                mismatches += u32::from(fast != reference || with_max != reference || max != reference.iter().copied().max().unwrap_or(i32::MIN));
+                mismatches += u32::from(fast != reference);
+            }
+        }
+    }
+    // The attention's int16 rows: keys (stride 8) and values (stride WINDOW), every length
+    // up to past the window, word-aligned and not, more rows than the values hold.
+    let mut wide = Aligned4([0i16; 4 * WINDOW + 8]);
+    let mut xw = Aligned4([0i16; WINDOW + 8]);
+    for round in 0..3 {
+        for v in wide.0.iter_mut().chain(xw.0.iter_mut()) {
+            let s = next();
+            *v = if round == 0 { [-32768, 32767, -32767][(s % 3) as usize] } else { s as i16 };
+        }
+        for start in 0..3 {
+            for len in 0..WINDOW + 4 {
+                for (stride, rows) in [(8, 5), (WINDOW, 6), (len, 3)] {
+                    let (Some(r), Some(xs)) = (wide.0.get(start..), xw.0.get(start..start + len)) else { continue };
+                    let (mut fast, mut reference, mut with_max) = ([0i32; 6], [0i32; 6], [0i32; 6]);
+                    let (fast, reference, with_max) = (&mut fast[..rows], &mut reference[..rows], &mut with_max[..rows]);
+                    DspDot::dot_rows_wide(r, stride, xs, fast);
+                    dot_rows_wide_reference(r, stride, xs, reference);
+                    let max = DspDot::dot_rows_wide_max(r, stride, xs, with_max);
+                    cases += 1;
+                    mismatches += u32::from(fast != reference || with_max != reference || max != reference.iter().copied().max().unwrap_or(i32::MIN));
+                }
             }
         }
     }

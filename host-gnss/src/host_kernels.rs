@@ -2,9 +2,9 @@
 //! has it (asked at each call; the answer is cached), the reference kernels otherwise.
 //!
 //! Contract: [`HostKernels`] returns the reference kernels' values for every input, bit for
-//! bit. The dot products: integer sums wrap the same in any order, and each 16-bit pair
-//! product of `VPMADDWD` (an int8 weight times an int16 value, at most 2²² in magnitude)
-//! cannot overflow. The softmax: its exponentials, partial sums (one per vector lane, the
+//! bit. The dot products: integer sums wrap the same in any order, and `VPMADDWD`'s sum of
+//! two 16-bit products wraps as the reference's sum does (it can overflow only for two
+//! products of −32768 · −32768, which the attention's int16 rows may hold). The softmax: its exponentials, partial sums (one per vector lane, the
 //! reference's [`SUM_LANES`](shared_model::learned::inference::kernels::SUM_LANES)) and
 //! quantization are the reference's f32 operations lane by lane (IEEE-754 arithmetic is the
 //! same in a vector lane), and every lane the vector path cannot take exactly (past the
@@ -13,7 +13,7 @@
 //! (`firmware/src/dsp.rs`) under the same contract.
 
 use shared_model::learned::inference::blob::I32s;
-use shared_model::learned::inference::kernels::{dot_rows_reference, requantize_channels, softmax_quantized, ExpTable, IntKernels};
+use shared_model::learned::inference::kernels::{dot_rows_reference, dot_rows_wide_reference, requantize_channels, softmax_quantized, ExpTable, IntKernels};
 
 /// The fastest kernels this host runs that equal the reference (see the module's contract).
 #[derive(Clone, Copy, Debug, Default)]
@@ -36,6 +36,16 @@ impl IntKernels for HostKernels {
             return;
         }
         dot_rows_reference(rows, stride, x, out);
+    }
+
+    fn dot_rows_wide(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::dot_rows_wide(rows, stride, x, out) };
+            return;
+        }
+        dot_rows_wide_reference(rows, stride, x, out);
     }
 
     fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
@@ -65,9 +75,8 @@ mod avx2 {
     use shared_model::learned::inference::kernels::{lane_sum, ExpTable, EXP_COARSE, EXP_FINE, SUM_LANES};
     use std::arch::x86_64::*;
 
-    /// [`super::dot_rows_reference`] on AVX2: rows of 8 values (the attention's query heads
-    /// against the keys) four rows a step, any other length four rows at a time over 16
-    /// values a step, the rest of each row in scalar code.
+    /// [`super::dot_rows_reference`] on AVX2: four rows at a time over 16 values a step, the
+    /// rest of each row in scalar code.
     #[target_feature(enable = "avx2")]
     pub(super) fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
@@ -82,42 +91,88 @@ mod avx2 {
         zero.fill(0);
         let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
         let mut done = 0;
-        if n == 8 && stride == 8 {
-            done = rows_of_eight(rows, x, computed);
-        } else {
-            for (k, o) in computed.chunks_exact_mut(4).enumerate() {
-                o.copy_from_slice(&dot4([row(4 * k), row(4 * k + 1), row(4 * k + 2), row(4 * k + 3)], x));
-                done += 4;
-            }
+        for (k, o) in computed.chunks_exact_mut(4).enumerate() {
+            o.copy_from_slice(&dot4([row(4 * k), row(4 * k + 1), row(4 * k + 2), row(4 * k + 3)], x));
+            done += 4;
         }
         for (r, o) in computed.iter_mut().enumerate().skip(done) {
             *o = dot4([row(r), &[], &[], &[]], x)[0];
         }
     }
 
-    /// The first `4·⌊out.len() / 4⌋` products of consecutive 8-byte rows; returns how many.
+    /// [`super::dot_rows_wide_reference`] on AVX2: rows of 8 values at stride 8 (the keys
+    /// against a query head) four rows a step, any other four rows at a time over 16 values
+    /// a step, the rest of each row in scalar code.
     #[target_feature(enable = "avx2")]
-    fn rows_of_eight(rows: &[u8], x: &[i16], out: &mut [i32]) -> usize {
+    pub(super) fn dot_rows_wide(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
+        let n = x.len();
+        let whole = if stride < n || rows.len() < n { 0 } else { (rows.len() - n).checked_div(stride).map_or(out.len(), |k| (k + 1).min(out.len())) };
+        let (computed, zero) = out.split_at_mut(whole);
+        zero.fill(0);
+        let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
+        let mut done = 0;
+        if n == 8 && stride == 8 {
+            done = keys_of_eight(rows, x, computed);
+        } else {
+            for (k, o) in computed.chunks_exact_mut(4).enumerate() {
+                o.copy_from_slice(&dot4_wide([row(4 * k), row(4 * k + 1), row(4 * k + 2), row(4 * k + 3)], x));
+                done += 4;
+            }
+        }
+        for (r, o) in computed.iter_mut().enumerate().skip(done) {
+            *o = dot4_wide([row(r), &[], &[], &[]], x)[0];
+        }
+    }
+
+    /// The first `4·⌊out.len() / 4⌋` products of consecutive int16 rows of 8; returns how many.
+    #[target_feature(enable = "avx2")]
+    fn keys_of_eight(rows: &[i16], x: &[i16], out: &mut [i32]) -> usize {
         let Ok(x) = <&[i16; 8]>::try_from(x) else { return 0 };
         // SAFETY: loads from a reference of 16 bytes.
         let x = _mm256_broadcastsi128_si256(unsafe { _mm_loadu_si128(x.as_ptr().cast()) });
         let mut done = 0;
         for (block, o) in rows.chunks_exact(32).zip(out.chunks_exact_mut(4)) {
-            let Ok(block) = <&[u8; 32]>::try_from(block) else { break };
-            // SAFETY: loads from a reference of 32 bytes, in two halves of 16.
-            let (a, b) = unsafe { (_mm_loadu_si128(block.as_ptr().cast()), _mm_loadu_si128(block.as_ptr().add(16).cast())) };
+            let Ok(block) = <&[i16; 32]>::try_from(block) else { break };
+            // SAFETY: loads from a reference of 64 bytes, in two halves of 32.
+            let (a, b) = unsafe { (_mm256_loadu_si256(block.as_ptr().cast()), _mm256_loadu_si256(block.as_ptr().add(16).cast())) };
             // Rows 0 and 1 in the halves of the first product, 2 and 3 in the second.
-            let pa = _mm256_madd_epi16(_mm256_cvtepi8_epi16(a), x);
-            let pb = _mm256_madd_epi16(_mm256_cvtepi8_epi16(b), x);
-            // Low half: row 0's pair sums, row 2's; high half: row 1's, row 3's.
-            let h = _mm256_hadd_epi32(pa, pb);
-            // Low half: rows 0, 2, 0, 2; high half: rows 1, 3, 1, 3.
+            let h = _mm256_hadd_epi32(_mm256_madd_epi16(a, x), _mm256_madd_epi16(b, x));
+            // Low half: row 0's pair sums, row 2's; high half: row 1's, row 3's. Then low half:
+            // rows 0, 2, 0, 2; high half: rows 1, 3, 1, 3.
             let h = _mm256_hadd_epi32(h, h);
             let sums = _mm_unpacklo_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h));
             store4(sums, o);
             done += 4;
         }
         done
+    }
+
+    /// `Σⱼ rowₖ[j] · x[j]` (int16 · int16, wrapping) for four rows, each of `x`'s length (or
+    /// empty: 0).
+    #[target_feature(enable = "avx2")]
+    fn dot4_wide(rows: [&[i16]; 4], x: &[i16]) -> [i32; 4] {
+        let vectors = x.len() / 16;
+        let mut acc = [_mm256_setzero_si256(); 4];
+        for c in 0..vectors {
+            let Some(v) = x.get(16 * c..16 * c + 16) else { break };
+            // SAFETY: loads from a slice of 16 values.
+            let v = unsafe { _mm256_loadu_si256(v.as_ptr().cast()) };
+            for (a, row) in acc.iter_mut().zip(rows) {
+                if let Some(w) = row.get(16 * c..16 * c + 16) {
+                    // SAFETY: loads from a slice of 16 values.
+                    let w = unsafe { _mm256_loadu_si256(w.as_ptr().cast()) };
+                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(w, v));
+                }
+            }
+        }
+        let h = _mm256_hadd_epi32(_mm256_hadd_epi32(acc[0], acc[1]), _mm256_hadd_epi32(acc[2], acc[3]));
+        let mut sums = [0i32; 4];
+        store4(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h)), &mut sums);
+        for (s, row) in sums.iter_mut().zip(rows) {
+            let tail = row.get(16 * vectors..).unwrap_or(&[]).iter().zip(x.get(16 * vectors..).unwrap_or(&[]));
+            *s = tail.fold(*s, |s, (w, v)| s.wrapping_add(i32::from(*w) * i32::from(*v)));
+        }
+        sums
     }
 
     /// `Σⱼ rowₖ[j] · x[j]` (as int8 · int16, wrapping) for four rows, each of `x`'s length
@@ -321,7 +376,15 @@ mod tests {
         HostKernels::dot_rows(rows, stride, x, &mut fast);
         dot_rows_reference(rows, stride, x, &mut reference);
         prop_assert_eq!(&fast, &reference, "stride {} length {} rows {}", stride, x.len(), count);
-        let max = HostKernels::dot_rows_max(rows, stride, x, &mut fast);
+        Ok(())
+    }
+
+    fn wide_equal_to_reference(rows: &[i16], stride: usize, x: &[i16], count: usize) -> Result<(), TestCaseError> {
+        let (mut fast, mut reference) = (vec![7i32; count], vec![-7i32; count]);
+        HostKernels::dot_rows_wide(rows, stride, x, &mut fast);
+        dot_rows_wide_reference(rows, stride, x, &mut reference);
+        prop_assert_eq!(&fast, &reference, "stride {} length {} rows {}", stride, x.len(), count);
+        let max = HostKernels::dot_rows_wide_max(rows, stride, x, &mut fast);
         prop_assert_eq!(max, reference.iter().copied().max().unwrap_or(i32::MIN));
         Ok(())
     }
@@ -338,6 +401,19 @@ mod tests {
         ) {
             equal_to_reference(&rows, stride, &x, count)?;
             equal_to_reference(&rows, 8, x.get(..8).unwrap_or(&x), count)?;
+        }
+
+        /// The attention's int16 rows the same way (the keys' rows of 8 at stride 8, the
+        /// values' at the window's stride), extremes as likely as any value.
+        #[test]
+        fn wide_rows_equal_the_reference_on_any_input(
+            rows in proptest::collection::vec(prop_oneof![1 => Just(i16::MIN), 1 => Just(i16::MAX), 6 => any::<i16>()], 0..1200),
+            stride in prop_oneof![1 => Just(8usize), 1 => Just(100usize), 2 => 0usize..140],
+            x in proptest::collection::vec(prop_oneof![1 => Just(i16::MIN), 6 => any::<i16>()], 0..140),
+            count in 0usize..110,
+        ) {
+            wide_equal_to_reference(&rows, stride, &x, count)?;
+            wide_equal_to_reference(&rows, 8, x.get(..8).unwrap_or(&x), count)?;
         }
     }
 

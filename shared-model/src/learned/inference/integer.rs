@@ -9,7 +9,8 @@
 //! [`ExpTable`] and does one division per row. The token embedding, residual sums and
 //! LayerNorm stay in f32, computed in a fixed order with `libm`, hence deterministic across
 //! machines.
-//! Memory: the f32 embedding and encoder streams plus int8 keys and values (32 KiB).
+//! Memory: the f32 embedding and encoder streams plus the keys and values, int8 values kept
+//! widened to int16 for the dot kernels (38 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, widen, ExpTable, IntKernels, ReferenceKernels};
@@ -26,13 +27,22 @@ pub const PROBABILITY_ONE: f32 = 32767.0;
 type RowI8 = [i8; D_MODEL];
 
 /// The keys of one attention block, `[head][token][dim]`, and its values transposed,
-/// `[head · HEAD_DIM + dim][token]`: int8 stored as bytes, laid out as the rows the dot kernel
-/// runs over (a query head against every key; a probability row against every value dim).
+/// `[head · HEAD_DIM + dim][token]`: int8 values widened to int16 (the kernels multiply them
+/// in halfword pairs without unpacking), laid out as the rows the dot kernel runs over (a
+/// query head against every key; a probability row against every value dim), 8-byte aligned
+/// (every row starts on a word: `HEAD_DIM` and `WINDOW` are even).
 #[derive(Clone, Debug)]
+#[repr(C, align(8))]
 struct KeysValues {
-    keys: [[[u8; HEAD_DIM]; WINDOW]; HEADS],
-    values: [[u8; WINDOW]; D_MODEL],
+    keys: [[[i16; HEAD_DIM]; WINDOW]; HEADS],
+    values: [[i16; WINDOW]; D_MODEL],
 }
+
+/// A word-aligned vector of the attention (a query head, a probability row), which a
+/// target's kernel may load in halfword pairs.
+#[derive(Clone, Copy, Debug)]
+#[repr(align(4))]
+struct Aligned<T>(T);
 
 /// Working memory of the integer forward pass.
 #[derive(Clone, Debug)]
@@ -97,8 +107,8 @@ fn attention_block<K: IntKernels>(
             quantize_row(m, wk.in_scale, &mut q8);
             linear_i8_requantized::<K>(&wk, &q8, &mut projected, false);
             for (head_keys, key) in kv.keys.iter_mut().zip(projected.chunks_exact(HEAD_DIM)) {
-                for (slot, k) in head_keys.get_mut(token).into_iter().flatten().zip(key) {
-                    *slot = *k as u8;
+                if let Some(slot) = head_keys.get_mut(token) {
+                    widen(key, slot);
                 }
             }
             // Keys and values take the same input, calibrated to the same scale: quantized once.
@@ -108,14 +118,14 @@ fn attention_block<K: IntKernels>(
             linear_i8_requantized::<K>(&wv, &q8, &mut projected, false);
             for (dim_values, v) in kv.values.iter_mut().zip(projected) {
                 if let Some(slot) = dim_values.get_mut(token) {
-                    *slot = v as u8;
+                    *slot = i16::from(v);
                 }
             }
         }
     }
     let exp = ExpTable::new(wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32));
     let (mut exponentials, mut products) = ([0.0f32; WINDOW], [0i32; WINDOW]);
-    let mut probabilities = [0i16; WINDOW];
+    let mut probabilities = Aligned([0i16; WINDOW]);
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
         let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
         quantize_row(row, wq.in_scale, &mut x8);
@@ -123,13 +133,13 @@ fn attention_block<K: IntKernels>(
         let mut attended: RowI8 = [0; D_MODEL];
         let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.chunks_exact(HEAD_DIM)).zip(attended.chunks_exact_mut(HEAD_DIM));
         for (((head_keys, head_values), qh), out) in heads {
-            let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.get_mut(..len)) else { continue };
-            let mut query = [0i16; HEAD_DIM];
-            widen(qh, &mut query);
-            let max = K::dot_rows_max(head_keys.as_flattened(), HEAD_DIM, &query, products);
+            let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.0.get_mut(..len)) else { continue };
+            let mut query = Aligned([0i16; HEAD_DIM]);
+            widen(qh, &mut query.0);
+            let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, &query.0, products);
             K::softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
             let mut acc = [0i32; HEAD_DIM];
-            K::dot_rows(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
+            K::dot_rows_wide(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
             for (a, o) in acc.iter().zip(out.iter_mut()) {
                 *o = requantize(*a, av_multiplier, av_shift);
             }

@@ -113,7 +113,7 @@ pub fn lane_sum(p: &[f32; SUM_LANES]) -> f32 {
 /// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
 /// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
 /// probabilities, the exponentials of the integer distances to the largest product `max`
-/// (which the score kernel returns, [`IntKernels::dot_rows_max`]) from `table` (kept in `work`),
+/// (which the score kernel returns, [`IntKernels::dot_rows_wide_max`]) from `table` (kept in `work`),
 /// summed in [`SUM_LANES`] partial sums, one division per row.
 pub fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
     let mut partial = [0.0f32; SUM_LANES];
@@ -158,11 +158,14 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
 /// The kernels the integer network runs on, each with a reference here that a target may
 /// replace by a faster one (the firmware's DSP dot kernel, the host's SIMD kernels) returning
 /// the reference's values bit for bit on every input:
-/// - the int8 rows × int16 vector products: weights times widened int8 activations in the
-///   linears, keys times a query head in the attention scores, and values times quantized
-///   probabilities ([`dot_rows_reference`]; integer sums wrap the same in any order, so this
-///   is a testable equality, not an approximation). The linears pass their weight matrix
-///   whole as `rows` (stride = its input width = `x.len()`) and a word-aligned `x`;
+/// - the linears' int8 rows × int16 vector products, weights times widened int8 activations
+///   ([`dot_rows_reference`]; integer sums wrap the same in any order, so this is a testable
+///   equality, not an approximation). The linears pass their weight matrix whole as `rows`
+///   (stride = its input width = `x.len()`) and a word-aligned `x`;
+/// - the attention's int16 rows × int16 vector products ([`dot_rows_wide_reference`]): keys
+///   (int8 values, kept widened) times a query head in the scores, 8 values a row at stride 8,
+///   and values times quantized probabilities, rows at stride `WINDOW`; rows and `x` start on
+///   a word;
 /// - the attention's quantized softmax ([`softmax_quantized`]: the same f32 operations in the
 ///   same order give the same bits on any IEEE-754 machine);
 /// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic).
@@ -170,10 +173,15 @@ pub trait IntKernels {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
 
-    /// [`Self::dot_rows`] and the largest value of `out` (`i32::MIN` for an empty `out`): the
-    /// attention scores with the maximum their softmax starts from.
-    fn dot_rows_max(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
-        Self::dot_rows(rows, stride, x, out);
+    /// [`dot_rows_wide_reference`]: the attention's keys and values, stored widened.
+    fn dot_rows_wide(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
+        dot_rows_wide_reference(rows, stride, x, out);
+    }
+
+    /// [`Self::dot_rows_wide`] and the largest value of `out` (`i32::MIN` for an empty `out`):
+    /// the attention scores with the maximum their softmax starts from.
+    fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
+        Self::dot_rows_wide(rows, stride, x, out);
         out.iter().copied().max().unwrap_or(i32::MIN)
     }
 
@@ -218,6 +226,17 @@ pub fn dot_rows_reference(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]
 #[inline]
 pub fn dot_reference(row: &[u8], x: &[i16]) -> i32 {
     row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
+}
+
+/// [`dot_rows_reference`] over int16 rows: for each `r < out.len()`, `out[r] = Σⱼ rows[r·stride
+/// + j] · x[j]` over `j < x.len()`, wrapping on overflow; 0 where row `r` does not lie whole in
+/// `rows` or `stride < x.len()`.
+pub fn dot_rows_wide_reference(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
+    let n = x.len();
+    for (r, o) in out.iter_mut().enumerate() {
+        let row = if stride >= n { rows.get(r * stride..r * stride + n) } else { None };
+        *o = row.map_or(0, |row| row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w) * i32::from(v))));
+    }
 }
 
 /// `row` widened to int16 (the dot kernel's vector type) into `wide`, over the common length.
@@ -396,5 +415,14 @@ mod tests {
         assert_eq!(out, [3, 0, 0], "a row not whole in the bytes is 0");
         dot_rows_reference(&[1, 2, 3], 1, &[1, 1], &mut out);
         assert_eq!(out, [0, 0, 0], "a stride below the length gives 0");
+        // The int16 rows: the same sums over the same values, and past int8.
+        dot_rows_wide_reference(&[-1, 2, 5, 1, -128, 3], 2, &[3, -4], &mut out);
+        assert_eq!(out, [-3 - 8, 15 - 4, -384 - 12]);
+        dot_rows_wide_reference(&[300, 2, 3], 2, &[2, 1], &mut out);
+        assert_eq!(out, [602, 0, 0], "a row not whole in the values is 0");
+        dot_rows_wide_reference(&[1, 2, 3], 1, &[1, 1], &mut out);
+        assert_eq!(out, [0, 0, 0], "a stride below the length gives 0");
+        assert_eq!((ReferenceKernels::dot_rows_wide_max(&[1, 2, -3, 4, 9, 9], 2, &[1, 1], &mut out), out), (18, [3, 1, 18]));
+        assert_eq!(ReferenceKernels::dot_rows_wide_max(&[], 2, &[1, 1], &mut []), i32::MIN);
     }
 }
