@@ -187,8 +187,8 @@ fn dot_rows_packed(rows: &[u8], stride: usize, x: &[i16], packed: &[(u32, u32)],
     }
 }
 
-/// One group of [`dot4_wide`]'s loop: the next four int16 of `x` (two halfword pairs) and of
-/// each of four rows `2·N` bytes apart, multiply-accumulated two at a time (`SMLAD`).
+/// One group of [`dot4_strided`]'s loop: the next four int16 of `x` (two halfword pairs) and
+/// of each of four rows `b` bytes apart, multiply-accumulated two at a time (`SMLAD`).
 macro_rules! four_row_group {
     () => {
         concat!(
@@ -209,77 +209,42 @@ macro_rules! four_row_group {
     };
 }
 
-/// Four consecutive int16 rows of `N` values (little-endian, `rows` word-aligned and at least
-/// `8·N` bytes) times `x` (`N` values, word-aligned): `N / 8` turns of two groups of four; `N`
-/// a multiple of 8, at most 128 (the row offsets fit LDRD's immediate).
-fn dot4_wide<const N: usize>(rows: &[u8], x: &[i16]) -> [i32; 4] {
-    const { assert!(N.is_multiple_of(8) && N > 0 && 6 * N <= 1020) };
-    let mut acc = [0i32; 4];
-    let aligned = |p: usize| p.is_multiple_of(4);
-    if rows.len() < 8 * N || x.len() < N || !aligned(rows.as_ptr() as usize) || !aligned(x.as_ptr() as usize) {
-        return acc;
+/// `wide` as int16 (little-endian, as this target is); `None` unless word-aligned.
+fn as_i16(wide: &[u8]) -> Option<&[i16]> {
+    if !(wide.as_ptr() as usize).is_multiple_of(4) {
+        return None;
     }
-    let [aa, ab, ac, ad] = &mut acc;
-    // SAFETY: reads N int16 of `x` and of each of the four rows (row r at byte 2·N·r), inside
-    // both slices (checked above), with LDRD at word-aligned addresses (the starts are
-    // word-aligned and every offset a multiple of 8); writes registers only.
-    unsafe {
-        core::arch::asm!(
-            "2:",
-            four_row_group!(),
-            four_row_group!(),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            px = inout(reg) x.as_ptr() => _,
-            pr = inout(reg) rows.as_ptr() => _,
-            n = inout(reg) N / 8 => _,
-            b = const 2 * N,
-            c = const 4 * N,
-            d = const 6 * N,
-            x0 = out(reg) _,
-            x1 = out(reg) _,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
-            aa = inout(reg) *aa,
-            ab = inout(reg) *ab,
-            ac = inout(reg) *ac,
-            ad = inout(reg) *ad,
-            options(readonly, nostack),
-        );
-    }
-    acc
+    // SAFETY: an aligned pointer (checked above) to the `len / 2` whole int16 inside `wide`
+    // (every bit pattern is an int16), borrowed read-only for `wide`'s lifetime.
+    Some(unsafe { core::slice::from_raw_parts(wide.as_ptr().cast::<i16>(), wide.len() / 2) })
 }
 
 /// `out[r] = Σ wide_r · x` over the int16 rows of `wide` (`x.len()` values each, one of the
-/// network's widths), four rows at a time; `false` (nothing written) for another width.
+/// network's widths; `wide` and `x` word-aligned), four rows at a time; `false` (nothing
+/// written) otherwise.
 fn dot_rows_widened_weights(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
-    let n = x.len();
-    if !(x.as_ptr() as usize).is_multiple_of(4) || !(wide.as_ptr() as usize).is_multiple_of(4) {
-        return false;
-    }
-    let step = 8 * n;
-    let kernel: fn(&[u8], &[i16]) -> [i32; 4] = match n {
-        32 => dot4_wide::<32>,
-        128 => dot4_wide::<128>,
+    let (Some(rows), true) = (as_i16(wide), (x.as_ptr() as usize).is_multiple_of(4)) else { return false };
+    match x.len() {
+        32 => dot_rows_strided::<32>(rows, x, out),
+        128 => dot_rows_strided::<128>(rows, x, out),
         _ => return false,
-    };
-    let count = (wide.len() / (2 * n)).min(out.len());
+    }
+    true
+}
+
+/// `out[r] = Σ row_r · x` over int16 rows `S` values apart (`rows` and `x` word-aligned, `x`
+/// at most `S` long): four rows at a time in [`dot4_strided`], the last `count % 4` in the
+/// reference kernel; 0 for rows not whole in `rows`.
+fn dot_rows_strided<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
+    let count = whole_rows(rows.len(), S, x.len()).min(out.len());
     let (done, rest) = out.split_at_mut(count);
     rest.fill(0);
     let mut quads = done.chunks_exact_mut(4);
     for (q, chunk) in quads.by_ref().enumerate() {
-        chunk.copy_from_slice(&kernel(wide.get(q * step..).unwrap_or(&[]), x));
+        chunk.copy_from_slice(&dot4_strided::<S>(rows.get(4 * q * S..).unwrap_or(&[]), x));
     }
     let first = count / 4 * 4;
-    for (r, o) in quads.into_remainder().iter_mut().enumerate() {
-        let row = wide.get((first + r) * 2 * n..(first + r + 1) * 2 * n).unwrap_or(&[]);
-        let weights = row.chunks_exact(2).map(|w| match *w {
-            [low, high] => i16::from_le_bytes([low, high]),
-            _ => 0,
-        });
-        *o = weights.zip(x).fold(0i32, |acc, (w, v)| acc.wrapping_add(i32::from(w) * i32::from(*v)));
-    }
-    true
+    dot_rows_wide_reference(rows.get(first * S..).unwrap_or(&[]), S, x, quads.into_remainder());
 }
 
 /// `acc[r] = Σ key_r · x` over consecutive int16 rows of eight (an attention head's keys,
@@ -329,8 +294,10 @@ fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
 }
 
 /// Four int16 rows `S` values apart (`rows` word-aligned, holding `3·S + x.len()` values)
-/// times `x` (word-aligned): two halfword pairs of `x` and of each row a turn, the last
-/// `x.len() % 4` values in scalar code; zeros where `rows` is shorter or unaligned.
+/// times `x` (word-aligned): groups of two halfword pairs of `x` and of each row, two groups a
+/// turn (an odd count starts with one), the last `x.len() % 4` values in scalar code; zeros
+/// where `rows` is shorter or unaligned. `S` even, at most 170 (the row offsets fit LDRD's
+/// immediate).
 fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
     const { assert!(S.is_multiple_of(2) && 6 * S <= 1020) };
     let mut acc = [0i32; 4];
@@ -347,10 +314,17 @@ fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
         // writes registers only.
         unsafe {
             core::arch::asm!(
-                "2:",
+                "tst {n}, #1",
+                "beq 3f",
                 four_row_group!(),
                 "subs {n}, {n}, #1",
-                "bne 2b",
+                "beq 4f",
+                "3:",
+                four_row_group!(),
+                four_row_group!(),
+                "subs {n}, {n}, #2",
+                "bne 3b",
+                "4:",
                 px = inout(reg) x.as_ptr() => _,
                 pr = inout(reg) rows.as_ptr() => _,
                 n = inout(reg) groups => _,
@@ -413,15 +387,7 @@ impl IntKernels for DspDot {
             dot_rows_wide_reference(rows, stride, x, out);
             return;
         }
-        let count = whole_rows(rows.len(), stride, n).min(out.len());
-        let (done, rest) = out.split_at_mut(count);
-        rest.fill(0);
-        let mut quads = done.chunks_exact_mut(4);
-        for (q, chunk) in quads.by_ref().enumerate() {
-            chunk.copy_from_slice(&dot4_strided::<WINDOW>(rows.get(4 * q * WINDOW..).unwrap_or(&[]), x));
-        }
-        let first = count / 4 * 4;
-        dot_rows_wide_reference(rows.get(first * WINDOW..).unwrap_or(&[]), stride, x, quads.into_remainder());
+        dot_rows_strided::<WINDOW>(rows, x, out);
     }
 
     fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {

@@ -147,62 +147,45 @@ mod avx2 {
         done
     }
 
-    /// `Σⱼ rowₖ[j] · x[j]` (int16 · int16, wrapping) for four rows, each of `x`'s length (or
-    /// empty: 0).
-    #[target_feature(enable = "avx2")]
-    fn dot4_wide(rows: [&[i16]; 4], x: &[i16]) -> [i32; 4] {
-        let vectors = x.len() / 16;
-        let mut acc = [_mm256_setzero_si256(); 4];
-        for c in 0..vectors {
-            let Some(v) = x.get(16 * c..16 * c + 16) else { break };
-            // SAFETY: loads from a slice of 16 values.
-            let v = unsafe { _mm256_loadu_si256(v.as_ptr().cast()) };
-            for (a, row) in acc.iter_mut().zip(rows) {
-                if let Some(w) = row.get(16 * c..16 * c + 16) {
+    /// Defines `$name(rows: [&[$t]; 4], x: &[i16]) -> [i32; 4]`: `Σⱼ rowₖ[j] · x[j]` (wrapping)
+    /// for four rows, each of `x`'s length (or empty: 0), 16 values a step; `$lanes` loads the
+    /// 16 values of a row at the pointer `$p` as int16 lanes, `$value` is the value of element
+    /// `$v` for the scalar tail.
+    macro_rules! dot4_over {
+        ($name:ident, $t:ty, |$p:ident| $lanes:expr, |$v:ident| $value:expr) => {
+            #[target_feature(enable = "avx2")]
+            fn $name(rows: [&[$t]; 4], x: &[i16]) -> [i32; 4] {
+                let vectors = x.len() / 16;
+                let mut acc = [_mm256_setzero_si256(); 4];
+                for c in 0..vectors {
+                    let Some(v) = x.get(16 * c..16 * c + 16) else { break };
                     // SAFETY: loads from a slice of 16 values.
-                    let w = unsafe { _mm256_loadu_si256(w.as_ptr().cast()) };
-                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(w, v));
+                    let v = unsafe { _mm256_loadu_si256(v.as_ptr().cast()) };
+                    for (a, row) in acc.iter_mut().zip(rows) {
+                        if let Some(w) = row.get(16 * c..16 * c + 16) {
+                            let $p = w.as_ptr();
+                            // SAFETY: loads from a slice of 16 values.
+                            let w = unsafe { $lanes };
+                            *a = _mm256_add_epi32(*a, _mm256_madd_epi16(w, v));
+                        }
+                    }
                 }
+                // Per half: each row's four partial sums summed; then the halves added.
+                let h = _mm256_hadd_epi32(_mm256_hadd_epi32(acc[0], acc[1]), _mm256_hadd_epi32(acc[2], acc[3]));
+                let mut sums = [0i32; 4];
+                store4(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h)), &mut sums);
+                for (s, row) in sums.iter_mut().zip(rows) {
+                    let tail = row.get(16 * vectors..).unwrap_or(&[]).iter().zip(x.get(16 * vectors..).unwrap_or(&[]));
+                    *s = tail.fold(*s, |s, (&$v, w)| s.wrapping_add($value * i32::from(*w)));
+                }
+                sums
             }
-        }
-        let h = _mm256_hadd_epi32(_mm256_hadd_epi32(acc[0], acc[1]), _mm256_hadd_epi32(acc[2], acc[3]));
-        let mut sums = [0i32; 4];
-        store4(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h)), &mut sums);
-        for (s, row) in sums.iter_mut().zip(rows) {
-            let tail = row.get(16 * vectors..).unwrap_or(&[]).iter().zip(x.get(16 * vectors..).unwrap_or(&[]));
-            *s = tail.fold(*s, |s, (w, v)| s.wrapping_add(i32::from(*w) * i32::from(*v)));
-        }
-        sums
+        };
     }
 
-    /// `Σⱼ rowₖ[j] · x[j]` (as int8 · int16, wrapping) for four rows, each of `x`'s length
-    /// (or empty: 0).
-    #[target_feature(enable = "avx2")]
-    fn dot4(rows: [&[u8]; 4], x: &[i16]) -> [i32; 4] {
-        let vectors = x.len() / 16;
-        let mut acc = [_mm256_setzero_si256(); 4];
-        for c in 0..vectors {
-            let Some(v) = x.get(16 * c..16 * c + 16) else { break };
-            // SAFETY: loads from a slice of 16 values.
-            let v = unsafe { _mm256_loadu_si256(v.as_ptr().cast()) };
-            for (a, row) in acc.iter_mut().zip(rows) {
-                if let Some(w) = row.get(16 * c..16 * c + 16) {
-                    // SAFETY: loads from a slice of 16 bytes.
-                    let w = unsafe { _mm_loadu_si128(w.as_ptr().cast()) };
-                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(_mm256_cvtepi8_epi16(w), v));
-                }
-            }
-        }
-        // Per half: each row's four partial sums summed; then the halves added.
-        let h = _mm256_hadd_epi32(_mm256_hadd_epi32(acc[0], acc[1]), _mm256_hadd_epi32(acc[2], acc[3]));
-        let mut sums = [0i32; 4];
-        store4(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h)), &mut sums);
-        for (s, row) in sums.iter_mut().zip(rows) {
-            let tail = row.get(16 * vectors..).unwrap_or(&[]).iter().zip(x.get(16 * vectors..).unwrap_or(&[]));
-            *s = tail.fold(*s, |s, (w, v)| s.wrapping_add(i32::from(*w as i8) * i32::from(*v)));
-        }
-        sums
-    }
+    // The linears' int8 rows, widened in registers; the attention's int16 rows as loaded.
+    dot4_over!(dot4, u8, |p| _mm256_cvtepi8_epi16(_mm_loadu_si128(p.cast())), |v| i32::from(v as i8));
+    dot4_over!(dot4_wide, i16, |p| _mm256_loadu_si256(p.cast()), |v| i32::from(v));
 
     /// The four lanes of `v` into `out` (its first four entries).
     #[target_feature(enable = "avx2")]
