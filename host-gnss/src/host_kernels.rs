@@ -58,7 +58,7 @@ impl IntKernels for HostKernels {
         softmax_quantized(products, max, table, one, work, out);
     }
 
-    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
             // SAFETY: the CPU has AVX2 (checked just above).
@@ -202,7 +202,7 @@ mod avx2 {
     /// step where every shift of the eight lies in `33..=62` (the blob's shifts all do: the
     /// reference's high-word path), the reference's code elsewhere.
     #[target_feature(enable = "avx2")]
-    pub(super) fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+    pub(super) fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
         let n = out.len().min(acc.len()).min(multiplier.words().len()).min(shift.words().len());
         let (out, acc, m, s) = (&mut out[..n], &acc[..n], &multiplier.words()[..n], &shift.words()[..n]);
         // ±127, and with ReLU at least 0.
@@ -226,10 +226,10 @@ mod avx2 {
             let rounded = _mm256_srai_epi32::<1>(_mm256_add_epi32(shifted, _mm256_set1_epi32(1)));
             let clamped = _mm256_min_epi32(_mm256_max_epi32(rounded, low), high);
             let halves = _mm_packs_epi32(_mm256_castsi256_si128(clamped), _mm256_extracti128_si256::<1>(clamped));
-            let mut bytes = [0i8; 16];
+            let mut eight = [0i16; 8];
             // SAFETY: stores into an array of 16 bytes.
-            unsafe { _mm_storeu_si128(bytes.as_mut_ptr().cast(), _mm_packs_epi16(halves, halves)) };
-            o.copy_from_slice(&bytes[..8]);
+            unsafe { _mm_storeu_si128(eight.as_mut_ptr().cast(), halves) };
+            o.copy_from_slice(&eight);
             done += 8;
         }
         super::requantize_channels(&acc[done..], I32s::new(m[done..].as_flattened()), I32s::new(s[done..].as_flattened()), relu, &mut out[done..]);
@@ -449,7 +449,7 @@ mod tests {
             out_len in 0usize..300,
         ) {
             let (m, s) = (words(&multiplier), words(&shift));
-            let (mut fast, mut reference) = (vec![5i8; out_len], vec![5i8; out_len]);
+            let (mut fast, mut reference) = (vec![5i16; out_len], vec![5i16; out_len]);
             HostKernels::requantize_channels(&acc, I32s::new(&m), I32s::new(&s), relu, &mut fast);
             requantize_channels(&acc, I32s::new(&m), I32s::new(&s), relu, &mut reference);
             prop_assert_eq!(fast, reference);

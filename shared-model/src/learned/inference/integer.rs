@@ -13,7 +13,7 @@
 //! widened to int16 for the dot kernels (38 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, widen, ExpTable, IntKernels, ReferenceKernels};
+use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, ExpTable, IntKernels, ReferenceKernels};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
@@ -23,8 +23,11 @@ use core::ops::Range;
 /// Quantized probability of weight 1.
 pub const PROBABILITY_ONE: f32 = 32767.0;
 
-/// One int8 row.
-type RowI8 = [i8; D_MODEL];
+/// One row of int8 values, held in int16 (as the dot kernels take them), word-aligned.
+type RowI8 = Aligned<[i16; D_MODEL]>;
+
+/// A zeroed [`RowI8`].
+const ZERO_ROW: RowI8 = Aligned([0; D_MODEL]);
 
 /// The keys of one attention block, `[head][token][dim]`, and its values transposed,
 /// `[head · HEAD_DIM + dim][token]`: int8 values widened to int16 (the kernels multiply them
@@ -38,8 +41,8 @@ struct KeysValues {
     values: [[i16; WINDOW]; D_MODEL],
 }
 
-/// A word-aligned vector of the attention (a query head, a probability row), which a
-/// target's kernel may load in halfword pairs.
+/// A word-aligned vector (a row of int8 values, a probability row), which a target's kernel
+/// may load in halfword pairs.
 #[derive(Clone, Copy, Debug)]
 #[repr(align(4))]
 struct Aligned<T>(T);
@@ -102,23 +105,23 @@ fn attention_block<K: IntKernels>(
     r.attention += 1;
     {
         let memory: &Activations = memory.unwrap_or(x);
-        let (mut q8, mut projected): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
+        let (mut q8, mut projected) = (ZERO_ROW, ZERO_ROW);
         for (token, m) in memory.iter().enumerate().take(len) {
-            quantize_row(m, wk.in_scale, &mut q8);
-            linear_i8_requantized::<K>(&wk, &q8, &mut projected, false);
-            for (head_keys, key) in kv.keys.iter_mut().zip(projected.chunks_exact(HEAD_DIM)) {
+            quantize_row(m, wk.in_scale, &mut q8.0);
+            linear_i8_requantized::<K>(&wk, &q8.0, &mut projected.0, false);
+            for (head_keys, key) in kv.keys.iter_mut().zip(projected.0.chunks_exact(HEAD_DIM)) {
                 if let Some(slot) = head_keys.get_mut(token) {
-                    widen(key, slot);
+                    slot.copy_from_slice(key);
                 }
             }
             // Keys and values take the same input, calibrated to the same scale: quantized once.
             if wv.in_scale.to_bits() != wk.in_scale.to_bits() {
-                quantize_row(m, wv.in_scale, &mut q8);
+                quantize_row(m, wv.in_scale, &mut q8.0);
             }
-            linear_i8_requantized::<K>(&wv, &q8, &mut projected, false);
-            for (dim_values, v) in kv.values.iter_mut().zip(projected) {
+            linear_i8_requantized::<K>(&wv, &q8.0, &mut projected.0, false);
+            for (dim_values, v) in kv.values.iter_mut().zip(projected.0) {
                 if let Some(slot) = dim_values.get_mut(token) {
-                    *slot = i16::from(v);
+                    *slot = v;
                 }
             }
         }
@@ -127,25 +130,23 @@ fn attention_block<K: IntKernels>(
     let (mut exponentials, mut products) = ([0.0f32; WINDOW], [0i32; WINDOW]);
     let mut probabilities = Aligned([0i16; WINDOW]);
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
-        let (mut x8, mut q): (RowI8, RowI8) = ([0; D_MODEL], [0; D_MODEL]);
-        quantize_row(row, wq.in_scale, &mut x8);
-        linear_i8_requantized::<K>(&wq, &x8, &mut q, false);
-        let mut attended: RowI8 = [0; D_MODEL];
-        let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.chunks_exact(HEAD_DIM)).zip(attended.chunks_exact_mut(HEAD_DIM));
-        for (((head_keys, head_values), qh), out) in heads {
+        let (mut x8, mut q, mut attended) = (ZERO_ROW, ZERO_ROW, ZERO_ROW);
+        quantize_row(row, wq.in_scale, &mut x8.0);
+        linear_i8_requantized::<K>(&wq, &x8.0, &mut q.0, false);
+        let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.0.chunks_exact(HEAD_DIM)).zip(attended.0.chunks_exact_mut(HEAD_DIM));
+        for (((head_keys, head_values), query), out) in heads {
             let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.0.get_mut(..len)) else { continue };
-            let mut query = Aligned([0i16; HEAD_DIM]);
-            widen(qh, &mut query.0);
-            let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, &query.0, products);
+            // A head of the word-aligned query: HEAD_DIM is even.
+            let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, query, products);
             K::softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
             let mut acc = [0i32; HEAD_DIM];
             K::dot_rows_wide(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
             for (a, o) in acc.iter().zip(out.iter_mut()) {
-                *o = requantize(*a, av_multiplier, av_shift);
+                *o = i16::from(requantize(*a, av_multiplier, av_shift));
             }
         }
         let mut projected: Row = [0.0; D_MODEL];
-        linear_i8_dequantized::<K>(&wo, &attended, &mut projected);
+        linear_i8_dequantized::<K>(&wo, &attended.0, &mut projected);
         for (r, p) in row.iter_mut().zip(projected) {
             *r += p;
         }
@@ -158,12 +159,12 @@ fn feed_forward_block<K: IntKernels>(r: &mut Readers<'_, '_>, x: &mut Activation
     let (inner, outer) = (r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
-        let mut x8: RowI8 = [0; D_MODEL];
-        quantize_row(row, inner.in_scale, &mut x8);
-        let mut hidden = [0i8; D_FF];
-        linear_i8_requantized::<K>(&inner, &x8, &mut hidden, true);
+        let mut x8 = ZERO_ROW;
+        quantize_row(row, inner.in_scale, &mut x8.0);
+        let mut hidden = Aligned([0i16; D_FF]);
+        linear_i8_requantized::<K>(&inner, &x8.0, &mut hidden.0, true);
         let mut f: Row = [0.0; D_MODEL];
-        linear_i8_dequantized::<K>(&outer, &hidden, &mut f);
+        linear_i8_dequantized::<K>(&outer, &hidden.0, &mut f);
         for (r, v) in row.iter_mut().zip(f) {
             *r += v;
         }

@@ -148,10 +148,11 @@ pub fn relu(x: &mut [f32]) {
     }
 }
 
-/// Every element of `x` quantized with `scale`.
-pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i8]) {
+/// Every element of `x` quantized with `scale`: int8 values, held in int16 as the dot kernels
+/// take them.
+pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
     for (out, v) in q.iter_mut().zip(x) {
-        *out = quantize(*v, scale);
+        *out = i16::from(quantize(*v, scale));
     }
 }
 
@@ -191,22 +192,22 @@ pub trait IntKernels {
     }
 
     /// [`requantize_channels`].
-    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
         requantize_channels(acc, multiplier, shift, relu, out);
     }
 }
 
 /// Per output channel `c`: `out[c] = requantize(acc[c], multiplier[c], shift[c])`, clamped at
-/// 0 when `relu` is set (over the shortest of the four).
-pub fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i8]) {
+/// 0 when `relu` is set (over the shortest of the four): int8 values, held in int16.
+pub fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
     let outputs = out.iter_mut().zip(acc).zip(multiplier.iter().zip(shift.iter()));
     if relu {
         for ((out, a), (m, s)) in outputs {
-            *out = requantize(*a, m, s).max(0);
+            *out = i16::from(requantize(*a, m, s).max(0));
         }
     } else {
         for ((out, a), (m, s)) in outputs {
-            *out = requantize(*a, m, s);
+            *out = i16::from(requantize(*a, m, s));
         }
     }
 }
@@ -239,14 +240,6 @@ pub fn dot_rows_wide_reference(rows: &[i16], stride: usize, x: &[i16], out: &mut
     }
 }
 
-/// `row` widened to int16 (the dot kernel's vector type) into `wide`, over the common length.
-#[inline]
-pub fn widen(row: &[i8], wide: &mut [i16]) {
-    for (w, v) in wide.iter_mut().zip(row) {
-        *w = i16::from(*v);
-    }
-}
-
 /// The reference kernel, [`dot_rows_reference`].
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ReferenceKernels;
@@ -266,15 +259,22 @@ struct WordAligned<T>(T);
 const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 
 /// `epilogue` of the accumulators of the first `outputs` outputs of `l`: bias plus the
-/// integer dot product of its weight row with `x` (zero-padded or cut to the layer's input
-/// width), in buffers of `W` entries; nothing for a layer wider than `W`, which the blob never
-/// holds.
-fn accumulate<K: IntKernels, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
-    let mut wide = WordAligned([0i16; W]);
+/// integer dot product of its weight row with `x` (cut to the layer's input width, or copied
+/// zero-padded to it), in buffers of `W` entries; nothing for a layer wider than `W`, which the
+/// blob never holds.
+fn accumulate<K: IntKernels, const W: usize>(l: &LinearI8<'_>, x: &[i16], outputs: usize, epilogue: impl FnOnce(&[i32])) {
     let mut acc = [0i32; W];
-    let (Some(wide), Some(acc)) = (wide.0.get_mut(..l.inputs), acc.get_mut(..outputs)) else { return };
-    widen(x, wide);
-    K::dot_rows(l.weight, l.inputs, wide, acc);
+    let Some(acc) = acc.get_mut(..outputs) else { return };
+    if let Some(x) = x.get(..l.inputs) {
+        K::dot_rows(l.weight, l.inputs, x, acc);
+    } else {
+        let mut padded = WordAligned([0i16; W]);
+        let Some(wide) = padded.0.get_mut(..l.inputs) else { return };
+        for (w, v) in wide.iter_mut().zip(x) {
+            *w = *v;
+        }
+        K::dot_rows(l.weight, l.inputs, wide, acc);
+    }
     for (a, b) in acc.iter_mut().zip(l.bias.iter()) {
         *a = a.wrapping_add(b);
     }
@@ -283,7 +283,7 @@ fn accumulate<K: IntKernels, const W: usize>(l: &LinearI8<'_>, x: &[i8], outputs
 
 /// [`accumulate`] with the smaller of the network's widths that holds the layer (the
 /// buffers are zeroed per call, which costs on the MCU).
-fn with_accumulators<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], outputs: usize, epilogue: impl FnOnce(&[i32])) {
+fn with_accumulators<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], outputs: usize, epilogue: impl FnOnce(&[i32])) {
     if l.inputs.max(outputs) <= D_MODEL {
         accumulate::<K, D_MODEL>(l, x, outputs, epilogue);
     } else {
@@ -291,14 +291,16 @@ fn with_accumulators<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], outputs: usize, 
     }
 }
 
-/// Integer linear with an int8 output: accumulators requantized per channel, then ReLU
-/// (clamped at 0) when `relu` is set.
-pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], y: &mut [i8], relu: bool) {
+/// Integer linear of int8 inputs (held in int16, word-aligned for a target's kernel) with an
+/// int8 output (held in int16): accumulators requantized per channel, then ReLU (clamped at
+/// 0) when `relu` is set.
+pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], y: &mut [i16], relu: bool) {
     with_accumulators::<K>(l, x, y.len(), |acc| K::requantize_channels(acc, l.multiplier, l.shift, relu, y));
 }
 
-/// Integer linear with an f32 output: accumulators times the per-channel dequantization factor.
-pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i8], y: &mut [f32]) {
+/// Integer linear of int8 inputs (held in int16, as [`linear_i8_requantized`]) with an f32
+/// output: accumulators times the per-channel dequantization factor.
+pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], y: &mut [f32]) {
     with_accumulators::<K>(l, x, y.len(), |acc| {
         for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
             *out = *a as f32 * d;
@@ -346,13 +348,13 @@ mod tests {
             let (mb, sb) = (bytes_i32(&requant.iter().map(|r| r.0).collect::<Vec<_>>()), bytes_i32(&requant.iter().map(|r| r.1).collect::<Vec<_>>()));
             let (qbb, db) = (bytes_i32(&qb), bytes_f32(&acc_scale));
             let layer = LinearI8 { in_scale: s_x, out_scale: s_out, weight: &qw, bias: I32s::new(&qbb), multiplier: I32s::new(&mb), shift: I32s::new(&sb), dequant: F32s::new(&db), inputs };
-            let mut xq = vec![0i8; inputs];
+            let mut xq = vec![0i16; inputs];
             quantize_row(&x, s_x, &mut xq);
             let mut deq = vec![0.0f32; outputs];
             linear_i8_dequantized::<ReferenceKernels>(&layer, &xq, &mut deq);
-            let mut req = vec![0i8; outputs];
+            let mut req = vec![0i16; outputs];
             linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut req, false);
-            let mut relu_q = vec![0i8; outputs];
+            let mut relu_q = vec![0i16; outputs];
             linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut relu_q, true);
             for o in 0..outputs {
                 let row = &w[o * inputs..(o + 1) * inputs];
