@@ -159,8 +159,8 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
 /// The kernels the integer network runs on, each with a reference here that a target may
 /// replace by a faster one (the firmware's DSP dot kernel, the host's SIMD kernels) returning
 /// the reference's values bit for bit on every input:
-/// - the linears' int8 rows × int16 vector products, weights times widened int8 activations
-///   ([`dot_rows_reference`]; integer sums wrap the same in any order, so this is a testable
+/// - the linears' int8 rows × int16 vector products, weights times int8 activations held in
+///   int16 ([`dot_rows_reference`]; integer sums wrap the same in any order, so this is a testable
 ///   equality, not an approximation). The linears pass their weight matrix whole as `rows`
 ///   (stride = its input width = `x.len()`) and a word-aligned `x`;
 /// - the attention's int16 rows × int16 vector products ([`dot_rows_wide_reference`]): keys
