@@ -3,14 +3,17 @@
 //! four int8 row bytes is split into the matching sign-extended pairs (`SXTB16`, and
 //! `SXTB16 …, ROR #8` for the odd bytes) and multiply-accumulated two at a time (`SMLAD`).
 //! The attention's keys and values, kept as int16, and the linears' weights, widened to int16
-//! in flash, load as halfword pairs directly (`LDRD`, no unpacking).
+//! in flash, load as halfword pairs directly (`LDRD`, no unpacking). The per-channel
+//! requantization runs its high-word path in one loop (`SMULL`, `SSAT`).
 //! SMLAD's sum wraps like the reference kernels', so the results equal
 //! [`shared_model::learned::inference::kernels::dot_rows_reference`] and
-//! [`shared_model::learned::inference::kernels::dot_rows_wide_reference`] for every input;
+//! [`shared_model::learned::inference::kernels::dot_rows_wide_reference`] for every input, and
+//! the requantization equals the reference's integer arithmetic;
 //! [`self_test`] checks that on the MCU itself at every boot.
 
 use crate::model;
-use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, dot_rows_wide_reference, IntKernels};
+use shared_model::learned::inference::blob::I32s;
+use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, dot_rows_wide_reference, requantize_channels, IntKernels};
 use shared_model::learned::window::WINDOW;
 
 /// The DSP kernel.
@@ -357,6 +360,56 @@ fn query_pairs(x: &[i16]) -> Option<[u32; 4]> {
     Some([pair(0), pair(1), pair(2), pair(3)])
 }
 
+/// [`requantize_channels`] while every channel's shift lies in `33..=62` (the blob's all do:
+/// the reference's high-word path, `((high >> (shift − 33)) + 1) >> 1` of the 64-bit product,
+/// `SMULL`), clamped by `SSAT` and the lower bound (−127, or 0 with ReLU); returns how many
+/// channels it wrote, stopping at the first shift outside the range.
+fn requantize_high_words(acc: &[i32], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
+    let n = out.len().min(acc.len()).min(multiplier.len()).min(shift.len());
+    if n == 0 {
+        return 0;
+    }
+    let low: i32 = if relu { 0 } else { -127 };
+    let mut left = n;
+    // SAFETY: reads `n` words of `acc`, `multiplier` and `shift` (LDR, unaligned allowed) and
+    // writes `n` halfwords of `out`, all inside the slices (`n` is the shortest length); it
+    // stops early, before any access past the element it tests, at a shift outside 33..=62.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {s}, [{ps}], #4",
+            "sub {s}, {s}, #33",
+            "cmp {s}, #29",
+            "bhi 3f",
+            "ldr {a}, [{pa}], #4",
+            "ldr {m}, [{pm}], #4",
+            "smull {m}, {a}, {a}, {m}",
+            "asr {a}, {a}, {s}",
+            "add {a}, {a}, #1",
+            "asr {a}, {a}, #1",
+            "ssat {a}, #8, {a}",
+            "cmp {a}, {low}",
+            "it lt",
+            "movlt {a}, {low}",
+            "strh {a}, [{po}], #2",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "3:",
+            pa = inout(reg) acc.as_ptr() => _,
+            pm = inout(reg) multiplier.as_ptr() => _,
+            ps = inout(reg) shift.as_ptr() => _,
+            po = inout(reg) out.as_mut_ptr() => _,
+            n = inout(reg) left,
+            low = in(reg) low,
+            a = out(reg) _,
+            m = out(reg) _,
+            s = out(reg) _,
+            options(nostack),
+        );
+    }
+    n - left
+}
+
 impl IntKernels for DspDot {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
@@ -390,6 +443,13 @@ impl IntKernels for DspDot {
         dot_rows_strided::<WINDOW>(rows, x, out);
     }
 
+    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
+        let (m, s) = (multiplier.words(), shift.words());
+        let done = requantize_high_words(acc, m, s, relu, out);
+        let (m, s) = (I32s::new(m.get(done..).unwrap_or(&[]).as_flattened()), I32s::new(s.get(done..).unwrap_or(&[]).as_flattened()));
+        requantize_channels(acc.get(done..).unwrap_or(&[]), m, s, relu, out.get_mut(done..).unwrap_or(&mut []));
+    }
+
     fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
         let pairs = query_pairs(x).filter(|_| stride == 8 && (x.as_ptr() as usize).is_multiple_of(4) && (rows.as_ptr() as usize).is_multiple_of(4));
         let Some(pairs) = pairs else {
@@ -411,8 +471,9 @@ impl IntKernels for DspDot {
 /// length from 0 to 131 (past the packed maximum), at every start alignment, with strides
 /// equal to and longer than the length and more rows than the bytes hold, extremes (int8
 /// ±127 and −128, int16 ±32767 and −32768) included; the attention's int16 rows (keys and
-/// values, with the scores' maximum) the same way up to past the window's length; then the
-/// network's weight matrices. Returns the cases compared and the mismatches.
+/// values, with the scores' maximum) the same way up to past the window's length; the
+/// requantization on any accumulators, multipliers and shifts; then the network's weight
+/// matrices. Returns the cases compared and the mismatches.
 pub fn self_test() -> (u32, u32) {
     let mut state = 0x2545_F491_u32;
     let mut next = || {
@@ -471,6 +532,33 @@ pub fn self_test() -> (u32, u32) {
                     cases += 1;
                     mismatches += u32::from(fast != reference || with_max != reference || max != reference.iter().copied().max().unwrap_or(i32::MIN));
                 }
+            }
+        }
+    }
+    // The requantization: any accumulators and multipliers (extremes included), shifts mostly
+    // in the blob's 33..=62 and some outside it (where the kernel hands over to the
+    // reference), with and without ReLU, every length up to 40.
+    let (mut acc, mut words_m, mut words_s) = ([0i32; 40], [0u8; 160], [0u8; 160]);
+    for round in 0..30 {
+        for (k, a) in acc.iter_mut().enumerate() {
+            let r = next();
+            *a = if (round + k) % 7 == 0 { [i32::MIN, i32::MAX, 0][(r % 3) as usize] } else { r as i32 };
+        }
+        for (m, sh) in words_m.chunks_exact_mut(4).zip(words_s.chunks_exact_mut(4)) {
+            let (r, t) = (next(), next());
+            let multiplier = if round % 3 == 0 { r as i32 } else { (1 << 30) | (r >> 2) as i32 };
+            let shift = if t % 16 == 0 { (t >> 8) as i32 % 90 - 5 } else { 33 + (t >> 8) as i32 % 30 };
+            m.copy_from_slice(&multiplier.to_le_bytes());
+            sh.copy_from_slice(&shift.to_le_bytes());
+        }
+        for len in 0..=40 {
+            for relu in [false, true] {
+                let (mut fast, mut reference) = ([7i16; 40], [7i16; 40]);
+                let (m, sh) = (I32s::new(&words_m[..4 * len]), I32s::new(&words_s[..4 * len]));
+                DspDot::requantize_channels(&acc[..len], m, sh, relu, &mut fast[..len]);
+                requantize_channels(&acc[..len], m, sh, relu, &mut reference[..len]);
+                cases += 1;
+                mismatches += u32::from(fast != reference);
             }
         }
     }
