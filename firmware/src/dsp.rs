@@ -13,7 +13,9 @@
 
 use crate::model;
 use shared_model::learned::inference::blob::I32s;
-use shared_model::learned::inference::kernels::{dot_reference, dot_rows_reference, dot_rows_wide_reference, requantize_channels, IntKernels};
+use shared_model::learned::inference::kernels::{
+    dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, requantize_channels, IntKernels,
+};
 use shared_model::learned::window::WINDOW;
 
 /// The DSP kernel.
@@ -346,9 +348,9 @@ fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
             );
         }
     }
+    let x_tail = x.get(4 * groups..).unwrap_or(&[]);
     for (k, a) in acc.iter_mut().enumerate() {
-        let tail = rows.get(k * S + 4 * groups..k * S + n).unwrap_or(&[]).iter().zip(x.get(4 * groups..).unwrap_or(&[]));
-        *a = tail.fold(*a, |a, (w, v)| a.wrapping_add(i32::from(*w) * i32::from(*v)));
+        *a = a.wrapping_add(dot_wide_reference(rows.get(k * S + 4 * groups..k * S + n).unwrap_or(&[]), x_tail));
     }
     acc
 }

@@ -4,8 +4,8 @@
 //! Contract: [`HostKernels`] returns the reference kernels' values for every input, bit for
 //! bit. The dot products: integer sums wrap the same in any order, and `VPMADDWD`'s sum of
 //! two 16-bit products wraps as the reference's sum does (it can overflow only for two
-//! products of −32768 · −32768, which the attention's int16 rows may hold). The softmax: its exponentials, partial sums (one per vector lane, the
-//! reference's [`SUM_LANES`](shared_model::learned::inference::kernels::SUM_LANES)) and
+//! products of −32768 · −32768, which the attention's int16 rows may hold). The softmax: its
+//! exponentials, partial sums (one per vector lane, the reference's [`SUM_LANES`](shared_model::learned::inference::kernels::SUM_LANES)) and
 //! quantization are the reference's f32 operations lane by lane (IEEE-754 arithmetic is the
 //! same in a vector lane), and every lane the vector path cannot take exactly (past the
 //! exponential's tables, out of the conversion's range) takes the reference's scalar
@@ -75,19 +75,23 @@ mod avx2 {
     use shared_model::learned::inference::kernels::{lane_sum, ExpTable, EXP_COARSE, EXP_FINE, SUM_LANES};
     use std::arch::x86_64::*;
 
+    /// How many of `outputs` rows of `n` values at `stride` lie whole in `len` values
+    /// (r · stride + n ≤ len); a zero stride (then n = 0 too) repeats the empty row 0 on every
+    /// output.
+    fn whole_rows(len: usize, stride: usize, n: usize, outputs: usize) -> usize {
+        if stride < n || len < n {
+            0
+        } else {
+            (len - n).checked_div(stride).map_or(outputs, |k| (k + 1).min(outputs))
+        }
+    }
+
     /// [`super::dot_rows_reference`] on AVX2: four rows at a time over 16 values a step, the
     /// rest of each row in scalar code.
     #[target_feature(enable = "avx2")]
     pub(super) fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
-        // Rows that lie whole in `rows`: r · stride + n ≤ rows.len().
-        let whole = if stride < n || rows.len() < n {
-            0
-        } else {
-            // A zero stride (then n = 0 too) repeats the empty row 0 on every output.
-            (rows.len() - n).checked_div(stride).map_or(out.len(), |k| (k + 1).min(out.len()))
-        };
-        let (computed, zero) = out.split_at_mut(whole);
+        let (computed, zero) = out.split_at_mut(whole_rows(rows.len(), stride, n, out.len()));
         zero.fill(0);
         let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
         let mut done = 0;
@@ -106,8 +110,7 @@ mod avx2 {
     #[target_feature(enable = "avx2")]
     pub(super) fn dot_rows_wide(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
-        let whole = if stride < n || rows.len() < n { 0 } else { (rows.len() - n).checked_div(stride).map_or(out.len(), |k| (k + 1).min(out.len())) };
-        let (computed, zero) = out.split_at_mut(whole);
+        let (computed, zero) = out.split_at_mut(whole_rows(rows.len(), stride, n, out.len()));
         zero.fill(0);
         let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
         let mut done = 0;

@@ -236,8 +236,14 @@ pub fn dot_rows_wide_reference(rows: &[i16], stride: usize, x: &[i16], out: &mut
     let n = x.len();
     for (r, o) in out.iter_mut().enumerate() {
         let row = if stride >= n { rows.get(r * stride..r * stride + n) } else { None };
-        *o = row.map_or(0, |row| row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w) * i32::from(v))));
+        *o = row.map_or(0, |row| dot_wide_reference(row, x));
     }
+}
+
+/// `Σⱼ row[j] · x[j]` over the common length of two int16 slices, wrapping on overflow.
+#[inline]
+pub fn dot_wide_reference(row: &[i16], x: &[i16]) -> i32 {
+    row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w) * i32::from(v)))
 }
 
 /// The reference kernel, [`dot_rows_reference`].
