@@ -4,7 +4,8 @@
 //! `SXTB16 …, ROR #8` for the odd bytes) and multiply-accumulated two at a time (`SMLAD`).
 //! The attention's keys and values, kept as int16, and the linears' weights, widened to int16
 //! in flash, load as halfword pairs directly (`LDRD`, no unpacking). The per-channel
-//! requantization runs its high-word path in one loop (`SMULL`, `SSAT`).
+//! requantization runs its high-word path in one loop (`SMULL`, `SSAT`), and the attention's
+//! weights theirs (two table loads and one `MLA` a weight, the far table past 8192).
 //! SMLAD's sum wraps like the reference kernels', so the results equal
 //! [`shared_model::learned::inference::kernels::dot_rows_reference`] and
 //! [`shared_model::learned::inference::kernels::dot_rows_wide_reference`] for every input, and
@@ -14,7 +15,7 @@
 use crate::model;
 use shared_model::learned::inference::blob::I32s;
 use shared_model::learned::inference::kernels::{
-    dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, requantize_channels, IntKernels,
+    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, requantize_channels, ExpTable, IntKernels, EXP_COARSE,
 };
 use shared_model::learned::window::WINDOW;
 
@@ -160,6 +161,14 @@ fn whole_rows(len: usize, stride: usize, n: usize) -> usize {
     }
 }
 
+/// Zeroes the outputs of the rows not whole in the input: none in the network's own calls, so
+/// the empty case is tested first and calls no `memset` (61 000 calls an epoch did).
+fn zero(rest: &mut [i32]) {
+    if !rest.is_empty() {
+        rest.fill(0);
+    }
+}
+
 /// The products of the last `x.len() % 4` elements of `row` and `x`.
 fn dot_tail(row: &[u8], x: &[i16]) -> i32 {
     let start = x.len() / 4 * 4;
@@ -173,7 +182,7 @@ fn dot_rows_packed(rows: &[u8], stride: usize, x: &[i16], packed: &[(u32, u32)],
     let n = x.len();
     let count = whole_rows(rows.len(), stride, n).min(out.len());
     let (done, rest) = out.split_at_mut(count);
-    rest.fill(0);
+    zero(rest);
     let row = |r: usize| rows.get(r * stride..r * stride + n).unwrap_or(&[]);
     let mut pairs = done.chunks_exact_mut(2);
     for (i, pair) in pairs.by_ref().enumerate() {
@@ -243,7 +252,7 @@ fn dot_rows_widened_weights(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
 fn dot_rows_strided<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
     let count = whole_rows(rows.len(), S, x.len()).min(out.len());
     let (done, rest) = out.split_at_mut(count);
-    rest.fill(0);
+    zero(rest);
     let mut quads = done.chunks_exact_mut(4);
     for (q, chunk) in quads.by_ref().enumerate() {
         chunk.copy_from_slice(&dot4_strided::<S>(rows.get(4 * q * S..).unwrap_or(&[]), x));
@@ -362,54 +371,156 @@ fn query_pairs(x: &[i16]) -> Option<[u32; 4]> {
     Some([pair(0), pair(1), pair(2), pair(3)])
 }
 
+/// One channel of [`requantize_high_words`]'s loop up to the clamp: the shift (leaving for
+/// `3:` when outside 33..=62), the accumulator and multiplier, the 64-bit product's high word
+/// shifted by `shift − 33` and the rounding term added; the last shift by one is the clamp's.
+macro_rules! requantize_channel {
+    () => {
+        concat!(
+            "ldr {s}, [{ps}], #4\n",
+            "sub {s}, {s}, #33\n",
+            "cmp {s}, #29\n",
+            "bhi 3f\n",
+            "ldr {a}, [{pa}], #4\n",
+            "ldr {m}, [{pm}], #4\n",
+            "smull {m}, {a}, {a}, {m}\n",
+            "asr {a}, {a}, {s}\n",
+            "add {a}, {a}, #1\n",
+        )
+    };
+}
+
 /// [`requantize_channels`] while every channel's shift lies in `33..=62` (the blob's all do:
 /// the reference's high-word path, `((high >> (shift − 33)) + 1) >> 1` of the 64-bit product,
-/// `SMULL`), clamped by `SSAT` and the lower bound (−127, or 0 with ReLU); returns how many
-/// channels it wrote, stopping at the first shift outside the range.
+/// `SMULL`), the last shift and the clamp in one saturation: `USAT` to 0..=127 with ReLU,
+/// `SSAT` to −128..=127 and the lower bound −127 without; returns how many channels it wrote,
+/// stopping at the first shift outside the range.
 fn requantize_high_words(acc: &[i32], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
     let n = out.len().min(acc.len()).min(multiplier.len()).min(shift.len());
     if n == 0 {
         return 0;
     }
-    let low: i32 = if relu { 0 } else { -127 };
     let mut left = n;
-    // SAFETY: reads `n` words of `acc`, `multiplier` and `shift` (LDR, unaligned allowed) and
-    // writes `n` halfwords of `out`, all inside the slices (`n` is the shortest length); it
-    // stops early, before any access past the element it tests, at a shift outside 33..=62.
+    // SAFETY (both loops): reads `n` words of `acc`, `multiplier` and `shift` (LDR, unaligned
+    // allowed) and writes `n` halfwords of `out`, all inside the slices (`n` is the shortest
+    // length); it stops early, before any access past the element it tests, at a shift outside
+    // 33..=62.
+    if relu {
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                requantize_channel!(),
+                "usat {a}, #7, {a}, asr #1",
+                "strh {a}, [{po}], #2",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                "3:",
+                pa = inout(reg) acc.as_ptr() => _,
+                pm = inout(reg) multiplier.as_ptr() => _,
+                ps = inout(reg) shift.as_ptr() => _,
+                po = inout(reg) out.as_mut_ptr() => _,
+                n = inout(reg) left,
+                a = out(reg) _,
+                m = out(reg) _,
+                s = out(reg) _,
+                options(nostack),
+            );
+        }
+    } else {
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                requantize_channel!(),
+                "ssat {a}, #8, {a}, asr #1",
+                "cmn {a}, #128",
+                "it eq",
+                "moveq {a}, {low}",
+                "strh {a}, [{po}], #2",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                "3:",
+                pa = inout(reg) acc.as_ptr() => _,
+                pm = inout(reg) multiplier.as_ptr() => _,
+                ps = inout(reg) shift.as_ptr() => _,
+                po = inout(reg) out.as_mut_ptr() => _,
+                n = inout(reg) left,
+                low = in(reg) -127i32,
+                a = out(reg) _,
+                m = out(reg) _,
+                s = out(reg) _,
+                options(nostack),
+            );
+        }
+    }
+    n - left
+}
+
+/// [`attention_weights`] in one loop: per product the distance `d = max − p`, the fine and
+/// coarse entries, their product rounded (`MLA` with the rounding term, then the shift), and
+/// past 8192 (`d >> 13` not 0) the far entry's product, or 0 past the far table; returns the
+/// sum, or `None` (nothing written) where the far table does not follow the coarse one.
+fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> Option<u32> {
+    let (fine, coarse, far) = table.tables();
+    let n = products.len().min(out.len());
+    if far.as_ptr() != coarse.as_ptr().wrapping_add(EXP_COARSE) {
+        return None;
+    }
+    if n == 0 {
+        return Some(0);
+    }
+    let mut sum = 0u32;
+    // SAFETY: reads `n` words of `products` and writes `n` halfwords of `out` (`n` is the
+    // shorter length, at least 1); reads the fine table at `d & 63`, the coarse one at
+    // `(d >> 6) & 127` and the far one (the 64 words after the coarse table, checked above)
+    // at `d >> 13` when below 64.
     unsafe {
         core::arch::asm!(
             "2:",
-            "ldr {s}, [{ps}], #4",
-            "sub {s}, {s}, #33",
-            "cmp {s}, #29",
-            "bhi 3f",
-            "ldr {a}, [{pa}], #4",
-            "ldr {m}, [{pm}], #4",
-            "smull {m}, {a}, {a}, {m}",
-            "asr {a}, {a}, {s}",
-            "add {a}, {a}, #1",
-            "asr {a}, {a}, #1",
-            "ssat {a}, #8, {a}",
-            "cmp {a}, {low}",
-            "it lt",
-            "movlt {a}, {low}",
-            "strh {a}, [{po}], #2",
+            "ldr {d}, [{pp}], #4",
+            "sub {d}, {max}, {d}",
+            "and {f}, {d}, #63",
+            "ubfx {c}, {d}, #6, #7",
+            "ldr {f}, [{fine}, {f}, lsl #2]",
+            "ldr {c}, [{coarse}, {c}, lsl #2]",
+            "mla {w}, {f}, {c}, {half}",
+            "lsrs {f}, {d}, #13",
+            "lsr.w {w}, {w}, #15",
+            "bne 4f",
+            "3:",
+            "strh {w}, [{pw}], #2",
+            "add {sum}, {sum}, {w}",
             "subs {n}, {n}, #1",
             "bne 2b",
-            "3:",
-            pa = inout(reg) acc.as_ptr() => _,
-            pm = inout(reg) multiplier.as_ptr() => _,
-            ps = inout(reg) shift.as_ptr() => _,
-            po = inout(reg) out.as_mut_ptr() => _,
-            n = inout(reg) left,
-            low = in(reg) low,
-            a = out(reg) _,
-            m = out(reg) _,
-            s = out(reg) _,
+            "b 6f",
+            "4:",
+            "cmp {f}, #64",
+            "bhs 5f",
+            "add {c}, {coarse}, #{far}",
+            "ldr {f}, [{c}, {f}, lsl #2]",
+            "mla {w}, {w}, {f}, {half}",
+            "lsr {w}, {w}, #15",
+            "b 3b",
+            "5:",
+            "movs {w}, #0",
+            "b 3b",
+            "6:",
+            pp = inout(reg) products.as_ptr() => _,
+            pw = inout(reg) out.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            sum = inout(reg) sum,
+            max = in(reg) max,
+            fine = in(reg) fine.as_ptr(),
+            coarse = in(reg) coarse.as_ptr(),
+            half = in(reg) 1u32 << 14,
+            far = const 4 * EXP_COARSE,
+            d = out(reg) _,
+            f = out(reg) _,
+            c = out(reg) _,
+            w = out(reg) _,
             options(nostack),
         );
     }
-    n - left
+    Some(sum)
 }
 
 impl IntKernels for DspDot {
@@ -452,6 +563,10 @@ impl IntKernels for DspDot {
         requantize_channels(acc.get(done..).unwrap_or(&[]), m, s, relu, out.get_mut(done..).unwrap_or(&mut []));
     }
 
+    fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
+        weights_from_tables(products, max, table, out).unwrap_or_else(|| attention_weights(products, max, table, out))
+    }
+
     fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
         let pairs = query_pairs(x).filter(|_| stride == 8 && (x.as_ptr() as usize).is_multiple_of(4) && (rows.as_ptr() as usize).is_multiple_of(4));
         let Some(pairs) = pairs else {
@@ -459,7 +574,7 @@ impl IntKernels for DspDot {
             return out.iter().copied().max().unwrap_or(i32::MIN);
         };
         let (done, rest) = out.split_at_mut((rows.len() / 8).min(out.len()));
-        rest.fill(0);
+        zero(rest);
         let max = dot_keys_max(rows, pairs, done);
         if rest.is_empty() {
             max
@@ -563,6 +678,35 @@ pub fn self_test() -> (u32, u32) {
                 mismatches += u32::from(fast != reference);
             }
         }
+    }
+    // The attention's weights: products spread from equal to far past the tables (factors
+    // from 10⁻⁵ to 1), the row's maximum or any other, every length up to past the window.
+    let mut products = [0i32; WINDOW + 8];
+    for round in 0..12 {
+        let spread = [1u32 << 4, 1 << 10, 1 << 14, 1 << 18, 1 << 21, u32::MAX][round % 6];
+        for p in products.iter_mut() {
+            *p = ((next() % spread) as i32).wrapping_sub((spread / 2) as i32);
+        }
+        let factor = [1e-5f32, 3e-4, 0.01, 1.0][round % 4];
+        let table = ExpTable::new(factor);
+        let max = if round % 3 == 0 { next() as i32 } else { products.iter().copied().max().unwrap_or(0) };
+        for len in 0..WINDOW + 8 {
+            let (mut fast, mut reference) = ([7i16; WINDOW + 8], [7i16; WINDOW + 8]);
+            let sum = DspDot::attention_weights(&products[..len], max, &table, &mut fast);
+            let sum_reference = attention_weights(&products[..len], max, &table, &mut reference);
+            cases += 1;
+            mismatches += u32::from(fast != reference || sum != sum_reference);
+        }
+    }
+    // Distances at the tables' edges: 8191 and 8192, the last far entry and past it, 2³¹.
+    let edges = [0, -8191, -8192, -8193, -(63 * 8192), -(64 * 8192) + 1, -(64 * 8192), i32::MIN, 1, -100];
+    for factor in [1e-5f32, 2e-5] {
+        let table = ExpTable::new(factor);
+        let (mut fast, mut reference) = ([7i16; 10], [7i16; 10]);
+        let sum = DspDot::attention_weights(&edges, 0, &table, &mut fast);
+        let sum_reference = attention_weights(&edges, 0, &table, &mut reference);
+        cases += 1;
+        mismatches += u32::from(fast != reference || sum != sum_reference);
     }
     // The network's own weight matrices, which go to the widened int16 kernel.
     let mut aligned = Aligned4([0i16; MAX_LEN]);

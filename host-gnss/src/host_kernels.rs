@@ -4,16 +4,13 @@
 //! Contract: [`HostKernels`] returns the reference kernels' values for every input, bit for
 //! bit. The dot products: integer sums wrap the same in any order, and `VPMADDWD`'s sum of
 //! two 16-bit products wraps as the reference's sum does (it can overflow only for two
-//! products of −32768 · −32768, which the attention's int16 rows may hold). The softmax: its
-//! exponentials, partial sums (one per vector lane, the reference's [`SUM_LANES`](shared_model::learned::inference::kernels::SUM_LANES)) and
-//! quantization are the reference's f32 operations lane by lane (IEEE-754 arithmetic is the
-//! same in a vector lane), and every lane the vector path cannot take exactly (past the
-//! exponential's tables, out of the conversion's range) takes the reference's scalar
-//! code. The property tests below check this equality; the firmware has its own dot kernel
+//! products of −32768 · −32768, which the attention's int16 rows may hold). The attention's
+//! weights: the reference's integer table products lane by lane (exact in a lane).
+//! The property tests below check this equality; the firmware has its own dot kernel
 //! (`firmware/src/dsp.rs`) under the same contract.
 
 use shared_model::learned::inference::blob::I32s;
-use shared_model::learned::inference::kernels::{dot_rows_reference, dot_rows_wide_reference, requantize_channels, softmax_quantized, ExpTable, IntKernels};
+use shared_model::learned::inference::kernels::{attention_weights, dot_rows_reference, dot_rows_wide_reference, requantize_channels, ExpTable, IntKernels};
 
 /// The fastest kernels this host runs that equal the reference (see the module's contract).
 #[derive(Clone, Copy, Debug, Default)]
@@ -48,14 +45,13 @@ impl IntKernels for HostKernels {
         dot_rows_wide_reference(rows, stride, x, out);
     }
 
-    fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
+    fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
             // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { avx2::softmax_quantized(products, max, table, one, work, out) };
-            return;
+            return unsafe { avx2::attention_weights(products, max, table, out) };
         }
-        softmax_quantized(products, max, table, one, work, out);
+        attention_weights(products, max, table, out)
     }
 
     fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
@@ -72,7 +68,7 @@ impl IntKernels for HostKernels {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use shared_model::learned::inference::blob::I32s;
-    use shared_model::learned::inference::kernels::{lane_sum, ExpTable, EXP_COARSE, EXP_FINE, SUM_LANES};
+    use shared_model::learned::inference::kernels::{ExpTable, EXP_COARSE, EXP_FAR, EXP_FINE};
     use std::arch::x86_64::*;
 
     /// How many of `outputs` rows of `n` values at `stride` lie whole in `len` values
@@ -238,117 +234,58 @@ mod avx2 {
         super::requantize_channels(&acc[done..], I32s::new(m[done..].as_flattened()), I32s::new(s[done..].as_flattened()), relu, &mut out[done..]);
     }
 
-    /// [`shared_model::learned::inference::kernels::exp_nonpositive`] in each lane: the same
-    /// f32 operations in the same order.
+    /// [`shared_model::learned::inference::kernels::q15_product`] in each lane.
     #[target_feature(enable = "avx2")]
-    fn exp_nonpositive(x: __m256) -> __m256 {
-        // NaN or at most −87: 0 (an ordered comparison, false for NaN).
-        let kept = _mm256_cmp_ps::<_CMP_GT_OQ>(x, _mm256_set1_ps(-87.0));
-        let t = _mm256_mul_ps(_mm256_min_ps(x, _mm256_setzero_ps()), _mm256_set1_ps(core::f32::consts::LOG2_E));
-        let truncated = _mm256_cvttps_epi32(t);
-        // k = ⌊t⌋: one less where the truncation rounded up (the comparison's mask is −1).
-        let k = _mm256_add_epi32(truncated, _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_cvtepi32_ps(truncated), t)));
-        let y = _mm256_mul_ps(_mm256_sub_ps(t, _mm256_cvtepi32_ps(k)), _mm256_set1_ps(core::f32::consts::LN_2));
-        let coefficients = [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0];
-        let series = coefficients.iter().fold(_mm256_set1_ps(1.0 / 5040.0), |a, c| _mm256_add_ps(_mm256_set1_ps(*c), _mm256_mul_ps(y, a)));
-        let power = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(k, _mm256_set1_epi32(127))));
-        _mm256_and_ps(_mm256_mul_ps(series, power), kept)
+    #[inline]
+    fn q15(a: __m256i, b: __m256i) -> __m256i {
+        _mm256_srli_epi32::<15>(_mm256_add_epi32(_mm256_mullo_epi32(a, b), _mm256_set1_epi32(1 << 14)))
     }
 
-    /// [`shared_model::learned::inference::kernels::softmax_quantized`], eight lanes a step
-    /// (see the module's contract).
+    /// [`shared_model::learned::inference::kernels::attention_weights`], eight lanes a step:
+    /// the three tables by gathers, the two products rounded as the reference does (its
+    /// values exactly: every product fits a lane), a distance past the far table (as
+    /// unsigned: of 2³¹ or more too) weighing 0.
     #[target_feature(enable = "avx2")]
-    pub(super) fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
-        let (factor, fine, coarse) = table.tables();
-        let n = products.len().min(work.len());
-        let (products, exponentials) = (products.get(..n).unwrap_or(&[]), work.get_mut(..n).unwrap_or(&mut []));
+    pub(super) fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
+        let (fine, coarse, far) = table.tables();
+        let n = products.len().min(out.len());
+        let (products, out) = (&products[..n], &mut out[..n]);
         let max_lanes = _mm256_set1_epi32(max);
-        let (fine_mask, coarse_len) = (_mm256_set1_epi32(EXP_FINE as i32 - 1), _mm256_set1_epi32(EXP_COARSE as i32));
+        let (fine_mask, coarse_mask) = (_mm256_set1_epi32(EXP_FINE as i32 - 1), _mm256_set1_epi32(EXP_COARSE as i32 - 1));
+        let far_len = _mm256_set1_epi32(EXP_FAR as i32);
+        let mut sums = _mm256_setzero_si256();
         let mut p_chunks = products.chunks_exact(8);
-        let mut e_chunks = exponentials.chunks_exact_mut(8);
-        // Lane k holds partial sum k (SUM_LANES = 8).
-        let mut partial_lanes = _mm256_setzero_ps();
-        for (p, e) in (&mut p_chunks).zip(&mut e_chunks) {
+        let mut w_chunks = out.chunks_exact_mut(8);
+        for (p, w) in (&mut p_chunks).zip(&mut w_chunks) {
             // SAFETY: loads from a chunk of 8 values.
             let d = _mm256_sub_epi32(max_lanes, unsafe { _mm256_loadu_si256(p.as_ptr().cast()) });
-            // d / 64 as unsigned (a logical shift): below 2²⁶, so a signed comparison holds.
-            let coarse_index = _mm256_srli_epi32::<6>(d);
-            let in_tables = _mm256_cmpgt_epi32(coarse_len, coarse_index);
-            // SAFETY: gathers at indices below 64 from the 64-entry fine table, and where
-            // `in_tables` below 128 from the 128-entry coarse table (the others masked and
-            // clamped to 0).
-            let (f, c) = unsafe {
+            // d / 8192 as unsigned (a logical shift): below 2¹⁹, so a signed comparison holds.
+            let far_index = _mm256_srli_epi32::<13>(d);
+            let in_tables = _mm256_cmpgt_epi32(far_len, far_index);
+            // SAFETY: gathers at indices masked below 64 and 128 from the 64-entry fine and
+            // 128-entry coarse tables, and where `in_tables` below 64 from the 64-entry far
+            // table (the other lanes masked, their indices cleared to 0).
+            let (f, c, r) = unsafe {
                 (
-                    _mm256_i32gather_ps::<4>(fine.as_ptr(), _mm256_and_si256(d, fine_mask)),
-                    _mm256_mask_i32gather_ps::<4>(
-                        _mm256_setzero_ps(),
-                        coarse.as_ptr(),
-                        _mm256_and_si256(coarse_index, in_tables),
-                        _mm256_castsi256_ps(in_tables),
-                    ),
+                    _mm256_i32gather_epi32::<4>(fine.as_ptr().cast(), _mm256_and_si256(d, fine_mask)),
+                    _mm256_i32gather_epi32::<4>(coarse.as_ptr().cast(), _mm256_and_si256(_mm256_srli_epi32::<6>(d), coarse_mask)),
+                    _mm256_mask_i32gather_epi32::<4>(_mm256_setzero_si256(), far.as_ptr().cast(), _mm256_and_si256(far_index, in_tables), in_tables),
                 )
             };
-            let mut e_lanes = _mm256_mul_ps(c, f);
-            if _mm256_movemask_ps(_mm256_castsi256_ps(in_tables)) != 0xFF {
-                // Past the coarse table: `exp_nonpositive(−(d as f32) · factor)` in the lanes.
-                let past = exp_nonpositive(_mm256_mul_ps(_mm256_xor_ps(_mm256_cvtepi32_ps(d), _mm256_set1_ps(-0.0)), _mm256_set1_ps(factor)));
-                e_lanes = _mm256_blendv_ps(past, e_lanes, _mm256_castsi256_ps(in_tables));
-            }
-            let mut lanes = [0f32; 8];
-            // SAFETY: stores into an array of 32 bytes.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), e_lanes) };
-            // Distances of 2³¹ or more (negative as i32, where the signed conversion differs):
-            // the reference's own code.
-            if _mm256_movemask_ps(_mm256_castsi256_ps(d)) != 0 {
-                for (lane, q) in lanes.iter_mut().zip(p) {
-                    let d = max.wrapping_sub(*q) as u32;
-                    if d >= 1 << 31 {
-                        *lane = table.exp(d);
-                    }
-                }
-            }
-            e.copy_from_slice(&lanes);
-            // SAFETY: loads from an array of 8 values.
-            partial_lanes = _mm256_add_ps(partial_lanes, unsafe { _mm256_loadu_ps(lanes.as_ptr()) });
-        }
-        let mut partial = [0f32; SUM_LANES];
-        // SAFETY: stores into an array of 32 bytes.
-        unsafe { _mm256_storeu_ps(partial.as_mut_ptr(), partial_lanes) };
-        for ((s, e), p) in partial.iter_mut().zip(e_chunks.into_remainder()).zip(p_chunks.remainder()) {
-            *e = table.exp(max.wrapping_sub(*p) as u32);
-            *s += *e;
-        }
-        let scale = one / lane_sum(&partial);
-        let quantize = |e: &f32| (e * scale + 0.5) as i32 as i16;
-        let count = out.len().min(work.len());
-        let (out, work) = (out.get_mut(..count).unwrap_or(&mut []), work.get(..count).unwrap_or(&[]));
-        let (scale_lanes, half) = (_mm256_set1_ps(scale), _mm256_set1_ps(0.5));
-        let (low, high) = (_mm256_set1_ps(-32768.0), _mm256_set1_ps(32768.0));
-        let mut q_chunks = out.chunks_exact_mut(8);
-        let mut w_chunks = work.chunks_exact(8);
-        for (q, e) in (&mut q_chunks).zip(&mut w_chunks) {
-            // SAFETY: loads from a chunk of 8 values.
-            let v = _mm256_add_ps(_mm256_mul_ps(unsafe { _mm256_loadu_ps(e.as_ptr()) }, scale_lanes), half);
-            // Ordered comparisons: NaN is out of range.
-            let in_range = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(v, low), _mm256_cmp_ps::<_CMP_LT_OQ>(v, high));
-            if _mm256_movemask_ps(in_range) != 0xFF {
-                for (qi, ei) in q.iter_mut().zip(e) {
-                    *qi = quantize(ei);
-                }
-                continue;
-            }
-            // Truncation toward zero, as `as i32`; every lane within int16 (so the saturating
-            // pack is the narrowing).
-            let t = _mm256_cvttps_epi32(v);
-            let packed = _mm_packs_epi32(_mm256_castsi256_si128(t), _mm256_extracti128_si256::<1>(t));
+            // The far factor is one below 8192, where the reference skips it: the same value.
+            let weights = q15(r, q15(c, f));
+            sums = _mm256_add_epi32(sums, weights);
+            // Every weight within 0..=32767: the saturating pack is the narrowing.
+            let packed = _mm_packs_epi32(_mm256_castsi256_si128(weights), _mm256_extracti128_si256::<1>(weights));
             let mut eight = [0i16; 8];
             // SAFETY: stores into an array of 16 bytes.
             unsafe { _mm_storeu_si128(eight.as_mut_ptr().cast(), packed) };
-            q.copy_from_slice(&eight);
+            w.copy_from_slice(&eight);
         }
-        for (qi, ei) in q_chunks.into_remainder().iter_mut().zip(w_chunks.remainder()) {
-            *qi = quantize(ei);
-        }
+        let mut lanes = [0u32; 8];
+        // SAFETY: stores into an array of 32 bytes.
+        unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), sums) };
+        lanes.iter().sum::<u32>() + super::attention_weights(p_chunks.remainder(), max, table, w_chunks.into_remainder())
     }
 }
 
@@ -403,35 +340,34 @@ mod tests {
         }
     }
 
-    fn softmax_equal_to_reference(products: &[i32], max: i32, factor: f32, work_len: usize, out_len: usize) -> Result<(), TestCaseError> {
+    fn weights_equal_to_reference(products: &[i32], max: i32, factor: f32, out_len: usize) -> Result<(), TestCaseError> {
         let table = ExpTable::new(factor);
-        let (mut work, mut out) = (vec![0.25f32; work_len], vec![3i16; out_len]);
-        let (mut work_ref, mut out_ref) = (work.clone(), out.clone());
-        HostKernels::softmax_quantized(products, max, &table, 32767.0, &mut work, &mut out);
-        softmax_quantized(products, max, &table, 32767.0, &mut work_ref, &mut out_ref);
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        prop_assert_eq!(bits(&work), bits(&work_ref));
-        prop_assert_eq!(out, out_ref);
+        let (mut out, mut out_ref) = (vec![3i16; out_len], vec![-3i16; out_len]);
+        let sum = HostKernels::attention_weights(products, max, &table, &mut out);
+        let sum_ref = attention_weights(products, max, &table, &mut out_ref);
+        prop_assert_eq!(sum, sum_ref);
+        prop_assert_eq!(&out[..out_len.min(products.len())], &out_ref[..out_len.min(products.len())]);
+        prop_assert!(out[out_len.min(products.len())..].iter().all(|w| *w == 3), "past the products: untouched");
         Ok(())
     }
 
     proptest! {
-        /// The softmax on scores spread from tiny to far past the tables (factors from 10⁻⁶,
-        /// where every distance lies in them, to 1, where most lie past them), with the row's
-        /// maximum or any other value as the maximum, and buffers of any length.
+        /// The attention's weights on scores spread from tiny distances to far past the
+        /// tables (factors from 10⁻⁶, where every distance lies in the near tables, to 1,
+        /// where most lie past the far one), with the row's maximum or any other value as
+        /// the maximum (distances of 2³¹ or more), and buffers of any length.
         #[test]
-        fn softmax_equals_the_reference_on_any_input(
+        fn weights_equal_the_reference_on_any_input(
             products in proptest::collection::vec(-300_000i32..300_000, 0..110),
             factor_exponent in -6.0f32..0.0,
             other_max in any::<i32>(),
             take_other_max in any::<bool>(),
-            work_len in 0usize..120,
             out_len in 0usize..120,
         ) {
             let max = if take_other_max { other_max } else { products.iter().copied().max().unwrap_or(0) };
             let factor = 10f32.powf(factor_exponent);
-            softmax_equal_to_reference(&products, max, factor, work_len, out_len)?;
-            softmax_equal_to_reference(&products, max, factor, products.len(), products.len())?;
+            weights_equal_to_reference(&products, max, factor, out_len)?;
+            weights_equal_to_reference(&products, max, factor, products.len())?;
         }
     }
 
@@ -459,12 +395,14 @@ mod tests {
         }
     }
 
-    /// Quantized values past int16 (stale work entries beyond the products, far above a
-    /// small sum), and a sum of 0 (every exponential past the tables' range).
+    /// Distances at the tables' edges (8191 and 8192, the last far entry and past it) and of
+    /// 2³¹ or more; a factor that is not a number (no weights).
     #[test]
-    fn softmax_equals_the_reference_past_the_int16_range() {
-        softmax_equal_to_reference(&[0, 5], 1000, 0.01, 16, 16).unwrap();
-        softmax_equal_to_reference(&[0; 9], i32::MAX, 1.0, 9, 9).unwrap();
+    fn weights_equal_the_reference_at_the_edges() {
+        let edges = [0, -8191, -8192, -8193, -(63 * 8192), -(64 * 8192) + 1, -(64 * 8192), i32::MIN, 1, 5, -7, 100];
+        weights_equal_to_reference(&edges, 0, 1e-5, edges.len()).unwrap();
+        weights_equal_to_reference(&edges, i32::MAX, 1e-5, edges.len()).unwrap();
+        weights_equal_to_reference(&edges, 0, f32::NAN, edges.len()).unwrap();
     }
 
     /// The network's own shapes at the extremes: every weight −128 or 127 times ±32767 and

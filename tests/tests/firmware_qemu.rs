@@ -99,7 +99,7 @@ fn firmware_self_test_is_bit_identical_to_the_host() {
     assert_eq!(lines, host_lines());
     // The DSP dot-product kernel against the reference kernel, and the fast double
     // arithmetic against compiler-builtins' general routines, on the MCU itself.
-    for (prefix, at_least) in [("dsp_dot_mismatches ", 7000), ("float_mismatches ", 10_000)] {
+    for (prefix, at_least) in [("dsp_dot_mismatches ", 8500), ("float_mismatches ", 10_000)] {
         let line = text.lines().find_map(|l| l.trim().strip_prefix(prefix)).unwrap_or_else(|| panic!("no {prefix}line"));
         let (mismatches, cases) = line.split_once(" of ").unwrap();
         assert_eq!(mismatches, "0", "{prefix}");

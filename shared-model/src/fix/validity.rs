@@ -76,15 +76,11 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
             *u = true;
         }
         let (sin_el, cos_el) = (libm::sin(s.el), libm::cos(s.el));
-        let mut h = [0.0; STATES];
-        h[0] = -cos_el * libm::sin(s.az);
-        h[1] = -cos_el * libm::cos(s.az);
-        h[2] = -sin_el;
-        if let Some(c) = h.get_mut(3 + k) {
-            *c = 1.0;
-        }
-        for (i, hi) in h.iter().enumerate() {
-            for (j, hj) in h.iter().enumerate() {
+        // The row's non-zero entries: the line of sight and the constellation's clock (the
+        // other products are zeros, which would leave the sums as they are).
+        let h = [(0, -cos_el * libm::sin(s.az)), (1, -cos_el * libm::cos(s.az)), (2, -sin_el), (3 + k, 1.0)];
+        for (i, hi) in h {
+            for (j, hj) in h {
                 if let Some(n) = normal.get_mut((i, j)) {
                     *n += hi * hj;
                 }

@@ -1,27 +1,30 @@
 //! The integer forward pass: every linear of the attention, feed-forward and head layers in
 //! int8 × int8 → int32 (the small MLP head stays f32) with per-channel requantization
-//! ([`super::requant`]); attention scores from int8 queries and keys, probabilities quantized
-//! to `round(p · 32767)` (15 bits: with a hundred tokens most weights are near 1 %, too fine
-//! for 8 bits) and multiplied with int8 values in int32 (at most 32767 · 127 · 100 < 2³¹).
-//! Every integer product, the softmax and the requantization run on the kernels `K`
-//! ([`IntKernels`]). The softmax takes the
-//! exponentials of the integer distances to the row's largest score from the tables of
-//! [`ExpTable`] and does one division per row. The token embedding, residual sums and
-//! LayerNorm stay in f32, computed in a fixed order with `libm`, hence deterministic across
-//! machines.
+//! ([`super::requant`]); attention scores from int8 queries and keys; the softmax in
+//! integers: each score's weight is the exponential of its integer distance to the row's
+//! largest score, `round(32767 · e^(−d·factor))` from the tables of [`ExpTable`] (15 bits:
+//! with a hundred tokens most weights are near 1 %, too fine for 8 bits), multiplied with the
+//! int8 values in int32 (at most 32767 · 127 · 100 < 2³¹), and the weighted sums normalized
+//! by the weights' sum once per row and head ([`normalize`]). Every integer product, the
+//! weights and the requantization run on the kernels `K` ([`IntKernels`]). The token
+//! embedding, residual sums and LayerNorm stay in f32, computed in a fixed order with `libm`,
+//! hence deterministic across machines.
 //! Memory: the f32 embedding and encoder streams plus the keys and values, int8 values kept
 //! widened to int16 for the dot kernels (38 KiB).
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
-use super::kernels::{layer_norm, linear_i8_dequantized, linear_i8_requantized, quantize_row, ExpTable, IntKernels, ReferenceKernels};
+use super::kernels::{
+    layer_norm, linear_i8_dequantized, linear_i8_requantized, normalize, quantize_row, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
+    WEIGHT_ONE,
+};
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
 use crate::learned::window::{WindowTensors, WINDOW};
 use core::ops::Range;
 
-/// Quantized probability of weight 1.
-pub const PROBABILITY_ONE: f32 = 32767.0;
+/// A probability of 1 in the attention's normalized weighted sums.
+pub const PROBABILITY_ONE: i32 = WEIGHT_ONE;
 
 /// One row of int8 values, held in int16 (as the dot kernels take them), word-aligned.
 type RowI8 = Aligned<[i16; D_MODEL]>;
@@ -103,51 +106,54 @@ fn attention_block<K: IntKernels>(
     let norm = r.floats.norm()?;
     let (av_multiplier, av_shift) = r.blob.attention_requantization(r.attention);
     r.attention += 1;
-    {
-        let memory: &Activations = memory.unwrap_or(x);
-        let (mut q8, mut projected) = (ZERO_ROW, ZERO_ROW);
-        for (token, m) in memory.iter().enumerate().take(len) {
-            quantize_row(m, wk.in_scale, &mut q8.0);
-            linear_i8_requantized::<K>(&wk, &q8.0, &mut projected.0, false);
-            for (head_keys, key) in kv.keys.iter_mut().zip(projected.0.chunks_exact(HEAD_DIM)) {
-                if let Some(slot) = head_keys.get_mut(token) {
-                    slot.copy_from_slice(key);
-                }
+    // The row buffers, reused row by row: each is written whole before it is read.
+    let mut acc = Accumulators::new();
+    let (mut q8, mut projected) = (ZERO_ROW, ZERO_ROW);
+    let memory: &Activations = memory.unwrap_or(x);
+    for (token, m) in memory.iter().enumerate().take(len) {
+        quantize_row(m, wk.in_scale, &mut q8.0);
+        linear_i8_requantized::<K>(&wk, &q8.0, &mut acc, &mut projected.0, false);
+        for (head_keys, key) in kv.keys.iter_mut().zip(projected.0.chunks_exact(HEAD_DIM)) {
+            if let Some(slot) = head_keys.get_mut(token) {
+                slot.copy_from_slice(key);
             }
-            // Keys and values take the same input, calibrated to the same scale: quantized once.
-            if wv.in_scale.to_bits() != wk.in_scale.to_bits() {
-                quantize_row(m, wv.in_scale, &mut q8.0);
-            }
-            linear_i8_requantized::<K>(&wv, &q8.0, &mut projected.0, false);
-            for (dim_values, v) in kv.values.iter_mut().zip(projected.0) {
-                if let Some(slot) = dim_values.get_mut(token) {
-                    *slot = v;
-                }
+        }
+        // Keys and values take the same input, calibrated to the same scale: quantized once.
+        if wv.in_scale.to_bits() != wk.in_scale.to_bits() {
+            quantize_row(m, wv.in_scale, &mut q8.0);
+        }
+        linear_i8_requantized::<K>(&wv, &q8.0, &mut acc, &mut projected.0, false);
+        for (dim_values, v) in kv.values.iter_mut().zip(projected.0) {
+            if let Some(slot) = dim_values.get_mut(token) {
+                *slot = v;
             }
         }
     }
     let exp = ExpTable::new(wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32));
-    let (mut exponentials, mut products) = ([0.0f32; WINDOW], [0i32; WINDOW]);
-    let mut probabilities = Aligned([0i16; WINDOW]);
+    let mut products = [0i32; WINDOW];
+    let mut weights = Aligned([0i16; WINDOW]);
+    let (mut x8, mut q, mut attended) = (ZERO_ROW, ZERO_ROW, ZERO_ROW);
+    let mut output: Row = [0.0; D_MODEL];
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
-        let (mut x8, mut q, mut attended) = (ZERO_ROW, ZERO_ROW, ZERO_ROW);
         quantize_row(row, wq.in_scale, &mut x8.0);
-        linear_i8_requantized::<K>(&wq, &x8.0, &mut q.0, false);
+        linear_i8_requantized::<K>(&wq, &x8.0, &mut acc, &mut q.0, false);
         let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.0.chunks_exact(HEAD_DIM)).zip(attended.0.chunks_exact_mut(HEAD_DIM));
         for (((head_keys, head_values), query), out) in heads {
-            let (Some(products), Some(probabilities)) = (products.get_mut(..len), probabilities.0.get_mut(..len)) else { continue };
+            let (Some(products), Some(weights)) = (products.get_mut(..len), weights.0.get_mut(..len)) else {
+                out.fill(0);
+                continue;
+            };
             // A head of the word-aligned query: HEAD_DIM is even.
             let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, query, products);
-            K::softmax_quantized(products, max, &exp, PROBABILITY_ONE, &mut exponentials, probabilities);
-            let mut acc = [0i32; HEAD_DIM];
-            K::dot_rows_wide(head_values.as_flattened(), WINDOW, probabilities, &mut acc);
-            for (a, o) in acc.iter().zip(out.iter_mut()) {
-                *o = i16::from(requantize(*a, av_multiplier, av_shift));
+            let normalizer = weight_normalizer(K::attention_weights(products, max, &exp, weights));
+            let mut sums = [0i32; HEAD_DIM];
+            K::dot_rows_wide(head_values.as_flattened(), WINDOW, weights, &mut sums);
+            for (a, o) in sums.iter().zip(out.iter_mut()) {
+                *o = i16::from(requantize(normalize(*a, normalizer), av_multiplier, av_shift));
             }
         }
-        let mut projected: Row = [0.0; D_MODEL];
-        linear_i8_dequantized::<K>(&wo, &attended.0, &mut projected);
-        for (r, p) in row.iter_mut().zip(projected) {
+        linear_i8_dequantized::<K>(&wo, &attended.0, &mut acc, &mut output);
+        for (r, p) in row.iter_mut().zip(output) {
             *r += p;
         }
         layer_norm(&norm, row);
@@ -158,13 +164,14 @@ fn attention_block<K: IntKernels>(
 fn feed_forward_block<K: IntKernels>(r: &mut Readers<'_, '_>, x: &mut Activations, rows: Range<usize>) -> Result<(), BlobError> {
     let (inner, outer) = (r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
+    // The row buffers, reused row by row: each is written whole before it is read.
+    let mut acc = Accumulators::new();
+    let (mut x8, mut hidden) = (ZERO_ROW, Aligned([0i16; D_FF]));
+    let mut f: Row = [0.0; D_MODEL];
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
-        let mut x8 = ZERO_ROW;
         quantize_row(row, inner.in_scale, &mut x8.0);
-        let mut hidden = Aligned([0i16; D_FF]);
-        linear_i8_requantized::<K>(&inner, &x8.0, &mut hidden.0, true);
-        let mut f: Row = [0.0; D_MODEL];
-        linear_i8_dequantized::<K>(&outer, &hidden.0, &mut f);
+        linear_i8_requantized::<K>(&inner, &x8.0, &mut acc, &mut hidden.0, true);
+        linear_i8_dequantized::<K>(&outer, &hidden.0, &mut acc, &mut f);
         for (r, v) in row.iter_mut().zip(f) {
             *r += v;
         }

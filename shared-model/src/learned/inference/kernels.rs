@@ -60,85 +60,110 @@ pub fn exp_nonpositive(x: f32) -> f32 {
 pub const EXP_FINE: usize = 64;
 /// Entries of the coarse table.
 pub const EXP_COARSE: usize = 128;
+/// Entries of the far table.
+pub const EXP_FAR: usize = 64;
+/// Distances the fine and coarse tables cover (`EXP_FINE · EXP_COARSE`); the far table
+/// multiplies the distances past them.
+pub const EXP_NEAR: u32 = (EXP_FINE * EXP_COARSE) as u32;
 
-/// `e^(−d·factor)` for integer `d ≥ 0` from two tables, `e^(−(d mod 64)·factor)` ·
-/// `e^(−64·⌊d/64⌋·factor)`, each entry from [`exp_nonpositive`] (so within about 4·10⁻⁶
-/// relative of the exponential); past the coarse table [`exp_nonpositive`] itself. The integer
-/// attention's exponential: its scores are integer products times one factor per block, so
-/// the max-subtracted score is an integer times that factor.
+/// Weight of the row's largest score in [`attention_weights`] (a probability of 1 in
+/// the attention's normalized sums, [`normalize`]).
+pub const WEIGHT_ONE: i32 = 32767;
+
+/// One in the coarse and far tables (Q15).
+const Q15_ONE: f32 = 32768.0;
+
+/// The attention's integer exponential `round(32767 · e^(−d·factor))` for integer `d ≥ 0`,
+/// from three tables of the same exponential in fixed point: `fine[d mod 64]` in units of
+/// 1/32767, `coarse[⌊d/64⌋ mod 128]` and `far[⌊d/8192⌋]` in units of 2⁻¹⁵, each entry
+/// rounded from [`exp_nonpositive`], each product rounded half up to its left factor's units
+/// ([`ExpTable::weight`]). Within 2 of `32767 · e^(−d·factor)`; 0 from `d = 64 · 8192` on,
+/// which is below one half for any factor above 2.2·10⁻⁵ (a query and a key scale of 0.008 or
+/// more). `far[0]` is one, so distances below 8192 need only the first product. Laid out
+/// in C order with the far table right after the coarse one, so that a kernel may address
+/// both from one pointer.
 #[derive(Clone, Debug)]
+#[repr(C)]
 pub struct ExpTable {
-    factor: f32,
-    fine: [f32; EXP_FINE],
-    coarse: [f32; EXP_COARSE],
+    coarse: [u32; EXP_COARSE],
+    far: [u32; EXP_FAR],
+    fine: [u32; EXP_FINE],
 }
 
 impl ExpTable {
-    /// The tables of `factor` (positive).
+    /// The tables of `factor` (positive; any other gives weights of 0).
     pub fn new(factor: f32) -> Self {
-        let entry = |steps: usize| exp_nonpositive(-(steps as f32) * factor);
-        ExpTable { factor, fine: core::array::from_fn(entry), coarse: core::array::from_fn(|j| entry(j * EXP_FINE)) }
+        let entry = |one: f32, steps: usize| (one * exp_nonpositive(-(steps as f32) * factor) + 0.5) as u32;
+        ExpTable {
+            coarse: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_FINE)),
+            far: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_NEAR as usize)),
+            fine: core::array::from_fn(|j| entry(WEIGHT_ONE as f32, j)),
+        }
     }
 
-    /// The factor, the fine table `e^(−j·factor)` (`j < 64`) and the coarse table
-    /// `e^(−64·j·factor)` (`j < 128`): for a kernel that computes [`Self::exp`] its own way.
-    pub fn tables(&self) -> (f32, &[f32; EXP_FINE], &[f32; EXP_COARSE]) {
-        (self.factor, &self.fine, &self.coarse)
+    /// The fine, coarse and far tables: for a kernel that computes [`Self::weight`] its own
+    /// way.
+    pub fn tables(&self) -> (&[u32; EXP_FINE], &[u32; EXP_COARSE], &[u32; EXP_FAR]) {
+        (&self.fine, &self.coarse, &self.far)
     }
 
-    /// `e^(−d·factor)`.
+    /// `round(32767 · e^(−d·factor))` as the tables give it, at most 32767.
     #[inline]
-    pub fn exp(&self, d: u32) -> f32 {
-        let fine = self.fine.get(d as usize % EXP_FINE).copied().unwrap_or(0.0);
-        match self.coarse.get(d as usize / EXP_FINE) {
-            Some(coarse) => coarse * fine,
-            None => exp_nonpositive(-(d as f32) * self.factor),
+    pub fn weight(&self, d: u32) -> u32 {
+        let d = d as usize;
+        // Indices reduced modulo the tables' lengths: always inside (the `get`s cost nothing).
+        let entry = |table: &[u32], j: usize| table.get(j).copied().unwrap_or(0);
+        let near = q15_product(entry(&self.coarse, (d / EXP_FINE) % EXP_COARSE), entry(&self.fine, d % EXP_FINE));
+        if d < EXP_NEAR as usize {
+            return near;
         }
+        self.far.get(d / EXP_NEAR as usize).map_or(0, |far| q15_product(*far, near))
     }
 }
 
-/// Partial sums of the softmax's denominator: exponential `i` goes into partial sum
-/// `i mod SUM_LANES` (each in index order), and [`lane_sum`] adds them, so that a vector unit
-/// adds `SUM_LANES` exponentials at a time with the same bits.
-pub const SUM_LANES: usize = 8;
-
-/// The partial sums added in one fixed tree: `((p₀ + p₄) + (p₂ + p₆)) + ((p₁ + p₅) + (p₃ + p₇))`
-/// (the halves of a vector of eight, then of four, then of two).
+/// `a · b / 2¹⁵` rounded half up (`a ≤ 2¹⁵`, `b < 2¹⁶`: no overflow).
 #[inline]
-pub fn lane_sum(p: &[f32; SUM_LANES]) -> f32 {
-    let [p0, p1, p2, p3, p4, p5, p6, p7] = *p;
-    ((p0 + p4) + (p2 + p6)) + ((p1 + p5) + (p3 + p7))
+pub fn q15_product(a: u32, b: u32) -> u32 {
+    (a * b + (1 << 14)) >> 15
 }
 
-/// Softmax of the scores `products · factor` (`table` built for `factor`) quantized to
-/// `round(p · one)` (half up; `one` at most 32767) in `out`: the integer attention's
-/// probabilities, the exponentials of the integer distances to the largest product `max`
-/// (which the score kernel returns, [`IntKernels::dot_rows_wide_max`]) from `table` (kept in `work`),
-/// summed in [`SUM_LANES`] partial sums, one division per row.
-pub fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
-    let mut partial = [0.0f32; SUM_LANES];
-    let n = products.len().min(work.len());
-    let (Some(exponentials), Some(products)) = (work.get_mut(..n), products.get(..n)) else { return };
-    let mut e_chunks = exponentials.chunks_exact_mut(SUM_LANES);
-    let mut p_chunks = products.chunks_exact(SUM_LANES);
-    // max − p ≥ 0 and below 2³² (|p| < 2³¹).
-    let exp = |p: &i32| table.exp(max.wrapping_sub(*p) as u32);
-    for (e, p) in (&mut e_chunks).zip(&mut p_chunks) {
-        for ((s, e), p) in partial.iter_mut().zip(e).zip(p) {
-            *e = exp(p);
-            *s += *e;
-        }
+/// The attention's unnormalized weights: `out[i] = table.weight(max − products[i])` (the
+/// integer exponential of the distance to the row's largest product `max`, which the score
+/// kernel returns, [`IntKernels::dot_rows_wide_max`]; `max − products[i]` taken as unsigned),
+/// over the shorter of the two; returns their sum (at most 32767 per weight: no overflow for
+/// rows shorter than 65 538). The normalization waits for the weighted sums ([`normalize`]):
+/// one division per row, none per weight.
+pub fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
+    let mut sum = 0u32;
+    for (w, p) in out.iter_mut().zip(products) {
+        let weight = table.weight(max.wrapping_sub(*p) as u32);
+        *w = weight as i16;
+        sum += weight;
     }
-    for ((s, e), p) in partial.iter_mut().zip(e_chunks.into_remainder()).zip(p_chunks.remainder()) {
-        *e = exp(p);
-        *s += *e;
+    sum
+}
+
+/// The factor [`normalize`] takes for weights summing to `sum`: `32767 · 2³⁰ / sum` in f32
+/// (one IEEE division, the same on every machine: the numerator and any sum below 2²⁴ are
+/// exact f32 values), truncated; relative error below 2⁻²⁴ plus one unit. At most 2³⁰ for a
+/// sum of at least 32767 (a row's, whose largest weight is 32767); 0 for a sum of 0 (whose
+/// weighted sums are 0 too).
+pub fn weight_normalizer(sum: u32) -> i32 {
+    const NUMERATOR: f32 = (WEIGHT_ONE as f32) * (1u32 << 30) as f32;
+    if sum == 0 {
+        return 0;
     }
-    let scale = one / lane_sum(&partial);
-    for (q, e) in out.iter_mut().zip(work.iter()) {
-        // At most 32767.5 (e ≤ sum): the i32 conversion (one instruction) then the
-        // narrowing lose nothing.
-        *q = (e * scale + 0.5) as i32 as i16;
-    }
+    // Saturating: a sum below 16 384 gives i32::MAX.
+    (NUMERATOR / sum as f32) as i32
+}
+
+/// A weighted sum `Σ weight · value` normalized to the probabilities' units (a weight of 1 is
+/// 32767): `acc · normalizer / 2³⁰` rounded half up, in 64-bit arithmetic. With weights
+/// summing to at least 32767 (the row's largest is 32767) the normalizer is at most 2³⁰, and
+/// the result is at most `|acc|`.
+#[inline]
+pub fn normalize(acc: i32, normalizer: i32) -> i32 {
+    ((i64::from(acc) * i64::from(normalizer) + (1 << 29)) >> 30) as i32
 }
 
 /// ReLU in place.
@@ -167,8 +192,7 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
 ///   (int8 values, kept widened) times a query head in the scores, 8 values a row at stride 8,
 ///   and values times quantized probabilities, rows at stride `WINDOW`; rows and `x` start on
 ///   a word;
-/// - the attention's quantized softmax ([`softmax_quantized`]: the same f32 operations in the
-///   same order give the same bits on any IEEE-754 machine);
+/// - the attention's integer exponential weights ([`attention_weights`], integer arithmetic);
 /// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic).
 pub trait IntKernels {
     /// [`dot_rows_reference`].
@@ -186,9 +210,9 @@ pub trait IntKernels {
         out.iter().copied().max().unwrap_or(i32::MIN)
     }
 
-    /// [`softmax_quantized`].
-    fn softmax_quantized(products: &[i32], max: i32, table: &ExpTable, one: f32, work: &mut [f32], out: &mut [i16]) {
-        softmax_quantized(products, max, table, one, work, out);
+    /// [`attention_weights`].
+    fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
+        attention_weights(products, max, table, out)
     }
 
     /// [`requantize_channels`].
@@ -264,17 +288,35 @@ struct WordAligned<T>(T);
 /// Widest layer input of the network (the feed-forward's hidden width).
 const MAX_INPUTS: usize = if D_FF > D_MODEL { D_FF } else { D_MODEL };
 
-/// `epilogue` of the accumulators of the first `outputs` outputs of `l`: bias plus the
-/// integer dot product of its weight row with `x` (cut to the layer's input width, or copied
-/// zero-padded to it), in buffers of `W` entries; nothing for a layer wider than `W`, which the
-/// blob never holds.
-fn accumulate<K: IntKernels, const W: usize>(l: &LinearI8<'_>, x: &[i16], outputs: usize, epilogue: impl FnOnce(&[i32])) {
-    let mut acc = [0i32; W];
-    let Some(acc) = acc.get_mut(..outputs) else { return };
+/// The accumulators of the integer linears: one buffer as wide as the widest layer, which the
+/// caller keeps from call to call. Every call writes the entries it reads (the dot kernels
+/// write every output), so it is never zeroed, which would cost on the MCU.
+#[derive(Clone, Debug)]
+pub struct Accumulators([i32; MAX_INPUTS]);
+
+impl Default for Accumulators {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Accumulators {
+    /// A zeroed buffer (`const`).
+    pub const fn new() -> Self {
+        Accumulators([0; MAX_INPUTS])
+    }
+}
+
+/// `epilogue` of the accumulators of the first `outputs` outputs of `l` (in `acc`): bias plus
+/// the integer dot product of its weight row with `x` (cut to the layer's input width, or
+/// copied zero-padded to it); nothing for a layer wider than the buffers, which the blob never
+/// holds.
+fn accumulate<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, outputs: usize, epilogue: impl FnOnce(&[i32])) {
+    let Some(acc) = acc.0.get_mut(..outputs) else { return };
     if let Some(x) = x.get(..l.inputs) {
         K::dot_rows(l.weight, l.inputs, x, acc);
     } else {
-        let mut padded = WordAligned([0i16; W]);
+        let mut padded = WordAligned([0i16; MAX_INPUTS]);
         let Some(wide) = padded.0.get_mut(..l.inputs) else { return };
         for (w, v) in wide.iter_mut().zip(x) {
             *w = *v;
@@ -287,27 +329,17 @@ fn accumulate<K: IntKernels, const W: usize>(l: &LinearI8<'_>, x: &[i16], output
     epilogue(acc);
 }
 
-/// [`accumulate`] with the smaller of the network's widths that holds the layer (the
-/// buffers are zeroed per call, which costs on the MCU).
-fn with_accumulators<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], outputs: usize, epilogue: impl FnOnce(&[i32])) {
-    if l.inputs.max(outputs) <= D_MODEL {
-        accumulate::<K, D_MODEL>(l, x, outputs, epilogue);
-    } else {
-        accumulate::<K, MAX_INPUTS>(l, x, outputs, epilogue);
-    }
-}
-
 /// Integer linear of int8 inputs (held in int16, word-aligned for a target's kernel) with an
 /// int8 output (held in int16): accumulators requantized per channel, then ReLU (clamped at
 /// 0) when `relu` is set.
-pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], y: &mut [i16], relu: bool) {
-    with_accumulators::<K>(l, x, y.len(), |acc| K::requantize_channels(acc, l.multiplier, l.shift, relu, y));
+pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool) {
+    accumulate::<K>(l, x, acc, y.len(), |acc| K::requantize_channels(acc, l.multiplier, l.shift, relu, y));
 }
 
 /// Integer linear of int8 inputs (held in int16, as [`linear_i8_requantized`]) with an f32
 /// output: accumulators times the per-channel dequantization factor.
-pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], y: &mut [f32]) {
-    with_accumulators::<K>(l, x, y.len(), |acc| {
+pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [f32]) {
+    accumulate::<K>(l, x, acc, y.len(), |acc| {
         for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
             *out = *a as f32 * d;
         }
@@ -356,12 +388,14 @@ mod tests {
             let layer = LinearI8 { in_scale: s_x, out_scale: s_out, weight: &qw, bias: I32s::new(&qbb), multiplier: I32s::new(&mb), shift: I32s::new(&sb), dequant: F32s::new(&db), inputs };
             let mut xq = vec![0i16; inputs];
             quantize_row(&x, s_x, &mut xq);
+            // One buffer for the three, holding the last call's values: nothing stale is read.
+            let mut acc = Accumulators::new();
             let mut deq = vec![0.0f32; outputs];
-            linear_i8_dequantized::<ReferenceKernels>(&layer, &xq, &mut deq);
+            linear_i8_dequantized::<ReferenceKernels>(&layer, &xq, &mut acc, &mut deq);
             let mut req = vec![0i16; outputs];
-            linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut req, false);
+            linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut acc, &mut req, false);
             let mut relu_q = vec![0i16; outputs];
-            linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut relu_q, true);
+            linear_i8_requantized::<ReferenceKernels>(&layer, &xq, &mut acc, &mut relu_q, true);
             for o in 0..outputs {
                 let row = &w[o * inputs..(o + 1) * inputs];
                 let bound: f32 = row.iter().zip(&x).map(|(wi, xi)| wi.abs() * s_x / 2.0 + xi.abs() * s_w[o] / 2.0 + s_w[o] * s_x / 4.0).sum::<f32>() + acc_scale[o] / 2.0 + 1e-4;
@@ -374,31 +408,64 @@ mod tests {
     }
 
     proptest! {
-        /// The f32-only exponential against libm's, the table exponential against the
-        /// exponential, and the quantized softmax against the exact softmax rounded: within
-        /// one step.
+        /// The f32-only exponential against libm's; the integer exponential against
+        /// `32767 · e^(−d·factor)` within 2; the normalization against the exact quotient
+        /// within one half and the normalizer's rounding; and the integer softmax (weights, then their
+        /// weighted sums normalized) against the exact softmax within what the weights'
+        /// roundings allow, and against the f32 softmax (which the float network runs).
         #[test]
-        fn quantized_softmax_follows_the_float_softmax(products in proptest::collection::vec(-129_032i32..129_032, 1..100), factor in 1e-5f32..0.01, x in -86.0f32..0.0, d in 0u32..300_000) {
+        fn integer_softmax_follows_the_float_softmax(
+            products in proptest::collection::vec(-129_032i32..129_032, 1..100),
+            factor in 2.2e-5f32..0.01,
+            x in -86.0f32..0.0,
+            d in 0u32..600_000,
+            acc in -(32767 * 128 * 100)..(32767 * 128 * 100),
+            sum in 32767u32..32767 * 100,
+        ) {
             let exact = libm::exp(f64::from(x));
             prop_assert!((f64::from(exp_nonpositive(x)) - exact).abs() <= (2e-6 + 1e-7 * f64::from(x.abs())) * exact);
             let table = ExpTable::new(factor);
-            let exact = libm::exp(-f64::from(d) * f64::from(factor));
-            prop_assert!((f64::from(table.exp(d)) - exact).abs() <= 5e-6 * exact + 1e-30, "e^(-{d}·{factor}): {} vs {exact}", table.exp(d));
-            // The reference in f64 from the exact integer distances (an f32 softmax of the
-            // products times the factor loses up to 2·10⁻⁴ of a weight to the rounding of
-            // large scores), and the f32 softmax (which the float network runs) within 3 steps.
+            let exact = 32767.0 * libm::exp(-f64::from(d) * f64::from(factor));
+            prop_assert!((f64::from(table.weight(d)) - exact).abs() <= 2.0, "32767·e^(-{d}·{factor}): {} vs {exact}", table.weight(d));
+            let normalized = f64::from(acc) * 32767.0 / f64::from(sum);
+            // The normalizer's rounding: 2⁻²⁴ relative, and its truncation one unit.
+            let normalizer = weight_normalizer(sum);
+            let bound = 0.5 + normalized.abs() * (2f64.powi(-24) + 1.0 / f64::from(normalizer)) + 1e-6;
+            prop_assert!((f64::from(normalize(acc, normalizer)) - normalized).abs() <= bound, "{acc}·32767/{sum}");
             let max = *products.iter().max().unwrap();
             let exponentials: Vec<f64> = products.iter().map(|p| libm::exp(-f64::from(max - p) * f64::from(factor))).collect();
-            let sum: f64 = exponentials.iter().sum();
+            let exact_sum: f64 = exponentials.iter().sum();
             let mut float: Vec<f32> = products.iter().map(|p| *p as f32 * factor).collect();
             softmax(&mut float);
-            let (mut work, mut q) = (vec![0.0f32; products.len()], vec![0i16; products.len()]);
-            softmax_quantized(&products, max, &table, 32767.0, &mut work, &mut q);
-            for ((e, f), qi) in exponentials.iter().zip(&float).zip(&q) {
-                prop_assert!((e / sum * 32767.0 - f64::from(*qi)).abs() <= 1.0, "{} vs {qi}", e / sum);
-                prop_assert!((f * 32767.0 - f32::from(*qi)).abs() <= 3.0, "{f} vs {qi}");
+            let mut weights = vec![0i16; products.len()];
+            let sum = attention_weights(&products, max, &table, &mut weights);
+            prop_assert_eq!(sum, weights.iter().map(|w| *w as u32).sum::<u32>());
+            let normalizer = weight_normalizer(sum);
+            let n = products.len() as f64;
+            for ((e, f), w) in exponentials.iter().zip(&float).zip(&weights) {
+                // One weight's probability: its weight against one value of 1.
+                let p = f64::from(normalize(i32::from(*w), normalizer));
+                let bound = 32767.0 * (2.0 / f64::from(sum) + f64::from(*w) * 2.0 * n / f64::from(sum).powi(2)) + 1.0;
+                prop_assert!((e / exact_sum * 32767.0 - p).abs() <= bound, "{} vs {p} (bound {bound})", e / exact_sum);
+                prop_assert!((f64::from(*f) * 32767.0 - p).abs() <= bound + 7.0, "{f} vs {p}");
             }
         }
+    }
+
+    #[test]
+    fn integer_softmax_edge_cases() {
+        let table = ExpTable::new(1e-3);
+        assert_eq!(table.weight(0), 32767, "the largest score weighs one");
+        assert_eq!(table.weight(64 * EXP_NEAR), 0, "past the far table");
+        assert_eq!(table.weight(u32::MAX), 0);
+        let mut weights = [7i16; 3];
+        assert_eq!(attention_weights(&[5, i32::MIN, 5], 5, &table, &mut weights), 2 * 32767);
+        assert_eq!(weights, [32767, 0, 32767], "a distance past 2³¹ weighs nothing");
+        assert_eq!(weight_normalizer(0), 0, "no weights, no sums");
+        assert_eq!(weight_normalizer(32767), 1 << 30);
+        assert_eq!(normalize(-3 * 32767, weight_normalizer(3 * 32767)), -32767);
+        let nan = ExpTable::new(f32::NAN);
+        assert_eq!(attention_weights(&[1, 2], 2, &nan, &mut weights), 0, "a factor that is not a number gives no weights");
     }
 
     #[test]

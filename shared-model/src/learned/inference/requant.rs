@@ -12,28 +12,18 @@
 pub const QMAX: i32 = 127;
 
 /// `x / scale` rounded half away from zero and saturated to ±127 (NaN → 0); `scale` must be
-/// positive. The rounding is done on the truncated integer and the exact fraction (no call
-/// to `roundf`): the same value as `libm::roundf(x / scale)` clamped, on every input.
+/// positive. The same value as `libm::roundf(x / scale)` clamped, on every input, from
+/// integer operations: the quotient in units of 2⁻¹⁶ truncated toward zero (the conversion
+/// saturates, NaN gives 0; the scaling by 2¹⁶ is exact), then rounded at the half. The
+/// rounding's boundaries `k + ½` lie on that grid, so truncating to it first changes no
+/// rounding: `⌊(t + 2¹⁵) / 2¹⁶⌋` for `t ≥ 0`, `⌊(t + 2¹⁵ − 1) / 2¹⁶⌋` below (the half away
+/// from zero), the addition saturating.
 #[inline]
 pub fn quantize(x: f32, scale: f32) -> i8 {
-    let y = x / scale;
-    if y.is_nan() {
-        return 0;
-    }
-    if y.abs() >= QMAX as f32 {
-        return if y > 0.0 { QMAX as i8 } else { -QMAX as i8 };
-    }
-    let truncated = y as i32;
-    // Exact: |y| < 127, so y and its integer part share the float's scale.
-    let fraction = y - truncated as f32;
-    let rounded = if fraction >= 0.5 {
-        truncated + 1
-    } else if fraction <= -0.5 {
-        truncated - 1
-    } else {
-        truncated
-    };
-    rounded as i8
+    let truncated = (x / scale * 65536.0) as i32;
+    // `truncated >> 31` is −1 below zero, 0 otherwise.
+    let rounded = truncated.saturating_add((1 << 15) + (truncated >> 31)) >> 16;
+    rounded.clamp(-QMAX, QMAX) as i8
 }
 
 /// `acc · multiplier / 2^shift` rounded half toward +∞, saturated to ±127.
@@ -131,7 +121,7 @@ mod tests {
         }
 
         /// The rounding without `roundf` against `roundf`, on values spread over every
-        /// magnitude and on exact halves.
+        /// magnitude (infinities and NaN included), on exact halves and just below them.
         #[test]
         fn quantize_equals_roundf(x in proptest::num::f32::ANY, half in -300i32..300, scale in 0.001f32..100.0) {
             let reference = |x: f32, scale: f32| {
