@@ -261,10 +261,29 @@ fn dot_rows_strided<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
     dot_rows_wide_reference(rows.get(first * S..).unwrap_or(&[]), S, x, quads.into_remainder());
 }
 
+/// One key of [`dot_keys_max`]'s loop: its eight int16 (two `LDRD`) times the query's pairs,
+/// stored, and the maximum updated.
+macro_rules! one_key {
+    () => {
+        concat!(
+            "ldrd {w0}, {w1}, [{r}], #8\n",
+            "smuad {a}, {w0}, {x0}\n",
+            "smlad {a}, {w1}, {x1}, {a}\n",
+            "ldrd {w0}, {w1}, [{r}], #8\n",
+            "smlad {a}, {w0}, {x2}, {a}\n",
+            "smlad {a}, {w1}, {x3}, {a}\n",
+            "str {a}, [{out}], #4\n",
+            "cmp {a}, {m}\n",
+            "it gt\n",
+            "movgt {m}, {a}\n",
+        )
+    };
+}
+
 /// `acc[r] = Σ key_r · x` over consecutive int16 rows of eight (an attention head's keys,
 /// word-aligned, at least `acc.len()` of them), `x` the query's four halfword pairs in
-/// registers for the whole loop. Returns the largest `acc[r]` (`i32::MIN` for none), tracked
-/// in the same loop.
+/// registers for the whole loop, two keys a turn (an odd count starts with one). Returns the
+/// largest `acc[r]` (`i32::MIN` for none), tracked in the same loop.
 fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
     let count = acc.len();
     let mut max = i32::MIN;
@@ -277,19 +296,17 @@ fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
     // `count` words into `acc`.
     unsafe {
         core::arch::asm!(
-            "2:",
-            "ldrd {w0}, {w1}, [{r}], #8",
-            "smuad {a}, {w0}, {x0}",
-            "smlad {a}, {w1}, {x1}, {a}",
-            "ldrd {w0}, {w1}, [{r}], #8",
-            "smlad {a}, {w0}, {x2}, {a}",
-            "smlad {a}, {w1}, {x3}, {a}",
-            "str {a}, [{out}], #4",
-            "cmp {a}, {m}",
-            "it gt",
-            "movgt {m}, {a}",
+            "tst {n}, #1",
+            "beq 2f",
+            one_key!(),
             "subs {n}, {n}, #1",
+            "beq 3f",
+            "2:",
+            one_key!(),
+            one_key!(),
+            "subs {n}, {n}, #2",
             "bne 2b",
+            "3:",
             r = inout(reg) keys.as_ptr() => _,
             out = inout(reg) acc.as_mut_ptr() => _,
             n = inout(reg) count => _,
@@ -372,8 +389,9 @@ fn query_pairs(x: &[i16]) -> Option<[u32; 4]> {
 }
 
 /// One channel of [`requantize_high_words`]'s loop up to the clamp: the shift (leaving for
-/// `3:` when outside 33..=62), the accumulator and multiplier, the 64-bit product's high word
-/// shifted by `shift − 33` and the rounding term added; the last shift by one is the clamp's.
+/// `3:` when outside 33..=62), the accumulator plus the bias, the multiplier, the 64-bit
+/// product's high word shifted by `shift − 33` and the rounding term added; the last shift by
+/// one is the clamp's.
 macro_rules! requantize_channel {
     () => {
         concat!(
@@ -382,6 +400,8 @@ macro_rules! requantize_channel {
             "cmp {s}, #29\n",
             "bhi 3f\n",
             "ldr {a}, [{pa}], #4\n",
+            "ldr {m}, [{pb}], #4\n",
+            "add {a}, {a}, {m}\n",
             "ldr {m}, [{pm}], #4\n",
             "smull {m}, {a}, {a}, {m}\n",
             "asr {a}, {a}, {s}\n",
@@ -395,13 +415,13 @@ macro_rules! requantize_channel {
 /// `SMULL`), the last shift and the clamp in one saturation: `USAT` to 0..=127 with ReLU,
 /// `SSAT` to −128..=127 and the lower bound −127 without; returns how many channels it wrote,
 /// stopping at the first shift outside the range.
-fn requantize_high_words(acc: &[i32], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
-    let n = out.len().min(acc.len()).min(multiplier.len()).min(shift.len());
+fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
+    let n = out.len().min(acc.len()).min(bias.len()).min(multiplier.len()).min(shift.len());
     if n == 0 {
         return 0;
     }
     let mut left = n;
-    // SAFETY (both loops): reads `n` words of `acc`, `multiplier` and `shift` (LDR, unaligned
+    // SAFETY (both loops): reads `n` words of `acc`, `bias`, `multiplier` and `shift` (LDR, unaligned
     // allowed) and writes `n` halfwords of `out`, all inside the slices (`n` is the shortest
     // length); it stops early, before any access past the element it tests, at a shift outside
     // 33..=62.
@@ -416,6 +436,7 @@ fn requantize_high_words(acc: &[i32], multiplier: &[[u8; 4]], shift: &[[u8; 4]],
                 "bne 2b",
                 "3:",
                 pa = inout(reg) acc.as_ptr() => _,
+                pb = inout(reg) bias.as_ptr() => _,
                 pm = inout(reg) multiplier.as_ptr() => _,
                 ps = inout(reg) shift.as_ptr() => _,
                 po = inout(reg) out.as_mut_ptr() => _,
@@ -440,6 +461,7 @@ fn requantize_high_words(acc: &[i32], multiplier: &[[u8; 4]], shift: &[[u8; 4]],
                 "bne 2b",
                 "3:",
                 pa = inout(reg) acc.as_ptr() => _,
+                pb = inout(reg) bias.as_ptr() => _,
                 pm = inout(reg) multiplier.as_ptr() => _,
                 ps = inout(reg) shift.as_ptr() => _,
                 po = inout(reg) out.as_mut_ptr() => _,
@@ -556,11 +578,16 @@ impl IntKernels for DspDot {
         dot_rows_strided::<WINDOW>(rows, x, out);
     }
 
-    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
-        let (m, s) = (multiplier.words(), shift.words());
-        let done = requantize_high_words(acc, m, s, relu, out);
-        let (m, s) = (I32s::new(m.get(done..).unwrap_or(&[]).as_flattened()), I32s::new(s.get(done..).unwrap_or(&[]).as_flattened()));
-        requantize_channels(acc.get(done..).unwrap_or(&[]), m, s, relu, out.get_mut(done..).unwrap_or(&mut []));
+    fn requantize_channels(acc: &[i32], bias: I32s<'_>, multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
+        let done = requantize_high_words(acc, bias.words(), multiplier.words(), shift.words(), relu, out);
+        requantize_channels(
+            acc.get(done..).unwrap_or(&[]),
+            bias.skip(done),
+            multiplier.skip(done),
+            shift.skip(done),
+            relu,
+            out.get_mut(done..).unwrap_or(&mut []),
+        );
     }
 
     fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
@@ -652,17 +679,19 @@ pub fn self_test() -> (u32, u32) {
             }
         }
     }
-    // The requantization: any accumulators and multipliers (extremes included), shifts mostly
+    // The requantization: any accumulators, biases (i32::MAX every fifth round, so that the
+    // sums wrap) and multipliers (extremes included), shifts mostly
     // in the blob's 33..=62 and some outside it (where the kernel hands over to the
     // reference), with and without ReLU, every length up to 40.
-    let (mut acc, mut words_m, mut words_s) = ([0i32; 40], [0u8; 160], [0u8; 160]);
+    let (mut acc, mut words_b, mut words_m, mut words_s) = ([0i32; 40], [0u8; 160], [0u8; 160], [0u8; 160]);
     for round in 0..30 {
         for (k, a) in acc.iter_mut().enumerate() {
             let r = next();
             *a = if (round + k) % 7 == 0 { [i32::MIN, i32::MAX, 0][(r % 3) as usize] } else { r as i32 };
         }
-        for (m, sh) in words_m.chunks_exact_mut(4).zip(words_s.chunks_exact_mut(4)) {
-            let (r, t) = (next(), next());
+        for ((b, m), sh) in words_b.chunks_exact_mut(4).zip(words_m.chunks_exact_mut(4)).zip(words_s.chunks_exact_mut(4)) {
+            let (r, t, u) = (next(), next(), next());
+            b.copy_from_slice(&(if round % 5 == 0 { i32::MAX } else { u as i32 >> (u % 16) }).to_le_bytes());
             let multiplier = if round % 3 == 0 { r as i32 } else { (1 << 30) | (r >> 2) as i32 };
             let shift = if t % 16 == 0 { (t >> 8) as i32 % 90 - 5 } else { 33 + (t >> 8) as i32 % 30 };
             m.copy_from_slice(&multiplier.to_le_bytes());
@@ -671,9 +700,9 @@ pub fn self_test() -> (u32, u32) {
         for len in 0..=40 {
             for relu in [false, true] {
                 let (mut fast, mut reference) = ([7i16; 40], [7i16; 40]);
-                let (m, sh) = (I32s::new(&words_m[..4 * len]), I32s::new(&words_s[..4 * len]));
-                DspDot::requantize_channels(&acc[..len], m, sh, relu, &mut fast[..len]);
-                requantize_channels(&acc[..len], m, sh, relu, &mut reference[..len]);
+                let (b, m, sh) = (I32s::new(&words_b[..4 * len]), I32s::new(&words_m[..4 * len]), I32s::new(&words_s[..4 * len]));
+                DspDot::requantize_channels(&acc[..len], b, m, sh, relu, &mut fast[..len]);
+                requantize_channels(&acc[..len], b, m, sh, relu, &mut reference[..len]);
                 cases += 1;
                 mismatches += u32::from(fast != reference);
             }

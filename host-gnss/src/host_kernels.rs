@@ -54,14 +54,14 @@ impl IntKernels for HostKernels {
         attention_weights(products, max, table, out)
     }
 
-    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
+    fn requantize_channels(acc: &[i32], bias: I32s<'_>, multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
             // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { avx2::requantize_channels(acc, multiplier, shift, relu, out) };
+            unsafe { avx2::requantize_channels(acc, bias, multiplier, shift, relu, out) };
             return;
         }
-        requantize_channels(acc, multiplier, shift, relu, out);
+        requantize_channels(acc, bias, multiplier, shift, relu, out);
     }
 }
 
@@ -201,16 +201,25 @@ mod avx2 {
     /// step where every shift of the eight lies in `33..=62` (the blob's shifts all do: the
     /// reference's high-word path), the reference's code elsewhere.
     #[target_feature(enable = "avx2")]
-    pub(super) fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
-        let n = out.len().min(acc.len()).min(multiplier.words().len()).min(shift.words().len());
-        let (out, acc, m, s) = (&mut out[..n], &acc[..n], &multiplier.words()[..n], &shift.words()[..n]);
+    pub(super) fn requantize_channels(acc: &[i32], bias: I32s<'_>, multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
+        let n = out.len().min(acc.len()).min(bias.words().len()).min(multiplier.words().len()).min(shift.words().len());
+        let (out, acc, b, m, s) = (&mut out[..n], &acc[..n], &bias.words()[..n], &multiplier.words()[..n], &shift.words()[..n]);
         // ±127, and with ReLU at least 0.
         let (low, high) = (_mm256_set1_epi32(if relu { 0 } else { -127 }), _mm256_set1_epi32(127));
         let (lowest, highest) = (_mm256_set1_epi32(32), _mm256_set1_epi32(63));
         let mut done = 0;
-        for (((o, a), m), s) in out.chunks_exact_mut(8).zip(acc.chunks_exact(8)).zip(m.chunks_exact(8)).zip(s.chunks_exact(8)) {
+        for ((((o, a), b), m), s) in out.chunks_exact_mut(8).zip(acc.chunks_exact(8)).zip(b.chunks_exact(8)).zip(m.chunks_exact(8)).zip(s.chunks_exact(8)) {
             // SAFETY: loads of 8 values each (the words little-endian, as x86-64 is).
-            let (a, m, s) = unsafe { (_mm256_loadu_si256(a.as_ptr().cast()), _mm256_loadu_si256(m.as_ptr().cast()), _mm256_loadu_si256(s.as_ptr().cast())) };
+            let (a, b, m, s) = unsafe {
+                (
+                    _mm256_loadu_si256(a.as_ptr().cast()),
+                    _mm256_loadu_si256(b.as_ptr().cast()),
+                    _mm256_loadu_si256(m.as_ptr().cast()),
+                    _mm256_loadu_si256(s.as_ptr().cast()),
+                )
+            };
+            // The accumulator plus the bias, wrapping.
+            let a = _mm256_add_epi32(a, b);
             let in_range = _mm256_and_si256(_mm256_cmpgt_epi32(s, lowest), _mm256_cmpgt_epi32(highest, s));
             if _mm256_movemask_epi8(in_range) != -1 {
                 break;
@@ -231,7 +240,7 @@ mod avx2 {
             o.copy_from_slice(&eight);
             done += 8;
         }
-        super::requantize_channels(&acc[done..], I32s::new(m[done..].as_flattened()), I32s::new(s[done..].as_flattened()), relu, &mut out[done..]);
+        super::requantize_channels(&acc[done..], bias.skip(done), multiplier.skip(done), shift.skip(done), relu, &mut out[done..]);
     }
 
     /// [`shared_model::learned::inference::kernels::q15_product`] in each lane.
@@ -382,15 +391,16 @@ mod tests {
         #[test]
         fn requantization_equals_the_reference_on_any_input(
             acc in proptest::collection::vec(any::<i32>(), 0..300),
+            bias in proptest::collection::vec(any::<i32>(), 0..300),
             multiplier in proptest::collection::vec(any::<i32>(), 0..300),
             shift in proptest::collection::vec(prop_oneof![8 => 33i32..=62, 1 => -5i32..80], 0..300),
             relu in any::<bool>(),
             out_len in 0usize..300,
         ) {
-            let (m, s) = (words(&multiplier), words(&shift));
+            let (b, m, s) = (words(&bias), words(&multiplier), words(&shift));
             let (mut fast, mut reference) = (vec![5i16; out_len], vec![5i16; out_len]);
-            HostKernels::requantize_channels(&acc, I32s::new(&m), I32s::new(&s), relu, &mut fast);
-            requantize_channels(&acc, I32s::new(&m), I32s::new(&s), relu, &mut reference);
+            HostKernels::requantize_channels(&acc, I32s::new(&b), I32s::new(&m), I32s::new(&s), relu, &mut fast);
+            requantize_channels(&acc, I32s::new(&b), I32s::new(&m), I32s::new(&s), relu, &mut reference);
             prop_assert_eq!(fast, reference);
         }
     }

@@ -170,8 +170,70 @@ pub fn cn0_variance_factor(cn0: f64) -> f64 {
     /// 10^((S1 − S0) / SLOPE), exactly.
     const AT_S0: f64 = 100.0;
     let s = cn0.clamp(0.0, S1);
-    libm::pow(10.0, -(s - S1) / SLOPE) * ((A / AT_S0 - 1.0) / (S0 - S1) * (s - S1) + 1.0)
+    // Receivers report whole dB-Hz (UBX, RTCM MSM4/5): the power from its table.
+    let power = match POWERS_OF_WHOLE_CN0.get(s as usize) {
+        Some(bits) if s == libm::trunc(s) => f64::from_bits(*bits),
+        _ => libm::pow(10.0, -(s - S1) / SLOPE),
+    };
+    power * ((A / AT_S0 - 1.0) / (S0 - S1) * (s - S1) + 1.0)
 }
+
+/// `libm::pow(10, (50 − k) / 20)` for `k = 0..=50` dB-Hz, bit for bit (the test
+/// `cn0_powers_are_libms` checks every entry): the goGPS factor's power without its `pow`,
+/// a few thousand instructions each on the MCU.
+const POWERS_OF_WHOLE_CN0: [u64; 51] = [
+    0x4073c3a4edfa9758,
+    0x40719d69a60da8b8,
+    0x406f66095d5c7f53,
+    0x406bfbe85b51afb2,
+    0x4068f0d6e36fa846,
+    0x40663a7e7e21d783,
+    0x4063cfa880d5eb43,
+    0x4061a81ec1ad95fb,
+    0x405f791f6509fb68,
+    0x405c0ceb09186292,
+    0x4059000000000000,
+    0x40564801897b580a,
+    0x4053dbb36138c148,
+    0x4051b2da5f85c605,
+    0x404f8c4106c1abfc,
+    0x404c1df80dec17af,
+    0x40490f3253c017a0,
+    0x4046558ccb7568d0,
+    0x4043e7c5939384ad,
+    0x4041bd9c838b0e67,
+    0x403f9f6e4990f227,
+    0x403c2f0f7015dabc,
+    0x40391e6de449ff75,
+    0x40366320490e2628,
+    0x4033f3df1c59536e,
+    0x4031c86531b4ac69,
+    0x402fb2a734897866,
+    0x402c403135e28992,
+    0x40292db2b73b2f86,
+    0x402670bc0746b545,
+    0x4024000000000000,
+    0x4021d3346dfc466e,
+    0x401fc5ebcec13542,
+    0x401c515d65a2d66c,
+    0x40193d00d2348997,
+    0x40167e600b234626,
+    0x40140c28430012e6,
+    0x4011de0a3c5ded75,
+    0x400fd93c1f526ddf,
+    0x400c629405ab4a3f,
+    0x40094c583ada5b53,
+    0x40068c0c59ab1564,
+    0x40041857e9d4cc5f,
+    0x4001e8e6a0d81e85,
+    0x3fffec982d5bb8af,
+    0x3ffc73d51c54470e,
+    0x3ff95bb8f6d46053,
+    0x3ff699c0f7e86e10,
+    0x3ff4248ef8fc2604,
+    0x3ff1f3c99f6bc436,
+    0x3ff0000000000000,
+];
 
 impl SolverConfig {
     /// The modelled code σ (m) of a measurement at elevation `el` (rad).
@@ -963,6 +1025,11 @@ mod tests {
     #[test]
     fn goggps_weights_are_monotone_and_pinned() {
         assert!((cn0_variance_factor(50.0) - 1.0).abs() < 1e-12);
+        assert_eq!(
+            cn0_variance_factor(30.5),
+            libm::pow(10.0, 19.5 / 20.0) * ((30.0 / 100.0 - 1.0) / -40.0 * -19.5 + 1.0),
+            "between whole dB-Hz: the power itself"
+        );
         assert!((cn0_variance_factor(10.0) - 30.0).abs() < 1e-9);
         assert!(cn0_variance_factor(20.0) > cn0_variance_factor(30.0));
         assert_eq!(cn0_variance_factor(60.0), 1.0);
@@ -974,5 +1041,12 @@ mod tests {
         assert!(low > 3.0 * high);
         let fixed = Measurement { code_sigma: Some(500.0), ..m };
         assert_eq!(cfg.modelled_code_sigma(&fixed, 0.3), 500.0);
+    }
+
+    #[test]
+    fn cn0_powers_are_libms() {
+        for (k, bits) in POWERS_OF_WHOLE_CN0.iter().enumerate() {
+            assert_eq!(*bits, libm::pow(10.0, -(k as f64 - 50.0) / 20.0).to_bits(), "{k} dB-Hz");
+        }
     }
 }

@@ -230,6 +230,12 @@ impl<'a> F32s<'a> {
     pub fn iter(&self) -> impl Iterator<Item = f32> + 'a {
         words(self.0).iter().map(|c| f32::from_le_bytes(*c))
     }
+    /// The consecutive whole rows of `width` values (a row-major matrix's rows; none for a
+    /// width of 0), each as its little-endian words.
+    pub fn rows(&self, width: usize) -> impl Iterator<Item = &'a [[u8; 4]]> + 'a {
+        let words = if width == 0 { &[] } else { words(self.0) };
+        words.chunks_exact(width.max(1))
+    }
     /// Values `start..start + len` (fewer past the end).
     pub fn slice(&self, start: usize, len: usize) -> F32s<'a> {
         F32s(self.0.get(4 * start..4 * (start + len)).unwrap_or(&[]))
@@ -252,6 +258,10 @@ impl<'a> I32s<'a> {
     /// All values in order.
     pub fn iter(&self) -> impl Iterator<Item = i32> + 'a {
         words(self.0).iter().map(|c| i32::from_le_bytes(*c))
+    }
+    /// The values from `start` on (none past the end).
+    pub fn skip(&self, start: usize) -> I32s<'a> {
+        I32s(self.0.get(start.saturating_mul(4)..).unwrap_or(&[]))
     }
     /// The whole little-endian words (for a kernel that loads them itself).
     pub fn words(&self) -> &'a [[u8; 4]] {

@@ -6,11 +6,12 @@ use super::blob::{I32s, LinearF32, LinearI8, NormF32};
 use super::requant::{quantize, requantize};
 use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
 
-/// `y = W x + b`; `y.len()` outputs (at most the layer's), `x` of the layer's input width.
+/// `y = W x + b`; `y.len()` outputs (at most the layer's: the ones past it are left as they
+/// are), `x` of the layer's input width. Each output is its bias plus the products in input
+/// order.
 pub fn linear(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
-    for (o, out) in y.iter_mut().enumerate() {
-        let row = l.weight.slice(o * l.inputs, l.inputs);
-        *out = row.iter().zip(x).fold(l.bias.get(o), |acc, (w, v)| acc + w * v);
+    for ((out, row), bias) in y.iter_mut().zip(l.weight.rows(l.inputs)).zip(l.bias.iter()) {
+        *out = row.iter().zip(x).fold(bias, |acc, (w, v)| acc + f32::from_le_bytes(*w) * v);
     }
 }
 
@@ -19,8 +20,8 @@ pub fn layer_norm(n: &NormF32<'_>, x: &mut [f32; D_MODEL]) {
     let mean = x.iter().sum::<f32>() / D_MODEL as f32;
     let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / D_MODEL as f32;
     let inv = 1.0 / libm::sqrtf(var + LAYER_NORM_EPSILON);
-    for (i, v) in x.iter_mut().enumerate() {
-        *v = (*v - mean) * inv * n.gamma.get(i) + n.beta.get(i);
+    for ((v, gamma), beta) in x.iter_mut().zip(n.gamma.iter()).zip(n.beta.iter()) {
+        *v = (*v - mean) * inv * gamma + beta;
     }
 }
 
@@ -216,22 +217,23 @@ pub trait IntKernels {
     }
 
     /// [`requantize_channels`].
-    fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
-        requantize_channels(acc, multiplier, shift, relu, out);
+    fn requantize_channels(acc: &[i32], bias: I32s<'_>, multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
+        requantize_channels(acc, bias, multiplier, shift, relu, out);
     }
 }
 
-/// Per output channel `c`: `out[c] = requantize(acc[c], multiplier[c], shift[c])`, clamped at
-/// 0 when `relu` is set (over the shortest of the four): int8 values, held in int16.
-pub fn requantize_channels(acc: &[i32], multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
-    let outputs = out.iter_mut().zip(acc).zip(multiplier.iter().zip(shift.iter()));
+/// Per output channel `c`: `out[c] = requantize(acc[c] + bias[c], multiplier[c], shift[c])`
+/// (the sum wrapping), clamped at 0 when `relu` is set (over the shortest of the five): int8
+/// values, held in int16.
+pub fn requantize_channels(acc: &[i32], bias: I32s<'_>, multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
+    let outputs = out.iter_mut().zip(acc.iter().zip(bias.iter())).zip(multiplier.iter().zip(shift.iter()));
     if relu {
-        for ((out, a), (m, s)) in outputs {
-            *out = i16::from(requantize(*a, m, s).max(0));
+        for ((out, (a, b)), (m, s)) in outputs {
+            *out = i16::from(requantize(a.wrapping_add(b), m, s).max(0));
         }
     } else {
-        for ((out, a), (m, s)) in outputs {
-            *out = i16::from(requantize(*a, m, s));
+        for ((out, (a, b)), (m, s)) in outputs {
+            *out = i16::from(requantize(a.wrapping_add(b), m, s));
         }
     }
 }
@@ -307,43 +309,40 @@ impl Accumulators {
     }
 }
 
-/// `epilogue` of the accumulators of the first `outputs` outputs of `l` (in `acc`): bias plus
-/// the integer dot product of its weight row with `x` (cut to the layer's input width, or
-/// copied zero-padded to it); nothing for a layer wider than the buffers, which the blob never
-/// holds.
-fn accumulate<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, outputs: usize, epilogue: impl FnOnce(&[i32])) {
-    let Some(acc) = acc.0.get_mut(..outputs) else { return };
+/// The dot products of the first `outputs` weight rows of `l` with `x` (cut to the layer's
+/// input width, or copied zero-padded to it) in `acc`, without the bias, which the caller's
+/// epilogue adds; empty for a layer wider than the buffers, which the blob never holds.
+fn products<'b, K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &'b mut Accumulators, outputs: usize) -> &'b [i32] {
+    let Some(acc) = acc.0.get_mut(..outputs) else { return &[] };
     if let Some(x) = x.get(..l.inputs) {
         K::dot_rows(l.weight, l.inputs, x, acc);
     } else {
         let mut padded = WordAligned([0i16; MAX_INPUTS]);
-        let Some(wide) = padded.0.get_mut(..l.inputs) else { return };
+        let Some(wide) = padded.0.get_mut(..l.inputs) else { return &[] };
         for (w, v) in wide.iter_mut().zip(x) {
             *w = *v;
         }
         K::dot_rows(l.weight, l.inputs, wide, acc);
     }
-    for (a, b) in acc.iter_mut().zip(l.bias.iter()) {
-        *a = a.wrapping_add(b);
-    }
-    epilogue(acc);
+    acc
 }
 
 /// Integer linear of int8 inputs (held in int16, word-aligned for a target's kernel) with an
-/// int8 output (held in int16): accumulators requantized per channel, then ReLU (clamped at
-/// 0) when `relu` is set.
+/// int8 output (held in int16): the dot products plus the bias requantized per channel, then
+/// ReLU (clamped at 0) when `relu` is set.
 pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool) {
-    accumulate::<K>(l, x, acc, y.len(), |acc| K::requantize_channels(acc, l.multiplier, l.shift, relu, y));
+    let acc = products::<K>(l, x, acc, y.len());
+    K::requantize_channels(acc, l.bias, l.multiplier, l.shift, relu, y);
 }
 
 /// Integer linear of int8 inputs (held in int16, as [`linear_i8_requantized`]) with an f32
-/// output: accumulators times the per-channel dequantization factor.
+/// output: the dot products plus the bias (wrapping) times the per-channel dequantization
+/// factor.
 pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [f32]) {
-    accumulate::<K>(l, x, acc, y.len(), |acc| {
-        for ((out, a), d) in y.iter_mut().zip(acc).zip(l.dequant.iter()) {
-            *out = *a as f32 * d;
-        }
-    });
+    let acc = products::<K>(l, x, acc, y.len());
+    for (((out, a), b), d) in y.iter_mut().zip(acc).zip(l.bias.iter()).zip(l.dequant.iter()) {
+        *out = a.wrapping_add(b) as f32 * d;
+    }
 }
 
 #[cfg(test)]
