@@ -410,10 +410,36 @@ macro_rules! requantize_channel {
     };
 }
 
+/// [`requantize_high_words`]' loop over `left` channels, `clamp` (instructions on `{a}`)
+/// between each channel and its store.
+macro_rules! requantize_loop {
+    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $($clamp:literal),+) => {
+        core::arch::asm!(
+            "2:",
+            requantize_channel!(),
+            $($clamp,)+
+            "strh {a}, [{po}], #2",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "3:",
+            pa = inout(reg) $acc => _,
+            pb = inout(reg) $bias => _,
+            pm = inout(reg) $multiplier => _,
+            ps = inout(reg) $shift => _,
+            po = inout(reg) $out => _,
+            n = inout(reg) $left,
+            a = out(reg) _,
+            m = out(reg) _,
+            s = out(reg) _,
+            options(nostack),
+        )
+    };
+}
+
 /// [`requantize_channels`] while every channel's shift lies in `33..=62` (the blob's all do:
 /// the reference's high-word path, `((high >> (shift − 33)) + 1) >> 1` of the 64-bit product,
 /// `SMULL`), the last shift and the clamp in one saturation: `USAT` to 0..=127 with ReLU,
-/// `SSAT` to −128..=127 and the lower bound −127 without; returns how many channels it wrote,
+/// `SSAT` to −128..=127 and −128 raised to −127 without; returns how many channels it wrote,
 /// stopping at the first shift outside the range.
 fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
     let n = out.len().min(acc.len()).min(bias.len()).min(multiplier.len()).min(shift.len());
@@ -421,57 +447,16 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
         return 0;
     }
     let mut left = n;
-    // SAFETY (both loops): reads `n` words of `acc`, `bias`, `multiplier` and `shift` (LDR, unaligned
+    let (pa, pb, pm, ps, po) = (acc.as_ptr(), bias.as_ptr(), multiplier.as_ptr(), shift.as_ptr(), out.as_mut_ptr());
+    // SAFETY: reads `n` words of `acc`, `bias`, `multiplier` and `shift` (LDR, unaligned
     // allowed) and writes `n` halfwords of `out`, all inside the slices (`n` is the shortest
     // length); it stops early, before any access past the element it tests, at a shift outside
     // 33..=62.
-    if relu {
-        unsafe {
-            core::arch::asm!(
-                "2:",
-                requantize_channel!(),
-                "usat {a}, #7, {a}, asr #1",
-                "strh {a}, [{po}], #2",
-                "subs {n}, {n}, #1",
-                "bne 2b",
-                "3:",
-                pa = inout(reg) acc.as_ptr() => _,
-                pb = inout(reg) bias.as_ptr() => _,
-                pm = inout(reg) multiplier.as_ptr() => _,
-                ps = inout(reg) shift.as_ptr() => _,
-                po = inout(reg) out.as_mut_ptr() => _,
-                n = inout(reg) left,
-                a = out(reg) _,
-                m = out(reg) _,
-                s = out(reg) _,
-                options(nostack),
-            );
-        }
-    } else {
-        unsafe {
-            core::arch::asm!(
-                "2:",
-                requantize_channel!(),
-                "ssat {a}, #8, {a}, asr #1",
-                "cmn {a}, #128",
-                "it eq",
-                "moveq {a}, {low}",
-                "strh {a}, [{po}], #2",
-                "subs {n}, {n}, #1",
-                "bne 2b",
-                "3:",
-                pa = inout(reg) acc.as_ptr() => _,
-                pb = inout(reg) bias.as_ptr() => _,
-                pm = inout(reg) multiplier.as_ptr() => _,
-                ps = inout(reg) shift.as_ptr() => _,
-                po = inout(reg) out.as_mut_ptr() => _,
-                n = inout(reg) left,
-                low = in(reg) -127i32,
-                a = out(reg) _,
-                m = out(reg) _,
-                s = out(reg) _,
-                options(nostack),
-            );
+    unsafe {
+        if relu {
+            requantize_loop!(left, pa, pb, pm, ps, po, "usat {a}, #7, {a}, asr #1");
+        } else {
+            requantize_loop!(left, pa, pb, pm, ps, po, "ssat {a}, #8, {a}, asr #1", "cmn {a}, #128", "it eq", "mvneq {a}, #126");
         }
     }
     n - left
