@@ -462,10 +462,44 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
     n - left
 }
 
-/// [`attention_weights`] in one loop: per product the distance `d = max − p`, the fine and
-/// coarse entries, their product rounded (`MLA` with the rounding term, then the shift), and
-/// past 8192 (`d >> 13` not 0) the far entry's product, or 0 past the far table; returns the
-/// sum, or `None` (nothing written) where the far table does not follow the coarse one.
+/// One weight of [`weights_from_tables`]' loop: the distance, the fine and coarse entries and
+/// their rounded product, past 8192 (`d >> 13` not 0) the far entry's product or 0 past the
+/// far table (conditional instructions), the store and the sum.
+macro_rules! one_weight {
+    () => {
+        concat!(
+            "ldr {d}, [{pp}], #4\n",
+            "sub {d}, {max}, {d}\n",
+            "and {f}, {d}, #63\n",
+            "ubfx {c}, {d}, #6, #7\n",
+            "ldr {f}, [{fine}, {f}, lsl #2]\n",
+            "ldr {c}, [{coarse}, {c}, lsl #2]\n",
+            "mla {w}, {f}, {c}, {half}\n",
+            "lsrs {f}, {d}, #13\n",
+            "lsr.w {w}, {w}, #15\n",
+            "beq 3f\n",
+            // Below 64·8192 the far entry's product, past it 0.
+            "cmp {f}, #64\n",
+            "ite lo\n",
+            "addlo {c}, {coarse}, #{far}\n",
+            "movhs {w}, #0\n",
+            "itt lo\n",
+            "ldrlo {f}, [{c}, {f}, lsl #2]\n",
+            "mlalo {w}, {w}, {f}, {half}\n",
+            "it lo\n",
+            "lsrlo {w}, {w}, #15\n",
+            "3:\n",
+            "strh {w}, [{pw}], #2\n",
+            "add {sum}, {sum}, {w}\n",
+        )
+    };
+}
+
+/// [`attention_weights`] in one loop, two weights a turn (an odd count starts with one): per
+/// product the distance `d = max − p`, the fine and coarse entries, their product rounded
+/// (`MLA` with the rounding term, then the shift), and past 8192 the far entry's product, or
+/// 0 past the far table ([`one_weight`]); returns the sum, or `None` (nothing written) where
+/// the far table does not follow the coarse one.
 fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> Option<u32> {
     let (fine, coarse, far) = table.tables();
     let n = products.len().min(out.len());
@@ -482,34 +516,17 @@ fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [
     // at `d >> 13` when below 64.
     unsafe {
         core::arch::asm!(
-            "2:",
-            "ldr {d}, [{pp}], #4",
-            "sub {d}, {max}, {d}",
-            "and {f}, {d}, #63",
-            "ubfx {c}, {d}, #6, #7",
-            "ldr {f}, [{fine}, {f}, lsl #2]",
-            "ldr {c}, [{coarse}, {c}, lsl #2]",
-            "mla {w}, {f}, {c}, {half}",
-            "lsrs {f}, {d}, #13",
-            "lsr.w {w}, {w}, #15",
-            "bne 4f",
-            "3:",
-            "strh {w}, [{pw}], #2",
-            "add {sum}, {sum}, {w}",
+            // An odd count starts with one weight, then two a turn.
+            "tst {n}, #1",
+            "beq 2f",
+            one_weight!(),
             "subs {n}, {n}, #1",
+            "beq 6f",
+            "2:",
+            one_weight!(),
+            one_weight!(),
+            "subs {n}, {n}, #2",
             "bne 2b",
-            "b 6f",
-            "4:",
-            "cmp {f}, #64",
-            "bhs 5f",
-            "add {c}, {coarse}, #{far}",
-            "ldr {f}, [{c}, {f}, lsl #2]",
-            "mla {w}, {w}, {f}, {half}",
-            "lsr {w}, {w}, #15",
-            "b 3b",
-            "5:",
-            "movs {w}, #0",
-            "b 3b",
             "6:",
             pp = inout(reg) products.as_ptr() => _,
             pw = inout(reg) out.as_mut_ptr() => _,
