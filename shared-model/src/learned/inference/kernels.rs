@@ -10,9 +10,20 @@ use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
 /// are), `x` of the layer's input width. Each output is its bias plus the products in input
 /// order.
 pub fn linear(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
-    for ((out, row), bias) in y.iter_mut().zip(l.weight.rows(l.inputs)).zip(l.bias.iter()) {
-        *out = row.iter().zip(x).fold(bias, |acc, (w, v)| acc + f32::from_le_bytes(*w) * v);
+    for (out, (row, bias)) in y.iter_mut().zip(linear_rows(l)) {
+        *out = row_output(row, bias, x);
     }
+}
+
+/// The weight rows of `l` (little-endian words) with their biases, output by output.
+pub fn linear_rows<'a>(l: &LinearF32<'a>) -> impl Iterator<Item = (&'a [[u8; 4]], f32)> + 'a {
+    l.weight.rows(l.inputs).zip(l.bias.iter())
+}
+
+/// One output of a float linear: `bias` plus the products of `row` and `x` in input order.
+#[inline]
+pub fn row_output(row: &[[u8; 4]], bias: f32, x: &[f32]) -> f32 {
+    row.iter().zip(x).fold(bias, |acc, (w, v)| acc + f32::from_le_bytes(*w) * v)
 }
 
 /// LayerNorm over one row: `(x − mean) / sqrt(var + ε) · γ + β`, biased variance.

@@ -3,7 +3,7 @@
 //! `window × window × heads` tensor), and keys/values of padding are never computed.
 
 use super::blob::{Blob, BlobError, Cursor, LinearF32};
-use super::kernels::{layer_norm, linear, relu, softmax};
+use super::kernels::{layer_norm, linear, linear_rows, relu, row_output, softmax};
 use super::{Activations, HeadOutputs, Row, CONSTELLATIONS, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM, HEAD_HIDDEN, OUTPUTS};
 use crate::learned::tokens::MP_INDICATORS;
 use crate::learned::window::{WindowTensors, WINDOW};
@@ -47,19 +47,20 @@ pub(super) fn embed(c: &mut Cursor<'_>, t: &WindowTensors, out: &mut Activations
         for ((r, a), b) in row.iter_mut().zip(constellation.slice(cons * D_MODEL, D_MODEL).iter()).zip(satellite.slice(sat * D_MODEL, D_MODEL).iter()) {
             *r = a + b;
         }
-        // Summed in the trainer's order: tables, time, velocity, angles, MP indicators.
-        let inputs: [(&LinearF32<'_>, &[f32]); 4] = [
-            (&time, t.time.get(i..i + 1).unwrap_or(&[])),
-            (&velocity, t.velocity.get(i).map_or(&[], |v| v)),
-            (&angles, t.angles.get(i).map_or(&[], |v| v)),
-            (&mp, t.mp.get(i).map_or(&[], |v| v)),
-        ];
-        for (layer, x) in inputs {
-            let mut projected: Row = [0.0; D_MODEL];
-            linear(layer, x, &mut projected);
-            for (r, p) in row.iter_mut().zip(projected) {
-                *r += p;
-            }
+        // Summed in the trainer's order: tables, time, velocity, angles, MP indicators (the
+        // four projections of one output in turn, the same additions as one layer at a time).
+        let (time_x, velocity_x, angles_x, mp_x) = (
+            t.time.get(i..i + 1).unwrap_or(&[]),
+            t.velocity.get(i).map_or(&[][..], |v| v),
+            t.angles.get(i).map_or(&[][..], |v| v),
+            t.mp.get(i).map_or(&[][..], |v| v),
+        );
+        let projections = row.iter_mut().zip(linear_rows(&time)).zip(linear_rows(&velocity)).zip(linear_rows(&angles)).zip(linear_rows(&mp));
+        for ((((r, (wt, bt)), (wv, bv)), (wa, ba)), (wm, bm)) in projections {
+            *r += row_output(wt, bt, time_x);
+            *r += row_output(wv, bv, velocity_x);
+            *r += row_output(wa, ba, angles_x);
+            *r += row_output(wm, bm, mp_x);
         }
     }
     Ok(())
