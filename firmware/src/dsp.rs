@@ -27,6 +27,14 @@ pub struct DspDot;
 /// go to the reference kernel.
 const MAX_LEN: usize = 128;
 
+/// A loop over `{n}` ≥ 1 turns of `$body` (instructions without the local labels 8 and 9),
+/// two a turn: an odd count starts with one.
+macro_rules! odd_then_pairs {
+    ($body:expr) => {
+        concat!("tst {n}, #1\n", "beq 8f\n", $body, "\nsubs {n}, {n}, #1\n", "beq 9f\n", "8:\n", $body, "\n", $body, "\nsubs {n}, {n}, #2\n", "bne 8b\n", "9:",)
+    };
+}
+
 /// `acc + Σ w_k·x_k` over four int8 lanes of `w` and the packed pairs `(x₀, x₂)`, `(x₁, x₃)`.
 #[inline(always)]
 fn smlad4(acc: i32, w: u32, even: u32, odd: u32) -> i32 {
@@ -124,17 +132,7 @@ fn dot2_packed(a: &[u8], b: &[u8], packed: &[(u32, u32)]) -> (i32, i32) {
     // unaligned addresses on the Cortex-M4), all inside the slices; it writes registers only.
     unsafe {
         core::arch::asm!(
-            "tst {n}, #1",
-            "beq 3f",
-            two_row_group!(),
-            "subs {n}, {n}, #1",
-            "beq 4f",
-            "3:",
-            two_row_group!(),
-            two_row_group!(),
-            "subs {n}, {n}, #2",
-            "bne 3b",
-            "4:",
+            odd_then_pairs!(two_row_group!()),
             p = inout(reg) packed.as_ptr() => _,
             ra = inout(reg) a.as_ptr() => _,
             rb = inout(reg) b.as_ptr() => _,
@@ -296,17 +294,7 @@ fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
     // `count` words into `acc`.
     unsafe {
         core::arch::asm!(
-            "tst {n}, #1",
-            "beq 2f",
-            one_key!(),
-            "subs {n}, {n}, #1",
-            "beq 3f",
-            "2:",
-            one_key!(),
-            one_key!(),
-            "subs {n}, {n}, #2",
-            "bne 2b",
-            "3:",
+            odd_then_pairs!(one_key!()),
             r = inout(reg) keys.as_ptr() => _,
             out = inout(reg) acc.as_mut_ptr() => _,
             n = inout(reg) count => _,
@@ -345,17 +333,7 @@ fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
         // writes registers only.
         unsafe {
             core::arch::asm!(
-                "tst {n}, #1",
-                "beq 3f",
-                four_row_group!(),
-                "subs {n}, {n}, #1",
-                "beq 4f",
-                "3:",
-                four_row_group!(),
-                four_row_group!(),
-                "subs {n}, {n}, #2",
-                "bne 3b",
-                "4:",
+                odd_then_pairs!(four_row_group!()),
                 px = inout(reg) x.as_ptr() => _,
                 pr = inout(reg) rows.as_ptr() => _,
                 n = inout(reg) groups => _,
@@ -516,18 +494,7 @@ fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [
     // at `d >> 13` when below 64.
     unsafe {
         core::arch::asm!(
-            // An odd count starts with one weight, then two a turn.
-            "tst {n}, #1",
-            "beq 2f",
-            one_weight!(),
-            "subs {n}, {n}, #1",
-            "beq 6f",
-            "2:",
-            one_weight!(),
-            one_weight!(),
-            "subs {n}, {n}, #2",
-            "bne 2b",
-            "6:",
+            odd_then_pairs!(one_weight!()),
             pp = inout(reg) products.as_ptr() => _,
             pw = inout(reg) out.as_mut_ptr() => _,
             n = inout(reg) n => _,

@@ -8,7 +8,7 @@ use crate::network::DleModel;
 use burn::module::{Module, ModuleVisitor, Param};
 use host_gnss::prepare::Stats;
 use shared_model::learned::inference::blob::{Blob, Role, ATTENTIONS, BLOB_BYTES, DIMENSIONS, INT8_LINEARS, MAGIC, VERSION};
-use shared_model::learned::inference::integer::PROBABILITY_ONE;
+use shared_model::learned::inference::kernels::WEIGHT_ONE;
 use shared_model::learned::inference::reference::{forward_observed, Observer, Scratch};
 use shared_model::learned::inference::requant::{multiplier_and_shift, quantize, QMAX};
 use shared_model::learned::inference::{HeadOutputs, DECODER_BLOCKS, ENCODER_BLOCKS, OUTPUTS};
@@ -227,11 +227,11 @@ pub fn export_blob(model: &DleModel, stats: &Stats, calibration: &[&WindowTensor
     for (k, l) in linears.iter().enumerate() {
         integer_record(&mut blob, l, in_scales[k], out_scales[k]);
     }
-    // The weighted values of an attention (scale of its Value layer / PROBABILITY_ONE) feed its
-    // Output layer.
+    // The weighted values of an attention (scale of its Value layer / WEIGHT_ONE, a
+    // probability of 1) feed its Output layer.
     for (k, role) in INT8_LINEARS.iter().enumerate() {
         if *role == Role::Output {
-            let real = f64::from(out_scales[k - 1]) / (f64::from(PROBABILITY_ONE) * f64::from(in_scales[k]));
+            let real = f64::from(out_scales[k - 1]) / (f64::from(WEIGHT_ONE) * f64::from(in_scales[k]));
             let (m, s) = multiplier_and_shift(real).ok_or_else(|| TrainError::Export(format!("attention scale {real} cannot be requantized")))?;
             put_i32s(&mut blob, [m, s]);
         }

@@ -15,16 +15,12 @@
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{
     layer_norm, linear_i8_dequantized, linear_i8_requantized, normalize, quantize_row, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
-    WEIGHT_ONE,
 };
 use super::reference::{embed, head};
 use super::requant::requantize;
 use super::{Activations, HeadOutputs, Row, DECODER_BLOCKS, D_FF, D_MODEL, ENCODER_BLOCKS, HEADS, HEAD_DIM};
 use crate::learned::window::{WindowTensors, WINDOW};
 use core::ops::Range;
-
-/// A probability of 1 in the attention's normalized weighted sums.
-pub const PROBABILITY_ONE: i32 = WEIGHT_ONE;
 
 /// One row of int8 values, held in int16 (as the dot kernels take them), word-aligned.
 type RowI8 = Aligned<[i16; D_MODEL]>;
