@@ -237,11 +237,77 @@ fn as_i16(wide: &[u8]) -> Option<&[i16]> {
 fn dot_rows_widened_weights(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
     let (Some(rows), true) = (as_i16(wide), (x.as_ptr() as usize).is_multiple_of(4)) else { return false };
     match x.len() {
-        32 => dot_rows_strided::<32>(rows, x, out),
-        128 => dot_rows_strided::<128>(rows, x, out),
+        32 => dot_rows_full_width::<32>(rows, x, out),
+        128 => dot_rows_full_width::<128>(rows, x, out),
         _ => return false,
     }
     true
+}
+
+/// [`dot_rows_strided`] for `x` exactly `S` long (the linears' rows, whole width): every group
+/// of four rows in one loop, each row's `S / 4` groups unrolled (no count per group, and
+/// nothing kept on the stack between groups of rows).
+fn dot_rows_full_width<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
+    const { assert!(S.is_multiple_of(4) && 6 * S <= 1020) };
+    let count = whole_rows(rows.len(), S, x.len()).min(out.len());
+    let (done, rest) = out.split_at_mut(count);
+    zero(rest);
+    let quads = count / 4;
+    let aligned = |p: usize| p.is_multiple_of(4);
+    if x.len() != S || !aligned(rows.as_ptr() as usize) || !aligned(x.as_ptr() as usize) {
+        dot_rows_wide_reference(rows, S, x, done);
+        return;
+    }
+    if quads > 0 {
+        // SAFETY: reads `4 · quads · S ≤ count · S ≤ rows.len()` int16 of `rows` (row k of a
+        // group at byte 2·S·k, the groups 8·S bytes apart) and the `S` of `x` once per group,
+        // with LDRD at word-aligned addresses (the starts are checked above, the offsets and
+        // steps are multiples of 4); writes `4 · quads ≤ count` words of `done` (STRD, `out`
+        // is an i32 slice, so word-aligned).
+        unsafe {
+            core::arch::asm!(
+                "mov {aa}, #0",
+                "mov {ab}, #0",
+                "mov {ac}, #0",
+                "mov {ad}, #0",
+                "2:",
+                ".rept {groups}",
+                four_row_group!(),
+                ".endr",
+                "sub {px}, {px}, #{x_bytes}",
+                "add {pr}, {pr}, #{next_group}",
+                "strd {aa}, {ab}, [{po}], #8",
+                "strd {ac}, {ad}, [{po}], #8",
+                "mov {aa}, #0",
+                "mov {ab}, #0",
+                "mov {ac}, #0",
+                "mov {ad}, #0",
+                "subs {q}, {q}, #1",
+                "bne 2b",
+                px = inout(reg) x.as_ptr() => _,
+                pr = inout(reg) rows.as_ptr() => _,
+                po = inout(reg) done.as_mut_ptr() => _,
+                q = inout(reg) quads => _,
+                groups = const S / 4,
+                x_bytes = const 2 * S,
+                next_group = const 6 * S,
+                b = const 2 * S,
+                c = const 4 * S,
+                d = const 6 * S,
+                x0 = out(reg) _,
+                x1 = out(reg) _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                aa = out(reg) _,
+                ab = out(reg) _,
+                ac = out(reg) _,
+                ad = out(reg) _,
+                options(nostack),
+            );
+        }
+    }
+    let first = quads * 4;
+    dot_rows_wide_reference(rows.get(first * S..).unwrap_or(&[]), S, x, done.get_mut(first..).unwrap_or(&mut []));
 }
 
 /// `out[r] = Σ row_r · x` over int16 rows `S` values apart (`rows` and `x` word-aligned, `x`
@@ -388,14 +454,90 @@ macro_rules! requantize_channel {
     };
 }
 
-/// [`requantize_high_words`]' loop over `left` channels, `clamp` (instructions on `{a}`)
-/// between each channel and its store.
+/// The requantization's clamp of register `$r` (a name of the loops' operands): `USAT` to
+/// 0..=127 after the last shift with ReLU; `SSAT` to −128..=127 and −128 raised to −127
+/// without.
+macro_rules! clamp_relu {
+    ($r:literal) => {
+        concat!("usat {", $r, "}, #7, {", $r, "}, asr #1\n")
+    };
+}
+macro_rules! clamp_plain {
+    ($r:literal) => {
+        concat!("ssat {", $r, "}, #8, {", $r, "}, asr #1\n", "cmn {", $r, "}, #128\n", "it eq\n", "mvneq {", $r, "}, #126\n")
+    };
+}
+
+/// Two channels of [`requantize_high_words`]' loop on word-aligned inputs, one `LDRD` per
+/// input for both (leaving for `3:` when either shift lies outside 33..=62), each clamped by
+/// `$clamp`; otherwise [`requantize_channel`]'s steps.
+macro_rules! requantize_pair {
+    ($clamp:ident) => {
+        concat!(
+            "ldrd {s}, {s1}, [{ps}], #8\n",
+            "sub {s}, {s}, #33\n",
+            "sub {s1}, {s1}, #33\n",
+            "cmp {s}, #29\n",
+            "it ls\n",
+            "cmpls {s1}, #29\n",
+            "bhi 3f\n",
+            "ldrd {a}, {a1}, [{pa}], #8\n",
+            "ldrd {m}, {m1}, [{pb}], #8\n",
+            "add {a}, {a}, {m}\n",
+            "add {a1}, {a1}, {m1}\n",
+            "ldrd {m}, {m1}, [{pm}], #8\n",
+            "smull {m}, {a}, {a}, {m}\n",
+            "smull {m1}, {a1}, {a1}, {m1}\n",
+            "asr {a}, {a}, {s}\n",
+            "asr {a1}, {a1}, {s1}\n",
+            "add {a}, {a}, #1\n",
+            "add {a1}, {a1}, #1\n",
+            $clamp!("a"),
+            $clamp!("a1"),
+            "strh {a}, [{po}], #2\n",
+            "strh {a1}, [{po}], #2\n",
+        )
+    };
+}
+
+/// [`requantize_high_words`]' loop over `left` channels: with `pairs`, two a turn (an odd
+/// count starts with one; the inputs word-aligned, as `LDRD` needs), otherwise one; each
+/// clamped by `$clamp`.
 macro_rules! requantize_loop {
-    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $($clamp:literal),+) => {
+    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $clamp:ident, pairs) => {
+        core::arch::asm!(
+            "tst {n}, #1",
+            "beq 8f",
+            requantize_channel!(),
+            $clamp!("a"),
+            "strh {a}, [{po}], #2",
+            "subs {n}, {n}, #1",
+            "beq 3f",
+            "8:",
+            requantize_pair!($clamp),
+            "subs {n}, {n}, #2",
+            "bne 8b",
+            "3:",
+            pa = inout(reg) $acc => _,
+            pb = inout(reg) $bias => _,
+            pm = inout(reg) $multiplier => _,
+            ps = inout(reg) $shift => _,
+            po = inout(reg) $out => _,
+            n = inout(reg) $left,
+            a = out(reg) _,
+            m = out(reg) _,
+            s = out(reg) _,
+            a1 = out(reg) _,
+            m1 = out(reg) _,
+            s1 = out(reg) _,
+            options(nostack),
+        )
+    };
+    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $clamp:ident, single) => {
         core::arch::asm!(
             "2:",
             requantize_channel!(),
-            $($clamp,)+
+            $clamp!("a"),
             "strh {a}, [{po}], #2",
             "subs {n}, {n}, #1",
             "bne 2b",
@@ -416,9 +558,10 @@ macro_rules! requantize_loop {
 
 /// [`requantize_channels`] while every channel's shift lies in `33..=62` (the blob's all do:
 /// the reference's high-word path, `((high >> (shift − 33)) + 1) >> 1` of the 64-bit product,
-/// `SMULL`), the last shift and the clamp in one saturation: `USAT` to 0..=127 with ReLU,
-/// `SSAT` to −128..=127 and −128 raised to −127 without; returns how many channels it wrote,
-/// stopping at the first shift outside the range.
+/// `SMULL`), the last shift and the clamp in one saturation ([`clamp_relu`], [`clamp_plain`]);
+/// two channels a turn where every input is word-aligned (the firmware's blob is), one
+/// otherwise. Returns how many channels it wrote, stopping at the first shift outside the
+/// range (in a pair, before either channel).
 fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
     let n = out.len().min(acc.len()).min(bias.len()).min(multiplier.len()).min(shift.len());
     if n == 0 {
@@ -426,15 +569,17 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
     }
     let mut left = n;
     let (pa, pb, pm, ps, po) = (acc.as_ptr(), bias.as_ptr(), multiplier.as_ptr(), shift.as_ptr(), out.as_mut_ptr());
+    let aligned = [pa as usize, pb as usize, pm as usize, ps as usize].iter().all(|p| p.is_multiple_of(4));
     // SAFETY: reads `n` words of `acc`, `bias`, `multiplier` and `shift` (LDR, unaligned
-    // allowed) and writes `n` halfwords of `out`, all inside the slices (`n` is the shortest
-    // length); it stops early, before any access past the element it tests, at a shift outside
-    // 33..=62.
+    // allowed; LDRD only where all four are word-aligned, checked above) and writes `n`
+    // halfwords of `out`, all inside the slices (`n` is the shortest length); it stops early,
+    // before any access past the elements it tests, at a shift outside 33..=62.
     unsafe {
-        if relu {
-            requantize_loop!(left, pa, pb, pm, ps, po, "usat {a}, #7, {a}, asr #1");
-        } else {
-            requantize_loop!(left, pa, pb, pm, ps, po, "ssat {a}, #8, {a}, asr #1", "cmn {a}, #128", "it eq", "mvneq {a}, #126");
+        match (relu, aligned) {
+            (true, true) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_relu, pairs),
+            (true, false) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_relu, single),
+            (false, true) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_plain, pairs),
+            (false, false) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_plain, single),
         }
     }
     n - left
@@ -651,14 +796,18 @@ pub fn self_test() -> (u32, u32) {
     // The requantization: any accumulators, biases (i32::MAX every fifth round, so that the
     // sums wrap) and multipliers (extremes included), shifts mostly
     // in the blob's 33..=62 and some outside it (where the kernel hands over to the
-    // reference), with and without ReLU, every length up to 40.
-    let (mut acc, mut words_b, mut words_m, mut words_s) = ([0i32; 40], [0u8; 160], [0u8; 160], [0u8; 160]);
+    // reference), with and without ReLU, every length up to 40, the words aligned (two
+    // channels a turn) and one byte off (one a turn).
+    let mut acc = [0i32; 40];
+    let (mut words_b, mut words_m, mut words_s) = (Aligned4([0u8; 164]), Aligned4([0u8; 164]), Aligned4([0u8; 164]));
     for round in 0..30 {
         for (k, a) in acc.iter_mut().enumerate() {
             let r = next();
             *a = if (round + k) % 7 == 0 { [i32::MIN, i32::MAX, 0][(r % 3) as usize] } else { r as i32 };
         }
-        for ((b, m), sh) in words_b.chunks_exact_mut(4).zip(words_m.chunks_exact_mut(4)).zip(words_s.chunks_exact_mut(4)) {
+        let off = round % 2;
+        let (wb, wm, ws) = (&mut words_b.0[off..off + 160], &mut words_m.0[off..off + 160], &mut words_s.0[off..off + 160]);
+        for ((b, m), sh) in wb.chunks_exact_mut(4).zip(wm.chunks_exact_mut(4)).zip(ws.chunks_exact_mut(4)) {
             let (r, t, u) = (next(), next(), next());
             b.copy_from_slice(&(if round % 5 == 0 { i32::MAX } else { u as i32 >> (u % 16) }).to_le_bytes());
             let multiplier = if round % 3 == 0 { r as i32 } else { (1 << 30) | (r >> 2) as i32 };
@@ -669,7 +818,7 @@ pub fn self_test() -> (u32, u32) {
         for len in 0..=40 {
             for relu in [false, true] {
                 let (mut fast, mut reference) = ([7i16; 40], [7i16; 40]);
-                let (b, m, sh) = (I32s::new(&words_b[..4 * len]), I32s::new(&words_m[..4 * len]), I32s::new(&words_s[..4 * len]));
+                let (b, m, sh) = (I32s::new(&wb[..4 * len]), I32s::new(&wm[..4 * len]), I32s::new(&ws[..4 * len]));
                 DspDot::requantize_channels(&acc[..len], b, m, sh, relu, &mut fast[..len]);
                 requantize_channels(&acc[..len], b, m, sh, relu, &mut reference[..len]);
                 cases += 1;

@@ -3,10 +3,11 @@
 //! (164 KiB of flash), which the DSP kernel multiplies in halfword pairs without unpacking
 //! ([`widened`], [`crate::dsp`]).
 
-/// The weights blob.
-pub static BLOB: &[u8] = include_bytes!("../model.dleb");
+/// The weights blob, word-aligned (its fields are 4-byte aligned within it, so the
+/// requantization loads two channels' words at once, `LDRD`).
+pub static BLOB: &[u8] = &Aligned(*include_bytes!("../model.dleb")).0;
 
-/// 8-byte alignment for the widened table (LDRD loads of its rows).
+/// 8-byte alignment for the widened table (LDRD loads of its rows) and the blob.
 #[repr(C, align(8))]
 struct Aligned<T: ?Sized>(T);
 
