@@ -30,7 +30,8 @@ const CHI_SQUARE_999: [f64; MAX_SATS - 4] = [
 ];
 
 /// Dilutions of precision of the used measurements' geometry (unweighted, local east, north,
-/// up and one clock per constellation used).
+/// up and one clock per constellation used). Computed in f32 (the Cortex-M4F's FPU; its
+/// relative error of about 10⁻⁶ is far below the 0.1 NMEA reports them to).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dops {
     /// Geometric: position and every clock.
@@ -67,7 +68,7 @@ impl Validity {
 #[inline(never)]
 pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
     const STATES: usize = 3 + CONSTELLATIONS;
-    let mut normal = SMatrix::<f64, STATES, STATES>::zeros();
+    let mut normal = SMatrix::<f32, STATES, STATES>::zeros();
     let mut clock_used = [false; CONSTELLATIONS];
     let (mut chi_square, mut used) = (0.0, 0usize);
     for (m, s) in meas.iter().zip(sats).filter(|(_, s)| s.used) {
@@ -75,10 +76,11 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
         if let Some(u) = clock_used.get_mut(k) {
             *u = true;
         }
-        let (sin_el, cos_el) = (libm::sin(s.el), libm::cos(s.el));
+        let (el, az) = (s.el as f32, s.az as f32);
+        let (sin_el, cos_el) = (libm::sinf(el), libm::cosf(el));
         // The row's non-zero entries: the line of sight and the constellation's clock (the
         // other products are zeros, which would leave the sums as they are).
-        let h = [(0, -cos_el * libm::sin(s.az)), (1, -cos_el * libm::cos(s.az)), (2, -sin_el), (3 + k, 1.0)];
+        let h = [(0, -cos_el * libm::sinf(az)), (1, -cos_el * libm::cosf(az)), (2, -sin_el), (3 + k, 1.0)];
         for (i, hi) in h {
             for (j, hj) in h {
                 if let Some(n) = normal.get_mut((i, j)) {
@@ -99,8 +101,9 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
     }
     let dops = nalgebra::linalg::Cholesky::new(normal).map(|c| c.inverse()).map(|q| {
         let d = |i: usize| q.get((i, i)).copied().unwrap_or(0.0);
-        let clock_sum: f64 = (0..CONSTELLATIONS).filter(|k| clock_used.get(*k).copied().unwrap_or(false)).map(|k| d(3 + k)).sum();
-        Dops { gdop: libm::sqrt(d(0) + d(1) + d(2) + clock_sum), pdop: libm::sqrt(d(0) + d(1) + d(2)), hdop: libm::sqrt(d(0) + d(1)), vdop: libm::sqrt(d(2)) }
+        let clock_sum: f32 = (0..CONSTELLATIONS).filter(|k| clock_used.get(*k).copied().unwrap_or(false)).map(|k| d(3 + k)).sum();
+        let dop = |variance: f32| f64::from(libm::sqrtf(variance));
+        Dops { gdop: dop(d(0) + d(1) + d(2) + clock_sum), pdop: dop(d(0) + d(1) + d(2)), hdop: dop(d(0) + d(1)), vdop: dop(d(2)) }
     });
     let dof = used.saturating_sub(3 + clocks);
     let consistent = dof == 0 || CHI_SQUARE_999.get(dof - 1).is_none_or(|limit| chi_square <= *limit);
@@ -151,9 +154,9 @@ mod tests {
         let sats = [fit(0.0, 90.0, 0.0), fit(0.0, 0.0, 0.0), fit(120.0, 0.0, 0.0), fit(240.0, 0.0, 0.0)];
         let v = validity(&meas, &sats);
         let d = v.dops.unwrap();
-        assert!((d.hdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-9, "{d:?}");
-        assert!((d.vdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-9, "{d:?}");
-        assert!((d.gdop - (4.0f64 / 3.0 + 4.0 / 3.0 + 1.0 / 3.0).sqrt()).abs() < 1e-9, "{d:?}");
+        assert!((d.hdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-5, "{d:?}");
+        assert!((d.vdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-5, "{d:?}");
+        assert!((d.gdop - (4.0f64 / 3.0 + 4.0 / 3.0 + 1.0 / 3.0).sqrt()).abs() < 1e-5, "{d:?}");
         assert_eq!((v.dof, v.valid), (0, true));
         // Two more satellites give two degrees of freedom: residuals of 3σ pass (χ² 18 > 13.8 fails).
         let meas = [measurement(1), measurement(2), measurement(3), measurement(4), measurement(5), measurement(6)];

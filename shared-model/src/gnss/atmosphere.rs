@@ -34,7 +34,10 @@ impl Klobuchar {
         let phi_m = phi_i + 0.064 * libm::cos((lam_i - 1.617) * PI);
         let mut local = 43_200.0 * lam_i + tow;
         local -= libm::floor(local / 86_400.0) * 86_400.0;
-        let slant = 1.0 + 16.0 * libm::pow(0.53 - el_sc, 3.0);
+        // IS-GPS-200's obliquity factor; the cube by two products (within an ulp or two of
+        // `pow`'s, which costs 0.3 M instructions an epoch in software doubles on the MCU).
+        let t = 0.53 - el_sc;
+        let slant = 1.0 + 16.0 * (t * t * t);
         let [a0, a1, a2, a3] = self.alpha;
         let [b0, b1, b2, b3] = self.beta;
         let amp = (a0 + phi_m * (a1 + phi_m * (a2 + phi_m * a3))).max(0.0);
