@@ -10,7 +10,7 @@
 //! robust (MAD) scale, by iteratively re-weighted least squares; [`Robust::Plain`] is the
 //! paper's plain WLS.
 
-use crate::fix::validity::{validity, Validity};
+use crate::fix::validity::{validity, DopGeometry, Validity};
 use crate::gnss::atmosphere::{Klobuchar, Troposphere};
 use crate::gnss::geometry::{azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
 use crate::gnss::observables::Measurement;
@@ -732,6 +732,7 @@ fn fit_into(
     sats.clear();
     let mut clocks = [None; CONSTELLATIONS];
     let (site, geometries) = at.with_site(&problem, &state);
+    let mut dop_geometry = DopGeometry::new();
     for ((m, w), g) in meas.iter().zip(weights.iter()).zip(geometries) {
         let used = g.sin_el >= problem.sin_mask;
         let k = m.sat.constellation.index();
@@ -741,10 +742,12 @@ fn fit_into(
             }
         }
         // Capacity equals the input bound, so this push cannot fail.
-        let (az, el) = site.map_or((0.0, core::f64::consts::FRAC_PI_2), |s| {
-            let enu = s.to_enu(&g.los);
-            (azimuth_of_enu(&enu), elevation_of_enu(&enu))
-        });
+        let enu = site.map(|s| s.to_enu(&g.los));
+        let (az, el) = enu.map_or((0.0, core::f64::consts::FRAC_PI_2), |enu| (azimuth_of_enu(&enu), elevation_of_enu(&enu)));
+        if used {
+            // Without a site the direction is the zenith, as the elevation reported.
+            dop_geometry.add(&enu.unwrap_or(Vec3::new(0.0, 0.0, 1.0)), k);
+        }
         let _ = sats.push(SatFit {
             az,
             el,
@@ -763,7 +766,7 @@ fn fit_into(
     out.velocity = solve_velocity(&problem, geometries, sats).filter(|(v, _)| v.norm() <= PLAUSIBLE_SPEED_MPS);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
-    out.validity = validity(meas, sats);
+    out.validity = validity(meas, sats, &mut dop_geometry);
     (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
     Ok(())
 }

@@ -11,7 +11,7 @@
 use crate::fix::solver::SatFit;
 use crate::gnss::observables::Measurement;
 use crate::gnss::satellite::CONSTELLATIONS;
-use crate::MAX_SATS;
+use crate::{Vec3, MAX_SATS};
 use nalgebra::SMatrix;
 
 /// Largest GDOP of a valid fix (RTKLIB's default `maxgdop`).
@@ -63,31 +63,57 @@ impl Validity {
     pub const NONE: Validity = Validity { dops: None, chi_square: 0.0, dof: 0, valid: false };
 }
 
-/// The validity of the fit whose per-measurement results are `sats` (aligned with `meas`).
-// Kept out of line: its matrices stay out of the solver's stack frame on the MCU.
-#[inline(never)]
-pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
-    const STATES: usize = 3 + CONSTELLATIONS;
-    let mut normal = SMatrix::<f32, STATES, STATES>::zeros();
-    let mut clock_used = [false; CONSTELLATIONS];
-    let (mut chi_square, mut used) = (0.0, 0usize);
-    for (m, s) in meas.iter().zip(sats).filter(|(_, s)| s.used) {
-        let k = m.sat.constellation.index();
-        if let Some(u) = clock_used.get_mut(k) {
+/// States of the DOPs' geometry: east, north, up and one clock per constellation.
+const STATES: usize = 3 + CONSTELLATIONS;
+
+/// The unweighted normal matrix of the used measurements' geometry, summed one line of sight
+/// at a time where the fit has them (in f32, as the DOPs are computed).
+#[derive(Clone, Debug)]
+pub struct DopGeometry {
+    normal: SMatrix<f32, STATES, STATES>,
+    clock_used: [bool; CONSTELLATIONS],
+}
+
+impl DopGeometry {
+    /// No measurement yet.
+    pub fn new() -> Self {
+        DopGeometry { normal: SMatrix::zeros(), clock_used: [false; CONSTELLATIONS] }
+    }
+
+    /// Adds a used measurement of constellation `k` (its index) seen along the unit vector
+    /// `enu` (local east, north, up) from the receiver.
+    pub fn add(&mut self, enu: &Vec3, k: usize) {
+        if let Some(u) = self.clock_used.get_mut(k) {
             *u = true;
         }
-        let (el, az) = (s.el as f32, s.az as f32);
-        let (sin_el, cos_el) = (libm::sinf(el), libm::cosf(el));
         // The row's non-zero entries: the line of sight and the constellation's clock (the
         // other products are zeros, which would leave the sums as they are).
-        let h = [(0, -cos_el * libm::sinf(az)), (1, -cos_el * libm::cosf(az)), (2, -sin_el), (3 + k, 1.0)];
+        let h = [(0, -enu.x as f32), (1, -enu.y as f32), (2, -enu.z as f32), (3 + k, 1.0)];
         for (i, hi) in h {
             for (j, hj) in h {
-                if let Some(n) = normal.get_mut((i, j)) {
+                if let Some(n) = self.normal.get_mut((i, j)) {
                     *n += hi * hj;
                 }
             }
         }
+    }
+}
+
+impl Default for DopGeometry {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The validity of the fit whose per-measurement results are `sats` (aligned with `meas`),
+/// with `geometry` the lines of sight of its used measurements (used up: the clocks of
+/// constellations without a measurement are pinned in it).
+// Kept out of line: its matrices stay out of the solver's stack frame on the MCU.
+#[inline(never)]
+pub fn validity(meas: &[Measurement], sats: &[SatFit], geometry: &mut DopGeometry) -> Validity {
+    let DopGeometry { normal, clock_used } = geometry;
+    let (mut chi_square, mut used) = (0.0, 0usize);
+    for s in sats.iter().take(meas.len()).filter(|s| s.used) {
         let normalized = s.code_residual / s.code_sigma;
         chi_square += s.robust_weight * normalized * normalized;
         used += 1;
@@ -99,7 +125,7 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
             *n = 1.0;
         }
     }
-    let dops = nalgebra::linalg::Cholesky::new(normal).map(|c| c.inverse()).map(|q| {
+    let dops = nalgebra::linalg::Cholesky::new(*normal).map(|c| c.inverse()).map(|q| {
         let d = |i: usize| q.get((i, i)).copied().unwrap_or(0.0);
         let clock_sum: f32 = (0..CONSTELLATIONS).filter(|k| clock_used.get(*k).copied().unwrap_or(false)).map(|k| d(3 + k)).sum();
         let dop = |variance: f32| f64::from(libm::sqrtf(variance));
@@ -115,7 +141,6 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit]) -> Validity {
 mod tests {
     use super::*;
     use crate::gnss::satellite::{Constellation, SatId};
-    use crate::Vec3;
 
     fn measurement(prn: u8) -> Measurement {
         Measurement {
@@ -130,6 +155,20 @@ mod tests {
             code_sigma: None,
             base_offset: 0.0,
         }
+    }
+
+    /// The geometry of the used `sats` of `meas`, from their azimuths and elevations.
+    fn geometry(meas: &[Measurement], sats: &[SatFit]) -> DopGeometry {
+        let mut g = DopGeometry::new();
+        for (m, s) in meas.iter().zip(sats).filter(|(_, s)| s.used) {
+            let enu = Vec3::new(s.el.cos() * s.az.sin(), s.el.cos() * s.az.cos(), s.el.sin());
+            g.add(&enu, m.sat.constellation.index());
+        }
+        g
+    }
+
+    fn check(meas: &[Measurement], sats: &[SatFit]) -> Validity {
+        validity(meas, sats, &mut geometry(meas, sats))
     }
 
     fn fit(az_deg: f64, el_deg: f64, residual: f64) -> SatFit {
@@ -152,7 +191,7 @@ mod tests {
         // up and clock from [[1, −1], [−1, 4]]⁻¹ = [[4, 1], [1, 1]] / 3.
         let meas = [measurement(1), measurement(2), measurement(3), measurement(4)];
         let sats = [fit(0.0, 90.0, 0.0), fit(0.0, 0.0, 0.0), fit(120.0, 0.0, 0.0), fit(240.0, 0.0, 0.0)];
-        let v = validity(&meas, &sats);
+        let v = check(&meas, &sats);
         let d = v.dops.unwrap();
         assert!((d.hdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-5, "{d:?}");
         assert!((d.vdop - (4.0f64 / 3.0).sqrt()).abs() < 1e-5, "{d:?}");
@@ -161,15 +200,15 @@ mod tests {
         // Two more satellites give two degrees of freedom: residuals of 3σ pass (χ² 18 > 13.8 fails).
         let meas = [measurement(1), measurement(2), measurement(3), measurement(4), measurement(5), measurement(6)];
         let mut sats = [fit(0.0, 90.0, 0.0), fit(0.0, 0.0, 0.0), fit(120.0, 0.0, 0.0), fit(240.0, 0.0, 0.0), fit(60.0, 45.0, 2.0), fit(300.0, 30.0, 2.0)];
-        let v = validity(&meas, &sats);
+        let v = check(&meas, &sats);
         assert_eq!((v.dof, v.chi_square, v.valid), (2, 8.0, true));
         sats[5].code_residual = 3.7;
-        assert!(!validity(&meas, &sats).valid);
+        assert!(!check(&meas, &sats).valid);
         // A down-weighted outlier counts with its robust weight.
         sats[5].robust_weight = 0.25;
-        assert!(validity(&meas, &sats).valid);
+        assert!(check(&meas, &sats).valid);
         // Three satellites cannot give a position and a clock: not valid.
-        let three = validity(&meas[..3], &sats[..3]);
+        let three = check(&meas[..3], &sats[..3]);
         assert!(!three.valid && three.dops.is_none_or(|d| d.gdop > MAX_GDOP), "{three:?}");
     }
 }
