@@ -3,7 +3,8 @@
 //! feature (QEMU mps2-an386), memory.x (the STM32F405 board) with `rtt`; and ccm.x, which puts
 //! the `.ccmram` sections in the core-coupled RAM (or the QEMU layouts' stand-in). Widens the
 //! integer linears' int8 weights of model.dleb to int16 for the DSP kernel (`src/model.rs`):
-//! `wide_weights.bin` (every linear's weights in compute order, little-endian int16) and
+//! `wide_weights.bin` (every linear's weights in compute order, little-endian int16, each
+//! matrix's rows in groups of four interleaved four values at a time: see [`interleaved`]) and
 //! `wide_index.rs` (where each linear's weights lie in the blob and in that table).
 use shared_model::learned::inference::blob::{Blob, INT8_LINEARS};
 use std::{env, fs, path::PathBuf};
@@ -34,9 +35,31 @@ fn main() {
         let linear = cursor.linear_i8(outputs, inputs).unwrap_or_else(|e| panic!("firmware/model.dleb: {e}"));
         let offset = linear.weight.as_ptr() as usize - bytes.as_ptr() as usize;
         index += &format!("    WideLinear {{ blob_offset: {offset}, bytes: {}, inputs: {inputs}, wide_offset: {} }},\n", linear.weight.len(), wide.len());
-        wide.extend(linear.weight.iter().flat_map(|w| i16::from(*w as i8).to_le_bytes()));
+        wide.extend(interleaved(linear.weight, inputs).iter().flat_map(|w| w.to_le_bytes()));
     }
     fs::write(out.join("wide_weights.bin"), &wide).expect("OUT_DIR is writable");
     let table = format!("/// Every integer linear's weights, in compute order.\nconst WIDE_LINEARS: [WideLinear; {}] = [\n{index}];\n", INT8_LINEARS.len());
     fs::write(out.join("wide_index.rs"), table).expect("OUT_DIR is writable");
+}
+
+/// A matrix of int8 rows `inputs` long (a multiple of 4) as int16, its rows in groups of four:
+/// for each group, for each four columns, the four rows' four values in turn (so that one
+/// pass over a group reads its 32 bytes of every four columns in order); the last
+/// `rows % 4` rows after the groups, row by row.
+fn interleaved(weights: &[u8], inputs: usize) -> Vec<i16> {
+    assert!(inputs.is_multiple_of(4), "an integer linear's input width is a multiple of 4");
+    let value = |r: usize, c: usize| i16::from(weights[r * inputs + c] as i8);
+    let rows = weights.len() / inputs;
+    let mut out = Vec::with_capacity(rows * inputs);
+    for group in 0..rows / 4 {
+        for column in (0..inputs).step_by(4) {
+            for r in 4 * group..4 * group + 4 {
+                out.extend((column..column + 4).map(|c| value(r, c)));
+            }
+        }
+    }
+    for r in rows / 4 * 4..rows {
+        out.extend((0..inputs).map(|c| value(r, c)));
+    }
+    out
 }

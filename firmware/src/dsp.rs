@@ -231,83 +231,95 @@ fn as_i16(wide: &[u8]) -> Option<&[i16]> {
     Some(unsafe { core::slice::from_raw_parts(wide.as_ptr().cast::<i16>(), wide.len() / 2) })
 }
 
-/// `out[r] = Σ wide_r · x` over the int16 rows of `wide` (`x.len()` values each, one of the
-/// network's widths; `wide` and `x` word-aligned), four rows at a time; `false` (nothing
-/// written) otherwise.
+/// `out[r] = Σ wide_r · x` over the int16 rows of `wide` (laid out as `firmware/build.rs`'s
+/// `interleaved` writes them, `x.len()` values each, one of the network's widths; `wide` and
+/// `x` word-aligned); `false` (nothing written) otherwise.
 fn dot_rows_widened_weights(wide: &[u8], x: &[i16], out: &mut [i32]) -> bool {
     let (Some(rows), true) = (as_i16(wide), (x.as_ptr() as usize).is_multiple_of(4)) else { return false };
     match x.len() {
-        32 => dot_rows_full_width::<32>(rows, x, out),
-        128 => dot_rows_full_width::<128>(rows, x, out),
-        _ => return false,
+        32 => dot_rows_interleaved::<32>(rows, x, out),
+        128 => dot_rows_interleaved::<128>(rows, x, out),
+        _ => false,
     }
-    true
 }
 
-/// [`dot_rows_strided`] for `x` exactly `S` long (the linears' rows, whole width): every group
-/// of four rows in one loop, each row's `S / 4` groups unrolled (no count per group, and
-/// nothing kept on the stack between groups of rows).
-fn dot_rows_full_width<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
-    const { assert!(S.is_multiple_of(4) && 6 * S <= 1020) };
+/// `out[r] = Σ row_r · x` over int16 rows of `x.len() = S` values, in groups of four rows
+/// interleaved four values at a time (`firmware/build.rs`'s `interleaved`; the last
+/// `rows % 4` rows after the groups, row by row; `rows` and `x` word-aligned): each group in
+/// one pass, its `S / 4` steps unrolled, each step one `LDRD` of `x` and two `LDM`s of the
+/// group's 16 values; 0 for rows not whole in `rows`. `false` (nothing written) unless `x`
+/// is `S` long.
+fn dot_rows_interleaved<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) -> bool {
+    const { assert!(S.is_multiple_of(4) && 2 * S <= 4095) };
+    if x.len() != S {
+        return false;
+    }
     let count = whole_rows(rows.len(), S, x.len()).min(out.len());
     let (done, rest) = out.split_at_mut(count);
     zero(rest);
     let quads = count / 4;
-    let aligned = |p: usize| p.is_multiple_of(4);
-    if x.len() != S || !aligned(rows.as_ptr() as usize) || !aligned(x.as_ptr() as usize) {
-        dot_rows_wide_reference(rows, S, x, done);
-        return;
-    }
     if quads > 0 {
-        // SAFETY: reads `4 · quads · S ≤ count · S ≤ rows.len()` int16 of `rows` (row k of a
-        // group at byte 2·S·k, the groups 8·S bytes apart) and the `S` of `x` once per group,
-        // with LDRD at word-aligned addresses (the starts are checked above, the offsets and
-        // steps are multiples of 4); writes `4 · quads ≤ count` words of `done` (STRD, `out`
-        // is an i32 slice, so word-aligned).
+        // SAFETY: reads `4 · quads · S ≤ count · S ≤ rows.len()` int16 of `rows` in order (LDM,
+        // word-aligned: the start is, every step 16 bytes) and the `S` of `x` once per group
+        // (LDRD, word-aligned); writes `4 · quads ≤ count` words of `done` (STRD, an i32 slice,
+        // so word-aligned). The output pointer and the count of groups stay on the stack (8
+        // bytes, taken and given back, so the stack stays 8-byte aligned), as every other
+        // register holds the kernel's operands.
         unsafe {
             core::arch::asm!(
-                "mov {aa}, #0",
-                "mov {ab}, #0",
-                "mov {ac}, #0",
-                "mov {ad}, #0",
+                "strd r0, r1, [sp, #-8]!",
+                "mov r8, #0",
+                "mov r9, #0",
+                "mov r10, #0",
+                "mov r11, #0",
                 "2:",
-                ".rept {groups}",
-                four_row_group!(),
+                ".rept {steps}",
+                "ldrd r4, r5, [lr], #8",
+                "ldm r12!, {{r0-r3}}",
+                "smlad r8, r0, r4, r8",
+                "smlad r8, r1, r5, r8",
+                "smlad r9, r2, r4, r9",
+                "smlad r9, r3, r5, r9",
+                "ldm r12!, {{r0-r3}}",
+                "smlad r10, r0, r4, r10",
+                "smlad r10, r1, r5, r10",
+                "smlad r11, r2, r4, r11",
+                "smlad r11, r3, r5, r11",
                 ".endr",
-                "sub {px}, {px}, #{x_bytes}",
-                "add {pr}, {pr}, #{next_group}",
-                "strd {aa}, {ab}, [{po}], #8",
-                "strd {ac}, {ad}, [{po}], #8",
-                "mov {aa}, #0",
-                "mov {ab}, #0",
-                "mov {ac}, #0",
-                "mov {ad}, #0",
-                "subs {q}, {q}, #1",
+                "sub lr, lr, #{x_bytes}",
+                "ldr r0, [sp]",
+                "strd r8, r9, [r0], #8",
+                "strd r10, r11, [r0], #8",
+                "str r0, [sp]",
+                "mov r8, #0",
+                "mov r9, #0",
+                "mov r10, #0",
+                "mov r11, #0",
+                "ldr r0, [sp, #4]",
+                "subs r0, r0, #1",
+                "str r0, [sp, #4]",
                 "bne 2b",
-                px = inout(reg) x.as_ptr() => _,
-                pr = inout(reg) rows.as_ptr() => _,
-                po = inout(reg) done.as_mut_ptr() => _,
-                q = inout(reg) quads => _,
-                groups = const S / 4,
+                "add sp, sp, #8",
+                steps = const S / 4,
                 x_bytes = const 2 * S,
-                next_group = const 6 * S,
-                b = const 2 * S,
-                c = const 4 * S,
-                d = const 6 * S,
-                x0 = out(reg) _,
-                x1 = out(reg) _,
-                w0 = out(reg) _,
-                w1 = out(reg) _,
-                aa = out(reg) _,
-                ab = out(reg) _,
-                ac = out(reg) _,
-                ad = out(reg) _,
-                options(nostack),
+                inout("r0") done.as_mut_ptr() => _,
+                inout("r1") quads => _,
+                out("r2") _,
+                out("r3") _,
+                out("r4") _,
+                out("r5") _,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                inout("r12") rows.as_ptr() => _,
+                inout("lr") x.as_ptr() => _,
             );
         }
     }
     let first = quads * 4;
     dot_rows_wide_reference(rows.get(first * S..).unwrap_or(&[]), S, x, done.get_mut(first..).unwrap_or(&mut []));
+    true
 }
 
 /// `out[r] = Σ row_r · x` over int16 rows `S` values apart (`rows` and `x` word-aligned, `x`
