@@ -2,8 +2,9 @@
 //! call into halfword pairs `(x₀, x₂)` and `(x₁, x₃)` per group of four; each 32-bit load of
 //! four int8 row bytes is split into the matching sign-extended pairs (`SXTB16`, and
 //! `SXTB16 …, ROR #8` for the odd bytes) and multiply-accumulated two at a time (`SMLAD`).
-//! The attention's keys and values, kept as int16, and the linears' weights, widened to int16
-//! in flash, load as halfword pairs directly (`LDRD`, no unpacking). The per-channel
+//! The attention's keys and values, kept as int16, load as halfword pairs directly (`LDRD`, no
+//! unpacking); the linears' weights, widened to int16 in flash and interleaved in groups of
+//! four rows, load 16 values of a group with two `LDM`s. The per-channel
 //! requantization runs its high-word path in one loop (`SMULL`, `SSAT`), and the attention's
 //! weights theirs (two table loads and one `MLA` a weight, the far table past 8192).
 //! SMLAD's sum wraps like the reference kernels', so the results equal

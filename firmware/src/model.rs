@@ -11,7 +11,8 @@ pub static BLOB: &[u8] = &Aligned(*include_bytes!("../model.dleb")).0;
 #[repr(C, align(8))]
 struct Aligned<T: ?Sized>(T);
 
-/// Every integer linear's weights widened to little-endian int16, in compute order.
+/// Every integer linear's weights widened to little-endian int16, in compute order, each
+/// matrix's rows interleaved in groups of four ([`widened`]).
 static WIDE: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/wide_weights.bin")));
 
 /// Where one linear's weights lie: `bytes` int8 weights (rows of `inputs`) at byte
@@ -25,8 +26,9 @@ struct WideLinear {
 
 include!(concat!(env!("OUT_DIR"), "/wide_index.rs"));
 
-/// The widened copy of `rows` (two bytes per weight, word-aligned) when `rows` is exactly
-/// one integer linear's weight matrix in [`BLOB`]; `None` for any other bytes.
+/// The widened copy of `rows` (two bytes per weight, word-aligned, its rows interleaved in
+/// groups of four as `build.rs`'s `interleaved` lays them out) when `rows` is exactly one
+/// integer linear's weight matrix in [`BLOB`]; `None` for any other bytes.
 pub fn widened(rows: &[u8]) -> Option<&'static [u8]> {
     let offset = (rows.as_ptr() as usize).checked_sub(BLOB.as_ptr() as usize)?;
     // The linears lie in compute order, at rising offsets.
