@@ -12,7 +12,7 @@
 
 use crate::fix::validity::{validity, DopGeometry, Validity};
 use crate::gnss::atmosphere::{Klobuchar, Troposphere};
-use crate::gnss::geometry::{azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
+use crate::gnss::geometry::{azimuth_elevation_f32_of_enu, azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
 use crate::gnss::observables::Measurement;
 use crate::gnss::satellite::CONSTELLATIONS;
 use crate::{Vec3, MAX_SATS};
@@ -743,7 +743,7 @@ fn fit_into(
         }
         // Capacity equals the input bound, so this push cannot fail.
         let enu = site.map(|s| s.to_enu(&g.los));
-        let (az, el) = enu.map_or((0.0, core::f64::consts::FRAC_PI_2), |enu| (azimuth_of_enu(&enu), elevation_of_enu(&enu)));
+        let (az, el) = enu.map_or((0.0, core::f64::consts::FRAC_PI_2), |enu| azimuth_elevation_f32_of_enu(&enu));
         if used {
             // Without a site the direction is the zenith, as the elevation reported.
             dop_geometry.add(&enu.unwrap_or(Vec3::new(0.0, 0.0, 1.0)), k);

@@ -116,6 +116,17 @@ fn azimuth_elevation_of_enu(enu: &Vec3) -> (f64, f64) {
     (azimuth_of_enu(enu), elevation_of_enu(enu))
 }
 
+/// Azimuth (from north, clockwise, in `[0, 2π]`) and elevation (in `[−π/2, π/2]`), rad, of a
+/// direction given in ENU, to f32 precision: what a fix reports and a token carries (f32
+/// degrees), from `atan2f` on the FPU (the f64 `atan2` is software on the Cortex-M4F).
+pub fn azimuth_elevation_f32_of_enu(enu: &Vec3) -> (f64, f64) {
+    let (e, n, u) = (enu.x as f32, enu.y as f32, enu.z as f32);
+    let el = libm::atan2f(u, libm::sqrtf(e * e + n * n));
+    let az = libm::atan2f(e, n);
+    let az = if az < 0.0 { az + 2.0 * core::f32::consts::PI } else { az };
+    (f64::from(az), f64::from(el))
+}
+
 /// Elevation in `[−π/2, π/2]` (rad) of a direction given in ENU.
 pub fn elevation_of_enu(enu: &Vec3) -> f64 {
     libm::atan2(enu.z, libm::sqrt(enu.x * enu.x + enu.y * enu.y))
@@ -156,6 +167,19 @@ mod tests {
 
     fn deg(x: f64) -> f64 {
         x.to_radians()
+    }
+
+    #[test]
+    fn f32_azimuth_and_elevation_follow_the_f64_ones() {
+        for (e, n, u) in [(0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.3, -0.5, 0.81), (-0.7, -0.1, 0.7), (-1e-9, 1.0, 0.0), (0.0, 0.0, 1.0)] {
+            let enu = Vec3::new(e, n, u).normalize();
+            let (az, el) = azimuth_elevation_f32_of_enu(&enu);
+            assert!((el - elevation_of_enu(&enu)).abs() < 1e-6, "{enu:?}");
+            // The azimuth modulo a turn (north can come out as 0 or 2π).
+            let d = (az - azimuth_of_enu(&enu)).rem_euclid(2.0 * core::f64::consts::PI);
+            assert!(d.min(2.0 * core::f64::consts::PI - d) < 1e-6, "{enu:?} {az}");
+            assert!((0.0..=2.0 * core::f64::consts::PI + 1e-6).contains(&az));
+        }
     }
 
     #[test]
