@@ -513,11 +513,10 @@ macro_rules! requantize_pair {
     };
 }
 
-/// [`requantize_high_words`]' loop over `left` channels: with `pairs`, two a turn (an odd
-/// count starts with one; the inputs word-aligned, as `LDRD` needs), otherwise one; each
-/// clamped by `$clamp`.
+/// [`requantize_high_words`]' loop over `left` channels on word-aligned inputs, two a turn
+/// (an odd count starts with one), each clamped by `$clamp`.
 macro_rules! requantize_loop {
-    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $clamp:ident, pairs) => {
+    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $clamp:ident) => {
         core::arch::asm!(
             "tst {n}, #1",
             "beq 8f",
@@ -546,35 +545,14 @@ macro_rules! requantize_loop {
             options(nostack),
         )
     };
-    ($left:ident, $acc:expr, $bias:expr, $multiplier:expr, $shift:expr, $out:expr, $clamp:ident, single) => {
-        core::arch::asm!(
-            "2:",
-            requantize_channel!(),
-            $clamp!("a"),
-            "strh {a}, [{po}], #2",
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "3:",
-            pa = inout(reg) $acc => _,
-            pb = inout(reg) $bias => _,
-            pm = inout(reg) $multiplier => _,
-            ps = inout(reg) $shift => _,
-            po = inout(reg) $out => _,
-            n = inout(reg) $left,
-            a = out(reg) _,
-            m = out(reg) _,
-            s = out(reg) _,
-            options(nostack),
-        )
-    };
 }
 
 /// [`requantize_channels`] while every channel's shift lies in `33..=62` (the blob's all do:
 /// the reference's high-word path, `((high >> (shift − 33)) + 1) >> 1` of the 64-bit product,
-/// `SMULL`), the last shift and the clamp in one saturation ([`clamp_relu`], [`clamp_plain`]);
-/// two channels a turn where every input is word-aligned (the firmware's blob is), one
-/// otherwise. Returns how many channels it wrote, stopping at the first shift outside the
-/// range (in a pair, before either channel).
+/// `SMULL`), the last shift and the clamp in one saturation ([`clamp_relu`], [`clamp_plain`]),
+/// two channels a turn, where every input is word-aligned (the firmware's blob is; none
+/// written otherwise). Returns how many channels it wrote, stopping at the first shift
+/// outside the range (in a pair, before either channel).
 fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], shift: &[[u8; 4]], relu: bool, out: &mut [i16]) -> usize {
     let n = out.len().min(acc.len()).min(bias.len()).min(multiplier.len()).min(shift.len());
     if n == 0 {
@@ -582,17 +560,18 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
     }
     let mut left = n;
     let (pa, pb, pm, ps, po) = (acc.as_ptr(), bias.as_ptr(), multiplier.as_ptr(), shift.as_ptr(), out.as_mut_ptr());
-    let aligned = [pa as usize, pb as usize, pm as usize, ps as usize].iter().all(|p| p.is_multiple_of(4));
-    // SAFETY: reads `n` words of `acc`, `bias`, `multiplier` and `shift` (LDR, unaligned
-    // allowed; LDRD only where all four are word-aligned, checked above) and writes `n`
-    // halfwords of `out`, all inside the slices (`n` is the shortest length); it stops early,
-    // before any access past the elements it tests, at a shift outside 33..=62.
+    if ![pa as usize, pb as usize, pm as usize, ps as usize].iter().all(|p| p.is_multiple_of(4)) {
+        return 0;
+    }
+    // SAFETY: reads `n` words of `acc`, `bias`, `multiplier` and `shift` (LDR and LDRD, all
+    // four word-aligned, checked above) and writes `n` halfwords of `out`, all inside the
+    // slices (`n` is the shortest length); it stops early, before any access past the
+    // elements it tests, at a shift outside 33..=62.
     unsafe {
-        match (relu, aligned) {
-            (true, true) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_relu, pairs),
-            (true, false) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_relu, single),
-            (false, true) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_plain, pairs),
-            (false, false) => requantize_loop!(left, pa, pb, pm, ps, po, clamp_plain, single),
+        if relu {
+            requantize_loop!(left, pa, pb, pm, ps, po, clamp_relu);
+        } else {
+            requantize_loop!(left, pa, pb, pm, ps, po, clamp_plain);
         }
     }
     n - left
@@ -809,8 +788,8 @@ pub fn self_test() -> (u32, u32) {
     // The requantization: any accumulators, biases (i32::MAX every fifth round, so that the
     // sums wrap) and multipliers (extremes included), shifts mostly
     // in the blob's 33..=62 and some outside it (where the kernel hands over to the
-    // reference), with and without ReLU, every length up to 40, the words aligned (two
-    // channels a turn) and one byte off (one a turn).
+    // reference), with and without ReLU, every length up to 40, the words aligned (the
+    // kernel) and one byte off (the reference takes them all).
     let mut acc = [0i32; 40];
     let (mut words_b, mut words_m, mut words_s) = (Aligned4([0u8; 164]), Aligned4([0u8; 164]), Aligned4([0u8; 164]));
     for round in 0..30 {

@@ -766,7 +766,7 @@ fn fit_into(
     out.velocity = solve_velocity(&problem, geometries, sats).filter(|(v, _)| v.norm() <= PLAUSIBLE_SPEED_MPS);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
-    out.validity = validity(meas, sats, &mut dop_geometry);
+    out.validity = validity(sats, dop_geometry);
     (out.pos, out.clocks, out.iterations) = (pos, clocks, iterations);
     Ok(())
 }

@@ -9,7 +9,6 @@
 //! open-sky Nagoya pair all 301 (tests/tests/shipped_data.rs).
 
 use crate::fix::solver::SatFit;
-use crate::gnss::observables::Measurement;
 use crate::gnss::satellite::CONSTELLATIONS;
 use crate::{Vec3, MAX_SATS};
 use nalgebra::SMatrix;
@@ -105,15 +104,14 @@ impl Default for DopGeometry {
     }
 }
 
-/// The validity of the fit whose per-measurement results are `sats` (aligned with `meas`),
-/// with `geometry` the lines of sight of its used measurements (used up: the clocks of
-/// constellations without a measurement are pinned in it).
+/// The validity of the fit whose per-measurement results are `sats`, with `geometry` the
+/// lines of sight of its used measurements.
 // Kept out of line: its matrices stay out of the solver's stack frame on the MCU.
 #[inline(never)]
-pub fn validity(meas: &[Measurement], sats: &[SatFit], geometry: &mut DopGeometry) -> Validity {
-    let DopGeometry { normal, clock_used } = geometry;
+pub fn validity(sats: &[SatFit], geometry: DopGeometry) -> Validity {
+    let DopGeometry { mut normal, clock_used } = geometry;
     let (mut chi_square, mut used) = (0.0, 0usize);
-    for s in sats.iter().take(meas.len()).filter(|s| s.used) {
+    for s in sats.iter().filter(|s| s.used) {
         let normalized = s.code_residual / s.code_sigma;
         chi_square += s.robust_weight * normalized * normalized;
         used += 1;
@@ -125,7 +123,7 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit], geometry: &mut DopGeometr
             *n = 1.0;
         }
     }
-    let dops = nalgebra::linalg::Cholesky::new(*normal).map(|c| c.inverse()).map(|q| {
+    let dops = nalgebra::linalg::Cholesky::new(normal).map(|c| c.inverse()).map(|q| {
         let d = |i: usize| q.get((i, i)).copied().unwrap_or(0.0);
         let clock_sum: f32 = (0..CONSTELLATIONS).filter(|k| clock_used.get(*k).copied().unwrap_or(false)).map(|k| d(3 + k)).sum();
         let dop = |variance: f32| f64::from(libm::sqrtf(variance));
@@ -140,6 +138,7 @@ pub fn validity(meas: &[Measurement], sats: &[SatFit], geometry: &mut DopGeometr
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gnss::observables::Measurement;
     use crate::gnss::satellite::{Constellation, SatId};
 
     fn measurement(prn: u8) -> Measurement {
@@ -168,7 +167,7 @@ mod tests {
     }
 
     fn check(meas: &[Measurement], sats: &[SatFit]) -> Validity {
-        validity(meas, sats, &mut geometry(meas, sats))
+        validity(&sats[..meas.len()], geometry(meas, sats))
     }
 
     fn fit(az_deg: f64, el_deg: f64, residual: f64) -> SatFit {
