@@ -9,7 +9,7 @@ use crate::error::IngestError;
 use crate::evaluation::percentile;
 use crate::scenario::Scenario;
 use crate::text::{parse_real, read_text};
-use shared_model::gnss::ephemeris::select;
+use shared_model::gnss::ephemeris::{select, GlonassSteps};
 use shared_model::gnss::geometry::rotate_earth;
 use shared_model::gnss::observables::transmission_state;
 use shared_model::gnss::satellite::{Constellation, SatId};
@@ -62,7 +62,7 @@ pub fn compare_librsf(path: &Path, scenario: &Scenario, time_origin_tow: f64) ->
         let found = epoch.and_then(|e| {
             let obs = e.find(sat)?;
             let eph = select(&scenario.nav.ephemerides, sat, e.time).ok()?;
-            transmission_state(eph, e.time, obs.code).ok().map(|s| (s, obs.code))
+            transmission_state(eph, e.time, obs.code, &mut GlonassSteps::new()).ok().map(|s| (s, obs.code))
         });
         let Some((state, code)) = found else {
             entry.2 += 1;

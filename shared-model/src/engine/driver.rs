@@ -19,7 +19,7 @@ use crate::fix::initial::{solve_epoch_into, Base, InitialFix, InitialFixError};
 use crate::fix::solver::SolverConfig;
 use crate::gnss::atmosphere::Klobuchar;
 use crate::gnss::clock_jump::{ClockJumpRepair, InconsistentEpoch};
-use crate::gnss::ephemeris::Ephemeris;
+use crate::gnss::ephemeris::{Ephemeris, GlonassSteps};
 use crate::gnss::observables::ObsEpoch;
 use crate::gnss::time::GpsTime;
 use crate::learned::tokens::{Cn0Template, RuleCounts, Token, Tokenizer};
@@ -65,8 +65,9 @@ impl<'a> BaseCandidates<'a> {
 }
 
 /// The state one receiver's run carries from epoch to epoch ahead of the network: clock-jump
-/// repair, solver seed and tokenizer, with the initial fit's settings and the UD C/N0
-/// template.
+/// repair, solver seed, the GLONASS orbits' last whole integration steps (which change no
+/// result, only how many steps an epoch takes) and tokenizer, with the initial fit's settings
+/// and the UD C/N0 template.
 #[derive(Clone, Debug)]
 pub struct EpochDriver {
     solver: SolverConfig,
@@ -75,19 +76,21 @@ pub struct EpochDriver {
     /// The latest repaired epoch was inconsistent: its step fails.
     inconsistent: bool,
     seed: Option<Vec3>,
+    orbits: GlonassSteps,
     tokenizer: Tokenizer,
 }
 
 impl EpochDriver {
     /// A driver that has seen no epoch (`const`, for a firmware `static`).
     pub const fn new(solver: SolverConfig, template: Cn0Template) -> Self {
-        EpochDriver { solver, template, clock: ClockJumpRepair::new(), inconsistent: false, seed: None, tokenizer: Tokenizer::new() }
+        EpochDriver { solver, template, clock: ClockJumpRepair::new(), inconsistent: false, seed: None, orbits: GlonassSteps::new(), tokenizer: Tokenizer::new() }
     }
 
     /// Starts over in place with `solver` and `template`: no epoch seen, counts zero.
     pub fn restart(&mut self, solver: SolverConfig, template: Cn0Template) {
         (self.solver, self.template, self.seed, self.inconsistent) = (solver, template, None, false);
         self.clock = ClockJumpRepair::new();
+        self.orbits = GlonassSteps::new();
         self.tokenizer = Tokenizer::new();
     }
 
@@ -130,7 +133,7 @@ impl EpochDriver {
             match base.map(|c| c.nearest(rover.time)) {
                 Some(None) => Err(EpochFailure::NoBase),
                 chosen => {
-                    solve_epoch_into(rover, chosen.flatten().as_ref(), ephemerides, klobuchar, &self.solver, self.seed, fix).map_err(EpochFailure::Initial)
+                    solve_epoch_into(rover, chosen.flatten().as_ref(), ephemerides, klobuchar, &self.solver, self.seed, &mut self.orbits, fix).map_err(EpochFailure::Initial)
                 }
             }
         };

@@ -4,7 +4,7 @@
 
 use crate::fix::solver::{solve_into, Atmosphere, Pvt, SolveError, SolverConfig};
 use crate::gnss::atmosphere::Klobuchar;
-use crate::gnss::ephemeris::{select, Ephemeris, EphemerisError};
+use crate::gnss::ephemeris::{select, Ephemeris, EphemerisError, GlonassSteps};
 use crate::gnss::observables::{single_differenced, undifferenced, Measurement, MeasurementError, ObsEpoch};
 use crate::gnss::satellite::CONSTELLATIONS;
 use crate::gnss::time::GpsTime;
@@ -92,21 +92,22 @@ impl EpochMeasurements {
 /// Forms the epoch's measurements: SD against `base` when given, UD otherwise.
 pub fn measurements(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris]) -> EpochMeasurements {
     let mut out = EpochMeasurements::EMPTY;
-    measurements_into(rover, base, ephemerides, &mut out);
+    measurements_into(rover, base, ephemerides, &mut GlonassSteps::new(), &mut out);
     out
 }
 
-/// [`measurements`] written into `out` (no stack copy on the MCU).
-pub fn measurements_into(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], out: &mut EpochMeasurements) {
+/// [`measurements`] written into `out` (no stack copy on the MCU), GLONASS orbits integrated
+/// with `kept` ([`GlonassSteps`]: the same measurements, fewer steps).
+pub fn measurements_into(rover: &ObsEpoch, base: Option<&Base<'_>>, ephemerides: &[Ephemeris], kept: &mut GlonassSteps, out: &mut EpochMeasurements) {
     out.mode = if base.is_some() { Mode::SingleDifferenced } else { Mode::Undifferenced };
     out.measurements.clear();
     out.rejections = Rejections::default();
     for obs in &rover.observations {
         let result = select(ephemerides, obs.sat, rover.time).map_err(MeasurementError::from).and_then(|eph| match base {
-            None => undifferenced(obs, rover.time, eph),
+            None => undifferenced(obs, rover.time, eph, kept),
             Some(b) => {
                 let base_obs = b.epoch.find(obs.sat).ok_or(MeasurementError::NoBaseObservation)?;
-                single_differenced(obs, rover.time, base_obs, b.epoch.time, &b.position, eph)
+                single_differenced(obs, rover.time, base_obs, b.epoch.time, &b.position, eph, kept)
             }
         });
         match result {
@@ -158,11 +159,13 @@ pub fn solve_epoch(
     initial: Option<Vec3>,
 ) -> Result<InitialFix, InitialFixError> {
     let mut fix = InitialFix::EMPTY;
-    solve_epoch_into(rover, base, ephemerides, klobuchar, cfg, initial, &mut fix).map(|()| fix)
+    solve_epoch_into(rover, base, ephemerides, klobuchar, cfg, initial, &mut GlonassSteps::new(), &mut fix).map(|()| fix)
 }
 
-/// [`solve_epoch`] written into `out` (no stack copy on the MCU); after an error `out` holds
-/// the measurements but no meaningful solution.
+/// [`solve_epoch`] written into `out` (no stack copy on the MCU), GLONASS orbits integrated
+/// with `kept` ([`measurements_into`]); after an error `out` holds the measurements but no
+/// meaningful solution.
+#[allow(clippy::too_many_arguments)]
 pub fn solve_epoch_into(
     rover: &ObsEpoch,
     base: Option<&Base<'_>>,
@@ -170,9 +173,10 @@ pub fn solve_epoch_into(
     klobuchar: &Klobuchar,
     cfg: &SolverConfig,
     initial: Option<Vec3>,
+    kept: &mut GlonassSteps,
     out: &mut InitialFix,
 ) -> Result<(), InitialFixError> {
-    measurements_into(rover, base, ephemerides, &mut out.epoch);
+    measurements_into(rover, base, ephemerides, kept, &mut out.epoch);
     let epoch = &out.epoch;
     let atmosphere = Atmosphere { klobuchar: *klobuchar, tow: rover.time.tow() };
     let atmosphere = (epoch.mode == Mode::Undifferenced).then_some(&atmosphere);

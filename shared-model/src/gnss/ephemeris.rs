@@ -182,12 +182,23 @@ impl Ephemeris {
 
     /// Satellite state at GPS time `t` (the signal's transmission time).
     pub fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+        self.state_from(t, None)
+    }
+
+    /// [`Self::state_at`], a GLONASS orbit integrated from the step `kept` holds for this
+    /// ephemeris, and its last whole step kept there for the next call: the same state, bit
+    /// for bit ([`GlonassSteps`]).
+    pub fn state_at_kept(&self, t: GpsTime, kept: &mut GlonassSteps) -> Result<SatState, EphemerisError> {
+        self.state_from(t, Some(kept))
+    }
+
+    fn state_from(&self, t: GpsTime, kept: Option<&mut GlonassSteps>) -> Result<SatState, EphemerisError> {
         if libm::fabs(t.diff(self.toe())) > self.max_age_s() {
             return Err(EphemerisError::Stale);
         }
         match self {
             Ephemeris::Kepler(k) => k.state_at(t),
-            Ephemeris::Glonass(g) => g.state_at(t),
+            Ephemeris::Glonass(g) => g.state_at(t, kept),
         }
     }
 
@@ -306,21 +317,30 @@ impl KeplerEphemeris {
         Ok(Orbit { sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, x: r * cos_u, y: r * sin_u, sin_i: libm::sin(i), cos_i: libm::cos(i) })
     }
 
-    /// The ECEF position (m) of `o`.
-    fn position(&self, o: &Orbit) -> Result<Vec3, EphemerisError> {
+    /// The sine and cosine of the orbit's node longitude at `tk` (s from the reference time)
+    /// as [`Self::position`] and [`Self::velocity`] take it: in the Earth-fixed frame, or for
+    /// a BeiDou GEO satellite in the frame its elements are given in.
+    fn node(&self, tk: f64) -> (f64, f64) {
+        let (_, omega_e) = self.constants();
+        let node = if self.sat.is_beidou_geo() {
+            self.omega0 + self.omega_dot * tk - omega_e * self.toe_sow
+        } else {
+            self.omega0 + (self.omega_dot - omega_e) * tk - omega_e * self.toe_sow
+        };
+        (libm::sin(node), libm::cos(node))
+    }
+
+    /// The ECEF position (m) of `o`, whose node's sine and cosine are `node` ([`Self::node`]).
+    fn position(&self, o: &Orbit, (sin_o, cos_o): (f64, f64)) -> Result<Vec3, EphemerisError> {
         let (_, omega_e) = self.constants();
         let Orbit { tk, x, y, sin_i, cos_i, .. } = *o;
         let pos = if self.sat.is_beidou_geo() {
-            let o = self.omega0 + self.omega_dot * tk - omega_e * self.toe_sow;
-            let (sin_o, cos_o) = (libm::sin(o), libm::cos(o));
             let xg = x * cos_o - y * cos_i * sin_o;
             let yg = x * sin_o + y * cos_i * cos_o;
             let zg = y * sin_i;
             let (s, c) = (libm::sin(omega_e * tk), libm::cos(omega_e * tk));
             Vec3::new(xg * c + yg * s * COS_M5 + zg * s * SIN_M5, -xg * s + yg * c * COS_M5 + zg * c * SIN_M5, -yg * SIN_M5 + zg * COS_M5)
         } else {
-            let o = self.omega0 + (self.omega_dot - omega_e) * tk - omega_e * self.toe_sow;
-            let (sin_o, cos_o) = (libm::sin(o), libm::cos(o));
             Vec3::new(x * cos_o - y * cos_i * sin_o, x * sin_o + y * cos_i * cos_o, y * sin_i)
         };
         if pos.iter().all(|v| v.is_finite()) {
@@ -330,17 +350,18 @@ impl KeplerEphemeris {
         }
     }
 
-    /// The ECEF velocity (m/s) of a satellite at `o` and `pos` (its [`Self::position`]): the
-    /// orbit's exact time derivative, term by term (the harmonic corrections, the inclination
-    /// rate, the node's rate less the Earth's rotation); the BeiDou GEO frame's as a 1 ms
-    /// difference of positions.
-    fn velocity(&self, t: GpsTime, o: &Orbit, pos: &Vec3) -> Result<Vec3, EphemerisError> {
+    /// The ECEF velocity (m/s) of a satellite at `o` and `pos` (its [`Self::position`] with
+    /// the node `node`): the orbit's exact time derivative, term by term (the harmonic
+    /// corrections, the inclination rate, the node's rate less the Earth's rotation); the
+    /// BeiDou GEO frame's as a 1 ms difference of positions.
+    fn velocity(&self, t: GpsTime, o: &Orbit, (sin_o, cos_o): (f64, f64), pos: &Vec3) -> Result<Vec3, EphemerisError> {
         let (mu, omega_e) = self.constants();
         if self.sat.is_beidou_geo() {
-            let ahead = self.position(&self.orbit(t.add_seconds(VELOCITY_STEP_S))?)?;
+            let ahead = self.orbit(t.add_seconds(VELOCITY_STEP_S))?;
+            let ahead = self.position(&ahead, self.node(ahead.tk))?;
             return Ok((ahead - pos) / VELOCITY_STEP_S);
         }
-        let Orbit { sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, y, sin_i, cos_i, .. } = *o;
+        let Orbit { sin_e, cos_e, root, sin2u, cos2u, r, sin_u, cos_u, y, sin_i, cos_i, .. } = *o;
         let a = self.sqrt_a * self.sqrt_a;
         let one_minus = 1.0 - self.e * cos_e;
         let e_dot = (libm::sqrt(mu / (a * a * a)) + self.delta_n) / one_minus;
@@ -350,8 +371,6 @@ impl KeplerEphemeris {
         let i_dot = self.idot + 2.0 * phi_dot * (self.cis * cos2u - self.cic * sin2u);
         let (x_dot, y_dot) = (r_dot * cos_u - r * u_dot * sin_u, r_dot * sin_u + r * u_dot * cos_u);
         let o_dot = self.omega_dot - omega_e;
-        let node = self.omega0 + o_dot * tk - omega_e * self.toe_sow;
-        let (sin_o, cos_o) = (libm::sin(node), libm::cos(node));
         let vel = Vec3::new(
             x_dot * cos_o - y_dot * cos_i * sin_o + y * sin_i * sin_o * i_dot - pos.y * o_dot,
             x_dot * sin_o + y_dot * cos_i * cos_o - y * sin_i * cos_o * i_dot + pos.x * o_dot,
@@ -375,8 +394,9 @@ impl KeplerEphemeris {
 
     fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
         let orbit = self.orbit(t)?;
-        let pos = self.position(&orbit)?;
-        let vel = self.velocity(t, &orbit, &pos)?;
+        let node = self.node(orbit.tk);
+        let pos = self.position(&orbit, node)?;
+        let vel = self.velocity(t, &orbit, node, &pos)?;
         let dt = t.diff(self.toc);
         Ok(SatState { pos, vel, clock_bias: self.clock_bias(t, orbit.sin_e), clock_drift: self.af[1] + 2.0 * self.af[2] * dt })
     }
@@ -412,11 +432,18 @@ impl GlonassEphemeris {
         self.clock_bias + self.relative_frequency_bias * t.diff(self.toe)
     }
 
-    fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
+    /// The state at `t`: Runge-Kutta from the reference time in steps of [`GLO_STEP_S`] and a
+    /// last, shorter one; from the whole step `kept` holds for this ephemeris where it lies on
+    /// the way (the same steps would lead there), and the last whole step kept there.
+    fn state_at(&self, t: GpsTime, kept: Option<&mut GlonassSteps>) -> Result<SatState, EphemerisError> {
         self.check()?;
         let dt = t.diff(self.toe);
-        let mut s = [self.pos.x, self.pos.y, self.pos.z, self.vel.x, self.vel.y, self.vel.z];
-        let mut remaining = dt;
+        let start = [self.pos.x, self.pos.y, self.pos.z, self.vel.x, self.vel.y, self.vel.z];
+        let (mut steps, mut s) = kept.as_deref().and_then(|k| k.on_the_way(self, dt)).unwrap_or((0, start));
+        // Exact: `steps · 60` and the difference are multiples of `dt`'s last bit smaller than
+        // `dt`, as the step-by-step subtraction of 60 s gives them.
+        let mut remaining = dt - f64::from(steps) * GLO_STEP_S;
+        let mut whole = (steps, s);
         while libm::fabs(remaining) > 1e-9 {
             let h = if remaining < 0.0 { -GLO_STEP_S.min(-remaining) } else { GLO_STEP_S.min(remaining) };
             let k1 = glonass_derivative(&s, &self.acc);
@@ -428,9 +455,79 @@ impl GlonassEphemeris {
                 k(&s) + h / 6.0 * (k(&k1) + 2.0 * k(&k2) + 2.0 * k(&k3) + k(&k4))
             });
             remaining -= h;
+            if libm::fabs(h) == GLO_STEP_S {
+                steps += if h < 0.0 { -1 } else { 1 };
+                whole = (steps, s);
+            }
+        }
+        if let Some(kept) = kept {
+            kept.keep(self, whole);
         }
         let [x, y, z, vx, vy, vz] = s;
         Ok(SatState { pos: Vec3::new(x, y, z), vel: Vec3::new(vx, vy, vz), clock_bias: self.clock_bias(t), clock_drift: self.relative_frequency_bias })
+    }
+}
+
+/// GLONASS orbits [`GlonassSteps`] keeps at once.
+pub const GLONASS_KEPT_ORBITS: usize = 16;
+
+/// The GLONASS orbits' Runge-Kutta states at whole steps from their ephemerides' reference
+/// times, kept between evaluations ([`Ephemeris::state_at_kept`]). The state after `k` steps
+/// of [`GLO_STEP_S`] is the same whatever time the integration is on its way to, so the next
+/// epoch's evaluation starts from it instead of from the reference time and gives the same
+/// bits: about one step an epoch instead of up to 30. One entry per ephemeris, at most
+/// [`GLONASS_KEPT_ORBITS`], the least recently kept replaced first.
+#[derive(Clone, Debug)]
+pub struct GlonassSteps {
+    entries: [Option<KeptStep>; GLONASS_KEPT_ORBITS],
+    /// Stamp of the latest [`Self::keep`].
+    clock: u32,
+}
+
+/// One ephemeris' whole step: how many (negative backwards from the reference time), the
+/// state after them, when it was kept.
+#[derive(Clone, Copy, Debug)]
+struct KeptStep {
+    eph: GlonassEphemeris,
+    steps: i32,
+    state: [f64; 6],
+    stamp: u32,
+}
+
+impl Default for GlonassSteps {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl GlonassSteps {
+    /// Nothing kept (`const`, for a firmware `static`).
+    pub const fn new() -> Self {
+        GlonassSteps { entries: [None; GLONASS_KEPT_ORBITS], clock: 0 }
+    }
+
+    /// The step kept for `eph` when the integration to `dt` (s from its reference time) passes
+    /// it: the same direction, no further than `dt`.
+    fn on_the_way(&self, eph: &GlonassEphemeris, dt: f64) -> Option<(i32, [f64; 6])> {
+        let e = self.entries.iter().flatten().find(|e| e.eph == *eph)?;
+        let covered = f64::from(e.steps) * GLO_STEP_S;
+        let on_the_way = if e.steps < 0 { dt <= covered } else { dt >= covered };
+        on_the_way.then_some((e.steps, e.state))
+    }
+
+    /// Keeps `whole` (steps, state) for `eph`: in its entry, or in place of the least
+    /// recently kept one.
+    fn keep(&mut self, eph: &GlonassEphemeris, (steps, state): (i32, [f64; 6])) {
+        self.clock = self.clock.wrapping_add(1);
+        let entry = KeptStep { eph: *eph, steps, state, stamp: self.clock };
+        let clock = self.clock;
+        let slot = match self.entries.iter().position(|e| e.is_some_and(|e| e.eph == *eph)) {
+            Some(i) => i,
+            None => (0..GLONASS_KEPT_ORBITS).max_by_key(|&i| self.entries.get(i).copied().flatten().map_or(u32::MAX, |e| clock.wrapping_sub(e.stamp))).unwrap_or(0),
+        };
+        if let Some(e) = self.entries.get_mut(slot) {
+            *e = Some(entry);
+        }
     }
 }
 
@@ -552,11 +649,10 @@ mod tests {
         assert_eq!(Ephemeris::Kepler(eph).state_at(eph.toe), Err(EphemerisError::InvalidElements));
     }
 
-    #[test]
-    fn glonass_integration_is_reversible_and_bounded() {
-        // R01, brdc1580.16g, 2016-06-06 00:15:00 UTC.
+    /// R01, brdc1580.16g, 2016-06-06 00:15:00 UTC.
+    fn glonass_r01() -> GlonassEphemeris {
         let toe = GpsTime::new(1900, 15.0 * 60.0 + 17.0 + 86_400.0);
-        let eph = GlonassEphemeris {
+        GlonassEphemeris {
             sat: SatId { constellation: Constellation::Glonass, prn: 1 },
             toe,
             clock_bias: -0.142_809_003_591e-3,
@@ -566,7 +662,44 @@ mod tests {
             acc: Vec3::new(-0.931_322_574_616e-9, -0.279_396_772_385e-8, 0.0) * 1e3,
             channel: 1,
             healthy: true,
-        };
+        }
+    }
+
+    #[test]
+    fn kept_glonass_steps_give_the_same_states_bit_for_bit() {
+        // More ephemerides than the kept orbits (the least recently kept replaced), each at
+        // times running forward and backward across its reference time, whole multiples of
+        // the step among them, and jumps back: every state equals the one integrated from the
+        // reference time, bit for bit.
+        let ephs: [Ephemeris; GLONASS_KEPT_ORBITS + 3] = core::array::from_fn(|i| {
+            let r01 = glonass_r01();
+            let sat = SatId { constellation: Constellation::Glonass, prn: i as u8 + 1 };
+            Ephemeris::Glonass(GlonassEphemeris { sat, pos: r01.pos * (1.0 + i as f64 * 1e-3), ..r01 })
+        });
+        let mut offsets: std::vec::Vec<f64> = (-1790..=1790).step_by(7).map(|s| f64::from(s) + 0.3).collect();
+        offsets.extend([120.0, 60.0, 0.0, -60.0, -59.9, 1e-10, 1799.0, 3.5, -1799.0, -3.5, 600.0, 600.0, -130.0, 1700.0, 125.0, -61.0, 61.0]);
+        let mut kept = GlonassSteps::new();
+        let mut resumed = 0;
+        for (k, dt) in offsets.iter().enumerate() {
+            for (i, e) in ephs.iter().enumerate().filter(|(i, _)| (k + i) % 3 != 0) {
+                let t = e.toe().add_seconds(*dt);
+                let before = kept.entries.iter().flatten().any(|x| Ephemeris::Glonass(x.eph) == *e);
+                let fresh = e.state_at(t).unwrap();
+                let from_kept = e.state_at_kept(t, &mut kept).unwrap();
+                assert_eq!(format!("{fresh:?}"), format!("{from_kept:?}"), "ephemeris {i} at {dt} s");
+                assert_eq!(fresh.pos.map(f64::to_bits), from_kept.pos.map(f64::to_bits));
+                assert_eq!(fresh.vel.map(f64::to_bits), from_kept.vel.map(f64::to_bits));
+                resumed += usize::from(before);
+            }
+        }
+        // The kept steps were used, not bypassed.
+        assert!(resumed > offsets.len(), "{resumed}");
+    }
+
+    #[test]
+    fn glonass_integration_is_reversible_and_bounded() {
+        let eph = glonass_r01();
+        let toe = eph.toe;
         let e = Ephemeris::Glonass(eph);
         let s = e.state_at(toe.add_seconds(900.0)).unwrap();
         assert!((s.pos.norm() - 25_500e3).abs() < 200e3);

@@ -10,7 +10,7 @@
 //! SD: `code = (P_r + c·dts_r) − (P_b + c·dts_b − ρ_b)`, the base's geometric range removed;
 //! atmosphere and orbit errors cancel, `δt_k` becomes the rover−base clock difference.
 
-use crate::gnss::ephemeris::{Ephemeris, EphemerisError, SatState};
+use crate::gnss::ephemeris::{Ephemeris, EphemerisError, GlonassSteps, SatState};
 use crate::gnss::geometry::range_with_sagnac;
 use crate::gnss::satellite::{carrier_frequency, SatId};
 use crate::gnss::time::GpsTime;
@@ -135,16 +135,17 @@ impl From<EphemerisError> for MeasurementError {
 
 /// The satellite state at the transmission time of a signal received at receiver time tag
 /// `t_rx` with pseudorange `code` (the receiver clock cancels: `t_rx − P/c` is the
-/// satellite's transmission time by its own clock).
-pub fn transmission_state(eph: &Ephemeris, t_rx: GpsTime, code: f64) -> Result<SatState, MeasurementError> {
-    transmission(eph, t_rx, code).map(|(state, _)| state)
+/// satellite's transmission time by its own clock); GLONASS orbits integrated with `kept`
+/// ([`Ephemeris::state_at_kept`]).
+pub fn transmission_state(eph: &Ephemeris, t_rx: GpsTime, code: f64, kept: &mut GlonassSteps) -> Result<SatState, MeasurementError> {
+    transmission(eph, t_rx, code, kept).map(|(state, _)| state)
 }
 
 /// [`transmission_state`] with the transmission time (GPS time).
-fn transmission(eph: &Ephemeris, t_rx: GpsTime, code: f64) -> Result<(SatState, GpsTime), MeasurementError> {
+fn transmission(eph: &Ephemeris, t_rx: GpsTime, code: f64, kept: &mut GlonassSteps) -> Result<(SatState, GpsTime), MeasurementError> {
     let t_sv = signal_sent(t_rx, code)?;
     let t_tx = t_sv.add_seconds(-eph.clock_bias_at(t_sv)?);
-    Ok((eph.state_at(t_tx)?, t_tx))
+    Ok((eph.state_at_kept(t_tx, kept)?, t_tx))
 }
 
 /// `t_rx − code / c`: when the signal left by the satellite's clock; refuses an implausible
@@ -168,11 +169,11 @@ const SHARED_ORBIT_S: f64 = 0.01;
 /// relativistic term's rate that the drift leaves out (below 1e-11 s/s: 6 µm of range at
 /// 2 ms) — instead of
 /// a second orbit evaluation; the full evaluation for signals further apart.
-fn transmission_near(eph: &Ephemeris, near: &SatState, t_near: GpsTime, t_rx: GpsTime, code: f64) -> Result<SatState, MeasurementError> {
+fn transmission_near(eph: &Ephemeris, near: &SatState, t_near: GpsTime, t_rx: GpsTime, code: f64, kept: &mut GlonassSteps) -> Result<SatState, MeasurementError> {
     let t_sv = signal_sent(t_rx, code)?;
     let dt = t_sv.add_seconds(-(near.clock_bias + near.clock_drift * t_sv.diff(t_near))).diff(t_near);
     if libm::fabs(dt) > SHARED_ORBIT_S {
-        return transmission_state(eph, t_rx, code);
+        return transmission_state(eph, t_rx, code, kept);
     }
     Ok(SatState { pos: near.pos + near.vel * dt, vel: near.vel, clock_bias: near.clock_bias + near.clock_drift * dt, clock_drift: near.clock_drift })
 }
@@ -181,9 +182,10 @@ fn range_rate(obs: &Observation, frequency: f64, state: &SatState) -> Option<f64
     obs.doppler.filter(|d| d.is_finite()).map(|d| -d * SPEED_OF_LIGHT / frequency + SPEED_OF_LIGHT * state.clock_drift)
 }
 
-/// Undifferenced measurement of one rover observation.
-pub fn undifferenced(obs: &Observation, t_rx: GpsTime, eph: &Ephemeris) -> Result<Measurement, MeasurementError> {
-    Ok(measurement(obs, eph, &transmission_state(eph, t_rx, obs.code)?))
+/// Undifferenced measurement of one rover observation (GLONASS orbits integrated with
+/// `kept`).
+pub fn undifferenced(obs: &Observation, t_rx: GpsTime, eph: &Ephemeris, kept: &mut GlonassSteps) -> Result<Measurement, MeasurementError> {
+    Ok(measurement(obs, eph, &transmission_state(eph, t_rx, obs.code, kept)?))
 }
 
 /// The undifferenced measurement of `obs` whose satellite was at `state` when it sent it.
@@ -206,7 +208,8 @@ fn measurement(obs: &Observation, eph: &Ephemeris, state: &SatState) -> Measurem
 /// Single-differenced measurement: rover observation minus the base's observation of the same
 /// satellite (base epoch tagged `t_base`, surveyed position `base_pos`), base geometry removed.
 /// The base's satellite state comes from the rover's (`transmission_near`: the two signals
-/// left the satellite within the receivers' clock offsets of each other).
+/// left the satellite within the receivers' clock offsets of each other). GLONASS orbits are
+/// integrated with `kept`.
 pub fn single_differenced(
     rover: &Observation,
     t_rover: GpsTime,
@@ -214,10 +217,11 @@ pub fn single_differenced(
     t_base: GpsTime,
     base_pos: &Vec3,
     eph: &Ephemeris,
+    kept: &mut GlonassSteps,
 ) -> Result<Measurement, MeasurementError> {
-    let (state, t_tx) = transmission(eph, t_rover, rover.code)?;
+    let (state, t_tx) = transmission(eph, t_rover, rover.code, kept)?;
     let ud = measurement(rover, eph, &state);
-    let base_ud = measurement(base, eph, &transmission_near(eph, &state, t_tx, t_base, base.code)?);
+    let base_ud = measurement(base, eph, &transmission_near(eph, &state, t_tx, t_base, base.code, kept)?);
     let (base_range, base_los) = range_with_sagnac(&base_ud.sat_pos, base_pos);
     let base_rate = base_ud.range_rate.map(|rr| rr - base_los.dot(&base_ud.sat_vel));
     let base_offset = base_ud.code - base_range;
@@ -257,18 +261,19 @@ mod tests {
         // rover's: the propagated state against a full evaluation; past 10 ms, the full one.
         let eph = Ephemeris::Kepler(ucr_g21());
         let t = GpsTime::new(2114, 5783.994);
-        let (near, t_near) = transmission(&eph, t, 19_069_484.695).unwrap();
+        let kept = &mut GlonassSteps::new();
+        let (near, t_near) = transmission(&eph, t, 19_069_484.695, kept).unwrap();
         for (offset_s, code) in [(1e-4, 19_069_400.0), (2e-3, 19_075_000.0), (9e-3, 19_060_000.0), (0.05, 19_069_484.695)] {
             let t_base = t.add_seconds(offset_s);
-            let full = transmission_state(&eph, t_base, code).unwrap();
-            let shared = transmission_near(&eph, &near, t_near, t_base, code).unwrap();
+            let full = transmission_state(&eph, t_base, code, kept).unwrap();
+            let shared = transmission_near(&eph, &near, t_near, t_base, code, kept).unwrap();
             let tolerance = if offset_s > SHARED_ORBIT_S { 0.0 } else { 1e-4 * (offset_s / 1e-2).powi(2) + 1e-7 };
             assert!((shared.pos - full.pos).norm() <= tolerance, "{offset_s} s: {} m", (shared.pos - full.pos).norm());
             // The drift leaves out the relativistic term's rate (below 1e-11 s/s): micrometres.
             let clock_tolerance = if offset_s > SHARED_ORBIT_S { 0.0 } else { 1e-11 * offset_s + 1e-17 };
             assert!((shared.clock_bias - full.clock_bias).abs() <= clock_tolerance, "{offset_s} s: {} s", (shared.clock_bias - full.clock_bias).abs());
         }
-        assert_eq!(transmission_near(&eph, &near, t_near, t, 1.0), Err(MeasurementError::ImplausibleCode));
+        assert_eq!(transmission_near(&eph, &near, t_near, t, 1.0, kept), Err(MeasurementError::ImplausibleCode));
     }
 
     #[test]
@@ -278,7 +283,7 @@ mod tests {
         let t = GpsTime::new(2114, 5783.994);
         let pos = Vec3::new(-2_430_697.636, -4_704_189.056, 3_544_329.070);
         let o = obs(19_069_484.695);
-        let m = single_differenced(&o, t, &o, t, &pos, &eph).unwrap();
+        let m = single_differenced(&o, t, &o, t, &pos, &eph, &mut GlonassSteps::new()).unwrap();
         let (range, _) = range_with_sagnac(&m.sat_pos, &pos);
         assert!((m.code - range).abs() < 1e-6);
         assert!(m.range_rate.is_some_and(|rr| rr.is_finite()));
@@ -290,9 +295,9 @@ mod tests {
         let eph = Ephemeris::Kepler(ucr_g21());
         let t = GpsTime::new(2114, 5783.994);
         for bad in [0.0, f64::NAN, 3e8] {
-            assert_eq!(undifferenced(&obs(bad), t, &eph), Err(MeasurementError::ImplausibleCode));
+            assert_eq!(undifferenced(&obs(bad), t, &eph, &mut GlonassSteps::new()), Err(MeasurementError::ImplausibleCode));
         }
         let late = GpsTime::new(2114, 50_000.0);
-        assert_eq!(undifferenced(&obs(2e7), late, &eph), Err(MeasurementError::Ephemeris(EphemerisError::Stale)));
+        assert_eq!(undifferenced(&obs(2e7), late, &eph, &mut GlonassSteps::new()), Err(MeasurementError::Ephemeris(EphemerisError::Stale)));
     }
 }
