@@ -338,21 +338,20 @@ fn dot_rows_strided<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
     dot_rows_wide_reference(rows.get(first * S..).unwrap_or(&[]), S, x, quads.into_remainder());
 }
 
-/// One key of [`dot_keys_max`]'s loop: its eight int16 (two `LDRD`) times the query's pairs,
-/// stored, and the maximum updated.
+/// One key of [`dot_keys_max`]'s loop: its eight int16 (one `LDM` into r2-r5) times the
+/// query's pairs, summed into r2, stored, and the maximum updated.
 macro_rules! one_key {
     () => {
         concat!(
-            "ldrd {w0}, {w1}, [{r}], #8\n",
-            "smuad {a}, {w0}, {x0}\n",
-            "smlad {a}, {w1}, {x1}, {a}\n",
-            "ldrd {w0}, {w1}, [{r}], #8\n",
-            "smlad {a}, {w0}, {x2}, {a}\n",
-            "smlad {a}, {w1}, {x3}, {a}\n",
-            "str {a}, [{out}], #4\n",
-            "cmp {a}, {m}\n",
+            "ldm {r}!, {{r2, r3, r4, r5}}\n",
+            "smuad r2, r2, {x0}\n",
+            "smlad r2, r3, {x1}, r2\n",
+            "smlad r2, r4, {x2}, r2\n",
+            "smlad r2, r5, {x3}, r2\n",
+            "str r2, [{out}], #4\n",
+            "cmp r2, {m}\n",
             "it gt\n",
-            "movgt {m}, {a}\n",
+            "movgt {m}, r2\n",
         )
     };
 }
@@ -368,9 +367,9 @@ fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
         return max;
     }
     let [x0, x1, x2, x3] = x;
-    // SAFETY: reads `8 · count` int16 of `keys` (inside it, checked above) with LDRD at
-    // word-aligned addresses (the start is word-aligned, every step 8 bytes), and writes
-    // `count` words into `acc`.
+    // SAFETY: reads `8 · count` int16 of `keys` (inside it, checked above) with LDM at
+    // word-aligned addresses (the start is word-aligned, every step 16 bytes), and writes
+    // `count` words into `acc`; r2-r5 are declared clobbered.
     unsafe {
         core::arch::asm!(
             odd_then_pairs!(one_key!()),
@@ -382,9 +381,10 @@ fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
             x1 = in(reg) x1,
             x2 = in(reg) x2,
             x3 = in(reg) x3,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
-            a = out(reg) _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
             options(nostack),
         );
     }
@@ -578,7 +578,7 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
 }
 
 /// One weight of [`weights_from_tables`]' loop: the distance, the fine and coarse entries and
-/// their rounded product, past 8192 (`d >> 13` not 0) the far entry's product or 0 past the
+/// their product's rounded high word (`SMMULR`, `kernels::near_weight`), past 8192 (`d >> 13` not 0) the far entry's product or 0 past the
 /// far table (conditional instructions), the store and the sum.
 macro_rules! one_weight {
     () => {
@@ -589,9 +589,8 @@ macro_rules! one_weight {
             "ubfx {c}, {d}, #6, #7\n",
             "ldr {f}, [{fine}, {f}, lsl #2]\n",
             "ldr {c}, [{coarse}, {c}, lsl #2]\n",
-            "mla {w}, {f}, {c}, {half}\n",
+            "smmulr {w}, {f}, {c}\n",
             "lsrs {f}, {d}, #13\n",
-            "lsr.w {w}, {w}, #15\n",
             "beq 3f\n",
             // Below 64·8192 the far entry's product, past it 0.
             "cmp {f}, #64\n",
@@ -611,8 +610,9 @@ macro_rules! one_weight {
 }
 
 /// [`attention_weights`] in one loop, two weights a turn (an odd count starts with one): per
-/// product the distance `d = max − p`, the fine and coarse entries, their product rounded
-/// (`MLA` with the rounding term, then the shift), and past 8192 the far entry's product, or
+/// product the distance `d = max − p`, the fine and coarse entries, their product's rounded
+/// high word (`SMMULR`: the stored entries are scaled for it), and past 8192 the far entry's
+/// product (`MLA` with the rounding term, then the shift), or
 /// 0 past the far table ([`one_weight`]); returns the sum, or `None` (nothing written) where
 /// the far table does not follow the coarse one.
 fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> Option<u32> {

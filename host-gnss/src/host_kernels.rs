@@ -68,7 +68,7 @@ impl IntKernels for HostKernels {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use shared_model::learned::inference::blob::I32s;
-    use shared_model::learned::inference::kernels::{ExpTable, EXP_COARSE, EXP_FAR, EXP_FINE};
+    use shared_model::learned::inference::kernels::{ExpTable, COARSE_SCALE_BITS, EXP_COARSE, EXP_FAR, EXP_FINE, FINE_SCALE_BITS};
     use std::arch::x86_64::*;
 
     /// How many of `outputs` rows of `n` values at `stride` lie whole in `len` values
@@ -281,7 +281,9 @@ mod avx2 {
                     _mm256_mask_i32gather_epi32::<4>(_mm256_setzero_si256(), far.as_ptr().cast(), _mm256_and_si256(far_index, in_tables), in_tables),
                 )
             };
-            // The far factor is one below 8192, where the reference skips it: the same value.
+            // The stored fine and coarse entries unscaled (exact shifts: their low bits are 0);
+            // the far factor is one below 8192, where the reference skips it: the same value.
+            let (f, c) = (_mm256_srli_epi32::<{ FINE_SCALE_BITS as i32 }>(f), _mm256_srli_epi32::<{ COARSE_SCALE_BITS as i32 }>(c));
             let weights = q15(r, q15(c, f));
             sums = _mm256_add_epi32(sums, weights);
             // Every weight within 0..=32767: the saturating pack is the narrowing.

@@ -88,8 +88,10 @@ const Q15_ONE: f32 = 32768.0;
 /// The attention's integer exponential `round(32767 · e^(−d·factor))` for integer `d ≥ 0`,
 /// from three tables of the same exponential in fixed point: `fine[d mod 64]` in units of
 /// 1/32767, `coarse[⌊d/64⌋ mod 128]` and `far[⌊d/8192⌋]` in units of 2⁻¹⁵, each entry
-/// rounded from [`exp_nonpositive`], each product rounded half up to its left factor's units
-/// ([`ExpTable::weight`]). Within 2 of `32767 · e^(−d·factor)`; 0 from `d = 64 · 8192` on,
+/// rounded from [`exp_nonpositive`], each product rounded half up to the fine and then the
+/// near weight's units ([`ExpTable::weight`]). The fine entries are stored times 2¹⁶ and the
+/// coarse ones times 2, so that the first product's rounded high word is the near weight
+/// (the Cortex-M4's `SMMULR`, [`near_weight`]). Within 2 of `32767 · e^(−d·factor)`; 0 from `d = 64 · 8192` on,
 /// which is below one half for any factor above 2.2·10⁻⁵ (a query and a key scale of 0.008 or
 /// more). `far[0]` is one, so distances below 8192 need only the first product. Laid out
 /// in C order with the far table right after the coarse one, so that a kernel may address
@@ -107,14 +109,14 @@ impl ExpTable {
     pub fn new(factor: f32) -> Self {
         let entry = |one: f32, steps: usize| (one * exp_nonpositive(-(steps as f32) * factor) + 0.5) as u32;
         ExpTable {
-            coarse: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_FINE)),
+            coarse: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_FINE) << COARSE_SCALE_BITS),
             far: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_NEAR as usize)),
-            fine: core::array::from_fn(|j| entry(WEIGHT_ONE as f32, j)),
+            fine: core::array::from_fn(|j| entry(WEIGHT_ONE as f32, j) << FINE_SCALE_BITS),
         }
     }
 
-    /// The fine, coarse and far tables: for a kernel that computes [`Self::weight`] its own
-    /// way.
+    /// The fine (times 2¹⁶), coarse (times 2) and far tables: for a kernel that computes
+    /// [`Self::weight`] its own way.
     pub fn tables(&self) -> (&[u32; EXP_FINE], &[u32; EXP_COARSE], &[u32; EXP_FAR]) {
         (&self.fine, &self.coarse, &self.far)
     }
@@ -125,12 +127,25 @@ impl ExpTable {
         let d = d as usize;
         // Indices reduced modulo the tables' lengths: always inside (the `get`s cost nothing).
         let entry = |table: &[u32], j: usize| table.get(j).copied().unwrap_or(0);
-        let near = q15_product(entry(&self.coarse, (d / EXP_FINE) % EXP_COARSE), entry(&self.fine, d % EXP_FINE));
+        let near = near_weight(entry(&self.fine, d % EXP_FINE), entry(&self.coarse, (d / EXP_FINE) % EXP_COARSE));
         if d < EXP_NEAR as usize {
             return near;
         }
         self.far.get(d / EXP_NEAR as usize).map_or(0, |far| q15_product(*far, near))
     }
+}
+
+/// Bits the fine entries of [`ExpTable`] are shifted by.
+pub const FINE_SCALE_BITS: u32 = 16;
+/// Bits the coarse entries are shifted by.
+pub const COARSE_SCALE_BITS: u32 = 1;
+
+/// The near weight of a stored fine entry `fine` (`f · 2¹⁶`) and coarse entry `coarse`
+/// (`c · 2`): the high word of their 64-bit product rounded half up,
+/// `(f · c · 2¹⁷ + 2³¹) >> 32`, which is [`q15_product`]`(c, f)` of the unscaled entries.
+#[inline]
+pub fn near_weight(fine: u32, coarse: u32) -> u32 {
+    ((u64::from(fine) * u64::from(coarse) + (1 << 31)) >> 32) as u32
 }
 
 /// `a · b / 2¹⁵` rounded half up (`a ≤ 2¹⁵`, `b < 2¹⁶`: no overflow).
