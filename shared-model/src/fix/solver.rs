@@ -12,16 +12,17 @@
 
 use crate::fix::validity::{validity, DopGeometry, Validity};
 use crate::gnss::atmosphere::{Klobuchar, Troposphere};
-use crate::gnss::geometry::{azimuth_elevation_f32_of_enu, azimuth_of_enu, elevation_of_enu, range_with_sagnac, Site};
+use crate::gnss::geometry::{azimuth_elevation_f32_of_enu, azimuth_of_enu, elevation_of_enu, sagnac, Site, OMEGA_EARTH};
 use crate::gnss::observables::Measurement;
 use crate::gnss::satellite::CONSTELLATIONS;
-use crate::{Vec3, MAX_SATS};
+use crate::{Vec3, MAX_SATS, SPEED_OF_LIGHT};
 use nalgebra::{SMatrix, SVector};
 
 /// Position states: ECEF x, y, z and one clock (m) per constellation.
 pub const POSITION_STATES: usize = 3 + CONSTELLATIONS;
 type PosVec = SVector<f64, POSITION_STATES>;
 type PosMat = SMatrix<f64, POSITION_STATES, POSITION_STATES>;
+type Vec3f = nalgebra::Vector3<f32>;
 
 /// Receiver positions closer than this to the Earth's centre are "unknown" (first iteration):
 /// no elevation mask, no atmosphere, zenith weights.
@@ -236,9 +237,9 @@ const POWERS_OF_WHOLE_CN0: [u64; 51] = [
 ];
 
 impl SolverConfig {
-    /// The modelled code σ (m) of a measurement at elevation `el` (rad).
+    /// The modelled code σ (m) of a measurement at elevation `el` (rad) ([`SigmaModel`]).
     pub fn modelled_code_sigma(&self, m: &Measurement, el: f64) -> f64 {
-        self.code_sigma_with(m, self.cn0_factor(m.cn0), libm::sin(el))
+        f64::from(self.sigma_model(m).code(self, libm::sin(el) as f32))
     }
 
     /// The C/N0 part `q` of the variance factor (computed once per measurement and fit: it
@@ -251,52 +252,132 @@ impl SolverConfig {
         }
     }
 
-    /// [`Self::modelled_code_sigma`] with the measurement's C/N0 factor `q` and the sine of
-    /// the elevation given.
-    fn code_sigma_with(&self, m: &Measurement, q: f64, sin_el: f64) -> f64 {
-        m.code_sigma.unwrap_or_else(|| self.code_sigma * libm::sqrt(self.variance_factor(q, sin_el)))
+    /// The noise model of `m` in a fit with this configuration.
+    fn sigma_model(&self, m: &Measurement) -> SigmaModel {
+        SigmaModel { sqrt_q: libm::sqrtf(self.cn0_factor(m.cn0) as f32), fixed: m.code_sigma.map(|s| s as f32) }
     }
 
-    /// The goGPS variance factor from the C/N0 part `q` and the sine of the elevation.
-    fn variance_factor(&self, q: f64, sin_el: f64) -> f64 {
-        let mut f = 1.0;
-        if self.cn0_weighting {
-            f *= q;
-        }
+    /// The elevation's part of σ, `1 / sin(el)` with the sine at least 0.05, where σ scales
+    /// with the elevation; 1 otherwise.
+    fn elevation_factor(&self, sin_el: f32) -> f32 {
         if self.elevation_weighting {
-            let s = sin_el.max(0.05);
-            f /= s * s;
+            1.0 / sin_el.max(0.05)
+        } else {
+            1.0
         }
-        f
+    }
+}
+
+/// One measurement's goGPS noise model in a fit, `σ = σ0 · √q / sin(el)` (the C/N0 part `q`
+/// computed once per fit, it does not change with the iterate), or its own code σ. In f32:
+/// σ weighs the fit, to relative 10⁻⁷.
+#[derive(Clone, Copy, Debug)]
+struct SigmaModel {
+    /// √q of its C/N0 ([`cn0_variance_factor`]; 1 without C/N0 weighting).
+    sqrt_q: f32,
+    /// Its own code σ (m), which replaces the modelled one.
+    fixed: Option<f32>,
+}
+
+impl SigmaModel {
+    const EMPTY: SigmaModel = SigmaModel { sqrt_q: 1.0, fixed: None };
+
+    /// The code σ (m) at an elevation whose sine is `sin_el`.
+    fn code(&self, cfg: &SolverConfig, sin_el: f32) -> f32 {
+        self.fixed.unwrap_or_else(|| cfg.code_sigma as f32 * self.sqrt_q * cfg.elevation_factor(sin_el))
+    }
+
+    /// The range-rate σ (m/s) at an elevation whose sine is `sin_el`.
+    fn rate(&self, cfg: &SolverConfig, sin_el: f32) -> f32 {
+        cfg.rate_sigma as f32 * self.sqrt_q * cfg.elevation_factor(sin_el)
     }
 }
 
 /// One measurement's geometry at one state. The elevation enters the fit as its sine (the
 /// line of sight's up component: the mask test and the weights), so no `atan2` or `sin` runs
 /// inside the iterations; the elevation itself is computed for the reported satellites and
-/// the UD atmosphere only.
+/// the UD atmosphere only. What only weighs or directs the fit is f32 (the line of sight,
+/// the elevation's sine, σ); the modelled code is f64.
 #[derive(Clone, Copy, Debug)]
 struct Geometry {
-    los: Vec3,
-    sin_el: f64,
+    /// Unit vector from the receiver to the satellite (ECEF).
+    los: Vec3f,
+    sin_el: f32,
+    /// The code σ at this elevation ([`SigmaModel::code`]).
+    sigma: f32,
     atmosphere: f64,
     predicted: f64,
-    /// The code σ at this elevation ([`SolverConfig::code_sigma_with`]).
-    sigma: f64,
 }
 
 impl Geometry {
-    const EMPTY: Geometry = Geometry { los: Vec3::new(0.0, 0.0, 0.0), sin_el: 0.0, atmosphere: 0.0, predicted: 0.0, sigma: 0.0 };
+    const EMPTY: Geometry = Geometry { los: Vec3f::new(0.0, 0.0, 0.0), sin_el: 0.0, sigma: 0.0, atmosphere: 0.0, predicted: 0.0 };
+}
+
+/// Receiver motion (m) from the point where a fit last computed its ranges exactly within
+/// which its geometry follows the iterate by f32 increments ([`BaseRange::moved`]): their
+/// error grows with the motion, about 10⁻⁷ of it (0.1 µm at this radius); further away the
+/// ranges are computed exactly again there. Converging fits take their last, short steps
+/// within it. At 10 m (1 µm) a badly conditioned fit (5 satellites, Galway's M8P in UD) no
+/// longer met the 0.1 mm convergence step: the residuals' rounding, times its dilution of
+/// precision, moved each step by about as much.
+pub const INCREMENT_RADIUS_M: f64 = 1.0;
+
+/// The [`sagnac`] term's factor ω/c (1/m) in f32, for its increments.
+const SAGNAC_F32: f32 = (OMEGA_EARTH / SPEED_OF_LIGHT) as f32;
+
+/// A measurement's exact range at a fit's base point ([`GeometryAt`]) and what the range's
+/// increments from there take.
+#[derive(Clone, Copy, Debug)]
+struct BaseRange {
+    /// Geometric range with the Sagnac term (m), in f64.
+    range: f64,
+    /// The satellite minus the base point (m).
+    to_sat: Vec3f,
+    /// The length of `to_sat` (m).
+    length: f32,
+    /// The satellite's ECEF x and y (m), for the Sagnac term's increment.
+    sat_xy: [f32; 2],
+}
+
+impl BaseRange {
+    const EMPTY: BaseRange = BaseRange { range: 0.0, to_sat: Vec3f::new(0.0, 0.0, 0.0), length: 0.0, sat_xy: [0.0; 2] };
+
+    /// The exact range of `m` from `at` (m, with the [`sagnac`] term, as
+    /// [`crate::gnss::geometry::range_with_sagnac`] gives it).
+    fn at(m: &Measurement, at: &Vec3) -> BaseRange {
+        let to_sat = m.sat_pos - at;
+        let length = to_sat.norm();
+        BaseRange { range: length + sagnac(&m.sat_pos, at), to_sat: to_sat.cast::<f32>(), length: length as f32, sat_xy: [m.sat_pos.x as f32, m.sat_pos.y as f32] }
+    }
+
+    /// The range (m) and unit line of sight from the base point moved by `delta` (m, whose
+    /// squared length is `delta_sq`): `|s − δ| − |s| = (δ·δ − 2 s·δ) / (|s − δ| + |s|)` with
+    /// the denominator from a first-order estimate, and the Sagnac term's linear change.
+    fn moved(&self, delta: &Vec3f, delta_sq: f32) -> (f64, Vec3f) {
+        let numerator = delta_sq - 2.0 * self.to_sat.dot(delta);
+        let first = numerator / (2.0 * self.length);
+        let change = numerator / (2.0 * self.length + first);
+        let [x, y] = self.sat_xy;
+        let sagnac = SAGNAC_F32 * (x * delta.y - y * delta.x);
+        let los = (self.to_sat - delta) / (self.length + change);
+        (self.range + f64::from(change + sagnac), los)
+    }
 }
 
 /// The geometry of every measurement of one fit problem at one state. The Huber loop's
 /// residuals, the next fit's first linearization and the reported satellites all come back
-/// to the state the last fit ended at: each state's geometry is computed once.
+/// to the state the last fit ended at: each state's geometry is computed once. The ranges
+/// are exact at a base point, the first state and each state further than
+/// [`INCREMENT_RADIUS_M`] from the last base point, and follow the iterates from there by
+/// increments ([`BaseRange::moved`]); the elevations' sines take the base point's up
+/// direction (within 2·10⁻⁷ at the radius).
 struct GeometryAt {
     /// Bits of the state the entries belong to; `None` before the first.
     state: Option<[u64; POSITION_STATES]>,
-    /// The receiver site of that state ([`site_of`]).
-    site: Option<Site>,
+    /// The base point and its up direction (`None` while the position is unknown, near the
+    /// Earth's centre).
+    base: Option<(Vec3, Option<Vec3f>)>,
+    ranges: [BaseRange; MAX_SATS],
     entries: [Geometry; MAX_SATS],
     /// Where the entries' UD atmospheric delays were computed; `None` before the first
     /// state with a site, after [`Self::settle`] moved them, or in SD mode.
@@ -319,42 +400,65 @@ const ATMOSPHERE_REFRESHES: u8 = 2;
 
 impl GeometryAt {
     fn new() -> Self {
-        GeometryAt { state: None, site: None, entries: [Geometry::EMPTY; MAX_SATS], delays_at: None }
+        GeometryAt { state: None, base: None, ranges: [BaseRange::EMPTY; MAX_SATS], entries: [Geometry::EMPTY; MAX_SATS], delays_at: None }
     }
 
-    /// The geometry of each measurement of `p` at `state`: the same values, bit for bit, as
-    /// computing it afresh, except the UD delays, which are those of the first state with a
-    /// site since the last [`Self::settle`] ([`converge`] recomputes them where a fit ends
-    /// more than [`ATMOSPHERE_REUSE_M`] from there).
+    /// The geometry of each measurement of `p` at `state` (the UD delays those of the first
+    /// state with a site since the last [`Self::settle`]: [`converge`] recomputes them where
+    /// a fit ends more than [`ATMOSPHERE_REUSE_M`] from there).
     fn of(&mut self, p: &Problem<'_>, state: &PosVec) -> &[Geometry] {
-        self.with_site(p, state).1
-    }
-
-    /// [`Self::of`] with the receiver site of `state`.
-    fn with_site(&mut self, p: &Problem<'_>, state: &PosVec) -> (Option<&Site>, &[Geometry]) {
         let bits: [u64; POSITION_STATES] = core::array::from_fn(|i| state.get(i).map_or(0, |v| v.to_bits()));
         if self.state != Some(bits) {
-            self.site = site_of(state);
-            let atmosphere = p.atmosphere.zip(self.site.as_ref());
-            if atmosphere.is_none() {
-                self.delays_at = None;
-            }
-            let refresh = atmosphere.filter(|_| self.delays_at.is_none()).map(|(a, s)| (a, s, Troposphere::at(&s.geodetic)));
-            for ((e, m), q) in self.entries.iter_mut().zip(p.meas).zip(p.cn0_factors) {
-                let kept = e.atmosphere;
-                *e = geometry(m, state, self.site.as_ref(), p.cfg, *q);
-                if atmosphere.is_some() {
-                    let delay = refresh.as_ref().map_or(kept, |(a, s, t)| atmosphere_delay(m, s, &e.los, a, t));
-                    e.atmosphere = delay;
-                    e.predicted += delay;
-                }
-            }
-            if refresh.is_some() {
-                self.delays_at = Some(position_of(state));
-            }
+            self.compute(p, state);
             self.state = Some(bits);
         }
-        (self.site.as_ref(), self.entries.get(..p.meas.len()).unwrap_or(&[]))
+        self.entries.get(..p.meas.len()).unwrap_or(&[])
+    }
+
+    /// [`Self::of`] with the receiver site of `state` ([`site_of`]).
+    fn with_site(&mut self, p: &Problem<'_>, state: &PosVec) -> (Option<Site>, &[Geometry]) {
+        (site_of(state), self.of(p, state))
+    }
+
+    fn compute(&mut self, p: &Problem<'_>, state: &PosVec) {
+        let pos = position_of(state);
+        let known = pos.norm() >= KNOWN_POSITION_RADIUS;
+        let near = self.base.filter(|(at, up)| up.is_some() == known && (pos - at).norm_squared() <= INCREMENT_RADIUS_M * INCREMENT_RADIUS_M);
+        let (at, up) = near.unwrap_or_else(|| {
+            for (r, m) in self.ranges.iter_mut().zip(p.meas) {
+                *r = BaseRange::at(m, &pos);
+            }
+            let up = known.then(|| Site::at(&pos).enu.row(2).transpose().cast::<f32>());
+            self.base = Some((pos, up));
+            (pos, up)
+        });
+        let delta = (pos - at).cast::<f32>();
+        let delta_sq = delta.norm_squared();
+        let atmosphere = p.atmosphere.filter(|_| known);
+        if atmosphere.is_none() {
+            self.delays_at = None;
+        }
+        let refresh = atmosphere.filter(|_| self.delays_at.is_none()).map(|a| {
+            let site = Site::at(&pos);
+            let troposphere = Troposphere::at(&site.geodetic);
+            (a, site, troposphere)
+        });
+        for (((e, m), r), model) in self.entries.iter_mut().zip(p.meas).zip(&self.ranges).zip(p.sigma_models) {
+            let kept = e.atmosphere;
+            let (range, los) = r.moved(&delta, delta_sq);
+            // At the zenith while the position is unknown.
+            let sin_el = up.map_or(1.0, |u| u.dot(&los));
+            let predicted = range + clock_of(state, m.sat.constellation.index());
+            *e = Geometry { los, sin_el, sigma: model.code(p.cfg, sin_el), atmosphere: 0.0, predicted };
+            if atmosphere.is_some() {
+                let delay = refresh.as_ref().map_or(kept, |(a, site, t)| atmosphere_delay(m, site, &los.cast::<f64>(), a, t));
+                e.atmosphere = delay;
+                e.predicted += delay;
+            }
+        }
+        if refresh.is_some() {
+            self.delays_at = Some(pos);
+        }
     }
 
     /// At a converged `state`: whether its UD delays were computed more than
@@ -382,15 +486,6 @@ fn clock_of(state: &PosVec, k: usize) -> f64 {
 fn site_of(state: &PosVec) -> Option<Site> {
     let pos = position_of(state);
     (pos.norm() >= KNOWN_POSITION_RADIUS).then(|| Site::at(&pos))
-}
-
-/// One measurement's geometry at `state`, whose site is `site` ([`site_of`], computed once
-/// per state for all measurements), without the atmosphere; `q` is its C/N0 factor.
-fn geometry(m: &Measurement, state: &PosVec, site: Option<&Site>, cfg: &SolverConfig, q: f64) -> Geometry {
-    let (range, los) = range_with_sagnac(&m.sat_pos, &position_of(state));
-    // At the zenith while the position is unknown.
-    let sin_el = site.map_or(1.0, |s| s.up(&los));
-    Geometry { los, sin_el, atmosphere: 0.0, predicted: range + clock_of(state, m.sat.constellation.index()), sigma: cfg.code_sigma_with(m, q, sin_el) }
 }
 
 /// The UD atmosphere's delay (m) of measurement `m` along `los` from `site`, whose
@@ -453,19 +548,19 @@ struct Linearization {
     cost: f64,
 }
 
-/// What every iterate of one fit shares: the measurements with their C/N0 factors, the
+/// What every iterate of one fit shares: the measurements with their noise models, the
 /// atmosphere model and the configuration.
 struct Problem<'a> {
     meas: &'a [Measurement],
-    cn0_factors: &'a [f64],
+    sigma_models: &'a [SigmaModel],
     atmosphere: Option<&'a Atmosphere>,
     cfg: &'a SolverConfig,
     /// Sine of the elevation mask (a measurement is used when its elevation's sine reaches it).
-    sin_mask: f64,
+    sin_mask: f32,
 }
 
 fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state: &PosVec) -> Result<Linearization, SolveError> {
-    let mut sums = NormalSums::default();
+    let mut sums = NormalSums::<POSITION_STATES>::new();
     let mut cost = 0.0;
     let mut present = [false; CONSTELLATIONS];
     let mut used: u8 = 0;
@@ -473,14 +568,14 @@ fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state
         if g.sin_el < p.sin_mask || *w <= 0.0 {
             continue;
         }
-        let weight = w / (g.sigma * g.sigma);
+        let weight = *w as f32 / (g.sigma * g.sigma);
         let k = m.sat.constellation.index();
         if let Some(p) = present.get_mut(k) {
             *p = true;
         }
         let residual = m.code - g.predicted;
-        sums.add_row(&g.los, k, weight, residual);
-        cost += weight * residual * residual;
+        sums.add_row(&g.los, k, weight, weight * residual as f32);
+        cost += f64::from(weight) * residual * residual;
         used = used.saturating_add(1);
     }
     let clocks = present.iter().filter(|p| **p).count() as u8;
@@ -500,21 +595,24 @@ fn linearize(p: &Problem<'_>, at: &mut GeometryAt, robust_weights: &[f64], state
 
 /// The sums of the normal equations `N = Σ h hᵀ·weight`, `b = Σ h·(weight·residual)` over the
 /// measurements' rows `h` (position part −los, 1 at the clock `3 + k`), accumulated in `f32`
-/// (the Cortex-M4F's FPU; the residuals themselves stay `f64`): the step's relative error is
-/// about 1e-7 — micrometres at convergence, far below the 0.1 mm convergence threshold —
-/// and the fixed point, where the residuals balance, is the same. Only the upper triangle's
-/// non-zero entries are summed.
-#[derive(Default)]
-struct NormalSums {
-    normal: [[f32; POSITION_STATES]; POSITION_STATES],
-    rhs: [f32; POSITION_STATES],
+/// (the Cortex-M4F's FPU; the residuals themselves are computed in `f64`): the step's
+/// relative error is about 1e-7 — micrometres at convergence, far below the 0.1 mm
+/// convergence threshold — and the fixed point, where the residuals balance, is the same.
+/// Only the upper triangle's non-zero entries are summed. `N` states: the position fit's
+/// [`POSITION_STATES`], or the velocity fit's 4 (velocity and one clock drift, `k` = 0).
+struct NormalSums<const N: usize> {
+    normal: [[f32; N]; N],
+    rhs: [f32; N],
 }
 
-impl NormalSums {
-    fn add_row(&mut self, los: &Vec3, k: usize, weight: f64, residual: f64) {
+impl<const N: usize> NormalSums<N> {
+    fn new() -> Self {
+        NormalSums { normal: [[0.0; N]; N], rhs: [0.0; N] }
+    }
+
+    fn add_row(&mut self, los: &Vec3f, k: usize, weight: f32, weighted_residual: f32) {
         let clock = 3 + k;
-        let h = [-los.x as f32, -los.y as f32, -los.z as f32];
-        let (weight, weighted_residual) = (weight as f32, (weight * residual) as f32);
+        let h = [-los.x, -los.y, -los.z];
         for (i, hi) in h.iter().enumerate() {
             if let Some(row) = self.normal.get_mut(i) {
                 for (n, hj) in row.iter_mut().skip(i).zip(h.iter().skip(i)) {
@@ -537,14 +635,14 @@ impl NormalSums {
     }
 
     /// `N` (symmetric, in `f64`).
-    fn normal(&self) -> PosMat {
+    fn normal(&self) -> SMatrix<f64, N, N> {
         let entry = |i: usize, j: usize| self.normal.get(i.min(j)).and_then(|row| row.get(i.max(j))).copied().unwrap_or(0.0);
-        PosMat::from_fn(|i, j| f64::from(entry(i, j)))
+        SMatrix::from_fn(|i, j| f64::from(entry(i, j)))
     }
 
     /// `b` (in `f64`).
-    fn rhs(&self) -> PosVec {
-        PosVec::from_fn(|i, _| f64::from(self.rhs.get(i).copied().unwrap_or(0.0)))
+    fn rhs(&self) -> SVector<f64, N> {
+        SVector::from_fn(|i, _| f64::from(self.rhs.get(i).copied().unwrap_or(0.0)))
     }
 }
 
@@ -705,19 +803,19 @@ fn fit_into(
     let n = meas.len();
     let mut weights = [1.0; MAX_SATS];
     let weights = weights.get_mut(..n).unwrap_or(&mut []);
-    let mut cn0_factors = [1.0; MAX_SATS];
-    for (q, m) in cn0_factors.iter_mut().zip(meas) {
-        *q = cfg.cn0_factor(m.cn0);
+    let mut sigma_models = [SigmaModel::EMPTY; MAX_SATS];
+    for (model, m) in sigma_models.iter_mut().zip(meas) {
+        *model = cfg.sigma_model(m);
     }
-    let cn0_factors = cn0_factors.get(..n).unwrap_or(&[]);
-    let problem = Problem { meas, cn0_factors, atmosphere, cfg, sin_mask: libm::sin(cfg.elevation_mask) };
+    let sigma_models = sigma_models.get(..n).unwrap_or(&[]);
+    let problem = Problem { meas, sigma_models, atmosphere, cfg, sin_mask: libm::sin(cfg.elevation_mask) as f32 };
     let (mut state, mut iterations, mut normal) = converge(&problem, at, weights, state)?;
     if let Robust::Huber { k } = cfg.robust {
         for _ in 0..10 {
             let mut normalized = [0.0; MAX_SATS];
             let mut used = [false; MAX_SATS];
             for (((m, g), u), flag) in meas.iter().zip(at.of(&problem, &state)).zip(normalized.iter_mut()).zip(used.iter_mut()) {
-                *u = (m.code - g.predicted) / g.sigma;
+                *u = (m.code - g.predicted) / f64::from(g.sigma);
                 *flag = g.sin_el >= problem.sin_mask;
             }
             if !update_huber(k, normalized.get(..n).unwrap_or(&[]), used.get(..n).unwrap_or(&[]), weights) {
@@ -742,7 +840,7 @@ fn fit_into(
             }
         }
         // Capacity equals the input bound, so this push cannot fail.
-        let enu = site.map(|s| s.to_enu(&g.los));
+        let enu = site.as_ref().map(|s| s.to_enu(&g.los.cast::<f64>()));
         let (az, el) = enu.map_or((0.0, core::f64::consts::FRAC_PI_2), |enu| azimuth_elevation_f32_of_enu(&enu));
         if used {
             // Without a site the direction is the zenith, as the elevation reported.
@@ -753,7 +851,7 @@ fn fit_into(
             el,
             code_residual: m.code - g.predicted,
             rate_residual: None,
-            code_sigma: g.sigma,
+            code_sigma: f64::from(g.sigma),
             atmosphere: g.atmosphere,
             used,
             robust_weight: *w,
@@ -763,7 +861,7 @@ fn fit_into(
     if !(PLAUSIBLE_RADIUS_M.0..=PLAUSIBLE_RADIUS_M.1).contains(&radius) {
         return Err(SolveError::Implausible);
     }
-    out.velocity = solve_velocity(&problem, geometries, sats).filter(|(v, _)| v.norm() <= PLAUSIBLE_SPEED_MPS);
+    out.velocity = solve_velocity(&problem, &pos, geometries, sats).filter(|(v, _)| v.norm() <= PLAUSIBLE_SPEED_MPS);
     let covariance = nalgebra::linalg::Cholesky::new(normal).ok_or(SolveError::SingularGeometry)?.inverse();
     out.pos_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
     out.validity = validity(sats, dop_geometry);
@@ -771,78 +869,59 @@ fn fit_into(
     Ok(())
 }
 
-/// Adds one range-rate row `h = (−los, 1)` to the upper triangle of the velocity fit's normal
-/// equations, `N += (h hᵀ)·weight`, and to `b += h·(weight·y)`: each entry the same product,
-/// added to the same sum, as the dense update (products commute exactly, a factor 1 is
-/// exact), so with the triangle mirrored the equations are the dense ones bit for bit.
-fn add_rate_row(normal: &mut SMatrix<f64, 4, 4>, rhs: &mut SVector<f64, 4>, los: &Vec3, weight: f64, y: f64) {
-    let h = [-los.x, -los.y, -los.z];
-    let weighted = weight * y;
-    for (i, hi) in h.iter().enumerate() {
-        for (j, hj) in h.iter().enumerate().skip(i) {
-            if let Some(n) = normal.get_mut((i, j)) {
-                *n += hi * hj * weight;
-            }
-        }
-        if let Some(n) = normal.get_mut((i, 3)) {
-            *n += hi * weight;
-        }
-        if let Some(b) = rhs.get_mut(i) {
-            *b += hi * weighted;
-        }
-    }
-    if let Some(n) = normal.get_mut((3, 3)) {
-        *n += weight;
-    }
-    if let Some(b) = rhs.get_mut(3) {
-        *b += weighted;
-    }
-}
-
 /// Linear WLS for velocity and clock drift from the range rates of used measurements; fills
 /// the range-rate residuals of every measurement with a range rate (also those below the
-/// mask). `geometries`: each measurement's geometry at the fitted position (its line of
-/// sight). `None` with fewer than 5 range rates (no redundancy).
-fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
+/// mask). `geometries`: each measurement's geometry at the fitted position `pos` (its line
+/// of sight). `None` with fewer than 5 range rates (no redundancy).
+fn solve_velocity(p: &Problem<'_>, pos: &Vec3, geometries: &[Geometry], sats: &mut [SatFit]) -> Option<(Vec3, f64)> {
     type V4 = SVector<f64, 4>;
-    let Problem { meas, cn0_factors, cfg, .. } = *p;
+    let Problem { meas, sigma_models, cfg, .. } = *p;
     // Each measurement's range-rate observation — minus the satellite's velocity along the
-    // line of sight — and its σ, the same in every pass: computed once (0 without a range
-    // rate).
+    // line of sight, in f64 (a satellite's 4 km/s need it: the f32 direction would be off by
+    // 0.2 mm/s) — and its σ, the same in every pass: computed once (0 without a range rate).
     let (mut observed, mut sigmas) = ([0.0; MAX_SATS], [0.0; MAX_SATS]);
-    for ((((y, sigma), m), q), g) in observed.iter_mut().zip(sigmas.iter_mut()).zip(meas).zip(cn0_factors).zip(geometries) {
+    for ((((y, sigma), m), model), g) in observed.iter_mut().zip(sigmas.iter_mut()).zip(meas).zip(sigma_models).zip(geometries) {
         if let Some(rr) = m.range_rate {
-            (*y, *sigma) = (rr - g.los.dot(&m.sat_vel), cfg.rate_sigma * libm::sqrt(cfg.variance_factor(*q, g.sin_el)));
+            let to_sat = m.sat_pos - pos;
+            (*y, *sigma) = (rr - to_sat.dot(&m.sat_vel) / to_sat.norm(), f64::from(model.rate(cfg, g.sin_el)));
         }
     }
-    let row = |g: &Geometry| V4::new(-g.los.x, -g.los.y, -g.los.z, 1.0);
+    let row = |g: &Geometry| V4::new(-f64::from(g.los.x), -f64::from(g.los.y), -f64::from(g.los.z), 1.0);
     let observations = || meas.iter().zip(observed.iter().zip(&sigmas)).map(|(m, (y, sigma))| m.range_rate.map(|_| (*y, *sigma)));
     let mut weights = [1.0; MAX_SATS];
     let mut x = V4::zeros();
-    for _ in 0..10 {
-        let mut normal = SMatrix::<f64, 4, 4>::zeros();
-        let mut rhs = V4::zeros();
+    // The residuals at `x` (at 0 the observations). Each pass solves for the correction to
+    // `x` from them, with the f32 sums' error relative to the correction: the first solve,
+    // from 0, is repeated with the same weights, and from then on the solution is within
+    // about 10⁻⁹ of the f64 one. Then a pass per Huber re-weighting, as long as the weights
+    // change.
+    let mut residuals = observed;
+    for pass in 0..11 {
+        let mut sums = NormalSums::<4>::new();
         let mut count = 0;
-        for (((o, s), g), w) in observations().zip(sats.iter()).zip(geometries).zip(weights.iter()) {
-            if let Some((y, sigma)) = o.filter(|_| s.used) {
-                add_rate_row(&mut normal, &mut rhs, &g.los, w / (sigma * sigma), y);
+        for ((((o, s), g), w), r) in observations().zip(sats.iter()).zip(geometries).zip(weights.iter()).zip(&residuals) {
+            if let Some((_, sigma)) = o.filter(|_| s.used) {
+                let weight = (w / (sigma * sigma)) as f32;
+                sums.add_row(&g.los, 0, weight, weight * *r as f32);
                 count += 1;
             }
         }
         if count < 5 {
             return None;
         }
-        normal.fill_lower_triangle_with_upper_triangle();
-        x = solve_normal(&normal, &rhs).ok()?;
-        let Robust::Huber { k } = cfg.robust else { break };
+        x += solve_normal(&sums.normal(), &sums.rhs()).ok()?;
         let mut normalized = [0.0; MAX_SATS];
         let mut has = [false; MAX_SATS];
-        for ((((o, s), g), u), f) in observations().zip(sats.iter()).zip(geometries).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+        for (((((o, s), g), r), u), f) in observations().zip(sats.iter()).zip(geometries).zip(residuals.iter_mut()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
             if let Some((y, sigma)) = o.filter(|_| s.used) {
-                *u = (y - row(g).dot(&x)) / sigma;
-                *f = true;
+                *r = y - row(g).dot(&x);
+                (*u, *f) = (*r / sigma, true);
             }
         }
+        if pass == 0 {
+            continue;
+        }
+        let Robust::Huber { k } = cfg.robust else { break };
         let n = meas.len().min(MAX_SATS);
         let w = weights.get_mut(..n).unwrap_or(&mut []);
         if !update_huber(k, normalized.get(..n).unwrap_or(&[]), has.get(..n).unwrap_or(&[]), w) {
@@ -858,7 +937,7 @@ fn solve_velocity(p: &Problem<'_>, geometries: &[Geometry], sats: &mut [SatFit])
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gnss::geometry::{ecef_to_geodetic, geodetic_to_ecef, Geodetic};
+    use crate::gnss::geometry::{ecef_to_geodetic, geodetic_to_ecef, range_with_sagnac, Geodetic};
     use crate::gnss::satellite::{Constellation, SatId};
 
     /// Satellites on a sky grid around `rx`, with exact codes for clocks `clk` and velocity `v`.
@@ -933,7 +1012,7 @@ mod tests {
             assert!((pvt.clocks[1].unwrap() - clk[1]).abs() < 1e-3);
             assert_eq!(pvt.clocks[3], None);
             let (vel, drift) = pvt.velocity.unwrap();
-            assert!((vel - v).norm() < 1e-6 && (drift - 77.0).abs() < 1e-6);
+            assert!((vel - v).norm() < 1e-6 && (drift - 77.0).abs() < 1e-6, "{} {}", (vel - v).norm(), drift - 77.0);
             assert!(pvt.sats.iter().all(|s| s.code_residual.abs() < 1e-3 && s.used));
         }
     }
@@ -990,6 +1069,31 @@ mod tests {
             m.code += exact_delay(m, rx, atmosphere);
         }
         meas
+    }
+
+    #[test]
+    fn incremental_ranges_stay_within_micrometres_of_the_exact_ones() {
+        // Satellites all over a receiver's sky (MEO to GEO distances), the receiver moved from
+        // the base point by up to the increment radius in every direction: the range within
+        // 0.3 µm of the exact f64 one (Sagnac term included), the direction within 3e-7.
+        let base = receiver();
+        let (mut worst_range, mut worst_los) = (0.0f64, 0.0f64);
+        for (i, m) in synthetic(&base, [0.0; 4], &Vec3::zeros(), 0.0, 24).iter().enumerate() {
+            let radius = [2.0e7, 2.6e7, 3.6e7][i % 3];
+            let m = Measurement { sat_pos: base + (m.sat_pos - base).normalize() * radius, ..*m };
+            let r = BaseRange::at(&m, &base);
+            assert_eq!(r.range, range_with_sagnac(&m.sat_pos, &base).0);
+            for j in 0..50 {
+                let t = f64::from(j) * 0.77;
+                let delta = Vec3::new(libm::cos(t) * libm::sin(2.1 * t), libm::sin(t) * libm::sin(2.1 * t), libm::cos(2.1 * t)) * (INCREMENT_RADIUS_M * f64::from(j % 10 + 1) / 10.0);
+                let delta_f32 = delta.cast::<f32>();
+                let (range, los) = r.moved(&delta_f32, delta_f32.norm_squared());
+                let (exact, exact_los) = range_with_sagnac(&m.sat_pos, &(base + delta));
+                worst_range = worst_range.max((range - exact).abs());
+                worst_los = worst_los.max((los.cast::<f64>() - exact_los).norm());
+            }
+        }
+        assert!(worst_range < 3e-7 && worst_los < 3e-7, "{worst_range} m, {worst_los}");
     }
 
     #[test]

@@ -149,8 +149,13 @@ pub fn range_with_sagnac(sat: &Vec3, rx: &Vec3) -> (f64, Vec3) {
     let d = sat - rx;
     let r = d.norm();
     let los = if r > 0.0 { d * (1.0 / r) } else { Vec3::zeros() };
-    let sagnac = (OMEGA_EARTH / SPEED_OF_LIGHT) * (sat.x * rx.y - sat.y * rx.x);
-    (r + sagnac, los)
+    (r + sagnac(sat, rx), los)
+}
+
+/// The Sagnac term (m) of the range from receiver `rx` to a satellite whose ECEF position
+/// `sat` is taken at the transmission time: the Earth's rotation during the flight.
+pub fn sagnac(sat: &Vec3, rx: &Vec3) -> f64 {
+    (OMEGA_EARTH / SPEED_OF_LIGHT) * (sat.x * rx.y - sat.y * rx.x)
 }
 
 /// The ECEF position of a point given in the frame of `flight_time` seconds earlier, rotated
