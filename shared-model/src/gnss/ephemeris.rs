@@ -202,19 +202,28 @@ impl Ephemeris {
         }
     }
 
-    /// The satellite clock bias (s) at `t`, the same value (and the same errors for the
-    /// same elements) as [`Self::state_at`]'s, without the orbit: what the light-time
-    /// iteration's first pass needs (Kepler solves only the eccentric anomaly, GLONASS
-    /// integrates nothing).
-    pub fn clock_bias_at(&self, t: GpsTime) -> Result<f64, EphemerisError> {
-        if libm::fabs(t.diff(self.toe())) > self.max_age_s() {
+    /// The state at the transmission time of a signal that left when the satellite's clock
+    /// read `t_sv`, and that time (GPS time): `t_sv` less the clock bias there (the
+    /// light-time iteration's first pass: Kepler solves only the eccentric anomaly, GLONASS
+    /// integrates nothing), then the state there ([`Self::state_at_kept`]). Kepler's second
+    /// eccentric anomaly starts from the first, a few microradians away.
+    pub fn transmission_state(&self, t_sv: GpsTime, kept: &mut GlonassSteps) -> Result<(SatState, GpsTime), EphemerisError> {
+        if libm::fabs(t_sv.diff(self.toe())) > self.max_age_s() {
             return Err(EphemerisError::Stale);
         }
         match self {
-            Ephemeris::Kepler(k) => Ok(k.clock_bias(t, k.eccentric_anomaly(t)?.sin)),
+            Ephemeris::Kepler(k) => {
+                let first = k.eccentric_anomaly(t_sv, None)?;
+                let t_tx = t_sv.add_seconds(-k.clock_bias(t_sv, first.sin));
+                if libm::fabs(t_tx.diff(k.toe)) > self.max_age_s() {
+                    return Err(EphemerisError::Stale);
+                }
+                Ok((k.state_with(t_tx, k.eccentric_anomaly(t_tx, Some(first))?)?, t_tx))
+            }
             Ephemeris::Glonass(g) => {
                 g.check()?;
-                Ok(g.clock_bias(t))
+                let t_tx = t_sv.add_seconds(-g.clock_bias(t_sv));
+                Ok((self.state_at_kept(t_tx, kept)?, t_tx))
             }
         }
     }
@@ -232,6 +241,12 @@ fn rotated_back(sin: f64, cos: f64, step: f64, at: f64) -> (f64, f64) {
     if libm::fabs(step) >= SERIES_STEP {
         return (libm::sin(at), libm::cos(at));
     }
+    rotated_by_series(sin, cos, step)
+}
+
+/// `sin(x − step)` and `cos(x − step)` from `sin x` and `cos x` by the angle difference, the
+/// step's sine and cosine from their series ([`rotated_back`]; `|step| <` [`SERIES_STEP`]).
+fn rotated_by_series(sin: f64, cos: f64, step: f64) -> (f64, f64) {
     let d2 = step * step;
     let sin_step = step * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
     let cos_step = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
@@ -277,11 +292,12 @@ impl KeplerEphemeris {
         }
     }
 
-    /// The eccentric anomaly `E` (rad) at `t`, from Kepler's equation by Newton's method, with
-    /// the `sin E` and `cos E` of its last iteration (within 1e-14 of `E`'s own: what the
-    /// orbit and the relativistic clock term take, so they need no trigonometry of their own),
-    /// carried from step to step by [`rotated_back`] (within about 10⁻¹⁵ of `libm`'s).
-    fn eccentric_anomaly(&self, t: GpsTime) -> Result<Anomaly, EphemerisError> {
+    /// The eccentric anomaly `E` (rad) at `t`, from Kepler's equation by Newton's method from
+    /// the mean anomaly, or from `near` (another time's anomaly), with the `sin E` and `cos E`
+    /// of its last iteration (within 1e-14 of `E`'s own: what the orbit and the relativistic
+    /// clock term take, so they need no trigonometry of their own), carried from step to step
+    /// by [`rotated_back`] (within about 10⁻¹⁵ of `libm`'s).
+    fn eccentric_anomaly(&self, t: GpsTime, near: Option<Anomaly>) -> Result<Anomaly, EphemerisError> {
         let (mu, _) = self.constants();
         let a = self.sqrt_a * self.sqrt_a;
         if !(a > 1e6 && a < 1e9 && self.e >= 0.0 && self.e < 1.0) {
@@ -290,7 +306,7 @@ impl KeplerEphemeris {
         let tk = t.diff(self.toe);
         let n = libm::sqrt(mu / (a * a * a)) + self.delta_n;
         let m = self.m0 + n * tk;
-        let mut anomaly = Anomaly { e: m, sin: libm::sin(m), cos: libm::cos(m) };
+        let mut anomaly = near.unwrap_or_else(|| Anomaly { e: m, sin: libm::sin(m), cos: libm::cos(m) });
         for _ in 0..30 {
             let step = (anomaly.e - self.e * anomaly.sin - m) / (1.0 - self.e * anomaly.cos);
             anomaly.e -= step;
@@ -302,19 +318,31 @@ impl KeplerEphemeris {
         Ok(anomaly)
     }
 
-    /// IS-GPS-200's orbit at `t` up to the orbital-plane coordinates.
-    fn orbit(&self, t: GpsTime) -> Result<Orbit, EphemerisError> {
-        let Anomaly { sin: sin_e, cos: cos_e, .. } = self.eccentric_anomaly(t)?;
+    /// IS-GPS-200's orbit at `t` up to the orbital-plane coordinates, whose eccentric anomaly
+    /// is `anomaly`. The argument of latitude's sine and cosine by angle addition: the true
+    /// anomaly's from `E`'s, plus the perigee's, doubled for the harmonic terms, and turned by
+    /// the harmonic correction ([`rotated_back`]); `atan2` only where the correction is
+    /// beyond the series (never for broadcast values, about 10⁻⁵ rad).
+    fn orbit(&self, t: GpsTime, anomaly: Anomaly) -> Orbit {
+        let Anomaly { sin: sin_e, cos: cos_e, .. } = anomaly;
         let a = self.sqrt_a * self.sqrt_a;
         let tk = t.diff(self.toe);
         let root = libm::sqrt(1.0 - self.e * self.e);
-        let phi = libm::atan2(root * sin_e, cos_e - self.e) + self.omega;
-        let (sin2u, cos2u) = (libm::sin(2.0 * phi), libm::cos(2.0 * phi));
-        let u = phi + self.cus * sin2u + self.cuc * cos2u;
-        let r = a * (1.0 - self.e * cos_e) + self.crs * sin2u + self.crc * cos2u;
+        let one_minus = 1.0 - self.e * cos_e;
+        let (sin_nu, cos_nu) = (root * sin_e / one_minus, (cos_e - self.e) / one_minus);
+        let (sin_w, cos_w) = (libm::sin(self.omega), libm::cos(self.omega));
+        let (sin_phi, cos_phi) = (sin_nu * cos_w + cos_nu * sin_w, cos_nu * cos_w - sin_nu * sin_w);
+        let (sin2u, cos2u) = (2.0 * sin_phi * cos_phi, cos_phi * cos_phi - sin_phi * sin_phi);
+        let du = self.cus * sin2u + self.cuc * cos2u;
+        let (sin_u, cos_u) = if libm::fabs(du) < SERIES_STEP {
+            rotated_by_series(sin_phi, cos_phi, -du)
+        } else {
+            let u = libm::atan2(sin_phi, cos_phi) + du;
+            (libm::sin(u), libm::cos(u))
+        };
+        let r = a * one_minus + self.crs * sin2u + self.crc * cos2u;
         let i = self.i0 + self.idot * tk + self.cis * sin2u + self.cic * cos2u;
-        let (sin_u, cos_u) = (libm::sin(u), libm::cos(u));
-        Ok(Orbit { sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, x: r * cos_u, y: r * sin_u, sin_i: libm::sin(i), cos_i: libm::cos(i) })
+        Orbit { sin_e, cos_e, root, sin2u, cos2u, tk, r, sin_u, cos_u, x: r * cos_u, y: r * sin_u, sin_i: libm::sin(i), cos_i: libm::cos(i) }
     }
 
     /// The sine and cosine of the orbit's node longitude at `tk` (s from the reference time)
@@ -357,7 +385,8 @@ impl KeplerEphemeris {
     fn velocity(&self, t: GpsTime, o: &Orbit, (sin_o, cos_o): (f64, f64), pos: &Vec3) -> Result<Vec3, EphemerisError> {
         let (mu, omega_e) = self.constants();
         if self.sat.is_beidou_geo() {
-            let ahead = self.orbit(t.add_seconds(VELOCITY_STEP_S))?;
+            let t_ahead = t.add_seconds(VELOCITY_STEP_S);
+            let ahead = self.orbit(t_ahead, self.eccentric_anomaly(t_ahead, None)?);
             let ahead = self.position(&ahead, self.node(ahead.tk))?;
             return Ok((ahead - pos) / VELOCITY_STEP_S);
         }
@@ -393,7 +422,12 @@ impl KeplerEphemeris {
     }
 
     fn state_at(&self, t: GpsTime) -> Result<SatState, EphemerisError> {
-        let orbit = self.orbit(t)?;
+        self.state_with(t, self.eccentric_anomaly(t, None)?)
+    }
+
+    /// [`Self::state_at`] whose eccentric anomaly is `anomaly`.
+    fn state_with(&self, t: GpsTime, anomaly: Anomaly) -> Result<SatState, EphemerisError> {
+        let orbit = self.orbit(t, anomaly);
         let node = self.node(orbit.tk);
         let pos = self.position(&orbit, node)?;
         let vel = self.velocity(t, &orbit, node, &pos)?;
@@ -594,7 +628,7 @@ mod tests {
             let eph = KeplerEphemeris { e, ..ucr_g21() };
             for sow in [3000.0, 7000.0, 11000.0] {
                 let t = GpsTime::new(2114, sow);
-                let anomaly = eph.eccentric_anomaly(t).unwrap();
+                let anomaly = eph.eccentric_anomaly(t, None).unwrap();
                 let a = eph.sqrt_a * eph.sqrt_a;
                 let m = eph.m0 + (libm::sqrt(GPS_MU / (a * a * a)) + eph.delta_n) * t.diff(eph.toe);
                 assert!((anomaly.e - e * libm::sin(anomaly.e) - m).abs() < 1e-13);

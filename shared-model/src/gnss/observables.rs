@@ -143,9 +143,7 @@ pub fn transmission_state(eph: &Ephemeris, t_rx: GpsTime, code: f64, kept: &mut 
 
 /// [`transmission_state`] with the transmission time (GPS time).
 fn transmission(eph: &Ephemeris, t_rx: GpsTime, code: f64, kept: &mut GlonassSteps) -> Result<(SatState, GpsTime), MeasurementError> {
-    let t_sv = signal_sent(t_rx, code)?;
-    let t_tx = t_sv.add_seconds(-eph.clock_bias_at(t_sv)?);
-    Ok((eph.state_at_kept(t_tx, kept)?, t_tx))
+    Ok(eph.transmission_state(signal_sent(t_rx, code)?, kept)?)
 }
 
 /// `t_rx − code / c`: when the signal left by the satellite's clock; refuses an implausible
