@@ -30,17 +30,31 @@ fn main() {
     let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("firmware/model.dleb is refused: {e}"));
     let mut cursor = blob.int8_cursor();
     let (mut wide, mut index) = (Vec::new(), String::new());
-    for role in INT8_LINEARS {
+    // Each linear's index + 1 at the bucket of its first byte (`WIDE_BUCKET` bytes a bucket,
+    // no longer than the smallest matrix, so that no two matrices start in one bucket).
+    let mut buckets = vec![0u8; bytes.len() / WIDE_BUCKET + 1];
+    for (i, role) in INT8_LINEARS.iter().enumerate() {
         let (outputs, inputs) = role.shape();
         let linear = cursor.linear_i8(outputs, inputs).unwrap_or_else(|e| panic!("firmware/model.dleb: {e}"));
         let offset = linear.weight.as_ptr() as usize - bytes.as_ptr() as usize;
+        let bucket = &mut buckets[offset / WIDE_BUCKET];
+        assert!(*bucket == 0 && linear.weight.len() >= WIDE_BUCKET, "two linears' weights start in one bucket");
+        *bucket = u8::try_from(i + 1).expect("at most 255 linears");
         index += &format!("    WideLinear {{ blob_offset: {offset}, bytes: {}, inputs: {inputs}, wide_offset: {} }},\n", linear.weight.len(), wide.len());
         wide.extend(interleaved(linear.weight, inputs).iter().flat_map(|w| w.to_le_bytes()));
     }
     fs::write(out.join("wide_weights.bin"), &wide).expect("OUT_DIR is writable");
-    let table = format!("/// Every integer linear's weights, in compute order.\nconst WIDE_LINEARS: [WideLinear; {}] = [\n{index}];\n", INT8_LINEARS.len());
+    let mut table = format!("/// Every integer linear's weights, in compute order.\nconst WIDE_LINEARS: [WideLinear; {}] = [\n{index}];\n", INT8_LINEARS.len());
+    table += &format!(
+        "/// The linear (index + 1, 0 for none) whose weights start in each {WIDE_BUCKET}-byte bucket of the blob.\nconst WIDE_BUCKETS: [u8; {}] = {buckets:?};\n/// Bytes of a bucket of `WIDE_BUCKETS`.\nconst WIDE_BUCKET: usize = {WIDE_BUCKET};\n",
+        buckets.len()
+    );
     fs::write(out.join("wide_index.rs"), table).expect("OUT_DIR is writable");
 }
+
+/// Bytes of the blob per bucket of the widened weights' index: the smallest integer linear's
+/// matrix (32 × 32).
+const WIDE_BUCKET: usize = 1024;
 
 /// A matrix of int8 rows `inputs` long (a multiple of 4) as int16, its rows in groups of four:
 /// for each group, for each four columns, the four rows' four values in turn (so that one

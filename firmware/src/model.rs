@@ -31,8 +31,9 @@ include!(concat!(env!("OUT_DIR"), "/wide_index.rs"));
 /// integer linear's weight matrix in [`BLOB`]; `None` for any other bytes.
 pub fn widened(rows: &[u8]) -> Option<&'static [u8]> {
     let offset = (rows.as_ptr() as usize).checked_sub(BLOB.as_ptr() as usize)?;
-    // The linears lie in compute order, at rising offsets.
-    let linear = WIDE_LINEARS.get(WIDE_LINEARS.binary_search_by_key(&offset, |l| l.blob_offset).ok()?).filter(|l| l.bytes == rows.len())?;
+    // At most one linear's weights start in a bucket (build.rs).
+    let index = usize::from(*WIDE_BUCKETS.get(offset / WIDE_BUCKET)?).checked_sub(1)?;
+    let linear = WIDE_LINEARS.get(index).filter(|l| l.blob_offset == offset && l.bytes == rows.len())?;
     WIDE.0.get(linear.wide_offset..linear.wide_offset + 2 * linear.bytes)
 }
 
