@@ -16,7 +16,8 @@
 use crate::model;
 use shared_model::learned::inference::blob::I32s;
 use shared_model::learned::inference::kernels::{
-    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, requantize_channels, ExpTable, IntKernels, EXP_COARSE,
+    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, quantize_row, requantize_channels, ExpTable, IntKernels,
+    EXP_COARSE,
 };
 use shared_model::learned::window::WINDOW;
 
@@ -651,6 +652,56 @@ fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [
     Some(sum)
 }
 
+// [`quantize_values`]' loop, as an AAPCS-VFP function (x in r0, q in r1, the count in r2, the
+// scale in s0): it works in the caller-saved s1, r3 and r12, and r4 (saved) holds 2¹⁵. The
+// Cortex-M4F's FPU named for the assembler (module-level assembly does not take the target's
+// features).
+core::arch::global_asm!(
+    ".fpu fpv4-sp-d16",
+    ".section .text.dsp_quantize_values,\"ax\",%progbits",
+    ".global dsp_quantize_values",
+    ".type dsp_quantize_values,%function",
+    ".thumb_func",
+    "dsp_quantize_values:",
+    "    cbz r2, 3f",
+    "    push {{r4}}",
+    "    mov r4, #32768",
+    "2:",
+    "    vldmia r0!, {{s1}}",
+    "    vdiv.f32 s1, s1, s0",
+    "    vcvt.s32.f32 s1, s1, #16",
+    "    vmov r3, s1",
+    "    add r12, r4, r3, asr #31",
+    "    qadd r12, r3, r12",
+    "    ssat r12, #8, r12, asr #16",
+    "    cmn r12, #128",
+    "    it eq",
+    "    mvneq r12, #126",
+    "    strh r12, [r1], #2",
+    "    subs r2, r2, #1",
+    "    bne 2b",
+    "    pop {{r4}}",
+    "3:",
+    "    bx lr",
+    ".size dsp_quantize_values, . - dsp_quantize_values",
+);
+
+extern "C" {
+    fn dsp_quantize_values(x: *const f32, q: *mut i16, n: usize, scale: f32);
+}
+
+/// [`quantize_row`] in one loop, per value: the quotient by `scale` (`VDIV`), its conversion
+/// with 16 fraction bits (`VCVT` to fixed point: the product by 2¹⁶ and the truncation toward
+/// zero in one, saturating, NaN to 0, as Rust's `as`), the rounding half away from zero
+/// (`QADD` of 2¹⁵, less one below zero), the shift by 16 saturated to −128..=127 (`SSAT`) and
+/// −128 raised to −127.
+fn quantize_values(x: &[f32], scale: f32, q: &mut [i16]) {
+    let n = x.len().min(q.len());
+    // SAFETY: reads `n` f32 of `x` and writes `n` halfwords of `q` (`n` is the shorter length;
+    // none for 0), touching only the registers the procedure call standard lets it.
+    unsafe { dsp_quantize_values(x.as_ptr(), q.as_mut_ptr(), n, scale) }
+}
+
 impl IntKernels for DspDot {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
@@ -698,6 +749,10 @@ impl IntKernels for DspDot {
 
     fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
         weights_from_tables(products, max, table, out).unwrap_or_else(|| attention_weights(products, max, table, out))
+    }
+
+    fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
+        quantize_values(x, scale, q);
     }
 
     fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
@@ -846,6 +901,36 @@ pub fn self_test() -> (u32, u32) {
         let sum_reference = attention_weights(&edges, 0, &table, &mut reference);
         cases += 1;
         mismatches += u32::from(fast != reference || sum != sum_reference);
+    }
+    // The quantization: any f32 bits (NaN, infinities, subnormals among them) and values
+    // around the rounding and clamping edges, at scales from 10⁻³⁸ to 10³⁸ and their
+    // negatives, every length up to 40.
+    let edges = [0.0f32, -0.0, 0.5, -0.5, 126.5, -126.5, 127.49, -127.5, 128.0, -128.0, 1e9, -1e9, f32::MAX, f32::MIN, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 1e-45];
+    let mut values = [0f32; 40];
+    for round in 0..24 {
+        let scale = match round % 6 {
+            0 => 1.0,
+            1 => 0.013,
+            2 => 7.5e-3,
+            3 => 1e-38,
+            4 => 1e38,
+            _ => -0.02,
+        };
+        for (k, v) in values.iter_mut().enumerate() {
+            let r = next();
+            *v = match round / 6 {
+                0 => edges[k % edges.len()] * scale,
+                1 => f32::from_bits(r),
+                _ => (r as i32 as f32) * 1e-7 * scale,
+            };
+        }
+        for len in 0..=40 {
+            let (mut fast, mut reference) = ([7i16; 40], [-7i16; 40]);
+            DspDot::quantize_row(&values[..len], scale, &mut fast[..len]);
+            quantize_row(&values[..len], scale, &mut reference[..len]);
+            cases += 1;
+            mismatches += u32::from(fast[..len] != reference[..len]);
+        }
     }
     // The network's own weight matrices, which go to the widened int16 kernel.
     let mut aligned = Aligned4([0i16; MAX_LEN]);

@@ -14,7 +14,7 @@
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{
-    layer_norm, linear_i8_dequantized, linear_i8_requantized, normalize, quantize_row, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
+    layer_norm, linear_i8_dequantized, linear_i8_requantized, normalize, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
 };
 use super::reference::{embed, head};
 use super::requant::requantize;
@@ -107,7 +107,7 @@ fn attention_block<K: IntKernels>(
     let (mut q8, mut projected) = (ZERO_ROW, ZERO_ROW);
     let memory: &Activations = memory.unwrap_or(x);
     for (token, m) in memory.iter().enumerate().take(len) {
-        quantize_row(m, wk.in_scale, &mut q8.0);
+        K::quantize_row(m, wk.in_scale, &mut q8.0);
         linear_i8_requantized::<K>(&wk, &q8.0, &mut acc, &mut projected.0, false);
         for (head_keys, key) in kv.keys.iter_mut().zip(projected.0.chunks_exact(HEAD_DIM)) {
             if let Some(slot) = head_keys.get_mut(token) {
@@ -116,7 +116,7 @@ fn attention_block<K: IntKernels>(
         }
         // Keys and values take the same input, calibrated to the same scale: quantized once.
         if wv.in_scale.to_bits() != wk.in_scale.to_bits() {
-            quantize_row(m, wv.in_scale, &mut q8.0);
+            K::quantize_row(m, wv.in_scale, &mut q8.0);
         }
         linear_i8_requantized::<K>(&wv, &q8.0, &mut acc, &mut projected.0, false);
         for (dim_values, v) in kv.values.iter_mut().zip(projected.0) {
@@ -131,7 +131,7 @@ fn attention_block<K: IntKernels>(
     let (mut x8, mut q, mut attended) = (ZERO_ROW, ZERO_ROW, ZERO_ROW);
     let mut output: Row = [0.0; D_MODEL];
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
-        quantize_row(row, wq.in_scale, &mut x8.0);
+        K::quantize_row(row, wq.in_scale, &mut x8.0);
         linear_i8_requantized::<K>(&wq, &x8.0, &mut acc, &mut q.0, false);
         let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.0.chunks_exact(HEAD_DIM)).zip(attended.0.chunks_exact_mut(HEAD_DIM));
         for (((head_keys, head_values), query), out) in heads {
@@ -165,7 +165,7 @@ fn feed_forward_block<K: IntKernels>(r: &mut Readers<'_, '_>, x: &mut Activation
     let (mut x8, mut hidden) = (ZERO_ROW, Aligned([0i16; D_FF]));
     let mut f: Row = [0.0; D_MODEL];
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
-        quantize_row(row, inner.in_scale, &mut x8.0);
+        K::quantize_row(row, inner.in_scale, &mut x8.0);
         linear_i8_requantized::<K>(&inner, &x8.0, &mut acc, &mut hidden.0, true);
         linear_i8_dequantized::<K>(&outer, &hidden.0, &mut acc, &mut f);
         for (r, v) in row.iter_mut().zip(f) {

@@ -220,7 +220,9 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
 ///   and values times quantized probabilities, rows at stride `WINDOW`; rows and `x` start on
 ///   a word;
 /// - the attention's integer exponential weights ([`attention_weights`], integer arithmetic);
-/// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic).
+/// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic);
+/// - the activations' quantization ([`quantize_row`]: one IEEE division and a truncation a
+///   value, then integers).
 pub trait IntKernels {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
@@ -240,6 +242,11 @@ pub trait IntKernels {
     /// [`attention_weights`].
     fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
         attention_weights(products, max, table, out)
+    }
+
+    /// [`quantize_row`].
+    fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
+        quantize_row(x, scale, q);
     }
 
     /// [`requantize_channels`].
