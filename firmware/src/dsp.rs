@@ -905,7 +905,26 @@ pub fn self_test() -> (u32, u32) {
     // The quantization: any f32 bits (NaN, infinities, subnormals among them) and values
     // around the rounding and clamping edges, at scales from 10⁻³⁸ to 10³⁸ and their
     // negatives, every length up to 40.
-    let edges = [0.0f32, -0.0, 0.5, -0.5, 126.5, -126.5, 127.49, -127.5, 128.0, -128.0, 1e9, -1e9, f32::MAX, f32::MIN, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 1e-45];
+    let edges = [
+        0.0f32,
+        -0.0,
+        0.5,
+        -0.5,
+        126.5,
+        -126.5,
+        127.49,
+        -127.5,
+        128.0,
+        -128.0,
+        1e9,
+        -1e9,
+        f32::MAX,
+        f32::MIN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        1e-45,
+    ];
     let mut values = [0f32; 40];
     for round in 0..24 {
         let scale = match round % 6 {

@@ -83,7 +83,15 @@ pub struct EpochDriver {
 impl EpochDriver {
     /// A driver that has seen no epoch (`const`, for a firmware `static`).
     pub const fn new(solver: SolverConfig, template: Cn0Template) -> Self {
-        EpochDriver { solver, template, clock: ClockJumpRepair::new(), inconsistent: false, seed: None, orbits: GlonassSteps::new(), tokenizer: Tokenizer::new() }
+        EpochDriver {
+            solver,
+            template,
+            clock: ClockJumpRepair::new(),
+            inconsistent: false,
+            seed: None,
+            orbits: GlonassSteps::new(),
+            tokenizer: Tokenizer::new(),
+        }
     }
 
     /// Starts over in place with `solver` and `template`: no epoch seen, counts zero.
@@ -132,9 +140,8 @@ impl EpochDriver {
         } else {
             match base.map(|c| c.nearest(rover.time)) {
                 Some(None) => Err(EpochFailure::NoBase),
-                chosen => {
-                    solve_epoch_into(rover, chosen.flatten().as_ref(), ephemerides, klobuchar, &self.solver, self.seed, &mut self.orbits, fix).map_err(EpochFailure::Initial)
-                }
+                chosen => solve_epoch_into(rover, chosen.flatten().as_ref(), ephemerides, klobuchar, &self.solver, self.seed, &mut self.orbits, fix)
+                    .map_err(EpochFailure::Initial),
             }
         };
         match result {

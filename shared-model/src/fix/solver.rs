@@ -347,7 +347,12 @@ impl BaseRange {
     fn at(m: &Measurement, at: &Vec3) -> BaseRange {
         let to_sat = m.sat_pos - at;
         let length = to_sat.norm();
-        BaseRange { range: length + sagnac(&m.sat_pos, at), to_sat: to_sat.cast::<f32>(), length: length as f32, sat_xy: [m.sat_pos.x as f32, m.sat_pos.y as f32] }
+        BaseRange {
+            range: length + sagnac(&m.sat_pos, at),
+            to_sat: to_sat.cast::<f32>(),
+            length: length as f32,
+            sat_xy: [m.sat_pos.x as f32, m.sat_pos.y as f32],
+        }
     }
 
     /// The range (m) and unit line of sight from the base point moved by `delta` (m, whose
@@ -912,7 +917,9 @@ fn solve_velocity(p: &Problem<'_>, pos: &Vec3, geometries: &[Geometry], sats: &m
         x += solve_normal(&sums.normal(), &sums.rhs()).ok()?;
         let mut normalized = [0.0; MAX_SATS];
         let mut has = [false; MAX_SATS];
-        for (((((o, s), g), r), u), f) in observations().zip(sats.iter()).zip(geometries).zip(residuals.iter_mut()).zip(normalized.iter_mut()).zip(has.iter_mut()) {
+        for (((((o, s), g), r), u), f) in
+            observations().zip(sats.iter()).zip(geometries).zip(residuals.iter_mut()).zip(normalized.iter_mut()).zip(has.iter_mut())
+        {
             if let Some((y, sigma)) = o.filter(|_| s.used) {
                 *r = y - row(g).dot(&x);
                 (*u, *f) = (*r / sigma, true);
@@ -1085,7 +1092,8 @@ mod tests {
             assert_eq!(r.range, range_with_sagnac(&m.sat_pos, &base).0);
             for j in 0..50 {
                 let t = f64::from(j) * 0.77;
-                let delta = Vec3::new(libm::cos(t) * libm::sin(2.1 * t), libm::sin(t) * libm::sin(2.1 * t), libm::cos(2.1 * t)) * (INCREMENT_RADIUS_M * f64::from(j % 10 + 1) / 10.0);
+                let delta = Vec3::new(libm::cos(t) * libm::sin(2.1 * t), libm::sin(t) * libm::sin(2.1 * t), libm::cos(2.1 * t))
+                    * (INCREMENT_RADIUS_M * f64::from(j % 10 + 1) / 10.0);
                 let delta_f32 = delta.cast::<f32>();
                 let (range, los) = r.moved(&delta_f32, delta_f32.norm_squared());
                 let (exact, exact_los) = range_with_sagnac(&m.sat_pos, &(base + delta));

@@ -557,7 +557,9 @@ impl GlonassSteps {
         let clock = self.clock;
         let slot = match self.entries.iter().position(|e| e.is_some_and(|e| e.eph == *eph)) {
             Some(i) => i,
-            None => (0..GLONASS_KEPT_ORBITS).max_by_key(|&i| self.entries.get(i).copied().flatten().map_or(u32::MAX, |e| clock.wrapping_sub(e.stamp))).unwrap_or(0),
+            None => {
+                (0..GLONASS_KEPT_ORBITS).max_by_key(|&i| self.entries.get(i).copied().flatten().map_or(u32::MAX, |e| clock.wrapping_sub(e.stamp))).unwrap_or(0)
+            }
         };
         if let Some(e) = self.entries.get_mut(slot) {
             *e = Some(entry);

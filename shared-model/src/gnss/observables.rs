@@ -167,7 +167,14 @@ const SHARED_ORBIT_S: f64 = 0.01;
 /// relativistic term's rate that the drift leaves out (below 1e-11 s/s: 6 µm of range at
 /// 2 ms) — instead of
 /// a second orbit evaluation; the full evaluation for signals further apart.
-fn transmission_near(eph: &Ephemeris, near: &SatState, t_near: GpsTime, t_rx: GpsTime, code: f64, kept: &mut GlonassSteps) -> Result<SatState, MeasurementError> {
+fn transmission_near(
+    eph: &Ephemeris,
+    near: &SatState,
+    t_near: GpsTime,
+    t_rx: GpsTime,
+    code: f64,
+    kept: &mut GlonassSteps,
+) -> Result<SatState, MeasurementError> {
     let t_sv = signal_sent(t_rx, code)?;
     let dt = t_sv.add_seconds(-(near.clock_bias + near.clock_drift * t_sv.diff(t_near))).diff(t_near);
     if libm::fabs(dt) > SHARED_ORBIT_S {
