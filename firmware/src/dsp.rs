@@ -335,8 +335,10 @@ fn dot_rows_strided<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
     for (q, chunk) in quads.by_ref().enumerate() {
         chunk.copy_from_slice(&dot4_strided::<S>(rows.get(4 * q * S..).unwrap_or(&[]), x));
     }
-    let first = count / 4 * 4;
-    dot_rows_wide_reference(rows.get(first * S..).unwrap_or(&[]), S, x, quads.into_remainder());
+    let rest = quads.into_remainder();
+    if !rest.is_empty() {
+        dot_rows_wide_reference(rows.get(count / 4 * 4 * S..).unwrap_or(&[]), S, x, rest);
+    }
 }
 
 /// One key of [`dot_keys_max`]'s loop: its eight int16 (one `LDM` into r2-r5) times the
@@ -432,9 +434,11 @@ fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
             );
         }
     }
-    let x_tail = x.get(4 * groups..).unwrap_or(&[]);
-    for (k, a) in acc.iter_mut().enumerate() {
-        *a = a.wrapping_add(dot_wide_reference(rows.get(k * S + 4 * groups..k * S + n).unwrap_or(&[]), x_tail));
+    if 4 * groups < n {
+        let x_tail = x.get(4 * groups..).unwrap_or(&[]);
+        for (k, a) in acc.iter_mut().enumerate() {
+            *a = a.wrapping_add(dot_wide_reference(rows.get(k * S + 4 * groups..k * S + n).unwrap_or(&[]), x_tail));
+        }
     }
     acc
 }
