@@ -433,7 +433,7 @@ impl GeometryAt {
             for (r, m) in self.ranges.iter_mut().zip(p.meas) {
                 *r = BaseRange::at(m, &pos);
             }
-            let up = known.then(|| Site::at(&pos).enu.row(2).transpose().cast::<f32>());
+            let up = known.then(|| Site::at(&pos).up().cast::<f32>());
             self.base = Some((pos, up));
             (pos, up)
         });

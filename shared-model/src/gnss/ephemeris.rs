@@ -193,13 +193,20 @@ impl Ephemeris {
     }
 
     fn state_from(&self, t: GpsTime, kept: Option<&mut GlonassSteps>) -> Result<SatState, EphemerisError> {
-        if libm::fabs(t.diff(self.toe())) > self.max_age_s() {
-            return Err(EphemerisError::Stale);
-        }
+        self.check_age(t)?;
         match self {
             Ephemeris::Kepler(k) => k.state_at(t),
             Ephemeris::Glonass(g) => g.state_at(t, kept),
         }
+    }
+
+    /// [`EphemerisError::Stale`] where `t` lies further from the reference time than
+    /// [`Self::max_age_s`].
+    fn check_age(&self, t: GpsTime) -> Result<(), EphemerisError> {
+        if libm::fabs(t.diff(self.toe())) > self.max_age_s() {
+            return Err(EphemerisError::Stale);
+        }
+        Ok(())
     }
 
     /// The state at the transmission time of a signal that left when the satellite's clock
@@ -208,16 +215,12 @@ impl Ephemeris {
     /// integrates nothing), then the state there ([`Self::state_at_kept`]). Kepler's second
     /// eccentric anomaly starts from the first, a few microradians away.
     pub fn transmission_state(&self, t_sv: GpsTime, kept: &mut GlonassSteps) -> Result<(SatState, GpsTime), EphemerisError> {
-        if libm::fabs(t_sv.diff(self.toe())) > self.max_age_s() {
-            return Err(EphemerisError::Stale);
-        }
+        self.check_age(t_sv)?;
         match self {
             Ephemeris::Kepler(k) => {
                 let first = k.eccentric_anomaly(t_sv, None)?;
                 let t_tx = t_sv.add_seconds(-k.clock_bias(t_sv, first.sin));
-                if libm::fabs(t_tx.diff(k.toe)) > self.max_age_s() {
-                    return Err(EphemerisError::Stale);
-                }
+                self.check_age(t_tx)?;
                 Ok((k.state_with(t_tx, k.eccentric_anomaly(t_tx, Some(first))?)?, t_tx))
             }
             Ephemeris::Glonass(g) => {
@@ -321,7 +324,7 @@ impl KeplerEphemeris {
     /// IS-GPS-200's orbit at `t` up to the orbital-plane coordinates, whose eccentric anomaly
     /// is `anomaly`. The argument of latitude's sine and cosine by angle addition: the true
     /// anomaly's from `E`'s, plus the perigee's, doubled for the harmonic terms, and turned by
-    /// the harmonic correction ([`rotated_back`]); `atan2` only where the correction is
+    /// the harmonic correction ([`rotated_by_series`]); `atan2` only where the correction is
     /// beyond the series (never for broadcast values, about 10⁻⁵ rad).
     fn orbit(&self, t: GpsTime, anomaly: Anomaly) -> Orbit {
         let Anomaly { sin: sin_e, cos: cos_e, .. } = anomaly;
@@ -555,13 +558,10 @@ impl GlonassSteps {
         self.clock = self.clock.wrapping_add(1);
         let entry = KeptStep { eph: *eph, steps, state, stamp: self.clock };
         let clock = self.clock;
-        let slot = match self.entries.iter().position(|e| e.is_some_and(|e| e.eph == *eph)) {
-            Some(i) => i,
-            None => {
-                (0..GLONASS_KEPT_ORBITS).max_by_key(|&i| self.entries.get(i).copied().flatten().map_or(u32::MAX, |e| clock.wrapping_sub(e.stamp))).unwrap_or(0)
-            }
-        };
-        if let Some(e) = self.entries.get_mut(slot) {
+        let age = |e: &Option<KeptStep>| e.as_ref().map_or(u32::MAX, |e| clock.wrapping_sub(e.stamp));
+        let slot = self.entries.iter().position(|e| e.as_ref().is_some_and(|e| e.eph == *eph));
+        let slot = slot.or_else(|| self.entries.iter().enumerate().max_by_key(|(_, e)| age(e)).map(|(i, _)| i));
+        if let Some(e) = slot.and_then(|i| self.entries.get_mut(i)) {
             *e = Some(entry);
         }
     }

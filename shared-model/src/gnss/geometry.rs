@@ -98,10 +98,10 @@ impl Site {
         self.enu * los
     }
 
-    /// The up component of the direction `los` (ECEF) at this site: for a unit `los`, the
-    /// sine of its elevation (three products instead of [`Self::to_enu`]'s nine).
-    pub fn up(&self, los: &Vec3) -> f64 {
-        self.enu.row(2).transpose().dot(los)
+    /// The local up direction (ECEF unit vector): its product with a unit line of sight is
+    /// the sine of the elevation (three products instead of [`Self::to_enu`]'s nine).
+    pub fn up(&self) -> Vec3 {
+        self.enu.row(2).transpose()
     }
 }
 

@@ -218,6 +218,9 @@ fn sin_cos(x: f32) -> (f32, f32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gnss::satellite::Constellation;
+    use crate::learned::tokens::Exclusion;
+    use proptest::prelude::*;
 
     #[test]
     fn f32_sine_and_cosine_follow_libm() {
@@ -232,9 +235,6 @@ mod tests {
         }
         assert!(worst < 2e-7, "{worst}");
     }
-    use crate::gnss::satellite::Constellation;
-    use crate::learned::tokens::Exclusion;
-    use proptest::prelude::*;
 
     const UNIT: MeanStd = MeanStd { mean: 0.0, std: 1.0 };
     const STATS: FeatureStats = FeatureStats { time: UNIT, velocity: [UNIT; 3], mp: [UNIT; MP_INDICATORS] };

@@ -91,11 +91,11 @@ const Q15_ONE: f32 = 32768.0;
 /// rounded from [`exp_nonpositive`], each product rounded half up to the fine and then the
 /// near weight's units ([`ExpTable::weight`]). The fine entries are stored times 2¹⁶ and the
 /// coarse ones times 2, so that the first product's rounded high word is the near weight
-/// (the Cortex-M4's `SMMULR`, [`near_weight`]). Within 2 of `32767 · e^(−d·factor)`; 0 from `d = 64 · 8192` on,
-/// which is below one half for any factor above 2.2·10⁻⁵ (a query and a key scale of 0.008 or
-/// more). `far[0]` is one, so distances below 8192 need only the first product. Laid out
-/// in C order with the far table right after the coarse one, so that a kernel may address
-/// both from one pointer.
+/// (the Cortex-M4's `SMMULR`, [`near_weight`]). Within 2 of `32767 · e^(−d·factor)`; 0 from
+/// `d = 64 · 8192` on, which is below one half for any factor above 2.2·10⁻⁵ (a query and a
+/// key scale of 0.008 or more). `far[0]` is one, so distances below 8192 need only the first
+/// product. Laid out in C order with the far table right after the coarse one, so that a
+/// kernel may address both from one pointer.
 #[derive(Clone, Debug)]
 #[repr(C)]
 pub struct ExpTable {
