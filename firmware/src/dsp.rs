@@ -6,7 +6,8 @@
 //! unpacking); the linears' weights, widened to int16 in flash and interleaved in groups of
 //! four rows, load 16 values of a group with two `LDM`s. The per-channel
 //! requantization runs its high-word path in one loop (`SMULL`, `SSAT`), and the attention's
-//! weights theirs (two table loads and one `MLA` a weight, the far table past 8192).
+//! weights theirs (one near-table load a weight, the far table's product past 8192), after the
+//! near table's fill (`SMMULR`).
 //! SMLAD's sum wraps like the reference kernels', so the results equal
 //! [`shared_model::learned::inference::kernels::dot_rows_reference`] and
 //! [`shared_model::learned::inference::kernels::dot_rows_wide_reference`] for every input, and
@@ -16,8 +17,8 @@
 use crate::model;
 use shared_model::learned::inference::blob::I32s;
 use shared_model::learned::inference::kernels::{
-    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, quantize_row, requantize_channels, ExpTable, IntKernels,
-    EXP_COARSE,
+    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, near_weight, near_weights, quantize_row,
+    requantize_channels, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
 };
 use shared_model::learned::window::WINDOW;
 
@@ -582,78 +583,191 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
     n - left
 }
 
-/// One weight of [`weights_from_tables`]' loop: the distance, the fine and coarse entries and
-/// their product's rounded high word (`SMMULR`, `kernels::near_weight`), past 8192 (`d >> 13` not 0) the far entry's product or 0 past the
-/// far table (conditional instructions), the store and the sum.
-macro_rules! one_weight {
-    () => {
+/// The weight of lane `$r` (an explicit register holding the distance `d`) in
+/// [`weights_from_tables`]' loop: below 8192 the near weight, one load; from there on a jump
+/// to [`far_weight`]'s code at label `$far`, which comes back to label `$back`.
+macro_rules! near_weight_of {
+    ($r:literal, $far:literal, $back:literal) => {
+        concat!("cmp ", $r, ", #8192\n", "bhs ", $far, "f\n", "ldrh ", $r, ", [{near}, ", $r, ", lsl #1]\n", $back, ":\n")
+    };
+}
+
+/// The weight of lane `$r` from 8192 on, out of the loop (at label `$far`, back to label
+/// `$back`): 0 from `64 · 8192` on (as unsigned: 2³¹ and more too), otherwise the near weight
+/// of `d mod 8192` times the far entry `far[d >> 13]` (the 64 words `NEAR_BYTES` past the
+/// near table), plus 2¹⁴, shifted by 15 (`kernels::q15_product`).
+macro_rules! far_weight {
+    ($r:literal, $far:literal, $back:literal) => {
         concat!(
-            "ldr {d}, [{pp}], #4\n",
-            "sub {d}, {max}, {d}\n",
-            "and {f}, {d}, #63\n",
-            "ubfx {c}, {d}, #6, #7\n",
-            "ldr {f}, [{fine}, {f}, lsl #2]\n",
-            "ldr {c}, [{coarse}, {c}, lsl #2]\n",
-            "smmulr {w}, {f}, {c}\n",
-            "lsrs {f}, {d}, #13\n",
-            "beq 3f\n",
-            // Below 64·8192 the far entry's product, past it 0.
+            $far,
+            ":\n",
+            "lsr {f}, ",
+            $r,
+            ", #13\n",
             "cmp {f}, #64\n",
-            "ite lo\n",
-            "addlo {c}, {coarse}, #{far}\n",
-            "movhs {w}, #0\n",
-            "itt lo\n",
-            "ldrlo {f}, [{c}, {f}, lsl #2]\n",
-            "mlalo {w}, {w}, {f}, {half}\n",
-            "it lo\n",
-            "lsrlo {w}, {w}, #15\n",
-            "3:\n",
-            "strh {w}, [{pw}], #2\n",
-            "add {sum}, {sum}, {w}\n",
+            "itt hs\n",
+            "movhs ",
+            $r,
+            ", #0\n",
+            "bhs ",
+            $back,
+            "b\n",
+            "ubfx ",
+            $r,
+            ", ",
+            $r,
+            ", #0, #13\n",
+            "ldrh ",
+            $r,
+            ", [{near}, ",
+            $r,
+            ", lsl #1]\n",
+            "add {f}, {near}, {f}, lsl #2\n",
+            "add {f}, {f}, #{far_high}\n",
+            "ldr {f}, [{f}, #{far_low}]\n",
+            "mul ",
+            $r,
+            ", ",
+            $r,
+            ", {f}\n",
+            "add ",
+            $r,
+            ", ",
+            $r,
+            ", #16384\n",
+            "lsr ",
+            $r,
+            ", ",
+            $r,
+            ", #15\n",
+            "b ",
+            $back,
+            "b\n",
         )
     };
 }
 
-/// [`attention_weights`] in one loop, two weights a turn (an odd count starts with one): per
-/// product the distance `d = max − p`, the fine and coarse entries, their product's rounded
-/// high word (`SMMULR`: the stored entries are scaled for it), and past 8192 the far entry's
-/// product (`MLA` with the rounding term, then the shift), or
-/// 0 past the far table ([`one_weight`]); returns the sum, or `None` (nothing written) where
-/// the far table does not follow the coarse one.
-fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> Option<u32> {
-    let (fine, coarse, far) = table.tables();
-    let n = products.len().min(out.len());
-    if far.as_ptr() != coarse.as_ptr().wrapping_add(EXP_COARSE) {
-        return None;
-    }
-    if n == 0 {
-        return Some(0);
+/// Bytes of [`ExpTable`]'s near table: its far table follows (C layout).
+const NEAR_BYTES: usize = 2 * NEAR_ENTRIES;
+
+/// [`attention_weights`] over the first `4 · ⌊n/4⌋` products in one loop, four a turn: one
+/// `LDM` of the products into r2-r5, per lane the distance `d = max − p` and its weight
+/// ([`near_weight_of`]; [`far_weight`] from 8192 on), the four packed in two words (`PKHBT`),
+/// stored by one `STRD` and summed by two `SMLAD`s with `(1, 1)`. Returns how many it wrote
+/// and their sum; none where `out` is not word-aligned.
+fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> (usize, u32) {
+    let (near, far) = table.tables();
+    let quads = products.len().min(out.len()) / 4;
+    if quads == 0 || !(out.as_ptr() as usize).is_multiple_of(4) || far.as_ptr() as usize != near.as_ptr() as usize + NEAR_BYTES {
+        return (0, 0);
     }
     let mut sum = 0u32;
-    // SAFETY: reads `n` words of `products` and writes `n` halfwords of `out` (`n` is the
-    // shorter length, at least 1); reads the fine table at `d & 63`, the coarse one at
-    // `(d >> 6) & 127` and the far one (the 64 words after the coarse table, checked above)
-    // at `d >> 13` when below 64.
+    // SAFETY: reads `4 · quads` words of `products` (LDM, word-aligned as any i32 slice) and
+    // writes as many halfwords of `out` (STRD at word-aligned addresses, checked above), both
+    // inside (`quads` is a quarter of the shorter length); reads the near table at indices
+    // below 8192 and the far one (right after it, checked above) below 64; r2-r5 are
+    // declared clobbered.
     unsafe {
         core::arch::asm!(
-            odd_then_pairs!(one_weight!()),
+            "2:",
+            "ldm {pp}!, {{r2, r3, r4, r5}}",
+            "sub r2, {max}, r2",
+            "sub r3, {max}, r3",
+            "sub r4, {max}, r4",
+            "sub r5, {max}, r5",
+            near_weight_of!("r2", "12", "22"),
+            near_weight_of!("r3", "13", "23"),
+            near_weight_of!("r4", "14", "24"),
+            near_weight_of!("r5", "15", "25"),
+            "pkhbt r2, r2, r3, lsl #16",
+            "pkhbt r4, r4, r5, lsl #16",
+            "strd r2, r4, [{pw}], #8",
+            "smlad {sum}, r2, {ones}, {sum}",
+            "smlad {sum}, r4, {ones}, {sum}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "b 9f",
+            far_weight!("r2", "12", "22"),
+            far_weight!("r3", "13", "23"),
+            far_weight!("r4", "14", "24"),
+            far_weight!("r5", "15", "25"),
+            "9:",
             pp = inout(reg) products.as_ptr() => _,
             pw = inout(reg) out.as_mut_ptr() => _,
-            n = inout(reg) n => _,
+            n = inout(reg) quads => _,
             sum = inout(reg) sum,
             max = in(reg) max,
-            fine = in(reg) fine.as_ptr(),
-            coarse = in(reg) coarse.as_ptr(),
-            half = in(reg) 1u32 << 14,
-            far = const 4 * EXP_COARSE,
-            d = out(reg) _,
+            near = in(reg) near.as_ptr(),
+            ones = in(reg) 0x0001_0001u32,
+            far_high = const NEAR_BYTES & !0xFFF,
+            far_low = const NEAR_BYTES & 0xFFF,
             f = out(reg) _,
-            c = out(reg) _,
-            w = out(reg) _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
             options(nostack),
         );
     }
-    Some(sum)
+    (4 * quads, sum)
+}
+
+/// [`near_weights`] in one loop over the coarse entries, eight fine ones a turn: two `LDM`s
+/// of four into r2-r5, each entry's product with the coarse one by its rounded high word
+/// (`SMMULR`: the stored entries are scaled for it, `kernels::near_weight`), packed in pairs
+/// (`PKHBT`) and stored by `STRD`. Returns `false` (nothing written) where `near` is shorter
+/// than the [`EXP_NEAR`] weights or not word-aligned.
+fn near_weights_by_smmulr(factors: &NearFactors, near: &mut [u16]) -> bool {
+    if near.len() < EXP_NEAR as usize || !(near.as_ptr() as usize).is_multiple_of(4) {
+        return false;
+    }
+    // SAFETY: reads the 128 coarse and, per coarse entry, the 64 fine words (LDM at
+    // word-aligned addresses: the fields of a struct of u32), and writes 128 · 64 = 8192
+    // halfwords of `near` (STRD at word-aligned addresses, checked above with its length);
+    // r2-r5 are declared clobbered.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {c}, [{pc}], #4",
+            "mov {pf}, {fine}",
+            "mov {k}, #{turns}",
+            "3:",
+            "ldm {pf}!, {{r2, r3, r4, r5}}",
+            "smmulr r2, r2, {c}",
+            "smmulr r3, r3, {c}",
+            "smmulr r4, r4, {c}",
+            "smmulr r5, r5, {c}",
+            "pkhbt r2, r2, r3, lsl #16",
+            "pkhbt r4, r4, r5, lsl #16",
+            "strd r2, r4, [{pn}], #8",
+            "ldm {pf}!, {{r2, r3, r4, r5}}",
+            "smmulr r2, r2, {c}",
+            "smmulr r3, r3, {c}",
+            "smmulr r4, r4, {c}",
+            "smmulr r5, r5, {c}",
+            "pkhbt r2, r2, r3, lsl #16",
+            "pkhbt r4, r4, r5, lsl #16",
+            "strd r2, r4, [{pn}], #8",
+            "subs {k}, {k}, #1",
+            "bne 3b",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            pc = inout(reg) factors.coarse.as_ptr() => _,
+            pn = inout(reg) near.as_mut_ptr() => _,
+            n = inout(reg) EXP_COARSE => _,
+            fine = in(reg) factors.fine.as_ptr(),
+            turns = const EXP_FINE / 8,
+            c = out(reg) _,
+            pf = out(reg) _,
+            k = out(reg) _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
+            options(nostack),
+        );
+    }
+    true
 }
 
 // [`quantize_values`]' loop, as an AAPCS-VFP function (x in r0, q in r1, the count in r2, the
@@ -751,8 +865,15 @@ impl IntKernels for DspDot {
         );
     }
 
+    fn near_weights(factors: &NearFactors, near: &mut [u16]) {
+        if !near_weights_by_smmulr(factors, near) {
+            near_weights(factors, near);
+        }
+    }
+
     fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
-        weights_from_tables(products, max, table, out).unwrap_or_else(|| attention_weights(products, max, table, out))
+        let (done, sum) = weights_from_tables(products, max, table, out);
+        sum + attention_weights(products.get(done..).unwrap_or(&[]), max, table, out.get_mut(done..).unwrap_or(&mut []))
     }
 
     fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
@@ -880,13 +1001,15 @@ pub fn self_test() -> (u32, u32) {
     // The attention's weights: products spread from equal to far past the tables (factors
     // from 10⁻⁵ to 1), the row's maximum or any other, every length up to past the window.
     let mut products = [0i32; WINDOW + 8];
+    // One table for every case below (16 KiB of stack).
+    let mut table = ExpTable::ZERO;
     for round in 0..12 {
         let spread = [1u32 << 4, 1 << 10, 1 << 14, 1 << 18, 1 << 21, u32::MAX][round % 6];
         for p in products.iter_mut() {
             *p = ((next() % spread) as i32).wrapping_sub((spread / 2) as i32);
         }
         let factor = [1e-5f32, 3e-4, 0.01, 1.0][round % 4];
-        let table = ExpTable::new(factor);
+        table.fill::<ReferenceKernels>(factor);
         let max = if round % 3 == 0 { next() as i32 } else { products.iter().copied().max().unwrap_or(0) };
         for len in 0..WINDOW + 8 {
             let (mut fast, mut reference) = ([7i16; WINDOW + 8], [7i16; WINDOW + 8]);
@@ -896,10 +1019,19 @@ pub fn self_test() -> (u32, u32) {
             mismatches += u32::from(fast != reference || sum != sum_reference);
         }
     }
+    // The near table's fill against the fine and coarse products, entry by entry.
+    for factor in [1e-5f32, 3e-4, 0.01, 1.0, f32::NAN] {
+        table.fill::<DspDot>(factor);
+        let factors = NearFactors::new(factor);
+        let (near, _) = table.tables();
+        let expected = factors.coarse.iter().flat_map(|c| factors.fine.iter().map(move |f| near_weight(*f, *c) as u16));
+        cases += 1;
+        mismatches += u32::from(!near.iter().copied().eq(expected.chain([0, 0])));
+    }
     // Distances at the tables' edges: 8191 and 8192, the last far entry and past it, 2³¹.
     let edges = [0, -8191, -8192, -8193, -(63 * 8192), -(64 * 8192) + 1, -(64 * 8192), i32::MIN, 1, -100];
     for factor in [1e-5f32, 2e-5] {
-        let table = ExpTable::new(factor);
+        table.fill::<ReferenceKernels>(factor);
         let (mut fast, mut reference) = ([7i16; 10], [7i16; 10]);
         let sum = DspDot::attention_weights(&edges, 0, &table, &mut fast);
         let sum_reference = attention_weights(&edges, 0, &table, &mut reference);

@@ -68,7 +68,7 @@ impl IntKernels for HostKernels {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use shared_model::learned::inference::blob::I32s;
-    use shared_model::learned::inference::kernels::{ExpTable, COARSE_SCALE_BITS, EXP_COARSE, EXP_FAR, EXP_FINE, FINE_SCALE_BITS};
+    use shared_model::learned::inference::kernels::{ExpTable, EXP_FAR, EXP_NEAR};
     use std::arch::x86_64::*;
 
     /// How many of `outputs` rows of `n` values at `stride` lie whole in `len` values
@@ -251,16 +251,16 @@ mod avx2 {
     }
 
     /// [`shared_model::learned::inference::kernels::attention_weights`], eight lanes a step:
-    /// the three tables by gathers, the two products rounded as the reference does (its
+    /// the near and far tables by gathers, the far product rounded as the reference does (its
     /// values exactly: every product fits a lane), a distance past the far table (as
     /// unsigned: of 2³¹ or more too) weighing 0.
     #[target_feature(enable = "avx2")]
     pub(super) fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
-        let (fine, coarse, far) = table.tables();
+        let (near, far) = table.tables();
         let n = products.len().min(out.len());
         let (products, out) = (&products[..n], &mut out[..n]);
         let max_lanes = _mm256_set1_epi32(max);
-        let (fine_mask, coarse_mask) = (_mm256_set1_epi32(EXP_FINE as i32 - 1), _mm256_set1_epi32(EXP_COARSE as i32 - 1));
+        let (near_mask, low_half) = (_mm256_set1_epi32(EXP_NEAR as i32 - 1), _mm256_set1_epi32(0xFFFF));
         let far_len = _mm256_set1_epi32(EXP_FAR as i32);
         let mut sums = _mm256_setzero_si256();
         let mut p_chunks = products.chunks_exact(8);
@@ -271,20 +271,18 @@ mod avx2 {
             // d / 8192 as unsigned (a logical shift): below 2¹⁹, so a signed comparison holds.
             let far_index = _mm256_srli_epi32::<13>(d);
             let in_tables = _mm256_cmpgt_epi32(far_len, far_index);
-            // SAFETY: gathers at indices masked below 64 and 128 from the 64-entry fine and
-            // 128-entry coarse tables, and where `in_tables` below 64 from the 64-entry far
-            // table (the other lanes masked, their indices cleared to 0).
-            let (f, c, r) = unsafe {
+            // SAFETY: gathers words at halfword indices masked below 8192 from the near
+            // table, whose two entries past them keep every word inside (its low half is the
+            // entry), and where `in_tables` below 64 from the 64-entry far table (the other
+            // lanes masked, their indices cleared to 0).
+            let (near_weights, r) = unsafe {
                 (
-                    _mm256_i32gather_epi32::<4>(fine.as_ptr().cast(), _mm256_and_si256(d, fine_mask)),
-                    _mm256_i32gather_epi32::<4>(coarse.as_ptr().cast(), _mm256_and_si256(_mm256_srli_epi32::<6>(d), coarse_mask)),
+                    _mm256_and_si256(_mm256_i32gather_epi32::<2>(near.as_ptr().cast(), _mm256_and_si256(d, near_mask)), low_half),
                     _mm256_mask_i32gather_epi32::<4>(_mm256_setzero_si256(), far.as_ptr().cast(), _mm256_and_si256(far_index, in_tables), in_tables),
                 )
             };
-            // The stored fine and coarse entries unscaled (exact shifts: their low bits are 0);
-            // the far factor is one below 8192, where the reference skips it: the same value.
-            let (f, c) = (_mm256_srli_epi32::<{ FINE_SCALE_BITS as i32 }>(f), _mm256_srli_epi32::<{ COARSE_SCALE_BITS as i32 }>(c));
-            let weights = q15(r, q15(c, f));
+            // The far factor is one below 8192, where the reference skips it: the same value.
+            let weights = q15(r, near_weights);
             sums = _mm256_add_epi32(sums, weights);
             // Every weight within 0..=32767: the saturating pack is the narrowing.
             let packed = _mm_packs_epi32(_mm256_castsi256_si128(weights), _mm256_extracti128_si256::<1>(weights));

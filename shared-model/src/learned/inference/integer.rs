@@ -97,6 +97,7 @@ fn attention_block<K: IntKernels>(
     len: usize,
     rows: Range<usize>,
     kv: &mut KeysValues,
+    exp: &mut ExpTable,
 ) -> Result<(), BlobError> {
     let (wq, wk, wv, wo) = (r.next_linear()?, r.next_linear()?, r.next_linear()?, r.next_linear()?);
     let norm = r.floats.norm()?;
@@ -125,7 +126,7 @@ fn attention_block<K: IntKernels>(
             }
         }
     }
-    let exp = ExpTable::new(wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32));
+    exp.fill::<K>(wq.out_scale * wk.out_scale / libm::sqrtf(HEAD_DIM as f32));
     let mut products = [0i32; WINDOW];
     let mut weights = Aligned([0i16; WINDOW]);
     let (mut x8, mut q, mut attended) = (ZERO_ROW, ZERO_ROW, ZERO_ROW);
@@ -141,7 +142,7 @@ fn attention_block<K: IntKernels>(
             };
             // A head of the word-aligned query: HEAD_DIM is even.
             let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, query, products);
-            let normalizer = weight_normalizer(K::attention_weights(products, max, &exp, weights));
+            let normalizer = weight_normalizer(K::attention_weights(products, max, exp, weights));
             let mut sums = [0i32; HEAD_DIM];
             K::dot_rows_wide(head_values.as_flattened(), WINDOW, weights, &mut sums);
             for (a, o) in sums.iter().zip(out.iter_mut()) {
@@ -221,6 +222,9 @@ pub fn forward_probed<K: IntKernels, P: LayerProbe + ?Sized>(
     let len = t.len.min(WINDOW);
     embed(&mut r.floats, t, &mut s.embedded)?;
     s.x = s.embedded;
+    // The softmax's tables, refilled by each attention block (16 KiB: on the stack, which
+    // the firmware's statics would otherwise carry in flash).
+    let mut exp = ExpTable::ZERO;
     let mut layer = 0;
     let mut done = |probe: &mut P| {
         probe.layer_done(layer);
@@ -228,16 +232,16 @@ pub fn forward_probed<K: IntKernels, P: LayerProbe + ?Sized>(
     };
     done(probe);
     for _ in 0..ENCODER_BLOCKS {
-        attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.kv)?;
+        attention_block::<K>(&mut r, &mut s.x, None, len, 0..len, &mut s.kv, &mut exp)?;
         done(probe);
         feed_forward_block::<K>(&mut r, &mut s.x, 0..len)?;
         done(probe);
     }
     for block in 0..DECODER_BLOCKS {
         let rows = if block + 1 == DECODER_BLOCKS { first.min(len)..len } else { 0..len };
-        attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.kv)?;
+        attention_block::<K>(&mut r, &mut s.embedded, None, len, rows.clone(), &mut s.kv, &mut exp)?;
         done(probe);
-        attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.kv)?;
+        attention_block::<K>(&mut r, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.kv, &mut exp)?;
         done(probe);
         feed_forward_block::<K>(&mut r, &mut s.embedded, rows)?;
         done(probe);

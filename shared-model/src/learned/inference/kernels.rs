@@ -77,6 +77,9 @@ pub const EXP_FAR: usize = 64;
 /// Distances the fine and coarse tables cover (`EXP_FINE · EXP_COARSE`); the far table
 /// multiplies the distances past them.
 pub const EXP_NEAR: u32 = (EXP_FINE * EXP_COARSE) as u32;
+/// Entries of [`ExpTable`]'s near table: the [`EXP_NEAR`] near weights and two zeros past
+/// them, so that a kernel may load any near weight as the low half of a word.
+pub const NEAR_ENTRIES: usize = EXP_NEAR as usize + 2;
 
 /// Weight of the row's largest score in [`attention_weights`] (a probability of 1 in
 /// the attention's normalized sums, [`normalize`]).
@@ -85,49 +88,92 @@ pub const WEIGHT_ONE: i32 = 32767;
 /// One in the coarse and far tables (Q15).
 const Q15_ONE: f32 = 32768.0;
 
+/// The fine and coarse tables of an [`ExpTable`]'s exponential, stored scaled for
+/// [`near_weight`]: `fine[j]` is `round(32767 · e^(−j·factor))` times 2¹⁶, `coarse[j]` is
+/// `round(32768 · e^(−64·j·factor))` times 2, each rounded from [`exp_nonpositive`].
+#[derive(Clone, Debug)]
+pub struct NearFactors {
+    /// The fine table, `EXP_FINE` entries.
+    pub fine: [u32; EXP_FINE],
+    /// The coarse table, `EXP_COARSE` entries.
+    pub coarse: [u32; EXP_COARSE],
+}
+
 /// The attention's integer exponential `round(32767 · e^(−d·factor))` for integer `d ≥ 0`,
 /// from three tables of the same exponential in fixed point: `fine[d mod 64]` in units of
 /// 1/32767, `coarse[⌊d/64⌋ mod 128]` and `far[⌊d/8192⌋]` in units of 2⁻¹⁵, each entry
 /// rounded from [`exp_nonpositive`], each product rounded half up to the fine and then the
-/// near weight's units ([`ExpTable::weight`]). The fine entries are stored times 2¹⁶ and the
-/// coarse ones times 2, so that the first product's rounded high word is the near weight
-/// (the Cortex-M4's `SMMULR`, [`near_weight`]). Within 2 of `32767 · e^(−d·factor)`; 0 from
+/// near weight's units ([`ExpTable::weight`]). The first product, the near weight of
+/// `d mod 8192` ([`near_weight`] of [`NearFactors`]' entries), is kept for all 8192 residues
+/// in the near table (16 KiB), so that a distance below 8192 costs one load, and one past it
+/// one load and the far entry's product. Within 2 of `32767 · e^(−d·factor)`; 0 from
 /// `d = 64 · 8192` on, which is below one half for any factor above 2.2·10⁻⁵ (a query and a
-/// key scale of 0.008 or more). `far[0]` is one, so distances below 8192 need only the first
-/// product. Laid out in C order with the far table right after the coarse one, so that a
+/// key scale of 0.008 or more). `far[0]` is one, so distances below 8192 need only the near
+/// weight. Laid out in C order with the far table right after the near one, so that a
 /// kernel may address both from one pointer.
 #[derive(Clone, Debug)]
 #[repr(C)]
 pub struct ExpTable {
-    coarse: [u32; EXP_COARSE],
+    near: [u16; NEAR_ENTRIES],
     far: [u32; EXP_FAR],
-    fine: [u32; EXP_FINE],
+}
+
+impl NearFactors {
+    /// The fine and coarse tables of `factor`.
+    pub fn new(factor: f32) -> Self {
+        NearFactors {
+            coarse: core::array::from_fn(|j| exp_entry(Q15_ONE, j * EXP_FINE, factor) << COARSE_SCALE_BITS),
+            fine: core::array::from_fn(|j| exp_entry(WEIGHT_ONE as f32, j, factor) << FINE_SCALE_BITS),
+        }
+    }
+}
+
+/// `round(one · e^(−steps·factor))` from [`exp_nonpositive`] (0 for a factor that is not a
+/// positive number's).
+fn exp_entry(one: f32, steps: usize, factor: f32) -> u32 {
+    (one * exp_nonpositive(-(steps as f32) * factor) + 0.5) as u32
+}
+
+/// The near weights of `factors` in `near`: `near[64·c + f] = near_weight(fine[f], coarse[c])`
+/// over the first [`EXP_NEAR`] entries (the rest are left as they are).
+pub fn near_weights(factors: &NearFactors, near: &mut [u16]) {
+    for (block, coarse) in near.chunks_exact_mut(EXP_FINE).zip(factors.coarse.iter()) {
+        for (n, fine) in block.iter_mut().zip(factors.fine.iter()) {
+            *n = near_weight(*fine, *coarse) as u16;
+        }
+    }
 }
 
 impl ExpTable {
-    /// The tables of `factor` (positive; any other gives weights of 0).
+    /// A table of zeros (every weight 0), to be filled by [`Self::fill`].
+    pub const ZERO: ExpTable = ExpTable { near: [0; NEAR_ENTRIES], far: [0; EXP_FAR] };
+
+    /// The tables of `factor` (positive; any other gives weights of 0), filled by the
+    /// reference kernels.
     pub fn new(factor: f32) -> Self {
-        let entry = |one: f32, steps: usize| (one * exp_nonpositive(-(steps as f32) * factor) + 0.5) as u32;
-        ExpTable {
-            coarse: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_FINE) << COARSE_SCALE_BITS),
-            far: core::array::from_fn(|j| entry(Q15_ONE, j * EXP_NEAR as usize)),
-            fine: core::array::from_fn(|j| entry(WEIGHT_ONE as f32, j) << FINE_SCALE_BITS),
-        }
+        let mut table = Self::ZERO;
+        table.fill::<ReferenceKernels>(factor);
+        table
     }
 
-    /// The fine (times 2¹⁶), coarse (times 2) and far tables: for a kernel that computes
-    /// [`Self::weight`] its own way.
-    pub fn tables(&self) -> (&[u32; EXP_FINE], &[u32; EXP_COARSE], &[u32; EXP_FAR]) {
-        (&self.fine, &self.coarse, &self.far)
+    /// The tables of `factor` in place, the near weights by `K` ([`IntKernels::near_weights`]).
+    pub fn fill<K: IntKernels>(&mut self, factor: f32) {
+        self.far = core::array::from_fn(|j| exp_entry(Q15_ONE, j * EXP_NEAR as usize, factor));
+        K::near_weights(&NearFactors::new(factor), &mut self.near);
+    }
+
+    /// The near weights (the first [`EXP_NEAR`] entries; two zeros after them) and the far
+    /// table: for a kernel that computes [`Self::weight`] its own way.
+    pub fn tables(&self) -> (&[u16; NEAR_ENTRIES], &[u32; EXP_FAR]) {
+        (&self.near, &self.far)
     }
 
     /// `round(32767 · e^(−d·factor))` as the tables give it, at most 32767.
     #[inline]
     pub fn weight(&self, d: u32) -> u32 {
         let d = d as usize;
-        // Indices reduced modulo the tables' lengths: always inside (the `get`s cost nothing).
-        let entry = |table: &[u32], j: usize| table.get(j).copied().unwrap_or(0);
-        let near = near_weight(entry(&self.fine, d % EXP_FINE), entry(&self.coarse, (d / EXP_FINE) % EXP_COARSE));
+        // The index is reduced modulo the near weights' count: always inside.
+        let near = u32::from(self.near.get(d % EXP_NEAR as usize).copied().unwrap_or(0));
         if d < EXP_NEAR as usize {
             return near;
         }
@@ -219,7 +265,8 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
 ///   (int8 values, kept widened) times a query head in the scores, 8 values a row at stride 8,
 ///   and values times quantized probabilities, rows at stride `WINDOW`; rows and `x` start on
 ///   a word;
-/// - the attention's integer exponential weights ([`attention_weights`], integer arithmetic);
+/// - the attention's integer exponential: its table's near weights ([`near_weights`]) and
+///   the weights ([`attention_weights`]), integer arithmetic;
 /// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic);
 /// - the activations' quantization ([`quantize_row`]: one IEEE division and a truncation a
 ///   value, then integers).
@@ -237,6 +284,11 @@ pub trait IntKernels {
     fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
         Self::dot_rows_wide(rows, stride, x, out);
         out.iter().copied().max().unwrap_or(i32::MIN)
+    }
+
+    /// [`near_weights`]: an [`ExpTable`]'s near weights.
+    fn near_weights(factors: &NearFactors, near: &mut [u16]) {
+        near_weights(factors, near);
     }
 
     /// [`attention_weights`].
@@ -481,6 +533,27 @@ mod tests {
                 prop_assert!((e / exact_sum * 32767.0 - p).abs() <= bound, "{} vs {p} (bound {bound})", e / exact_sum);
                 prop_assert!((f64::from(*f) * 32767.0 - p).abs() <= bound + 7.0, "{f} vs {p}");
             }
+        }
+    }
+
+    /// The near table holds the fine and coarse entries' product of every residue, and the
+    /// weights past it the far entry's product with it: the three tables' exponential.
+    #[test]
+    fn near_table_holds_the_fine_and_coarse_products() {
+        for factor in [2.2e-5f32, 3e-4, 0.01, 1.0] {
+            let table = ExpTable::new(factor);
+            let factors = NearFactors::new(factor);
+            let near = |d: usize| near_weight(factors.fine[d % EXP_FINE], factors.coarse[(d / EXP_FINE) % EXP_COARSE]);
+            for d in (0..64 * EXP_NEAR as usize + 9).step_by(5).chain([8191, 8192, 8193, 63 * 8192 + 8191, 64 * 8192]) {
+                let far = d / EXP_NEAR as usize;
+                let expected = match far {
+                    0 => near(d),
+                    1..64 => q15_product(exp_entry(Q15_ONE, far * EXP_NEAR as usize, factor), near(d)),
+                    _ => 0,
+                };
+                assert_eq!(table.weight(d as u32), expected, "distance {d}, factor {factor}");
+            }
+            assert_eq!(table.tables().0[EXP_NEAR as usize..], [0, 0], "two zeros past the near weights");
         }
     }
 
