@@ -15,9 +15,9 @@
 //! [`self_test`] checks that on the MCU itself at every boot.
 
 use crate::model;
-use shared_model::learned::inference::blob::I32s;
+use shared_model::learned::inference::blob::{F32s, I32s, LinearF32};
 use shared_model::learned::inference::kernels::{
-    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, near_weight, near_weights, quantize_row,
+    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, linear, near_weight, near_weights, quantize_row,
     requantize_channels, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
 };
 use shared_model::learned::window::WINDOW;
@@ -820,6 +820,67 @@ fn quantize_values(x: &[f32], scale: f32, q: &mut [i16]) {
     unsafe { dsp_quantize_values(x.as_ptr(), q.as_mut_ptr(), n, scale) }
 }
 
+/// [`linear`] where `x` is the layer's input width, a positive multiple of 8, and the
+/// weights, biases, `x` and `y` are word-aligned (the blob's are): per output its bias, then
+/// eight inputs a turn, the weights and `x` loaded by `VLDM`s of eight and accumulated in
+/// input order by `VMLA.F32` (the product rounded, then the sum: the reference's two roundings
+/// exactly), stored by `VSTM`. Returns `false` (nothing written) otherwise.
+fn linear_by_vmla(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) -> bool {
+    let n = l.inputs;
+    let (weights, bias) = (l.weight.words(), l.bias.words());
+    let outputs = y.len().min(weights.len() / n.max(1)).min(bias.len());
+    let aligned = |p: usize| p.is_multiple_of(4);
+    if n == 0
+        || !n.is_multiple_of(8)
+        || x.len() != n
+        || outputs == 0
+        || ![weights.as_ptr() as usize, bias.as_ptr() as usize, x.as_ptr() as usize, y.as_ptr() as usize].into_iter().all(aligned)
+    {
+        return false;
+    }
+    // SAFETY: reads `outputs · n` weights, `outputs` biases (both inside, `outputs` is at most
+    // their counts over `n` and 1) and `n` values of `x` per output, and writes `outputs`
+    // values of `y`, all with word-aligned VLDM / VSTM (checked above); s0-s16 are declared
+    // clobbered.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "vldmia {pb}!, {{s16}}",
+            "mov {px}, {x}",
+            "mov {k}, {turns}",
+            "3:",
+            "vldmia {pw}!, {{s0-s7}}",
+            "vldmia {px}!, {{s8-s15}}",
+            "vmla.f32 s16, s0, s8",
+            "vmla.f32 s16, s1, s9",
+            "vmla.f32 s16, s2, s10",
+            "vmla.f32 s16, s3, s11",
+            "vmla.f32 s16, s4, s12",
+            "vmla.f32 s16, s5, s13",
+            "vmla.f32 s16, s6, s14",
+            "vmla.f32 s16, s7, s15",
+            "subs {k}, {k}, #1",
+            "bne 3b",
+            "vstmia {py}!, {{s16}}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            pb = inout(reg) bias.as_ptr() => _,
+            pw = inout(reg) weights.as_ptr() => _,
+            py = inout(reg) y.as_mut_ptr() => _,
+            n = inout(reg) outputs => _,
+            x = in(reg) x.as_ptr(),
+            turns = in(reg) n / 8,
+            px = out(reg) _,
+            k = out(reg) _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _, out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _,
+            options(nostack),
+        );
+    }
+    true
+}
+
 impl IntKernels for DspDot {
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]) {
         let n = x.len();
@@ -878,6 +939,31 @@ impl IntKernels for DspDot {
 
     fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
         quantize_values(x, scale, q);
+    }
+
+    fn linear_f32(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
+        if !linear_by_vmla(l, x, y) {
+            linear(l, x, y);
+        }
+    }
+
+    /// `VSQRT.F32`: IEEE 754's correctly rounded square root, as `libm::sqrtf` computes it
+    /// (the value moved through s0 by its bits).
+    fn sqrt(x: f32) -> f32 {
+        let root: u32;
+        // SAFETY: register-only instructions; s0 is declared clobbered.
+        unsafe {
+            core::arch::asm!(
+                "vmov s0, {x}",
+                "vsqrt.f32 s0, s0",
+                "vmov {r}, s0",
+                x = in(reg) x.to_bits(),
+                r = lateout(reg) root,
+                out("s0") _,
+                options(pure, nomem, nostack),
+            )
+        };
+        f32::from_bits(root)
     }
 
     fn dot_rows_wide_max(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) -> i32 {
@@ -1087,6 +1173,9 @@ pub fn self_test() -> (u32, u32) {
             mismatches += u32::from(fast[..len] != reference[..len]);
         }
     }
+    let (f32_cases, f32_mismatches) = self_test_f32(&mut next);
+    cases += f32_cases;
+    mismatches += f32_mismatches;
     // The network's own weight matrices, which go to the widened int16 kernel.
     let mut aligned = Aligned4([0i16; MAX_LEN]);
     for (round, (rows, inputs)) in model::linear_weights().enumerate() {
@@ -1100,6 +1189,55 @@ pub fn self_test() -> (u32, u32) {
         dot_rows_reference(rows, inputs, xs, &mut reference);
         cases += 1;
         mismatches += u32::from(fast != reference);
+    }
+    (cases, mismatches)
+}
+
+/// [`self_test`]'s f32 kernels (in a frame of their own, beside the softmax table's): the
+/// square root on any f32 bits and the edges, the f32 linears on pseudo-random values from
+/// `next`. Returns the cases compared and the mismatches.
+#[inline(never)]
+fn self_test_f32(next: &mut impl FnMut() -> u32) -> (u32, u32) {
+    let (mut cases, mut mismatches) = (0, 0);
+    // The square root: any f32 bits (NaN, infinities, subnormals, negatives among them) and
+    // the edges; a NaN for a NaN.
+    for k in 0..2000u32 {
+        let x = match k {
+            0 => 0.0,
+            1 => -0.0,
+            2 => f32::INFINITY,
+            3 => f32::MIN_POSITIVE,
+            4 => 1e-45,
+            5 => f32::MAX,
+            _ => f32::from_bits(next()),
+        };
+        let (fast, reference) = (DspDot::sqrt(x), ReferenceKernels::sqrt(x));
+        cases += 1;
+        mismatches += u32::from(fast.to_bits() != reference.to_bits() && !(fast.is_nan() && reference.is_nan()));
+    }
+    // The f32 linears: 8, 16 and 24 inputs (the kernel) and 12 (the reference), 1 to 6
+    // outputs of 6, weights, biases and inputs of any magnitude, word-aligned and not.
+    let mut floats = Aligned4([0u8; 4 * (6 * 24 + 6) + 4]);
+    let mut xf = [0f32; 24];
+    for round in 0..24 {
+        for b in floats.0.chunks_exact_mut(4) {
+            let r = next();
+            b.copy_from_slice(&(((r >> 8) as i32 - (1 << 23)) as f32 * [1e-7f32, 1e-3, 1e4][round % 3]).to_le_bytes());
+        }
+        for v in xf.iter_mut() {
+            *v = (next() as i32) as f32 * 1e-9;
+        }
+        let inputs = [8, 16, 24, 12][round % 4];
+        let off = 2 * (round / 12);
+        let bytes = &floats.0[off..];
+        let l = LinearF32 { weight: F32s::new(&bytes[24..]), bias: F32s::new(&bytes[..24]), inputs };
+        for outputs in 1..=6 {
+            let (mut fast, mut reference) = ([7f32; 6], [7f32; 6]);
+            DspDot::linear_f32(&l, &xf[..inputs], &mut fast[..outputs]);
+            linear(&l, &xf[..inputs], &mut reference[..outputs]);
+            cases += 1;
+            mismatches += u32::from(fast.map(f32::to_bits) != reference.map(f32::to_bits));
+        }
     }
     (cases, mismatches)
 }

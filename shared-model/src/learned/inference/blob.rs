@@ -230,6 +230,11 @@ impl<'a> F32s<'a> {
     pub fn iter(&self) -> impl Iterator<Item = f32> + 'a {
         words(self.0).iter().map(|c| f32::from_le_bytes(*c))
     }
+    /// The values as their little-endian words, in place (for a kernel that loads them
+    /// itself).
+    pub fn words(&self) -> &'a [[u8; 4]] {
+        words(self.0)
+    }
     /// The consecutive whole rows of `width` values (a row-major matrix's rows; none for a
     /// width of 0), each as its little-endian words.
     pub fn rows(&self, width: usize) -> impl Iterator<Item = &'a [[u8; 4]]> + 'a {

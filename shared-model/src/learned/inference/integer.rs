@@ -14,7 +14,7 @@
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{
-    layer_norm, linear_i8_dequantized, linear_i8_requantized, normalize, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
+    layer_norm_with, linear_i8_dequantized, linear_i8_requantized, normalize, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
 };
 use super::reference::{embed, head};
 use super::requant::requantize;
@@ -153,7 +153,7 @@ fn attention_block<K: IntKernels>(
         for (r, p) in row.iter_mut().zip(output) {
             *r += p;
         }
-        layer_norm(&norm, row);
+        layer_norm_with(&norm, row, K::sqrt);
     }
     Ok(())
 }
@@ -172,7 +172,7 @@ fn feed_forward_block<K: IntKernels>(r: &mut Readers<'_, '_>, x: &mut Activation
         for (r, v) in row.iter_mut().zip(f) {
             *r += v;
         }
-        layer_norm(&norm, row);
+        layer_norm_with(&norm, row, K::sqrt);
     }
     Ok(())
 }
@@ -246,7 +246,7 @@ pub fn forward_probed<K: IntKernels, P: LayerProbe + ?Sized>(
         feed_forward_block::<K>(&mut r, &mut s.embedded, rows)?;
         done(probe);
     }
-    head(&mut r.floats, &s.embedded, first.min(len)..len, out)?;
+    head(&mut r.floats, &s.embedded, first.min(len)..len, out, K::linear_f32)?;
     done(probe);
     Ok(())
 }

@@ -28,9 +28,16 @@ pub fn row_output(row: &[[u8; 4]], bias: f32, x: &[f32]) -> f32 {
 
 /// LayerNorm over one row: `(x − mean) / sqrt(var + ε) · γ + β`, biased variance.
 pub fn layer_norm(n: &NormF32<'_>, x: &mut [f32; D_MODEL]) {
+    layer_norm_with(n, x, libm::sqrtf);
+}
+
+/// [`layer_norm`] with the square root `sqrt`, which must be the correctly rounded one
+/// (IEEE 754's, as `libm::sqrtf` computes it) for the same bits.
+#[inline]
+pub fn layer_norm_with(n: &NormF32<'_>, x: &mut [f32; D_MODEL], sqrt: fn(f32) -> f32) {
     let mean = x.iter().sum::<f32>() / D_MODEL as f32;
     let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / D_MODEL as f32;
-    let inv = 1.0 / libm::sqrtf(var + LAYER_NORM_EPSILON);
+    let inv = 1.0 / sqrt(var + LAYER_NORM_EPSILON);
     for ((v, gamma), beta) in x.iter_mut().zip(n.gamma.iter()).zip(n.beta.iter()) {
         *v = (*v - mean) * inv * gamma + beta;
     }
@@ -269,7 +276,9 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
 ///   the weights ([`attention_weights`]), integer arithmetic;
 /// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic);
 /// - the activations' quantization ([`quantize_row`]: one IEEE division and a truncation a
-///   value, then integers).
+///   value, then integers);
+/// - the f32 parts around them: the head's linears ([`linear`], products and sums in input
+///   order) and the LayerNorm's square root (IEEE 754's, correctly rounded).
 pub trait IntKernels {
     /// [`dot_rows_reference`].
     fn dot_rows(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]);
@@ -299,6 +308,16 @@ pub trait IntKernels {
     /// [`quantize_row`].
     fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
         quantize_row(x, scale, q);
+    }
+
+    /// [`linear`]: the head's f32 linears.
+    fn linear_f32(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
+        linear(l, x, y);
+    }
+
+    /// The correctly rounded f32 square root (`libm::sqrtf`), for [`layer_norm_with`].
+    fn sqrt(x: f32) -> f32 {
+        libm::sqrtf(x)
     }
 
     /// [`requantize_channels`].

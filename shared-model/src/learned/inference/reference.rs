@@ -221,11 +221,18 @@ pub fn forward_observed<O: Observer>(
         attention_block(&mut p, &mut s.embedded, Some(&s.x), len, rows.clone(), &mut s.k, &mut s.v)?;
         feed_forward_block(&mut p, &mut s.embedded, rows)?;
     }
-    head(&mut p.c, &s.embedded, first.min(len)..len, out)
+    head(&mut p.c, &s.embedded, first.min(len)..len, out, linear)
 }
 
-/// The MLP head (f32 in both passes) on `rows` of the decoder stream.
-pub(super) fn head(c: &mut Cursor<'_>, x: &Activations, rows: Range<usize>, out: &mut HeadOutputs) -> Result<(), BlobError> {
+/// The MLP head (f32 in both passes) on `rows` of the decoder stream, its linears by `linear`
+/// (which must give [`linear`]'s values: the integer pass's kernels bring their own).
+pub(super) fn head(
+    c: &mut Cursor<'_>,
+    x: &Activations,
+    rows: Range<usize>,
+    out: &mut HeadOutputs,
+    linear: fn(&LinearF32<'_>, &[f32], &mut [f32]),
+) -> Result<(), BlobError> {
     let (hidden_layer, output_layer) = (c.linear(HEAD_HIDDEN, D_MODEL)?, c.linear(OUTPUTS, HEAD_HIDDEN)?);
     *out = [[0.0; OUTPUTS]; WINDOW];
     for (row, o) in x.iter().zip(out.iter_mut()).take(rows.end).skip(rows.start) {
