@@ -5,7 +5,8 @@
 //! integer linears' int8 weights of model.dleb to int16 for the DSP kernel (`src/model.rs`):
 //! `wide_weights.bin` (every linear's weights in compute order, little-endian int16, each
 //! matrix's rows in groups of four interleaved four values at a time: see [`interleaved`]) and
-//! `wide_index.rs` (where each linear's weights lie in the blob and in that table).
+//! `wide_index.rs` (where each linear's weights lie in the blob and in that table, and whether
+//! its requantization shifts all lie in the high-word range).
 use shared_model::learned::inference::blob::{Blob, INT8_LINEARS};
 use std::{env, fs, path::PathBuf};
 
@@ -40,7 +41,14 @@ fn main() {
         let bucket = &mut buckets[offset / WIDE_BUCKET];
         assert!(*bucket == 0 && linear.weight.len() >= WIDE_BUCKET, "two linears' weights start in one bucket");
         *bucket = u8::try_from(i + 1).expect("at most 255 linears");
-        index += &format!("    WideLinear {{ blob_offset: {offset}, bytes: {}, inputs: {inputs}, wide_offset: {} }},\n", linear.weight.len(), wide.len());
+        // Whether every channel's requantization takes the high-word path (shifts 33..=62),
+        // which the fused kernel assumes.
+        let high_word_shifts = linear.shift.iter().all(|s| (33..=62).contains(&s));
+        index += &format!(
+            "    WideLinear {{ blob_offset: {offset}, bytes: {}, inputs: {inputs}, wide_offset: {}, high_word_shifts: {high_word_shifts} }},\n",
+            linear.weight.len(),
+            wide.len()
+        );
         wide.extend(interleaved(linear.weight, inputs).iter().flat_map(|w| w.to_le_bytes()));
     }
     fs::write(out.join("wide_weights.bin"), &wide).expect("OUT_DIR is writable");

@@ -15,10 +15,10 @@
 //! [`self_test`] checks that on the MCU itself at every boot.
 
 use crate::model;
-use shared_model::learned::inference::blob::{F32s, I32s, LinearF32};
+use shared_model::learned::inference::blob::{Blob, F32s, I32s, LinearF32, LinearI8, INT8_LINEARS};
 use shared_model::learned::inference::kernels::{
-    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, linear, near_weight, near_weights, quantize_row,
-    requantize_channels, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
+    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, linear, near_weight, near_weights, products_requantized,
+    quantize_row, requantize_channels, Accumulators, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
 };
 use shared_model::learned::window::WINDOW;
 
@@ -473,17 +473,17 @@ macro_rules! requantize_channel {
     };
 }
 
-/// The requantization's clamp of register `$r` (a name of the loops' operands): `USAT` to
-/// 0..=127 after the last shift with ReLU; `SSAT` to −128..=127 and −128 raised to −127
-/// without.
+/// The requantization's clamp of register `$r` (an operand like `"{a}"` or a register like
+/// `"r8"`): `USAT` to 0..=127 after the last shift with ReLU; `SSAT` to −128..=127 and −128
+/// raised to −127 without.
 macro_rules! clamp_relu {
     ($r:literal) => {
-        concat!("usat {", $r, "}, #7, {", $r, "}, asr #1\n")
+        concat!("usat ", $r, ", #7, ", $r, ", asr #1\n")
     };
 }
 macro_rules! clamp_plain {
     ($r:literal) => {
-        concat!("ssat {", $r, "}, #8, {", $r, "}, asr #1\n", "cmn {", $r, "}, #128\n", "it eq\n", "mvneq {", $r, "}, #126\n")
+        concat!("ssat ", $r, ", #8, ", $r, ", asr #1\n", "cmn ", $r, ", #128\n", "it eq\n", "mvneq ", $r, ", #126\n")
     };
 }
 
@@ -511,8 +511,8 @@ macro_rules! requantize_pair {
             "asr {a1}, {a1}, {s1}\n",
             "add {a}, {a}, #1\n",
             "add {a1}, {a1}, #1\n",
-            $clamp!("a"),
-            $clamp!("a1"),
+            $clamp!("{a}"),
+            $clamp!("{a1}"),
             "strh {a}, [{po}], #2\n",
             "strh {a1}, [{po}], #2\n",
         )
@@ -527,7 +527,7 @@ macro_rules! requantize_loop {
             "tst {n}, #1",
             "beq 8f",
             requantize_channel!(),
-            $clamp!("a"),
+            $clamp!("{a}"),
             "strh {a}, [{po}], #2",
             "subs {n}, {n}, #1",
             "beq 3f",
@@ -820,6 +820,169 @@ fn quantize_values(x: &[f32], scale: f32, q: &mut [i16]) {
     unsafe { dsp_quantize_values(x.as_ptr(), q.as_mut_ptr(), n, scale) }
 }
 
+/// Two channels (accumulators in `$a`, `$b`) of [`linear_requantized_fused`]'s requantization:
+/// the multipliers and shifts from their arrays `4 · OUT` and `8 · OUT` bytes past the biases
+/// at `lr` (which moves on by two biases), then as [`requantize_high_words`]: the bias, the
+/// 64-bit product's high word shifted by `shift − 33`, the rounding term, the clamp `$clamp`.
+macro_rules! requantize_accumulators {
+    ($a:literal, $b:literal, $clamp:ident) => {
+        concat!(
+            "ldrd r0, r1, [lr, #{multipliers}]\n",
+            "ldr r2, [lr, #{shifts}]\n",
+            "ldr r3, [lr, #{shifts} + 4]\n",
+            "ldrd r4, r5, [lr], #8\n",
+            "add ",
+            $a,
+            ", ",
+            $a,
+            ", r4\n",
+            "add ",
+            $b,
+            ", ",
+            $b,
+            ", r5\n",
+            "smull r4, ",
+            $a,
+            ", ",
+            $a,
+            ", r0\n",
+            "smull r5, ",
+            $b,
+            ", ",
+            $b,
+            ", r1\n",
+            "sub r2, r2, #33\n",
+            "sub r3, r3, #33\n",
+            "asr ",
+            $a,
+            ", ",
+            $a,
+            ", r2\n",
+            "asr ",
+            $b,
+            ", ",
+            $b,
+            ", r3\n",
+            "add ",
+            $a,
+            ", ",
+            $a,
+            ", #1\n",
+            "add ",
+            $b,
+            ", ",
+            $b,
+            ", #1\n",
+            $clamp!($a),
+            $clamp!($b),
+        )
+    };
+}
+
+/// [`linear_requantized_fused`]'s loop over `groups` groups of four rows of 32 inputs
+/// (`$clamp`: the activation's clamp): per group the products as [`dot_rows_interleaved`]
+/// (its first step `SMUAD`, so that no accumulator is zeroed), then the four channels'
+/// requantization ([`requantize_accumulators`]) and one `STRD` of the four int16 outputs. The
+/// output pointer, the group count, the biases' pointer and `x` stay on the stack (16 bytes,
+/// taken and given back), as every other register holds the kernel's operands.
+macro_rules! fused_requantized_loop {
+    ($out:expr, $groups:expr, $bias:expr, $x:expr, $rows:expr, $outputs:expr, $clamp:ident) => {
+        core::arch::asm!(
+            "stmdb sp!, {{r0-r3}}",
+            "mov lr, r3",
+            "2:",
+            "ldrd r4, r5, [lr], #8",
+            "ldm r12!, {{r0-r3}}",
+            "smuad r8, r0, r4",
+            "smlad r8, r1, r5, r8",
+            "smuad r9, r2, r4",
+            "smlad r9, r3, r5, r9",
+            "ldm r12!, {{r0-r3}}",
+            "smuad r10, r0, r4",
+            "smlad r10, r1, r5, r10",
+            "smuad r11, r2, r4",
+            "smlad r11, r3, r5, r11",
+            ".rept 7",
+            "ldrd r4, r5, [lr], #8",
+            "ldm r12!, {{r0-r3}}",
+            "smlad r8, r0, r4, r8",
+            "smlad r8, r1, r5, r8",
+            "smlad r9, r2, r4, r9",
+            "smlad r9, r3, r5, r9",
+            "ldm r12!, {{r0-r3}}",
+            "smlad r10, r0, r4, r10",
+            "smlad r10, r1, r5, r10",
+            "smlad r11, r2, r4, r11",
+            "smlad r11, r3, r5, r11",
+            ".endr",
+            "ldr lr, [sp, #8]",
+            requantize_accumulators!("r8", "r9", $clamp),
+            requantize_accumulators!("r10", "r11", $clamp),
+            "str lr, [sp, #8]",
+            "pkhbt r8, r8, r9, lsl #16",
+            "pkhbt r10, r10, r11, lsl #16",
+            "ldr r0, [sp]",
+            "strd r8, r10, [r0], #8",
+            "str r0, [sp]",
+            "ldr lr, [sp, #12]",
+            "ldr r0, [sp, #4]",
+            "subs r0, r0, #1",
+            "str r0, [sp, #4]",
+            "bne 2b",
+            "add sp, sp, #16",
+            multipliers = const 4 * $outputs,
+            shifts = const 8 * $outputs,
+            inout("r0") $out => _,
+            inout("r1") $groups => _,
+            inout("r2") $bias => _,
+            inout("r3") $x => _,
+            out("r4") _,
+            out("r5") _,
+            out("r8") _,
+            out("r9") _,
+            out("r10") _,
+            out("r11") _,
+            inout("r12") $rows => _,
+            out("lr") _,
+        )
+    };
+}
+
+/// [`products_requantized`] in one pass for the network's requantized linears of the blob
+/// ([`model::widened`], every shift in 33..=62): 32 inputs, the keys', values' and queries'
+/// 32 outputs without ReLU or the feed-forward's 128 with it, `y` as long as the outputs and
+/// word-aligned, `x` word-aligned, the multipliers and shifts right after the biases (as in
+/// the blob). Returns `false` (nothing written) for anything else.
+fn linear_requantized_fused(l: &LinearI8<'_>, x: &[i16], y: &mut [i16], relu: bool) -> bool {
+    const INPUTS: usize = 32;
+    let outputs = y.len();
+    let (bias, multiplier, shift) = (l.bias.words(), l.multiplier.words(), l.shift.words());
+    let shape = l.inputs == INPUTS && x.len() == INPUTS && matches!((outputs, relu), (32, false) | (128, true));
+    let arrays = [bias.len(), multiplier.len(), shift.len()] == [outputs; 3]
+        && multiplier.as_ptr() == bias.as_ptr().wrapping_add(outputs)
+        && shift.as_ptr() == bias.as_ptr().wrapping_add(2 * outputs);
+    let aligned = [x.as_ptr() as usize, y.as_ptr() as usize, bias.as_ptr() as usize].iter().all(|p| p.is_multiple_of(4));
+    let Some(wide) = model::widened(l.weight).filter(|w| w.high_word_shifts && w.weights.len() == 2 * INPUTS * outputs) else { return false };
+    let Some(rows) = as_i16(wide.weights) else { return false };
+    if !(shape && arrays && aligned) {
+        return false;
+    }
+    let groups = outputs / 4;
+    // SAFETY: reads the `outputs · 32` widened weights (LDM, word-aligned: `as_i16` checked
+    // it) and `x` once per group (LDRD, word-aligned), the `outputs` biases, multipliers and
+    // shifts (three consecutive arrays of `outputs` words, checked above; LDRD and LDR at
+    // word-aligned addresses), and writes `outputs` halfwords of `y` (STRD, word-aligned);
+    // every shift lies in 33..=62 (build.rs checked the blob's).
+    unsafe {
+        if relu {
+            fused_requantized_loop!(y.as_mut_ptr(), groups, bias.as_ptr(), x.as_ptr(), rows.as_ptr(), 128, clamp_relu);
+        } else {
+            fused_requantized_loop!(y.as_mut_ptr(), groups, bias.as_ptr(), x.as_ptr(), rows.as_ptr(), 32, clamp_plain);
+        }
+    }
+    true
+}
+
 /// [`linear`] where `x` is the layer's input width, a positive multiple of 8, and the
 /// weights, biases, `x` and `y` are word-aligned (the blob's are): per output its bias, then
 /// eight inputs a turn, the weights and `x` loaded by `VLDM`s of eight and accumulated in
@@ -886,7 +1049,7 @@ impl IntKernels for DspDot {
         let n = x.len();
         if stride == n {
             if let Some(wide) = model::widened(rows) {
-                if dot_rows_widened_weights(wide, x, out) {
+                if dot_rows_widened_weights(wide.weights, x, out) {
                     return;
                 }
             }
@@ -939,6 +1102,12 @@ impl IntKernels for DspDot {
 
     fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
         quantize_values(x, scale, q);
+    }
+
+    fn linear_requantized(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool) {
+        if !linear_requantized_fused(l, x, y, relu) {
+            products_requantized::<Self>(l, x, acc, y, relu);
+        }
     }
 
     fn linear_f32(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
@@ -1171,6 +1340,29 @@ pub fn self_test() -> (u32, u32) {
             quantize_row(&values[..len], scale, &mut reference[..len]);
             cases += 1;
             mismatches += u32::from(fast[..len] != reference[..len]);
+        }
+    }
+    // The network's own linears, products and requantization fused (where they fit) against
+    // the reference's two steps, with and without ReLU, on int8 inputs (extremes included).
+    if let Ok(blob) = Blob::parse(model::BLOB) {
+        let mut cursor = blob.int8_cursor();
+        for (round, role) in INT8_LINEARS.iter().enumerate() {
+            let (outputs, inputs) = role.shape();
+            let Ok(l) = cursor.linear_i8(outputs, inputs) else { break };
+            let mut xs = Aligned4([0i16; MAX_LEN]);
+            for (i, v) in xs.0.iter_mut().enumerate() {
+                let r = next();
+                *v = if (round + i) % 7 == 0 { [-127, 127][(r % 2) as usize] } else { i16::from(r as i8).max(-127) };
+            }
+            let Some(x) = xs.0.get(..inputs) else { continue };
+            for relu in [false, true] {
+                let (mut fast, mut reference) = (Aligned4([7i16; MAX_LEN]), Aligned4([-7i16; MAX_LEN]));
+                let (Some(fast_y), Some(reference_y)) = (fast.0.get_mut(..outputs), reference.0.get_mut(..outputs)) else { continue };
+                DspDot::linear_requantized(&l, x, &mut Accumulators::new(), fast_y, relu);
+                products_requantized::<ReferenceKernels>(&l, x, &mut Accumulators::new(), reference_y, relu);
+                cases += 1;
+                mismatches += u32::from(fast_y != reference_y);
+            }
         }
     }
     let (f32_cases, f32_mismatches) = self_test_f32(&mut next);

@@ -310,6 +310,14 @@ pub trait IntKernels {
         quantize_row(x, scale, q);
     }
 
+    /// [`linear_i8_requantized`]: [`products_requantized`], which a target may fuse.
+    fn linear_requantized(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool)
+    where
+        Self: Sized,
+    {
+        products_requantized::<Self>(l, x, acc, y, relu);
+    }
+
     /// [`linear`]: the head's f32 linears.
     fn linear_f32(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
         linear(l, x, y);
@@ -435,6 +443,12 @@ fn products<'b, K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &'b mut Accumul
 /// int8 output (held in int16): the dot products plus the bias requantized per channel, then
 /// ReLU (clamped at 0) when `relu` is set.
 pub fn linear_i8_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool) {
+    K::linear_requantized(l, x, acc, y, relu);
+}
+
+/// [`linear_i8_requantized`] in its two steps on the kernels `K`: the products
+/// ([`IntKernels::dot_rows`]), then their requantization ([`IntKernels::requantize_channels`]).
+pub fn products_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool) {
     let acc = products::<K>(l, x, acc, y.len());
     K::requantize_channels(acc, l.bias, l.multiplier, l.shift, relu, y);
 }
