@@ -17,8 +17,9 @@
 use crate::model;
 use shared_model::learned::inference::blob::{Blob, F32s, I32s, LinearF32, LinearI8, INT8_LINEARS};
 use shared_model::learned::inference::kernels::{
-    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, linear, near_weight, near_weights, products_requantized,
-    quantize_row, requantize_channels, Accumulators, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
+    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, linear, near_weight, near_weights, products_dequantized,
+    products_requantized, quantize_row, requantize_channels, Accumulators, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR,
+    NEAR_ENTRIES,
 };
 use shared_model::learned::window::WINDOW;
 
@@ -879,6 +880,58 @@ macro_rules! requantize_accumulators {
     };
 }
 
+/// The products of one group of four interleaved rows (weights at r12, `x` at lr, both moving
+/// on) in r8-r11, as [`dot_rows_interleaved`]'s steps, `{steps}` of them: the first by
+/// `SMUAD`, so that no accumulator is zeroed.
+macro_rules! four_row_products {
+    () => {
+        concat!(
+            "ldrd r4, r5, [lr], #8\n",
+            "ldm r12!, {{r0-r3}}\n",
+            "smuad r8, r0, r4\n",
+            "smlad r8, r1, r5, r8\n",
+            "smuad r9, r2, r4\n",
+            "smlad r9, r3, r5, r9\n",
+            "ldm r12!, {{r0-r3}}\n",
+            "smuad r10, r0, r4\n",
+            "smlad r10, r1, r5, r10\n",
+            "smuad r11, r2, r4\n",
+            "smlad r11, r3, r5, r11\n",
+            ".rept {steps} - 1\n",
+            "ldrd r4, r5, [lr], #8\n",
+            "ldm r12!, {{r0-r3}}\n",
+            "smlad r8, r0, r4, r8\n",
+            "smlad r8, r1, r5, r8\n",
+            "smlad r9, r2, r4, r9\n",
+            "smlad r9, r3, r5, r9\n",
+            "ldm r12!, {{r0-r3}}\n",
+            "smlad r10, r0, r4, r10\n",
+            "smlad r10, r1, r5, r10\n",
+            "smlad r11, r2, r4, r11\n",
+            "smlad r11, r3, r5, r11\n",
+            ".endr\n",
+        )
+    };
+}
+
+/// The end of one group in the fused loops: the output pointer (at `[sp]`) moved on past
+/// the group's outputs stored by `$store` (which takes it in r0), `x`'s start (`[sp, #12]`)
+/// back in lr, and the group count (`[sp, #4]`) down by one, looping back to `2:`.
+macro_rules! next_group {
+    ($store:literal) => {
+        concat!(
+            "ldr r0, [sp]\n",
+            $store,
+            "\nstr r0, [sp]\n",
+            "ldr lr, [sp, #12]\n",
+            "ldr r0, [sp, #4]\n",
+            "subs r0, r0, #1\n",
+            "str r0, [sp, #4]\n",
+            "bne 2b\n",
+        )
+    };
+}
+
 /// [`linear_requantized_fused`]'s loop over `groups` groups of four rows of 32 inputs
 /// (`$clamp`: the activation's clamp): per group the products as [`dot_rows_interleaved`]
 /// (its first step `SMUAD`, so that no accumulator is zeroed), then the four channels'
@@ -891,45 +944,16 @@ macro_rules! fused_requantized_loop {
             "stmdb sp!, {{r0-r3}}",
             "mov lr, r3",
             "2:",
-            "ldrd r4, r5, [lr], #8",
-            "ldm r12!, {{r0-r3}}",
-            "smuad r8, r0, r4",
-            "smlad r8, r1, r5, r8",
-            "smuad r9, r2, r4",
-            "smlad r9, r3, r5, r9",
-            "ldm r12!, {{r0-r3}}",
-            "smuad r10, r0, r4",
-            "smlad r10, r1, r5, r10",
-            "smuad r11, r2, r4",
-            "smlad r11, r3, r5, r11",
-            ".rept 7",
-            "ldrd r4, r5, [lr], #8",
-            "ldm r12!, {{r0-r3}}",
-            "smlad r8, r0, r4, r8",
-            "smlad r8, r1, r5, r8",
-            "smlad r9, r2, r4, r9",
-            "smlad r9, r3, r5, r9",
-            "ldm r12!, {{r0-r3}}",
-            "smlad r10, r0, r4, r10",
-            "smlad r10, r1, r5, r10",
-            "smlad r11, r2, r4, r11",
-            "smlad r11, r3, r5, r11",
-            ".endr",
+            four_row_products!(),
             "ldr lr, [sp, #8]",
             requantize_accumulators!("r8", "r9", $clamp),
             requantize_accumulators!("r10", "r11", $clamp),
             "str lr, [sp, #8]",
             "pkhbt r8, r8, r9, lsl #16",
             "pkhbt r10, r10, r11, lsl #16",
-            "ldr r0, [sp]",
-            "strd r8, r10, [r0], #8",
-            "str r0, [sp]",
-            "ldr lr, [sp, #12]",
-            "ldr r0, [sp, #4]",
-            "subs r0, r0, #1",
-            "str r0, [sp, #4]",
-            "bne 2b",
+            next_group!("strd r8, r10, [r0], #8"),
             "add sp, sp, #16",
+            steps = const 8,
             multipliers = const 4 * $outputs,
             shifts = const 8 * $outputs,
             inout("r0") $out => _,
@@ -979,6 +1003,76 @@ fn linear_requantized_fused(l: &LinearI8<'_>, x: &[i16], y: &mut [i16], relu: bo
         } else {
             fused_requantized_loop!(y.as_mut_ptr(), groups, bias.as_ptr(), x.as_ptr(), rows.as_ptr(), 32, clamp_plain);
         }
+    }
+    true
+}
+
+/// [`linear_i8_dequantized`] in one pass for the network's dequantized linears of the blob
+/// ([`model::widened`]): 32 or 128 inputs (`S`), 32 outputs, `y` as long and word-aligned, `x`
+/// word-aligned, the dequantization factors `12 · 32` bytes past the biases (as in the blob).
+/// Per group of four rows the products ([`four_row_products`]), the biases added, the sums
+/// converted (`VCVT.F32.S32`, round to nearest as Rust's `as f32`), multiplied by the factors
+/// (`VMUL.F32`) and stored by one `VSTM`. Returns `false` (nothing written) for anything else.
+fn linear_dequantized_fused<const S: usize>(l: &LinearI8<'_>, x: &[i16], y: &mut [f32]) -> bool {
+    const OUTPUTS: usize = 32;
+    let (bias, dequant) = (l.bias.words(), l.dequant.words());
+    let shape = l.inputs == S && x.len() == S && y.len() == OUTPUTS && bias.len() == OUTPUTS && dequant.len() == OUTPUTS;
+    let aligned = [x.as_ptr() as usize, y.as_ptr() as usize, bias.as_ptr() as usize].iter().all(|p| p.is_multiple_of(4));
+    let Some(wide) = model::widened(l.weight).filter(|w| w.weights.len() == 2 * S * OUTPUTS) else { return false };
+    let Some(rows) = as_i16(wide.weights) else { return false };
+    if !(shape && aligned && dequant.as_ptr() == bias.as_ptr().wrapping_add(3 * OUTPUTS)) {
+        return false;
+    }
+    // SAFETY: reads the `32 · S` widened weights (LDM, word-aligned: `as_i16` checked it) and
+    // `x` once per group (LDRD, word-aligned), the 32 biases and the 32 factors (`12 · 32`
+    // bytes past them, checked above; LDRD and VLDM at word-aligned addresses), and writes
+    // the 32 values of `y` (VSTM, word-aligned); s0-s7 are declared clobbered. The output
+    // pointer, the group count, the biases' pointer and `x` stay on the stack (16 bytes,
+    // taken and given back).
+    unsafe {
+        core::arch::asm!(
+            "stmdb sp!, {{r0-r3}}",
+            "mov lr, r3",
+            "2:",
+            four_row_products!(),
+            "ldr lr, [sp, #8]",
+            "ldrd r4, r5, [lr], #8",
+            "add r8, r8, r4",
+            "add r9, r9, r5",
+            "ldrd r4, r5, [lr], #8",
+            "add r10, r10, r4",
+            "add r11, r11, r5",
+            "str lr, [sp, #8]",
+            "vmov s0, s1, r8, r9",
+            "vmov s2, s3, r10, r11",
+            "vcvt.f32.s32 s0, s0",
+            "vcvt.f32.s32 s1, s1",
+            "vcvt.f32.s32 s2, s2",
+            "vcvt.f32.s32 s3, s3",
+            "add r0, lr, #{factors} - 16",
+            "vldmia r0, {{s4-s7}}",
+            "vmul.f32 s0, s0, s4",
+            "vmul.f32 s1, s1, s5",
+            "vmul.f32 s2, s2, s6",
+            "vmul.f32 s3, s3, s7",
+            next_group!("vstmia r0!, {{s0-s3}}"),
+            "add sp, sp, #16",
+            steps = const S / 4,
+            factors = const 12 * OUTPUTS,
+            inout("r0") y.as_mut_ptr() => _,
+            inout("r1") OUTPUTS / 4 => _,
+            inout("r2") bias.as_ptr() => _,
+            inout("r3") x.as_ptr() => _,
+            out("r4") _,
+            out("r5") _,
+            out("r8") _,
+            out("r9") _,
+            out("r10") _,
+            out("r11") _,
+            inout("r12") rows.as_ptr() => _,
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+        );
     }
     true
 }
@@ -1107,6 +1201,17 @@ impl IntKernels for DspDot {
     fn linear_requantized(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [i16], relu: bool) {
         if !linear_requantized_fused(l, x, y, relu) {
             products_requantized::<Self>(l, x, acc, y, relu);
+        }
+    }
+
+    fn linear_dequantized(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [f32]) {
+        let fused = match x.len() {
+            32 => linear_dequantized_fused::<32>(l, x, y),
+            128 => linear_dequantized_fused::<128>(l, x, y),
+            _ => false,
+        };
+        if !fused {
+            products_dequantized::<Self>(l, x, acc, y);
         }
     }
 
@@ -1253,46 +1358,9 @@ pub fn self_test() -> (u32, u32) {
             }
         }
     }
-    // The attention's weights: products spread from equal to far past the tables (factors
-    // from 10⁻⁵ to 1), the row's maximum or any other, every length up to past the window.
-    let mut products = [0i32; WINDOW + 8];
-    // One table for every case below (16 KiB of stack).
-    let mut table = ExpTable::ZERO;
-    for round in 0..12 {
-        let spread = [1u32 << 4, 1 << 10, 1 << 14, 1 << 18, 1 << 21, u32::MAX][round % 6];
-        for p in products.iter_mut() {
-            *p = ((next() % spread) as i32).wrapping_sub((spread / 2) as i32);
-        }
-        let factor = [1e-5f32, 3e-4, 0.01, 1.0][round % 4];
-        table.fill::<ReferenceKernels>(factor);
-        let max = if round % 3 == 0 { next() as i32 } else { products.iter().copied().max().unwrap_or(0) };
-        for len in 0..WINDOW + 8 {
-            let (mut fast, mut reference) = ([7i16; WINDOW + 8], [7i16; WINDOW + 8]);
-            let sum = DspDot::attention_weights(&products[..len], max, &table, &mut fast);
-            let sum_reference = attention_weights(&products[..len], max, &table, &mut reference);
-            cases += 1;
-            mismatches += u32::from(fast != reference || sum != sum_reference);
-        }
-    }
-    // The near table's fill against the fine and coarse products, entry by entry.
-    for factor in [1e-5f32, 3e-4, 0.01, 1.0, f32::NAN] {
-        table.fill::<DspDot>(factor);
-        let factors = NearFactors::new(factor);
-        let (near, _) = table.tables();
-        let expected = factors.coarse.iter().flat_map(|c| factors.fine.iter().map(move |f| near_weight(*f, *c) as u16));
-        cases += 1;
-        mismatches += u32::from(!near.iter().copied().eq(expected.chain([0, 0])));
-    }
-    // Distances at the tables' edges: 8191 and 8192, the last far entry and past it, 2³¹.
-    let edges = [0, -8191, -8192, -8193, -(63 * 8192), -(64 * 8192) + 1, -(64 * 8192), i32::MIN, 1, -100];
-    for factor in [1e-5f32, 2e-5] {
-        table.fill::<ReferenceKernels>(factor);
-        let (mut fast, mut reference) = ([7i16; 10], [7i16; 10]);
-        let sum = DspDot::attention_weights(&edges, 0, &table, &mut fast);
-        let sum_reference = attention_weights(&edges, 0, &table, &mut reference);
-        cases += 1;
-        mismatches += u32::from(fast != reference || sum != sum_reference);
-    }
+    let (weights_cases, weights_mismatches) = self_test_weights(&mut next);
+    cases += weights_cases;
+    mismatches += weights_mismatches;
     // The quantization: any f32 bits (NaN, infinities, subnormals among them) and values
     // around the rounding and clamping edges, at scales from 10⁻³⁸ to 10³⁸ and their
     // negatives, every length up to 40.
@@ -1342,29 +1410,9 @@ pub fn self_test() -> (u32, u32) {
             mismatches += u32::from(fast[..len] != reference[..len]);
         }
     }
-    // The network's own linears, products and requantization fused (where they fit) against
-    // the reference's two steps, with and without ReLU, on int8 inputs (extremes included).
-    if let Ok(blob) = Blob::parse(model::BLOB) {
-        let mut cursor = blob.int8_cursor();
-        for (round, role) in INT8_LINEARS.iter().enumerate() {
-            let (outputs, inputs) = role.shape();
-            let Ok(l) = cursor.linear_i8(outputs, inputs) else { break };
-            let mut xs = Aligned4([0i16; MAX_LEN]);
-            for (i, v) in xs.0.iter_mut().enumerate() {
-                let r = next();
-                *v = if (round + i) % 7 == 0 { [-127, 127][(r % 2) as usize] } else { i16::from(r as i8).max(-127) };
-            }
-            let Some(x) = xs.0.get(..inputs) else { continue };
-            for relu in [false, true] {
-                let (mut fast, mut reference) = (Aligned4([7i16; MAX_LEN]), Aligned4([-7i16; MAX_LEN]));
-                let (Some(fast_y), Some(reference_y)) = (fast.0.get_mut(..outputs), reference.0.get_mut(..outputs)) else { continue };
-                DspDot::linear_requantized(&l, x, &mut Accumulators::new(), fast_y, relu);
-                products_requantized::<ReferenceKernels>(&l, x, &mut Accumulators::new(), reference_y, relu);
-                cases += 1;
-                mismatches += u32::from(fast_y != reference_y);
-            }
-        }
-    }
+    let (fused_cases, fused_mismatches) = self_test_fused(&mut next);
+    cases += fused_cases;
+    mismatches += fused_mismatches;
     let (f32_cases, f32_mismatches) = self_test_f32(&mut next);
     cases += f32_cases;
     mismatches += f32_mismatches;
@@ -1385,7 +1433,93 @@ pub fn self_test() -> (u32, u32) {
     (cases, mismatches)
 }
 
-/// [`self_test`]'s f32 kernels (in a frame of their own, beside the softmax table's): the
+/// [`self_test`]'s attention weights and their table (16 KiB, in a frame of their own that
+/// is gone before the other cases run), on pseudo-random values from `next`. Returns the
+/// cases compared and the mismatches.
+#[inline(never)]
+fn self_test_weights(next: &mut impl FnMut() -> u32) -> (u32, u32) {
+    let (mut cases, mut mismatches) = (0, 0);
+    // The attention's weights: products spread from equal to far past the tables (factors
+    // from 10⁻⁵ to 1), the row's maximum or any other, every length up to past the window.
+    let mut products = [0i32; WINDOW + 8];
+    let mut table = ExpTable::ZERO;
+    for round in 0..12 {
+        let spread = [1u32 << 4, 1 << 10, 1 << 14, 1 << 18, 1 << 21, u32::MAX][round % 6];
+        for p in products.iter_mut() {
+            *p = ((next() % spread) as i32).wrapping_sub((spread / 2) as i32);
+        }
+        let factor = [1e-5f32, 3e-4, 0.01, 1.0][round % 4];
+        table.fill::<ReferenceKernels>(factor);
+        let max = if round % 3 == 0 { next() as i32 } else { products.iter().copied().max().unwrap_or(0) };
+        for len in 0..WINDOW + 8 {
+            let (mut fast, mut reference) = ([7i16; WINDOW + 8], [7i16; WINDOW + 8]);
+            let sum = DspDot::attention_weights(&products[..len], max, &table, &mut fast);
+            let sum_reference = attention_weights(&products[..len], max, &table, &mut reference);
+            cases += 1;
+            mismatches += u32::from(fast != reference || sum != sum_reference);
+        }
+    }
+    // The near table's fill against the fine and coarse products, entry by entry.
+    for factor in [1e-5f32, 3e-4, 0.01, 1.0, f32::NAN] {
+        table.fill::<DspDot>(factor);
+        let factors = NearFactors::new(factor);
+        let (near, _) = table.tables();
+        let expected = factors.coarse.iter().flat_map(|c| factors.fine.iter().map(move |f| near_weight(*f, *c) as u16));
+        cases += 1;
+        mismatches += u32::from(!near.iter().copied().eq(expected.chain([0, 0])));
+    }
+    // Distances at the tables' edges: 8191 and 8192, the last far entry and past it, 2³¹.
+    let edges = [0, -8191, -8192, -8193, -(63 * 8192), -(64 * 8192) + 1, -(64 * 8192), i32::MIN, 1, -100];
+    for factor in [1e-5f32, 2e-5] {
+        table.fill::<ReferenceKernels>(factor);
+        let (mut fast, mut reference) = ([7i16; 10], [7i16; 10]);
+        let sum = DspDot::attention_weights(&edges, 0, &table, &mut fast);
+        let sum_reference = attention_weights(&edges, 0, &table, &mut reference);
+        cases += 1;
+        mismatches += u32::from(fast != reference || sum != sum_reference);
+    }
+    (cases, mismatches)
+}
+
+/// [`self_test`]'s fused linears (in a frame of their own), on
+/// pseudo-random values from `next`. Returns the cases compared and the mismatches.
+#[inline(never)]
+fn self_test_fused(next: &mut impl FnMut() -> u32) -> (u32, u32) {
+    let (mut cases, mut mismatches) = (0, 0);
+    // The network's own linears, products and requantization (with and without ReLU) or
+    // dequantization fused (where they fit) against the reference's two steps, on int8 inputs
+    // (extremes included).
+    if let Ok(blob) = Blob::parse(model::BLOB) {
+        let mut cursor = blob.int8_cursor();
+        for (round, role) in INT8_LINEARS.iter().enumerate() {
+            let (outputs, inputs) = role.shape();
+            let Ok(l) = cursor.linear_i8(outputs, inputs) else { break };
+            let mut xs = Aligned4([0i16; MAX_LEN]);
+            for (i, v) in xs.0.iter_mut().enumerate() {
+                let r = next();
+                *v = if (round + i) % 7 == 0 { [-127, 127][(r % 2) as usize] } else { i16::from(r as i8).max(-127) };
+            }
+            let Some(x) = xs.0.get(..inputs) else { continue };
+            for relu in [false, true] {
+                let (mut fast, mut reference) = (Aligned4([7i16; MAX_LEN]), Aligned4([-7i16; MAX_LEN]));
+                let (Some(fast_y), Some(reference_y)) = (fast.0.get_mut(..outputs), reference.0.get_mut(..outputs)) else { continue };
+                DspDot::linear_requantized(&l, x, &mut Accumulators::new(), fast_y, relu);
+                products_requantized::<ReferenceKernels>(&l, x, &mut Accumulators::new(), reference_y, relu);
+                cases += 1;
+                mismatches += u32::from(fast_y != reference_y);
+            }
+            let (mut fast, mut reference) = (Aligned4([7f32; MAX_LEN]), Aligned4([-7f32; MAX_LEN]));
+            let (Some(fast_y), Some(reference_y)) = (fast.0.get_mut(..outputs), reference.0.get_mut(..outputs)) else { continue };
+            DspDot::linear_dequantized(&l, x, &mut Accumulators::new(), fast_y);
+            products_dequantized::<ReferenceKernels>(&l, x, &mut Accumulators::new(), reference_y);
+            cases += 1;
+            mismatches += u32::from(fast_y.iter().zip(reference_y.iter()).any(|(a, b)| a.to_bits() != b.to_bits()));
+        }
+    }
+    (cases, mismatches)
+}
+
+/// [`self_test`]'s f32 kernels (in a frame of their own): the
 /// square root on any f32 bits and the edges, the f32 linears on pseudo-random values from
 /// `next`. Returns the cases compared and the mismatches.
 #[inline(never)]

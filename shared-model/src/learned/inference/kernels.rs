@@ -318,6 +318,14 @@ pub trait IntKernels {
         products_requantized::<Self>(l, x, acc, y, relu);
     }
 
+    /// [`linear_i8_dequantized`]: [`products_dequantized`], which a target may fuse.
+    fn linear_dequantized(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [f32])
+    where
+        Self: Sized,
+    {
+        products_dequantized::<Self>(l, x, acc, y);
+    }
+
     /// [`linear`]: the head's f32 linears.
     fn linear_f32(l: &LinearF32<'_>, x: &[f32], y: &mut [f32]) {
         linear(l, x, y);
@@ -457,6 +465,12 @@ pub fn products_requantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mu
 /// output: the dot products plus the bias (wrapping) times the per-channel dequantization
 /// factor.
 pub fn linear_i8_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [f32]) {
+    K::linear_dequantized(l, x, acc, y);
+}
+
+/// [`linear_i8_dequantized`] in its two steps on the kernels `K`: the products
+/// ([`IntKernels::dot_rows`]), then each plus its bias converted and scaled.
+pub fn products_dequantized<K: IntKernels>(l: &LinearI8<'_>, x: &[i16], acc: &mut Accumulators, y: &mut [f32]) {
     let acc = products::<K>(l, x, acc, y.len());
     for (((out, a), b), d) in y.iter_mut().zip(acc).zip(l.bias.iter()).zip(l.dequant.iter()) {
         *out = a.wrapping_add(b) as f32 * d;
