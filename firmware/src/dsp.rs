@@ -17,10 +17,11 @@
 use crate::model;
 use shared_model::learned::inference::blob::{Blob, F32s, I32s, LinearF32, LinearI8, INT8_LINEARS};
 use shared_model::learned::inference::kernels::{
-    attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, dot_wide_reference, linear, near_weight, near_weights, products_dequantized,
-    products_requantized, quantize_row, requantize_channels, Accumulators, ExpTable, IntKernels, NearFactors, ReferenceKernels, EXP_COARSE, EXP_FINE, EXP_NEAR,
-    NEAR_ENTRIES,
+    attention_values_reference, attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, linear, near_weight, near_weights,
+    products_dequantized, products_requantized, quantize_row, requantize_channels, Accumulators, ExpTable, IntKernels, NearFactors, ReferenceKernels,
+    EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
 };
+use shared_model::learned::inference::HEAD_DIM;
 use shared_model::learned::window::WINDOW;
 
 /// The DSP kernel.
@@ -203,28 +204,6 @@ fn dot_rows_packed(rows: &[u8], stride: usize, x: &[i16], packed: &[(u32, u32)],
     }
 }
 
-/// One group of [`dot4_strided`]'s loop: the next four int16 of `x` (two halfword pairs) and
-/// of each of four rows `b` bytes apart, multiply-accumulated two at a time (`SMLAD`).
-macro_rules! four_row_group {
-    () => {
-        concat!(
-            "ldrd {x0}, {x1}, [{px}], #8\n",
-            "ldrd {w0}, {w1}, [{pr}, #{b}]\n",
-            "smlad {ab}, {w0}, {x0}, {ab}\n",
-            "smlad {ab}, {w1}, {x1}, {ab}\n",
-            "ldrd {w0}, {w1}, [{pr}, #{c}]\n",
-            "smlad {ac}, {w0}, {x0}, {ac}\n",
-            "smlad {ac}, {w1}, {x1}, {ac}\n",
-            "ldrd {w0}, {w1}, [{pr}, #{d}]\n",
-            "smlad {ad}, {w0}, {x0}, {ad}\n",
-            "smlad {ad}, {w1}, {x1}, {ad}\n",
-            "ldrd {w0}, {w1}, [{pr}], #8\n",
-            "smlad {aa}, {w0}, {x0}, {aa}\n",
-            "smlad {aa}, {w1}, {x1}, {aa}",
-        )
-    };
-}
-
 /// `wide` as int16 (little-endian, as this target is); `None` unless word-aligned.
 fn as_i16(wide: &[u8]) -> Option<&[i16]> {
     if !(wide.as_ptr() as usize).is_multiple_of(4) {
@@ -326,23 +305,6 @@ fn dot_rows_interleaved<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]
     true
 }
 
-/// `out[r] = Σ row_r · x` over int16 rows `S` values apart (`rows` and `x` word-aligned, `x`
-/// at most `S` long): four rows at a time in [`dot4_strided`], the last `count % 4` in the
-/// reference kernel; 0 for rows not whole in `rows`.
-fn dot_rows_strided<const S: usize>(rows: &[i16], x: &[i16], out: &mut [i32]) {
-    let count = whole_rows(rows.len(), S, x.len()).min(out.len());
-    let (done, rest) = out.split_at_mut(count);
-    zero(rest);
-    let mut quads = done.chunks_exact_mut(4);
-    for (q, chunk) in quads.by_ref().enumerate() {
-        chunk.copy_from_slice(&dot4_strided::<S>(rows.get(4 * q * S..).unwrap_or(&[]), x));
-    }
-    let rest = quads.into_remainder();
-    if !rest.is_empty() {
-        dot_rows_wide_reference(rows.get(count / 4 * 4 * S..).unwrap_or(&[]), S, x, rest);
-    }
-}
-
 /// One key of [`dot_keys_max`]'s loop: its eight int16 (one `LDM` into r2-r5) times the
 /// query's pairs, summed into r2, stored, and the maximum updated.
 macro_rules! one_key {
@@ -394,55 +356,6 @@ fn dot_keys_max(keys: &[i16], x: [u32; 4], acc: &mut [i32]) -> i32 {
         );
     }
     max
-}
-
-/// Four int16 rows `S` values apart (`rows` word-aligned, holding `3·S + x.len()` values)
-/// times `x` (word-aligned): groups of two halfword pairs of `x` and of each row, two groups a
-/// turn (an odd count starts with one), the last `x.len() % 4` values in scalar code; zeros
-/// where `rows` is shorter or unaligned. `S` even, at most 170 (the row offsets fit LDRD's
-/// immediate).
-fn dot4_strided<const S: usize>(rows: &[i16], x: &[i16]) -> [i32; 4] {
-    const { assert!(S.is_multiple_of(2) && 6 * S <= 1020) };
-    let mut acc = [0i32; 4];
-    let (n, groups) = (x.len(), x.len() / 4);
-    let aligned = |p: usize| p.is_multiple_of(4);
-    if rows.len() < 3 * S + n || !aligned(rows.as_ptr() as usize) || !aligned(x.as_ptr() as usize) {
-        return acc;
-    }
-    if groups > 0 {
-        let [aa, ab, ac, ad] = &mut acc;
-        // SAFETY: reads the first `4 · groups ≤ n` int16 of `x` and of each of the four rows
-        // (row k at byte 2·S·k), inside both slices (checked above), with LDRD at word-aligned
-        // addresses (the starts are word-aligned, the offsets and steps multiples of 4);
-        // writes registers only.
-        unsafe {
-            core::arch::asm!(
-                odd_then_pairs!(four_row_group!()),
-                px = inout(reg) x.as_ptr() => _,
-                pr = inout(reg) rows.as_ptr() => _,
-                n = inout(reg) groups => _,
-                b = const 2 * S,
-                c = const 4 * S,
-                d = const 6 * S,
-                x0 = out(reg) _,
-                x1 = out(reg) _,
-                w0 = out(reg) _,
-                w1 = out(reg) _,
-                aa = inout(reg) *aa,
-                ab = inout(reg) *ab,
-                ac = inout(reg) *ac,
-                ad = inout(reg) *ad,
-                options(readonly, nostack),
-            );
-        }
-    }
-    if 4 * groups < n {
-        let x_tail = x.get(4 * groups..).unwrap_or(&[]);
-        for (k, a) in acc.iter_mut().enumerate() {
-            *a = a.wrapping_add(dot_wide_reference(rows.get(k * S + 4 * groups..k * S + n).unwrap_or(&[]), x_tail));
-        }
-    }
-    acc
 }
 
 /// The halfword pairs of a word-aligned int16 slice's first eight values.
@@ -1159,16 +1072,21 @@ impl IntKernels for DspDot {
     }
 
     fn dot_rows_wide(rows: &[i16], stride: usize, x: &[i16], out: &mut [i32]) {
-        let n = x.len();
-        if n == 8 && stride == 8 {
+        if x.len() == 8 && stride == 8 {
             Self::dot_rows_wide_max(rows, stride, x, out);
-            return;
-        }
-        if stride != WINDOW || n > WINDOW || !(x.as_ptr() as usize).is_multiple_of(4) || !(rows.as_ptr() as usize).is_multiple_of(4) {
+        } else {
             dot_rows_wide_reference(rows, stride, x, out);
-            return;
         }
-        dot_rows_strided::<WINDOW>(rows, x, out);
+    }
+
+    /// A full window's head ([`value_index`]'s layout is the linears' interleaved one, eight
+    /// rows of `WINDOW`): [`dot_rows_interleaved`]; the reference otherwise.
+    fn attention_values(values: &[i16], weights: &[i16], sums: &mut [i32]) {
+        let aligned = (values.as_ptr() as usize).is_multiple_of(4) && (weights.as_ptr() as usize).is_multiple_of(4);
+        let full = values.len() == HEAD_DIM * WINDOW && sums.len() == HEAD_DIM && aligned;
+        if !(full && dot_rows_interleaved::<WINDOW>(values, weights, sums)) {
+            attention_values_reference(values, weights, sums);
+        }
     }
 
     fn requantize_channels(acc: &[i32], bias: I32s<'_>, multiplier: I32s<'_>, shift: I32s<'_>, relu: bool, out: &mut [i16]) {
@@ -1301,8 +1219,8 @@ pub fn self_test() -> (u32, u32) {
             }
         }
     }
-    // The attention's int16 rows: keys (stride 8) and values (stride WINDOW), every length
-    // up to past the window, word-aligned and not, more rows than the values hold.
+    // The attention's int16 rows: keys (stride 8) and other strides, every length up to past
+    // the window, word-aligned and not, more rows than the values hold.
     let mut wide = Aligned4([0i16; 4 * WINDOW + 8]);
     let mut xw = Aligned4([0i16; WINDOW + 8]);
     for round in 0..3 {
@@ -1312,7 +1230,7 @@ pub fn self_test() -> (u32, u32) {
         }
         for start in 0..3 {
             for len in 0..WINDOW + 4 {
-                for (stride, rows) in [(8, 5), (WINDOW, 6), (len, 3)] {
+                for (stride, rows) in [(8, 5), (len, 3)] {
                     let (Some(r), Some(xs)) = (wide.0.get(start..), xw.0.get(start..start + len)) else { continue };
                     let (mut fast, mut reference, mut with_max) = ([0i32; 6], [0i32; 6], [0i32; 6]);
                     let (fast, reference, with_max) = (&mut fast[..rows], &mut reference[..rows], &mut with_max[..rows]);
@@ -1323,6 +1241,25 @@ pub fn self_test() -> (u32, u32) {
                     mismatches += u32::from(fast != reference || with_max != reference || max != reference.iter().copied().max().unwrap_or(i32::MIN));
                 }
             }
+        }
+    }
+    // A head's weighted sums: its values in their interleaved layout against weights of any
+    // int16 (extremes in the first round), full windows and shorter ones, word-aligned and
+    // not (the reference takes those).
+    let mut head_values = Aligned4([0i16; HEAD_DIM * WINDOW + 2]);
+    for round in 0..6 {
+        for v in head_values.0.iter_mut().chain(xw.0.iter_mut()) {
+            let s = next();
+            *v = if round == 0 { [-32768, 32767, -32767][(s % 3) as usize] } else { s as i16 };
+        }
+        let start = 2 * (round % 2);
+        let (Some(values), Some(weights)) = (head_values.0.get(start / 2..start / 2 + HEAD_DIM * WINDOW), xw.0.get(start..)) else { continue };
+        for len in [WINDOW, WINDOW - 1, 64, 0] {
+            let (mut fast, mut reference) = ([7i32; HEAD_DIM], [-7i32; HEAD_DIM]);
+            DspDot::attention_values(values, weights.get(..len).unwrap_or(&[]), &mut fast);
+            attention_values_reference(values, weights.get(..len).unwrap_or(&[]), &mut reference);
+            cases += 1;
+            mismatches += u32::from(fast != reference);
         }
     }
     // The requantization: any accumulators, biases (i32::MAX every fifth round, so that the

@@ -10,7 +10,9 @@
 //! (`firmware/src/dsp.rs`) under the same contract.
 
 use shared_model::learned::inference::blob::I32s;
-use shared_model::learned::inference::kernels::{attention_weights, dot_rows_reference, dot_rows_wide_reference, requantize_channels, ExpTable, IntKernels};
+use shared_model::learned::inference::kernels::{
+    attention_values_reference, attention_weights, dot_rows_reference, dot_rows_wide_reference, requantize_channels, ExpTable, IntKernels,
+};
 
 /// The fastest kernels this host runs that equal the reference (see the module's contract).
 #[derive(Clone, Copy, Debug, Default)]
@@ -45,6 +47,16 @@ impl IntKernels for HostKernels {
         dot_rows_wide_reference(rows, stride, x, out);
     }
 
+    fn attention_values(values: &[i16], weights: &[i16], sums: &mut [i32]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { avx2::attention_values(values, weights, sums) };
+            return;
+        }
+        attention_values_reference(values, weights, sums);
+    }
+
     fn attention_weights(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> u32 {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
@@ -68,7 +80,8 @@ impl IntKernels for HostKernels {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use shared_model::learned::inference::blob::I32s;
-    use shared_model::learned::inference::kernels::{ExpTable, EXP_FAR, EXP_NEAR};
+    use shared_model::learned::inference::kernels::{value_index, ExpTable, EXP_FAR, EXP_NEAR};
+    use shared_model::learned::window::WINDOW;
     use std::arch::x86_64::*;
 
     /// How many of `outputs` rows of `n` values at `stride` lie whole in `len` values
@@ -243,6 +256,41 @@ mod avx2 {
         super::requantize_channels(&acc[done..], bias.skip(done), multiplier.skip(done), shift.skip(done), relu, &mut out[done..]);
     }
 
+    /// [`super::attention_values_reference`] on AVX2: per group of four dims, one 16-value load
+    /// of four dims' four tokens against the four weights (`VPMADDWD`, pairs of products
+    /// wrapping as the reference's sums do), the two halves of each dim added at the end, the
+    /// tokens past the last whole four in scalar code; the reference where the sums are not
+    /// whole groups of four or the values do not hold them.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn attention_values(values: &[i16], weights: &[i16], sums: &mut [i32]) {
+        let weights = weights.get(..WINDOW).unwrap_or(weights);
+        if !sums.len().is_multiple_of(4) || values.len() < sums.len() * WINDOW {
+            super::attention_values_reference(values, weights, sums);
+            return;
+        }
+        let whole = weights.len() / 4 * 4;
+        for (g, four) in sums.chunks_exact_mut(4).enumerate() {
+            let mut acc = _mm256_setzero_si256();
+            for (q, w) in weights.chunks_exact(4).enumerate() {
+                let start = g * 4 * WINDOW + 16 * q;
+                let block = &values[start..start + 16];
+                let w = u64::from(w[0] as u16) | u64::from(w[1] as u16) << 16 | u64::from(w[2] as u16) << 32 | u64::from(w[3] as u16) << 48;
+                // SAFETY: loads the 16 values of `block`.
+                let v = unsafe { _mm256_loadu_si256(block.as_ptr().cast()) };
+                acc = _mm256_add_epi32(acc, _mm256_madd_epi16(v, _mm256_set1_epi64x(w as i64)));
+            }
+            let mut lanes = [0i32; 8];
+            // SAFETY: stores into an array of 32 bytes.
+            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), acc) };
+            for (d, s) in four.iter_mut().enumerate() {
+                let dim = 4 * g + d;
+                let tail =
+                    weights.iter().enumerate().skip(whole).fold(0i32, |a, (t, w)| a.wrapping_add(i32::from(*w) * i32::from(values[value_index(dim, t)])));
+                *s = lanes[2 * d].wrapping_add(lanes[2 * d + 1]).wrapping_add(tail);
+            }
+        }
+    }
+
     /// [`shared_model::learned::inference::kernels::q15_product`] in each lane.
     #[target_feature(enable = "avx2")]
     #[inline]
@@ -302,6 +350,7 @@ mod avx2 {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    use shared_model::learned::window::WINDOW;
 
     fn equal_to_reference(rows: &[u8], stride: usize, x: &[i16], count: usize) -> Result<(), TestCaseError> {
         let (mut fast, mut reference) = (vec![7i32; count], vec![-7i32; count]);
@@ -377,6 +426,44 @@ mod tests {
             let factor = 10f32.powf(factor_exponent);
             weights_equal_to_reference(&products, max, factor, out_len)?;
             weights_equal_to_reference(&products, max, factor, products.len())?;
+        }
+    }
+
+    proptest! {
+        /// A head's weighted sums over values in their interleaved layout, any values and
+        /// weights (extremes as likely as any), any number of weights (past the window too)
+        /// and of sums, values shorter than the sums need.
+        #[test]
+        fn attention_values_equal_the_reference_on_any_input(
+            values in proptest::collection::vec(prop_oneof![1 => Just(i16::MIN), 1 => Just(i16::MAX), 6 => any::<i16>()], 0..900),
+            weights in proptest::collection::vec(prop_oneof![1 => Just(i16::MIN), 1 => Just(32767i16), 6 => any::<i16>()], 0..110),
+            count in 0usize..10,
+        ) {
+            let (mut fast, mut reference) = (vec![7i32; count], vec![-7i32; count]);
+            HostKernels::attention_values(&values, &weights, &mut fast);
+            attention_values_reference(&values, &weights, &mut reference);
+            prop_assert_eq!(fast, reference);
+        }
+    }
+
+    /// The network's own shape (a head's 8 dims of a full window, and windows of 97 and 3
+    /// tokens), pseudo-random values and weights.
+    #[test]
+    fn attention_values_equal_the_reference_on_a_head() {
+        let mut state = 0x9E37_79B9_u32;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state as i16
+        };
+        let values: Vec<i16> = (0..8 * WINDOW).map(|_| next()).collect();
+        let weights: Vec<i16> = (0..WINDOW).map(|_| next() & 0x7FFF).collect();
+        for len in [WINDOW, 97, 3] {
+            let (mut fast, mut reference) = ([7i32; 8], [-7i32; 8]);
+            HostKernels::attention_values(&values, &weights[..len], &mut fast);
+            attention_values_reference(&values, &weights[..len], &mut reference);
+            assert_eq!(fast, reference, "{len} tokens");
         }
     }
 

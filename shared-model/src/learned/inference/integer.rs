@@ -14,7 +14,8 @@
 
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{
-    layer_norm_with, linear_i8_dequantized, linear_i8_requantized, normalize, weight_normalizer, Accumulators, ExpTable, IntKernels, ReferenceKernels,
+    layer_norm_with, linear_i8_dequantized, linear_i8_requantized, normalize, value_index, weight_normalizer, Accumulators, ExpTable, IntKernels,
+    ReferenceKernels,
 };
 use super::reference::{embed, head};
 use super::requant::requantize;
@@ -28,16 +29,16 @@ type RowI8 = Aligned<[i16; D_MODEL]>;
 /// A zeroed [`RowI8`].
 const ZERO_ROW: RowI8 = Aligned([0; D_MODEL]);
 
-/// The keys of one attention block, `[head][token][dim]`, and its values transposed,
-/// `[head · HEAD_DIM + dim][token]`: int8 values widened to int16 (the kernels multiply them
-/// in halfword pairs without unpacking), laid out as the rows the dot kernel runs over (a
-/// query head against every key; a probability row against every value dim), 8-byte aligned
-/// (every row starts on a word: `HEAD_DIM` and `WINDOW` are even).
+/// The keys of one attention block, `[head][token][dim]`, and its values per head in groups
+/// of four dims and four tokens ([`value_index`]): int8 values widened to int16 (the kernels
+/// multiply them in halfword pairs without unpacking), laid out as the kernels run over them
+/// (a query head against every key; a probability row against a head's values), 8-byte
+/// aligned (every head's block starts on a word: `HEAD_DIM` and `WINDOW` are even).
 #[derive(Clone, Debug)]
 #[repr(C, align(8))]
 struct KeysValues {
     keys: [[[i16; HEAD_DIM]; WINDOW]; HEADS],
-    values: [[i16; WINDOW]; D_MODEL],
+    values: [[i16; HEAD_DIM * WINDOW]; HEADS],
 }
 
 /// A word-aligned vector (a row of int8 values, a probability row), which a target's kernel
@@ -66,7 +67,7 @@ impl IntScratch {
         IntScratch {
             embedded: [[0.0; D_MODEL]; WINDOW],
             x: [[0.0; D_MODEL]; WINDOW],
-            kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; WINDOW]; D_MODEL] },
+            kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; HEAD_DIM * WINDOW]; HEADS] },
         }
     }
 }
@@ -120,9 +121,11 @@ fn attention_block<K: IntKernels>(
             K::quantize_row(m, wv.in_scale, &mut q8.0);
         }
         linear_i8_requantized::<K>(&wv, &q8.0, &mut acc, &mut projected.0, false);
-        for (dim_values, v) in kv.values.iter_mut().zip(projected.0) {
-            if let Some(slot) = dim_values.get_mut(token) {
-                *slot = v;
+        for (head_values, v) in kv.values.iter_mut().zip(projected.0.chunks_exact(HEAD_DIM)) {
+            for (dim, v) in v.iter().enumerate() {
+                if let Some(slot) = head_values.get_mut(value_index(dim, token)) {
+                    *slot = *v;
+                }
             }
         }
     }
@@ -134,7 +137,7 @@ fn attention_block<K: IntKernels>(
     for row in x.iter_mut().take(rows.end).skip(rows.start) {
         K::quantize_row(row, wq.in_scale, &mut x8.0);
         linear_i8_requantized::<K>(&wq, &x8.0, &mut acc, &mut q.0, false);
-        let heads = kv.keys.iter().zip(kv.values.chunks_exact(HEAD_DIM)).zip(q.0.chunks_exact(HEAD_DIM)).zip(attended.0.chunks_exact_mut(HEAD_DIM));
+        let heads = kv.keys.iter().zip(kv.values.iter()).zip(q.0.chunks_exact(HEAD_DIM)).zip(attended.0.chunks_exact_mut(HEAD_DIM));
         for (((head_keys, head_values), query), out) in heads {
             let (Some(products), Some(weights)) = (products.get_mut(..len), weights.0.get_mut(..len)) else {
                 out.fill(0);
@@ -144,7 +147,7 @@ fn attention_block<K: IntKernels>(
             let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, query, products);
             let normalizer = weight_normalizer(K::attention_weights(products, max, exp, weights));
             let mut sums = [0i32; HEAD_DIM];
-            K::dot_rows_wide(head_values.as_flattened(), WINDOW, weights, &mut sums);
+            K::attention_values(head_values, weights, &mut sums);
             for (a, o) in sums.iter().zip(out.iter_mut()) {
                 *o = i16::from(requantize(normalize(*a, normalizer), av_multiplier, av_shift));
             }

@@ -5,6 +5,7 @@
 use super::blob::{I32s, LinearF32, LinearI8, NormF32};
 use super::requant::{quantize, requantize};
 use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
+use crate::learned::window::WINDOW;
 
 /// `y = W x + b`; `y.len()` outputs (at most the layer's: the ones past it are left as they
 /// are), `x` of the layer's input width. Each output is its bias plus the products in input
@@ -269,9 +270,9 @@ pub fn quantize_row(x: &[f32], scale: f32, q: &mut [i16]) {
 ///   equality, not an approximation). The linears pass their weight matrix whole as `rows`
 ///   (stride = its input width = `x.len()`) and a word-aligned `x`;
 /// - the attention's int16 rows × int16 vector products ([`dot_rows_wide_reference`]): keys
-///   (int8 values, kept widened) times a query head in the scores, 8 values a row at stride 8,
-///   and values times quantized probabilities, rows at stride `WINDOW`; rows and `x` start on
-///   a word;
+///   (int8 values, kept widened) times a query head in the scores, 8 values a row at stride 8;
+///   rows and `x` start on a word; and a head's values times the quantized probabilities
+///   ([`attention_values_reference`], the values in [`value_index`]'s layout);
 /// - the attention's integer exponential: its table's near weights ([`near_weights`]) and
 ///   the weights ([`attention_weights`]), integer arithmetic;
 /// - the linears' per-channel requantization ([`requantize_channels`], integer arithmetic);
@@ -298,6 +299,11 @@ pub trait IntKernels {
     /// [`near_weights`]: an [`ExpTable`]'s near weights.
     fn near_weights(factors: &NearFactors, near: &mut [u16]) {
         near_weights(factors, near);
+    }
+
+    /// [`attention_values_reference`]: a head's weighted sums.
+    fn attention_values(values: &[i16], weights: &[i16], sums: &mut [i32]) {
+        attention_values_reference(values, weights, sums);
     }
 
     /// [`attention_weights`].
@@ -373,6 +379,26 @@ pub fn dot_rows_reference(rows: &[u8], stride: usize, x: &[i16], out: &mut [i32]
 #[inline]
 pub fn dot_reference(row: &[u8], x: &[i16]) -> i32 {
     row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
+}
+
+/// Where dim `dim` of token `token` lies in an attention head's values: in groups of four
+/// dims, each group's tokens four at a time, each dim's four tokens in turn,
+/// `(dim/4)·4·WINDOW + (token/4)·16 + (dim%4)·4 + token%4` (the layout of the linears'
+/// widened weights, so that a kernel loads four dims of four tokens in one sweep).
+pub const fn value_index(dim: usize, token: usize) -> usize {
+    (dim / 4) * 4 * WINDOW + (token / 4) * 16 + (dim % 4) * 4 + token % 4
+}
+
+/// The attention's weighted sums of one head: `sums[d] = Σₜ weights[t] · values[value_index(d,
+/// t)]` over `t < weights.len()` (at most `WINDOW`), wrapping; a value past `values` is 0.
+pub fn attention_values_reference(values: &[i16], weights: &[i16], sums: &mut [i32]) {
+    for (d, s) in sums.iter_mut().enumerate() {
+        *s = weights
+            .iter()
+            .take(WINDOW)
+            .enumerate()
+            .fold(0i32, |acc, (t, w)| acc.wrapping_add(i32::from(*w) * i32::from(values.get(value_index(d, t)).copied().unwrap_or(0))));
+    }
 }
 
 /// [`dot_rows_reference`] over int16 rows: for each `r < out.len()`, `out[r] = Σⱼ rows[r·stride
