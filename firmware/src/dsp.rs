@@ -19,7 +19,7 @@ use shared_model::learned::inference::blob::{Blob, F32s, I32s, LinearF32, Linear
 use shared_model::learned::inference::kernels::{
     attention_values_reference, attention_weights, dot_reference, dot_rows_reference, dot_rows_wide_reference, linear, near_weight, near_weights,
     products_dequantized, products_requantized, quantize_row, requantize_channels, Accumulators, ExpTable, IntKernels, NearFactors, ReferenceKernels,
-    EXP_COARSE, EXP_FINE, EXP_NEAR, NEAR_ENTRIES,
+    EXP_COARSE, EXP_FINE, EXP_NEAR, HEAD_VALUES, NEAR_ENTRIES,
 };
 use shared_model::learned::inference::HEAD_DIM;
 use shared_model::learned::window::WINDOW;
@@ -1083,7 +1083,7 @@ impl IntKernels for DspDot {
     /// rows of `WINDOW`): [`dot_rows_interleaved`]; the reference otherwise.
     fn attention_values(values: &[i16], weights: &[i16], sums: &mut [i32]) {
         let aligned = (values.as_ptr() as usize).is_multiple_of(4) && (weights.as_ptr() as usize).is_multiple_of(4);
-        let full = values.len() == HEAD_DIM * WINDOW && sums.len() == HEAD_DIM && aligned;
+        let full = values.len() == HEAD_VALUES && sums.len() == HEAD_DIM && HEAD_DIM.is_multiple_of(4) && aligned;
         if !(full && dot_rows_interleaved::<WINDOW>(values, weights, sums)) {
             attention_values_reference(values, weights, sums);
         }
@@ -1246,14 +1246,14 @@ pub fn self_test() -> (u32, u32) {
     // A head's weighted sums: its values in their interleaved layout against weights of any
     // int16 (extremes in the first round), full windows and shorter ones, word-aligned and
     // not (the reference takes those).
-    let mut head_values = Aligned4([0i16; HEAD_DIM * WINDOW + 2]);
+    let mut head_values = Aligned4([0i16; HEAD_VALUES + 2]);
     for round in 0..6 {
         for v in head_values.0.iter_mut().chain(xw.0.iter_mut()) {
             let s = next();
             *v = if round == 0 { [-32768, 32767, -32767][(s % 3) as usize] } else { s as i16 };
         }
         let start = 2 * (round % 2);
-        let (Some(values), Some(weights)) = (head_values.0.get(start / 2..start / 2 + HEAD_DIM * WINDOW), xw.0.get(start..)) else { continue };
+        let (Some(values), Some(weights)) = (head_values.0.get(start / 2..start / 2 + HEAD_VALUES), xw.0.get(start..)) else { continue };
         for len in [WINDOW, WINDOW - 1, 64, 0] {
             let (mut fast, mut reference) = ([7i32; HEAD_DIM], [-7i32; HEAD_DIM]);
             DspDot::attention_values(values, weights.get(..len).unwrap_or(&[]), &mut fast);

@@ -15,7 +15,7 @@
 use super::blob::{Blob, BlobError, Cursor, INT8_LINEARS};
 use super::kernels::{
     layer_norm_with, linear_i8_dequantized, linear_i8_requantized, normalize, value_index, weight_normalizer, Accumulators, ExpTable, IntKernels,
-    ReferenceKernels,
+    ReferenceKernels, HEAD_VALUES,
 };
 use super::reference::{embed, head};
 use super::requant::requantize;
@@ -38,7 +38,7 @@ const ZERO_ROW: RowI8 = Aligned([0; D_MODEL]);
 #[repr(C, align(8))]
 struct KeysValues {
     keys: [[[i16; HEAD_DIM]; WINDOW]; HEADS],
-    values: [[i16; HEAD_DIM * WINDOW]; HEADS],
+    values: [[i16; HEAD_VALUES]; HEADS],
 }
 
 /// A word-aligned vector (a row of int8 values, a probability row), which a target's kernel
@@ -67,7 +67,7 @@ impl IntScratch {
         IntScratch {
             embedded: [[0.0; D_MODEL]; WINDOW],
             x: [[0.0; D_MODEL]; WINDOW],
-            kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; HEAD_DIM * WINDOW]; HEADS] },
+            kv: KeysValues { keys: [[[0; HEAD_DIM]; WINDOW]; HEADS], values: [[0; HEAD_VALUES]; HEADS] },
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use super::blob::{I32s, LinearF32, LinearI8, NormF32};
 use super::requant::{quantize, requantize};
-use super::{D_FF, D_MODEL, LAYER_NORM_EPSILON};
+use super::{D_FF, D_MODEL, HEAD_DIM, LAYER_NORM_EPSILON};
 use crate::learned::window::WINDOW;
 
 /// `y = W x + b`; `y.len()` outputs (at most the layer's: the ones past it are left as they
@@ -381,10 +381,15 @@ pub fn dot_reference(row: &[u8], x: &[i16]) -> i32 {
     row.iter().zip(x).fold(0i32, |acc, (&w, &v)| acc.wrapping_add(i32::from(w as i8) * i32::from(v)))
 }
 
+/// Values a head's block holds ([`value_index`]): its dims padded to a multiple of four, for
+/// every window position.
+pub const HEAD_VALUES: usize = HEAD_DIM.next_multiple_of(4) * WINDOW;
+
 /// Where dim `dim` of token `token` lies in an attention head's values: in groups of four
-/// dims, each group's tokens four at a time, each dim's four tokens in turn,
-/// `(dim/4)·4·WINDOW + (token/4)·16 + (dim%4)·4 + token%4` (the layout of the linears'
-/// widened weights, so that a kernel loads four dims of four tokens in one sweep).
+/// dims (the last padded), each group's tokens four at a time, each dim's four tokens in
+/// turn, `(dim/4)·4·WINDOW + (token/4)·16 + (dim%4)·4 + token%4`, below [`HEAD_VALUES`] for
+/// `dim < HEAD_DIM` and `token < WINDOW` (the layout of the linears' widened weights, so that
+/// a kernel loads four dims of four tokens in one sweep).
 pub const fn value_index(dim: usize, token: usize) -> usize {
     (dim / 4) * 4 * WINDOW + (token / 4) * 16 + (dim % 4) * 4 + token % 4
 }
@@ -605,6 +610,20 @@ mod tests {
                 let bound = 32767.0 * (2.0 / f64::from(sum) + f64::from(*w) * 2.0 * n / f64::from(sum).powi(2)) + 1.0;
                 prop_assert!((e / exact_sum * 32767.0 - p).abs() <= bound, "{} vs {p} (bound {bound})", e / exact_sum);
                 prop_assert!((f64::from(*f) * 32767.0 - p).abs() <= bound + 7.0, "{f} vs {p}");
+            }
+        }
+    }
+
+    /// A head's values take distinct places inside its block, for this build's head width
+    /// (8, or the wide network's 19, whose last group of dims is padded).
+    #[test]
+    fn every_value_has_its_own_place_in_a_head() {
+        let mut taken = vec![false; HEAD_VALUES];
+        for dim in 0..HEAD_DIM {
+            for token in 0..WINDOW {
+                let i = value_index(dim, token);
+                assert!(i < HEAD_VALUES && !taken[i], "dim {dim} token {token}: {i}");
+                taken[i] = true;
             }
         }
     }
