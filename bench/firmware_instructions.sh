@@ -18,9 +18,10 @@ $DLEPVT replay data/matrtklib_static_nagoya/scenario.toml --out "$WORK/nagoya" >
 $DLEPVT replay data/matrtklib_static_nagoya/scenario.toml --ud --out "$WORK/nagoya-ud" > /dev/null
 $DLEPVT simulate --preset deep --seed 5 --duration 120 --out "$WORK/sim-scenario" --name sim_deep_4c > /dev/null
 $DLEPVT replay "$WORK/sim-scenario/scenario.toml" --out "$WORK/sim" > /dev/null
+$DLEPVT replay "$WORK/sim-scenario/scenario.toml" --ud --out "$WORK/sim-ud" > /dev/null
 echo "| scenario | epochs | I/O | baseline | tokens | model | MAPA | total | at 168 MHz | stack |"
 echo "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-for s in nagoya nagoya-ud sim; do
+for s in nagoya nagoya-ud sim sim-ud; do
   (cd "$WORK/$s" && qemu-system-arm -machine mps2-an386 -icount shift=0 -nographic \
         -semihosting-config enable=on,target=native -kernel "$ELF" > /dev/null)
   defmt-print -e "$ELF" < "$WORK/$s/defmt.bin" > "$WORK/$s/log.txt"
@@ -38,8 +39,8 @@ done
 # (shared_model::learned::inference::integer::LAYERS; the firmware's 4 encoder and 2 decoder
 # blocks), M instructions per epoch.
 echo
-echo "| layer | nagoya | nagoya-ud | sim |"
-echo "|---|---:|---:|---:|"
+echo "| layer | nagoya | nagoya-ud | sim | sim-ud |"
+echo "|---|---:|---:|---:|---:|"
 awk -v names="embedding,encoder 1 attention,encoder 1 feed-forward,encoder 2 attention,encoder 2 feed-forward,encoder 3 attention,encoder 3 feed-forward,encoder 4 attention,encoder 4 feed-forward,decoder 1 self-attention,decoder 1 cross-attention,decoder 1 feed-forward,decoder 2 self-attention,decoder 2 cross-attention,decoder 2 feed-forward,head" '
   FNR == 1 {file++}
   /^epochs/ {epochs[file] = $2}
@@ -51,5 +52,5 @@ awk -v names="embedding,encoder 1 attention,encoder 1 feed-forward,encoder 2 att
       for (f = 1; f <= file; f++) printf " %.2fM |", ticks[i, f] * 40 / epochs[f] / 1e6
       printf "\n"
     }
-  }' "$WORK/nagoya/log.txt" "$WORK/nagoya-ud/log.txt" "$WORK/sim/log.txt"
+  }' "$WORK/nagoya/log.txt" "$WORK/nagoya-ud/log.txt" "$WORK/sim/log.txt" "$WORK/sim-ud/log.txt"
 rm -rf "$WORK"
