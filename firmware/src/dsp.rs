@@ -684,8 +684,26 @@ fn near_weights_by_smmulr(factors: &NearFactors, near: &mut [u16]) -> bool {
     true
 }
 
+/// The quantized value of register `$v` (the quotient with 16 fraction bits, truncated) in
+/// place, `$t` a scratch register, r4 holding 2¹⁵: the rounding half away from zero (`QADD` of
+/// 2¹⁵, less one below zero), the shift by 16 saturated to −128..=127 (`SSAT`), −128 raised to
+/// −127.
+macro_rules! quantized_value {
+    ($v:literal, $t:literal) => {
+        concat!(
+            "    add ", $t, ", r4, ", $v, ", asr #31\n",
+            "    qadd ", $v, ", ", $v, ", ", $t, "\n",
+            "    ssat ", $v, ", #8, ", $v, ", asr #16\n",
+            "    cmn ", $v, ", #128\n",
+            "    it eq\n",
+            "    mvneq ", $v, ", #126\n",
+        )
+    };
+}
+
 // [`quantize_values`]' loop, as an AAPCS-VFP function (x in r0, q in r1, the count in r2, the
-// scale in s0): it works in the caller-saved s1, r3 and r12, and r4 (saved) holds 2¹⁵. The
+// scale in s0): two values a turn (an odd count starts with one), in the caller-saved s1, s2, r3
+// and r12 and r5 (saved); r4 (saved) holds 2¹⁵. The
 // Cortex-M4F's FPU named for the assembler (module-level assembly does not take the target's
 // features).
 core::arch::global_asm!(
@@ -695,24 +713,35 @@ core::arch::global_asm!(
     ".type dsp_quantize_values,%function",
     ".thumb_func",
     "dsp_quantize_values:",
-    "    cbz r2, 3f",
-    "    push {{r4}}",
+    "    cmp r2, #0",
+    "    beq 3f",
+    "    push {{r4, r5}}",
     "    mov r4, #32768",
-    "2:",
+    "    tst r2, #1",
+    "    beq 2f",
     "    vldmia r0!, {{s1}}",
     "    vdiv.f32 s1, s1, s0",
     "    vcvt.s32.f32 s1, s1, #16",
     "    vmov r3, s1",
-    "    add r12, r4, r3, asr #31",
-    "    qadd r12, r3, r12",
-    "    ssat r12, #8, r12, asr #16",
-    "    cmn r12, #128",
-    "    it eq",
-    "    mvneq r12, #126",
-    "    strh r12, [r1], #2",
+    quantized_value!("r3", "r5"),
+    "    strh r3, [r1], #2",
     "    subs r2, r2, #1",
+    "    beq 4f",
+    "2:",
+    "    vldmia r0!, {{s1, s2}}",
+    "    vdiv.f32 s1, s1, s0",
+    "    vdiv.f32 s2, s2, s0",
+    "    vcvt.s32.f32 s1, s1, #16",
+    "    vcvt.s32.f32 s2, s2, #16",
+    "    vmov r3, r12, s1, s2",
+    quantized_value!("r3", "r5"),
+    quantized_value!("r12", "r5"),
+    "    strh r3, [r1], #2",
+    "    strh r12, [r1], #2",
+    "    subs r2, r2, #2",
     "    bne 2b",
-    "    pop {{r4}}",
+    "4:",
+    "    pop {{r4, r5}}",
     "3:",
     "    bx lr",
     ".size dsp_quantize_values, . - dsp_quantize_values",

@@ -12,7 +12,7 @@
 
 use crate::fix::validity::{validity, DopGeometry, Validity};
 use crate::gnss::atmosphere::{Klobuchar, Troposphere};
-use crate::gnss::geometry::{azimuth_elevation_f32_of_enu, azimuth_of_enu, elevation_of_enu, sagnac, Site, OMEGA_EARTH};
+use crate::gnss::geometry::{azimuth_elevation_f32_of_enu, sagnac, Geodetic, Site, OMEGA_EARTH};
 use crate::gnss::observables::Measurement;
 use crate::gnss::satellite::CONSTELLATIONS;
 use crate::{Vec3, MAX_SATS, SPEED_OF_LIGHT};
@@ -446,7 +446,7 @@ impl GeometryAt {
         let refresh = atmosphere.filter(|_| self.delays_at.is_none()).map(|a| {
             let site = Site::at(&pos);
             let troposphere = Troposphere::at(&site.geodetic);
-            (a, site, troposphere)
+            (a, site.geodetic, site.enu.cast::<f32>(), troposphere)
         });
         for (((e, m), r), model) in self.entries.iter_mut().zip(p.meas).zip(&self.ranges).zip(p.sigma_models) {
             let kept = e.atmosphere;
@@ -456,7 +456,7 @@ impl GeometryAt {
             let predicted = range + clock_of(state, m.sat.constellation.index());
             *e = Geometry { los, sin_el, sigma: model.code(p.cfg, sin_el), atmosphere: 0.0, predicted };
             if atmosphere.is_some() {
-                let delay = refresh.as_ref().map_or(kept, |(a, site, t)| atmosphere_delay(m, site, &los.cast::<f64>(), a, t));
+                let delay = refresh.as_ref().map_or(kept, |(a, rx, enu, t)| atmosphere_delay(m, rx, enu, &los, a, t));
                 e.atmosphere = delay;
                 e.predicted += delay;
             }
@@ -493,12 +493,14 @@ fn site_of(state: &PosVec) -> Option<Site> {
     (pos.norm() >= KNOWN_POSITION_RADIUS).then(|| Site::at(&pos))
 }
 
-/// The UD atmosphere's delay (m) of measurement `m` along `los` from `site`, whose
-/// troposphere is `troposphere`.
-fn atmosphere_delay(m: &Measurement, site: &Site, los: &Vec3, atmosphere: &Atmosphere, troposphere: &Troposphere) -> f64 {
-    let enu = site.to_enu(los);
-    let el = elevation_of_enu(&enu);
-    atmosphere.klobuchar.delay(atmosphere.tow, &site.geodetic, azimuth_of_enu(&enu), el, m.frequency) + troposphere.slant_delay(el)
+/// The UD atmosphere's delay (m) of measurement `m` along the unit direction `los` from the
+/// site `rx`, whose ECEF → ENU rotation is `enu` and troposphere `troposphere`: the angles in
+/// f32 ([`crate::gnss::atmosphere::Klobuchar::delay_toward`]; the elevation's sine is the up
+/// component).
+fn atmosphere_delay(m: &Measurement, rx: &Geodetic, enu: &nalgebra::Matrix3<f32>, los: &Vec3f, atmosphere: &Atmosphere, troposphere: &Troposphere) -> f64 {
+    let d = enu * los;
+    let sin_el = d.z / d.norm();
+    atmosphere.klobuchar.delay_toward(atmosphere.tow, rx, [d.x, d.y, d.z], m.frequency) + troposphere.slant_delay_at_sine(f64::from(sin_el))
 }
 
 fn solve_normal<const N: usize>(normal: &SMatrix<f64, N, N>, rhs: &SVector<f64, N>) -> Result<SVector<f64, N>, SolveError> {
@@ -1065,7 +1067,7 @@ mod tests {
     fn exact_delay(m: &Measurement, pos: &Vec3, atmosphere: &Atmosphere) -> f64 {
         let site = Site::at(pos);
         let (_, los) = range_with_sagnac(&m.sat_pos, pos);
-        atmosphere_delay(m, &site, &los, atmosphere, &Troposphere::at(&site.geodetic))
+        atmosphere_delay(m, &site.geodetic, &site.enu.cast(), &los.cast(), atmosphere, &Troposphere::at(&site.geodetic))
     }
 
     /// UD measurements of `rx` with the exact delays of the broadcast ionosphere and the

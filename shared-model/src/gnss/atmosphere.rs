@@ -2,7 +2,7 @@
 //! (IS-GPS-200 20.3.3.5.2.5) and the Saastamoinen troposphere with a standard atmosphere.
 //! In single-differenced mode both cancel between rover and base and are not used.
 
-use crate::gnss::geometry::Geodetic;
+use crate::gnss::geometry::{sin_cos_f32, Geodetic};
 use crate::gnss::satellite::FREQ_L1;
 use crate::SPEED_OF_LIGHT;
 use core::f64::consts::PI;
@@ -24,14 +24,21 @@ impl Klobuchar {
     /// Ionospheric delay (m) on GPS L1 for a receiver at `rx`, satellite azimuth / elevation
     /// (rad), at GPS seconds of week `tow`. Zero below the horizon or deep underground.
     pub fn l1_delay(&self, tow: f64, rx: &Geodetic, az: f64, el: f64) -> f64 {
+        self.l1_delay_with(tow, rx, (libm::sin(az), libm::cos(az)), el, libm::cos)
+    }
+
+    /// [`Self::l1_delay`] from the azimuth's sine and cosine, with the pierce point's cosines
+    /// by `cos`.
+    #[inline]
+    fn l1_delay_with(&self, tow: f64, rx: &Geodetic, (sin_az, cos_az): (f64, f64), el: f64, cos: impl Fn(f64) -> f64) -> f64 {
         if rx.height < -1e3 || el <= 0.0 {
             return 0.0;
         }
         let el_sc = el / PI;
         let psi = 0.0137 / (el_sc + 0.11) - 0.022;
-        let phi_i = (rx.lat / PI + psi * libm::cos(az)).clamp(-0.416, 0.416);
-        let lam_i = rx.lon / PI + psi * libm::sin(az) / libm::cos(phi_i * PI);
-        let phi_m = phi_i + 0.064 * libm::cos((lam_i - 1.617) * PI);
+        let phi_i = (rx.lat / PI + psi * cos_az).clamp(-0.416, 0.416);
+        let lam_i = rx.lon / PI + psi * sin_az / cos(phi_i * PI);
+        let phi_m = phi_i + 0.064 * cos((lam_i - 1.617) * PI);
         let mut local = 43_200.0 * lam_i + tow;
         local -= libm::floor(local / 86_400.0) * 86_400.0;
         // IS-GPS-200's obliquity factor; the cube by two products (within an ulp or two of
@@ -49,9 +56,29 @@ impl Klobuchar {
 
     /// Ionospheric delay (m) on a carrier of `frequency` Hz (first-order 1/f² scaling of L1).
     pub fn delay(&self, tow: f64, rx: &Geodetic, az: f64, el: f64, frequency: f64) -> f64 {
-        let scale = (FREQ_L1 / frequency) * (FREQ_L1 / frequency);
-        self.l1_delay(tow, rx, az, el) * scale
+        self.l1_delay(tow, rx, az, el) * l1_scale(frequency)
     }
+
+    /// [`Self::delay`] toward the unit direction `enu` (east, north, up) in f32 angles: the
+    /// azimuth's sine and cosine as `e/h` and `n/h` (`h` the horizontal part), the elevation
+    /// by `atan2f`, the pierce point's cosines by [`sin_cos_f32`]; the model's arithmetic in
+    /// f64 as [`Self::delay`]'s. Within micrometres of [`Self::delay`] (the angles' f32
+    /// rounding, 10⁻⁷ rad), without its five trigonometric calls in software doubles on the
+    /// Cortex-M4F.
+    pub fn delay_toward(&self, tow: f64, rx: &Geodetic, enu: [f32; 3], frequency: f64) -> f64 {
+        let [e, n, u] = enu;
+        let horizontal = libm::sqrtf(e * e + n * n);
+        // At the zenith the azimuth is atan2(0, 0) = 0, as in `azimuth_of_enu`.
+        let (sin_az, cos_az) = if horizontal > 0.0 { (e / horizontal, n / horizontal) } else { (0.0, 1.0) };
+        let el = f64::from(libm::atan2f(u, horizontal));
+        let cos = |x: f64| f64::from(sin_cos_f32(x as f32).1);
+        self.l1_delay_with(tow, rx, (f64::from(sin_az), f64::from(cos_az)), el, cos) * l1_scale(frequency)
+    }
+}
+
+/// The first-order ionosphere's factor from L1 to a carrier of `frequency` Hz, `(f_L1/f)²`.
+fn l1_scale(frequency: f64) -> f64 {
+    (FREQ_L1 / frequency) * (FREQ_L1 / frequency)
 }
 
 /// Saastamoinen tropospheric delay (m), hydrostatic + wet, standard atmosphere with 70 %
@@ -87,11 +114,17 @@ impl Troposphere {
 
     /// The delay (m) at elevation `el` (rad); zero below the horizon.
     pub fn slant_delay(&self, el: f64) -> f64 {
+        if el > 0.0 {
+            self.slant_delay_at_sine(libm::cos(PI / 2.0 - el))
+        } else {
+            0.0
+        }
+    }
+
+    /// The delay (m) at the elevation whose sine is `sin_el`; zero at and below the horizon.
+    pub fn slant_delay_at_sine(&self, sin_el: f64) -> f64 {
         match self.zenith {
-            Some((hydrostatic, wet)) if el > 0.0 => {
-                let cos_z = libm::cos(PI / 2.0 - el);
-                hydrostatic / cos_z + wet / cos_z
-            }
+            Some((hydrostatic, wet)) if sin_el > 0.0 => hydrostatic / sin_el + wet / sin_el,
             _ => 0.0,
         }
     }
@@ -133,6 +166,33 @@ mod tests {
         // B1I sees a slightly larger delay than L1.
         assert!(k.delay(50_400.0, &rx, 0.0, PI / 2.0, FREQ_B1I) > d);
         assert_eq!(k.l1_delay(50_400.0, &rx, 0.0, -0.01), 0.0);
+    }
+
+    /// The f32-angle delays toward a direction follow the f64 ones from its azimuth and
+    /// elevation: within 5 µm over the sky, sites and times of a week (1.3 µm measured; a tenth of a
+    /// millimetre would already be far below the models' own error).
+    #[test]
+    fn delays_toward_a_direction_follow_the_f64_angles() {
+        let mut worst = 0.0f64;
+        for (lat, lon, height) in [(0.6, -2.0, 300.0), (-0.7, 2.5, 10.0), (1.2, 0.1, 2000.0), (0.0, 3.1, 0.0)] {
+            let rx = Geodetic { lat, lon, height };
+            let troposphere = Troposphere::at(&rx);
+            for tow in [0.0, 30_000.0, 50_400.0, 70_000.0, 604_000.0] {
+                for az_step in 0..24 {
+                    for el_step in 1..18 {
+                        let (az, el) = (f64::from(az_step) * PI / 12.0, f64::from(el_step) * PI / 36.0);
+                        let enu = [libm::sin(az) * libm::cos(el), libm::cos(az) * libm::cos(el), libm::sin(el)].map(|v| v as f32);
+                        let fast = Klobuchar::DEFAULT.delay_toward(tow, &rx, enu, FREQ_B1I) + troposphere.slant_delay_at_sine(f64::from(enu[2]));
+                        let exact = Klobuchar::DEFAULT.delay(tow, &rx, az, el, FREQ_B1I) + troposphere.slant_delay(el);
+                        worst = worst.max((fast - exact).abs());
+                    }
+                }
+            }
+        }
+        assert!(worst < 5e-6, "{worst}");
+        let rx = Geodetic { lat: 0.6, lon: -2.0, height: 300.0 };
+        assert_eq!(Klobuchar::DEFAULT.delay_toward(0.0, &rx, [0.0, 1.0, -0.01], FREQ_L1), 0.0, "below the horizon");
+        assert_eq!(Troposphere::at(&rx).slant_delay_at_sine(0.0), 0.0);
     }
 
     #[test]

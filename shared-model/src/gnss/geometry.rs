@@ -127,6 +127,33 @@ pub fn azimuth_elevation_f32_of_enu(enu: &Vec3) -> (f64, f64) {
     (f64::from(az), f64::from(el))
 }
 
+/// `(sin x, cos x)` in f32 arithmetic only (|x| up to a few turns: the tokens' angles, the
+/// broadcast ionosphere's):
+/// `x` reduced by the nearest multiple `k` of π/2 with π/2 in three parts (Cody-Waite: each
+/// product with `k` exact), then Cephes' minimax polynomials on |r| ≤ π/4 (S. Moshier, Cephes
+/// `sinf.c`), the quadrant chosen by `k mod 4`. Within 2·10⁻⁷ of the exact values (a test
+/// against libm), where libm's `sinf` and `cosf` take the Cortex-M4F's software doubles.
+pub fn sin_cos_f32(x: f32) -> (f32, f32) {
+    const TWO_OVER_PI: f32 = core::f32::consts::FRAC_2_PI;
+    // π/2 = P1 + P2 + P3, P1 and P2 with their low bits zero.
+    const P1: f32 = 1.570_312_5;
+    const P2: f32 = 4.837_513e-4;
+    const P3: f32 = 7.549_79e-8;
+    let k = x * TWO_OVER_PI;
+    let k = if k < 0.0 { k - 0.5 } else { k + 0.5 } as i32;
+    let kf = k as f32;
+    let r = ((x - kf * P1) - kf * P2) - kf * P3;
+    let z = r * r;
+    let sin_r = r + r * z * (-1.666_665_5e-1 + z * (8.332_161e-3 + z * -1.951_529_6e-4));
+    let cos_r = 1.0 - 0.5 * z + z * z * (4.166_664_6e-2 + z * (-1.388_731_6e-3 + z * 2.443_315_7e-5));
+    match k & 3 {
+        0 => (sin_r, cos_r),
+        1 => (cos_r, -sin_r),
+        2 => (-sin_r, -cos_r),
+        _ => (-cos_r, sin_r),
+    }
+}
+
 /// Elevation in `[−π/2, π/2]` (rad) of a direction given in ENU.
 pub fn elevation_of_enu(enu: &Vec3) -> f64 {
     libm::atan2(enu.z, libm::sqrt(enu.x * enu.x + enu.y * enu.y))
@@ -169,6 +196,20 @@ pub fn rotate_earth(pos: &Vec3, flight_time: f64) -> Vec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn f32_sine_and_cosine_follow_libm() {
+        // Elevations and azimuths as the tokens give them (−π/2 .. 2π and a turn beyond),
+        // every 10⁻⁴ rad and the quadrants' edges.
+        let mut worst = 0.0f64;
+        let edges = (-4..=12).map(|q| q as f32 * core::f32::consts::FRAC_PI_2);
+        for x in (-20_000..=70_000).map(|i| i as f32 * 1e-4).chain(edges) {
+            let (s, c) = sin_cos_f32(x);
+            let exact = f64::from(x);
+            worst = worst.max((f64::from(s) - libm::sin(exact)).abs()).max((f64::from(c) - libm::cos(exact)).abs());
+        }
+        assert!(worst < 2e-7, "{worst}");
+    }
 
     fn deg(x: f64) -> f64 {
         x.to_radians()

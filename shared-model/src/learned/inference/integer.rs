@@ -139,15 +139,18 @@ fn attention_block<K: IntKernels>(
         linear_i8_requantized::<K>(&wq, &x8.0, &mut acc, &mut q.0, false);
         let heads = kv.keys.iter().zip(kv.values.iter()).zip(q.0.chunks_exact(HEAD_DIM)).zip(attended.0.chunks_exact_mut(HEAD_DIM));
         for (((head_keys, head_values), query), out) in heads {
-            let (Some(products), Some(weights)) = (products.get_mut(..len), weights.0.get_mut(..len)) else {
+            let (Some(products), Some(valid)) = (products.get_mut(..len), weights.0.get_mut(..len)) else {
                 out.fill(0);
                 continue;
             };
             // A head of the word-aligned query: HEAD_DIM is even.
             let max = K::dot_rows_wide_max(head_keys.as_flattened(), HEAD_DIM, query, products);
-            let normalizer = weight_normalizer(K::attention_weights(products, max, exp, weights));
+            let normalizer = weight_normalizer(K::attention_weights(products, max, exp, valid));
             let mut sums = [0i32; HEAD_DIM];
-            K::attention_values(head_values, weights, &mut sums);
+            // Over the whole window: the weights past `len` stay 0 (the buffer starts zeroed and
+            // only its first `len` are written), so the sums are those over `len`, and a
+            // window still filling takes the full window's kernel.
+            K::attention_values(head_values, &weights.0, &mut sums);
             for (a, o) in sums.iter().zip(out.iter_mut()) {
                 *o = i16::from(requantize(normalize(*a, normalizer), av_multiplier, av_shift));
             }
