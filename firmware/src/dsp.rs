@@ -691,12 +691,30 @@ fn near_weights_by_smmulr(factors: &NearFactors, near: &mut [u16]) -> bool {
 macro_rules! quantized_value {
     ($v:literal, $t:literal) => {
         concat!(
-            "    add ", $t, ", r4, ", $v, ", asr #31\n",
-            "    qadd ", $v, ", ", $v, ", ", $t, "\n",
-            "    ssat ", $v, ", #8, ", $v, ", asr #16\n",
-            "    cmn ", $v, ", #128\n",
+            "    add ",
+            $t,
+            ", r4, ",
+            $v,
+            ", asr #31\n",
+            "    qadd ",
+            $v,
+            ", ",
+            $v,
+            ", ",
+            $t,
+            "\n",
+            "    ssat ",
+            $v,
+            ", #8, ",
+            $v,
+            ", asr #16\n",
+            "    cmn ",
+            $v,
+            ", #128\n",
             "    it eq\n",
-            "    mvneq ", $v, ", #126\n",
+            "    mvneq ",
+            $v,
+            ", #126\n",
         )
     };
 }
