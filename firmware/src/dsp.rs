@@ -401,6 +401,61 @@ macro_rules! clamp_plain {
     };
 }
 
+/// The end of two channels' requantization, each `[accumulator plus bias, scratch for the
+/// low word, multiplier, shift − 33]` (registers or operands): the 64-bit product's high word
+/// (`SMULL`) shifted by `shift − 33`, the rounding term, the clamp `$clamp` (whose last shift
+/// by one completes the rounding).
+macro_rules! rounded_high_words {
+    ([$a:literal, $lo_a:literal, $m_a:literal, $s_a:literal], [$b:literal, $lo_b:literal, $m_b:literal, $s_b:literal], $clamp:ident) => {
+        concat!(
+            "smull ",
+            $lo_a,
+            ", ",
+            $a,
+            ", ",
+            $a,
+            ", ",
+            $m_a,
+            "\n",
+            "smull ",
+            $lo_b,
+            ", ",
+            $b,
+            ", ",
+            $b,
+            ", ",
+            $m_b,
+            "\n",
+            "asr ",
+            $a,
+            ", ",
+            $a,
+            ", ",
+            $s_a,
+            "\n",
+            "asr ",
+            $b,
+            ", ",
+            $b,
+            ", ",
+            $s_b,
+            "\n",
+            "add ",
+            $a,
+            ", ",
+            $a,
+            ", #1\n",
+            "add ",
+            $b,
+            ", ",
+            $b,
+            ", #1\n",
+            $clamp!($a),
+            $clamp!($b),
+        )
+    };
+}
+
 /// Two channels of [`requantize_high_words`]' loop on word-aligned inputs, one `LDRD` per
 /// input for both (leaving for `3:` when either shift lies outside 33..=62), each clamped by
 /// `$clamp`; otherwise [`requantize_channel`]'s steps.
@@ -419,14 +474,7 @@ macro_rules! requantize_pair {
             "add {a}, {a}, {m}\n",
             "add {a1}, {a1}, {m1}\n",
             "ldrd {m}, {m1}, [{pm}], #8\n",
-            "smull {m}, {a}, {a}, {m}\n",
-            "smull {m1}, {a1}, {a1}, {m1}\n",
-            "asr {a}, {a}, {s}\n",
-            "asr {a1}, {a1}, {s1}\n",
-            "add {a}, {a}, #1\n",
-            "add {a1}, {a1}, #1\n",
-            $clamp!("{a}"),
-            $clamp!("{a1}"),
+            rounded_high_words!(["{a}", "{m}", "{m}", "{s}"], ["{a1}", "{m1}", "{m1}", "{s1}"], $clamp),
             "strh {a}, [{po}], #2\n",
             "strh {a1}, [{po}], #2\n",
         )
@@ -561,6 +609,14 @@ macro_rules! far_weight {
     };
 }
 
+/// `$lane!` for each of [`weights_from_tables`]' four lanes: its register (r2-r5) and the
+/// labels of its far code and of its way back.
+macro_rules! for_each_lane {
+    ($lane:ident) => {
+        concat!($lane!("r2", "12", "22"), $lane!("r3", "13", "23"), $lane!("r4", "14", "24"), $lane!("r5", "15", "25"))
+    };
+}
+
 /// Bytes of [`ExpTable`]'s near table: its far table follows (C layout).
 const NEAR_BYTES: usize = 2 * NEAR_ENTRIES;
 
@@ -589,10 +645,7 @@ fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [
             "sub r3, {max}, r3",
             "sub r4, {max}, r4",
             "sub r5, {max}, r5",
-            near_weight_of!("r2", "12", "22"),
-            near_weight_of!("r3", "13", "23"),
-            near_weight_of!("r4", "14", "24"),
-            near_weight_of!("r5", "15", "25"),
+            for_each_lane!(near_weight_of),
             "pkhbt r2, r2, r3, lsl #16",
             "pkhbt r4, r4, r5, lsl #16",
             "strd r2, r4, [{pw}], #8",
@@ -601,10 +654,7 @@ fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [
             "subs {n}, {n}, #1",
             "bne 2b",
             "b 9f",
-            far_weight!("r2", "12", "22"),
-            far_weight!("r3", "13", "23"),
-            far_weight!("r4", "14", "24"),
-            far_weight!("r5", "15", "25"),
+            for_each_lane!(far_weight),
             "9:",
             pp = inout(reg) products.as_ptr() => _,
             pw = inout(reg) out.as_mut_ptr() => _,
@@ -646,6 +696,7 @@ fn near_weights_by_smmulr(factors: &NearFactors, near: &mut [u16]) -> bool {
             "mov {pf}, {fine}",
             "mov {k}, #{turns}",
             "3:",
+            ".rept 2",
             "ldm {pf}!, {{r2, r3, r4, r5}}",
             "smmulr r2, r2, {c}",
             "smmulr r3, r3, {c}",
@@ -654,14 +705,7 @@ fn near_weights_by_smmulr(factors: &NearFactors, near: &mut [u16]) -> bool {
             "pkhbt r2, r2, r3, lsl #16",
             "pkhbt r4, r4, r5, lsl #16",
             "strd r2, r4, [{pn}], #8",
-            "ldm {pf}!, {{r2, r3, r4, r5}}",
-            "smmulr r2, r2, {c}",
-            "smmulr r3, r3, {c}",
-            "smmulr r4, r4, {c}",
-            "smmulr r5, r5, {c}",
-            "pkhbt r2, r2, r3, lsl #16",
-            "pkhbt r4, r4, r5, lsl #16",
-            "strd r2, r4, [{pn}], #8",
+            ".endr",
             "subs {k}, {k}, #1",
             "bne 3b",
             "subs {n}, {n}, #1",
@@ -783,8 +827,8 @@ fn quantize_values(x: &[f32], scale: f32, q: &mut [i16]) {
 
 /// Two channels (accumulators in `$a`, `$b`) of [`linear_requantized_fused`]'s requantization:
 /// the multipliers and shifts from their arrays `4 · OUT` and `8 · OUT` bytes past the biases
-/// at `lr` (which moves on by two biases), then as [`requantize_high_words`]: the bias, the
-/// 64-bit product's high word shifted by `shift − 33`, the rounding term, the clamp `$clamp`.
+/// at `lr` (which moves on by two biases), then as [`requantize_high_words`]: the bias, then
+/// [`rounded_high_words`] with `$clamp`.
 macro_rules! requantize_accumulators {
     ($a:literal, $b:literal, $clamp:ident) => {
         concat!(
@@ -802,40 +846,9 @@ macro_rules! requantize_accumulators {
             ", ",
             $b,
             ", r5\n",
-            "smull r4, ",
-            $a,
-            ", ",
-            $a,
-            ", r0\n",
-            "smull r5, ",
-            $b,
-            ", ",
-            $b,
-            ", r1\n",
             "sub r2, r2, #33\n",
             "sub r3, r3, #33\n",
-            "asr ",
-            $a,
-            ", ",
-            $a,
-            ", r2\n",
-            "asr ",
-            $b,
-            ", ",
-            $b,
-            ", r3\n",
-            "add ",
-            $a,
-            ", ",
-            $a,
-            ", #1\n",
-            "add ",
-            $b,
-            ", ",
-            $b,
-            ", #1\n",
-            $clamp!($a),
-            $clamp!($b),
+            rounded_high_words!([$a, "r4", "r0", "r2"], [$b, "r5", "r1", "r3"], $clamp),
         )
     };
 }
@@ -892,30 +905,26 @@ macro_rules! next_group {
     };
 }
 
-/// [`linear_requantized_fused`]'s loop over `groups` groups of four rows of 32 inputs
-/// (`$clamp`: the activation's clamp): per group the products as [`dot_rows_interleaved`]
-/// (its first step `SMUAD`, so that no accumulator is zeroed), then the four channels'
-/// requantization ([`requantize_accumulators`]) and one `STRD` of the four int16 outputs. The
-/// output pointer, the group count, the biases' pointer and `x` stay on the stack (16 bytes,
-/// taken and given back), as every other register holds the kernel's operands.
-macro_rules! fused_requantized_loop {
-    ($out:expr, $groups:expr, $bias:expr, $x:expr, $rows:expr, $outputs:expr, $clamp:ident) => {
+/// The fused linears' loop over `$groups` groups of four interleaved rows (`$rows`, `$x`): per
+/// group the products in r8-r11 ([`four_row_products`]), the biases' pointer in lr for
+/// `$finish` (which turns them into the group's outputs and moves lr past its biases), the
+/// store `$store` at the output pointer in r0, then [`next_group`]. The output pointer, the
+/// group count, the biases' pointer and `x` stay on the stack (16 bytes, taken and given
+/// back), as every other register holds the kernel's operands. `[$named]` are the `const`
+/// operands the text names, `[$clobbered]` the further registers it writes.
+macro_rules! fused_rows_loop {
+    ($finish:expr, $store:literal, $out:expr, $groups:expr, $bias:expr, $x:expr, $rows:expr, [$($named:tt)*], [$($clobbered:tt)*]) => {
         core::arch::asm!(
             "stmdb sp!, {{r0-r3}}",
             "mov lr, r3",
             "2:",
             four_row_products!(),
             "ldr lr, [sp, #8]",
-            requantize_accumulators!("r8", "r9", $clamp),
-            requantize_accumulators!("r10", "r11", $clamp),
+            $finish,
             "str lr, [sp, #8]",
-            "pkhbt r8, r8, r9, lsl #16",
-            "pkhbt r10, r10, r11, lsl #16",
-            next_group!("strd r8, r10, [r0], #8"),
+            next_group!($store),
             "add sp, sp, #16",
-            steps = const 8,
-            multipliers = const 4 * $outputs,
-            shifts = const 8 * $outputs,
+            $($named)*
             inout("r0") $out => _,
             inout("r1") $groups => _,
             inout("r2") $bias => _,
@@ -928,6 +937,31 @@ macro_rules! fused_requantized_loop {
             out("r11") _,
             inout("r12") $rows => _,
             out("lr") _,
+            $($clobbered)*
+        )
+    };
+}
+
+/// [`linear_requantized_fused`]'s loop over `groups` groups of four rows of 32 inputs
+/// ([`fused_rows_loop`]): the four channels' requantization ([`requantize_accumulators`],
+/// `$clamp` the activation's clamp), packed in two words and stored by one `STRD`.
+macro_rules! fused_requantized_loop {
+    ($out:expr, $groups:expr, $bias:expr, $x:expr, $rows:expr, $outputs:expr, $clamp:ident) => {
+        fused_rows_loop!(
+            concat!(
+                requantize_accumulators!("r8", "r9", $clamp),
+                requantize_accumulators!("r10", "r11", $clamp),
+                "pkhbt r8, r8, r9, lsl #16\n",
+                "pkhbt r10, r10, r11, lsl #16\n",
+            ),
+            "strd r8, r10, [r0], #8",
+            $out,
+            $groups,
+            $bias,
+            $x,
+            $rows,
+            [steps = const 8, multipliers = const 4 * $outputs, shifts = const 8 * $outputs,],
+            []
         )
     };
 }
@@ -986,52 +1020,38 @@ fn linear_dequantized_fused<const S: usize>(l: &LinearI8<'_>, x: &[i16], y: &mut
     // SAFETY: reads the `32 · S` widened weights (LDM, word-aligned: `as_i16` checked it) and
     // `x` once per group (LDRD, word-aligned), the 32 biases and the 32 factors (`12 · 32`
     // bytes past them, checked above; LDRD and VLDM at word-aligned addresses), and writes
-    // the 32 values of `y` (VSTM, word-aligned); s0-s7 are declared clobbered. The output
-    // pointer, the group count, the biases' pointer and `x` stay on the stack (16 bytes,
-    // taken and given back).
+    // the 32 values of `y` (VSTM, word-aligned); s0-s7 are declared clobbered; the loop's
+    // 16 bytes of stack are given back ([`fused_rows_loop`]).
     unsafe {
-        core::arch::asm!(
-            "stmdb sp!, {{r0-r3}}",
-            "mov lr, r3",
-            "2:",
-            four_row_products!(),
-            "ldr lr, [sp, #8]",
-            "ldrd r4, r5, [lr], #8",
-            "add r8, r8, r4",
-            "add r9, r9, r5",
-            "ldrd r4, r5, [lr], #8",
-            "add r10, r10, r4",
-            "add r11, r11, r5",
-            "str lr, [sp, #8]",
-            "vmov s0, s1, r8, r9",
-            "vmov s2, s3, r10, r11",
-            "vcvt.f32.s32 s0, s0",
-            "vcvt.f32.s32 s1, s1",
-            "vcvt.f32.s32 s2, s2",
-            "vcvt.f32.s32 s3, s3",
-            "add r0, lr, #{factors} - 16",
-            "vldmia r0, {{s4-s7}}",
-            "vmul.f32 s0, s0, s4",
-            "vmul.f32 s1, s1, s5",
-            "vmul.f32 s2, s2, s6",
-            "vmul.f32 s3, s3, s7",
-            next_group!("vstmia r0!, {{s0-s3}}"),
-            "add sp, sp, #16",
-            steps = const S / 4,
-            factors = const 12 * OUTPUTS,
-            inout("r0") y.as_mut_ptr() => _,
-            inout("r1") OUTPUTS / 4 => _,
-            inout("r2") bias.as_ptr() => _,
-            inout("r3") x.as_ptr() => _,
-            out("r4") _,
-            out("r5") _,
-            out("r8") _,
-            out("r9") _,
-            out("r10") _,
-            out("r11") _,
-            inout("r12") rows.as_ptr() => _,
-            out("lr") _,
-            out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+        fused_rows_loop!(
+            concat!(
+                "ldrd r4, r5, [lr], #8\n",
+                "add r8, r8, r4\n",
+                "add r9, r9, r5\n",
+                "ldrd r4, r5, [lr], #8\n",
+                "add r10, r10, r4\n",
+                "add r11, r11, r5\n",
+                "vmov s0, s1, r8, r9\n",
+                "vmov s2, s3, r10, r11\n",
+                "vcvt.f32.s32 s0, s0\n",
+                "vcvt.f32.s32 s1, s1\n",
+                "vcvt.f32.s32 s2, s2\n",
+                "vcvt.f32.s32 s3, s3\n",
+                "add r0, lr, #{factors} - 16\n",
+                "vldmia r0, {{s4-s7}}\n",
+                "vmul.f32 s0, s0, s4\n",
+                "vmul.f32 s1, s1, s5\n",
+                "vmul.f32 s2, s2, s6\n",
+                "vmul.f32 s3, s3, s7\n",
+            ),
+            "vstmia r0!, {{s0-s3}}",
+            y.as_mut_ptr(),
+            OUTPUTS / 4,
+            bias.as_ptr(),
+            x.as_ptr(),
+            rows.as_ptr(),
+            [steps = const S / 4, factors = const 12 * OUTPUTS,],
+            [out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,]
         );
     }
     true
