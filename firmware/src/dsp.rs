@@ -2,12 +2,14 @@
 //! call into halfword pairs `(x₀, x₂)` and `(x₁, x₃)` per group of four; each 32-bit load of
 //! four int8 row bytes is split into the matching sign-extended pairs (`SXTB16`, and
 //! `SXTB16 …, ROR #8` for the odd bytes) and multiply-accumulated two at a time (`SMLAD`).
-//! The attention's keys and values, kept as int16, load as halfword pairs directly (`LDRD`, no
+//! The attention's keys, kept as int16, load as halfword pairs directly (`LDM`, no
 //! unpacking); the linears' weights, widened to int16 in flash and interleaved in groups of
-//! four rows, load 16 values of a group with two `LDM`s. The per-channel
-//! requantization runs its high-word path in one loop (`SMULL`, `SSAT`), and the attention's
-//! weights theirs (one near-table load a weight, the far table's product past 8192), after the
-//! near table's fill (`SMMULR`).
+//! four rows, load 16 values of a group with two `LDM`s, and so do the attention's values,
+//! kept in the same layout. The linears requantize (`SMULL`, `SSAT`) or dequantize
+//! (`VCVT`, `VMUL`) each group's accumulators in the same pass; the attention's weights take
+//! one near-table load a weight (the far table's product past 8192) after the near table's
+//! fill (`SMMULR`). The head's f32 linears run on `VMLA.F32`, the LayerNorm's root on
+//! `VSQRT.F32`, the activations' quantization on `VDIV` and `VCVT`.
 //! SMLAD's sum wraps like the reference kernels', so the results equal
 //! [`shared_model::learned::inference::kernels::dot_rows_reference`] and
 //! [`shared_model::learned::inference::kernels::dot_rows_wide_reference`] for every input, and
@@ -547,7 +549,7 @@ fn requantize_high_words(acc: &[i32], bias: &[[u8; 4]], multiplier: &[[u8; 4]], 
 
 /// The weight of lane `$r` (an explicit register holding the distance `d`) in
 /// [`weights_from_tables`]' loop: below 8192 the near weight, one load; from there on a jump
-/// to [`far_weight`]'s code at label `$far`, which comes back to label `$back`.
+/// to `far_weight!`'s code at label `$far`, which comes back to label `$back`.
 macro_rules! near_weight_of {
     ($r:literal, $far:literal, $back:literal) => {
         concat!("cmp ", $r, ", #8192\n", "bhs ", $far, "f\n", "ldrh ", $r, ", [{near}, ", $r, ", lsl #1]\n", $back, ":\n")
@@ -622,7 +624,7 @@ const NEAR_BYTES: usize = 2 * NEAR_ENTRIES;
 
 /// [`attention_weights`] over the first `4 · ⌊n/4⌋` products in one loop, four a turn: one
 /// `LDM` of the products into r2-r5, per lane the distance `d = max − p` and its weight
-/// ([`near_weight_of`]; [`far_weight`] from 8192 on), the four packed in two words (`PKHBT`),
+/// ([`near_weight_of`]; `far_weight!` from 8192 on), the four packed in two words (`PKHBT`),
 /// stored by one `STRD` and summed by two `SMLAD`s with `(1, 1)`. Returns how many it wrote
 /// and their sum; none where `out` is not word-aligned.
 fn weights_from_tables(products: &[i32], max: i32, table: &ExpTable, out: &mut [i16]) -> (usize, u32) {
@@ -1001,7 +1003,7 @@ fn linear_requantized_fused(l: &LinearI8<'_>, x: &[i16], y: &mut [i16], relu: bo
     true
 }
 
-/// [`linear_i8_dequantized`] in one pass for the network's dequantized linears of the blob
+/// [`products_dequantized`] in one pass for the network's dequantized linears of the blob
 /// ([`model::widened`]): 32 or 128 inputs (`S`), 32 outputs, `y` as long and word-aligned, `x`
 /// word-aligned, the dequantization factors `12 · 32` bytes past the biases (as in the blob).
 /// Per group of four rows the products ([`four_row_products`]), the biases added, the sums
@@ -1146,7 +1148,7 @@ impl IntKernels for DspDot {
         }
     }
 
-    /// A full window's head ([`value_index`]'s layout is the linears' interleaved one, eight
+    /// A full window's head ([`shared_model::learned::inference::kernels::value_index`]'s layout is the linears' interleaved one, eight
     /// rows of `WINDOW`): [`dot_rows_interleaved`]; the reference otherwise.
     fn attention_values(values: &[i16], weights: &[i16], sums: &mut [i32]) {
         let aligned = (values.as_ptr() as usize).is_multiple_of(4) && (weights.as_ptr() as usize).is_multiple_of(4);
@@ -1245,10 +1247,12 @@ impl IntKernels for DspDot {
 /// Compares [`DspDot`] with the reference kernels on pseudo-random rows and vectors of every
 /// length from 0 to 131 (past the packed maximum), at every start alignment, with strides
 /// equal to and longer than the length and more rows than the bytes hold, extremes (int8
-/// ±127 and −128, int16 ±32767 and −32768) included; the attention's int16 rows (keys and
-/// values, with the scores' maximum) the same way up to past the window's length; the
-/// requantization on any accumulators, multipliers and shifts; then the network's weight
-/// matrices. Returns the cases compared and the mismatches.
+/// ±127 and −128, int16 ±32767 and −32768) included; the attention's int16 rows (keys, with
+/// the scores' maximum) the same way up to past the window's length, and a head's weighted
+/// sums over its values; the requantization on any accumulators, multipliers and shifts; the
+/// attention's weights and their table ([`self_test_weights`]); the quantization; the blob's
+/// linears fused ([`self_test_fused`]); the f32 kernels ([`self_test_f32`]); then the
+/// network's weight matrices. Returns the cases compared and the mismatches.
 pub fn self_test() -> (u32, u32) {
     let mut state = 0x2545_F491_u32;
     let mut next = || {

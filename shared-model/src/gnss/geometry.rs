@@ -128,8 +128,7 @@ pub fn azimuth_elevation_f32_of_enu(enu: &Vec3) -> (f64, f64) {
 }
 
 /// `(sin x, cos x)` in f32 arithmetic only (|x| up to a few turns: the tokens' angles, the
-/// broadcast ionosphere's):
-/// `x` reduced by the nearest multiple `k` of π/2 with π/2 in three parts (Cody-Waite: each
+/// broadcast ionosphere's): `x` reduced by the nearest multiple `k` of π/2 with π/2 in three parts (Cody-Waite: each
 /// product with `k` exact), then Cephes' minimax polynomials on |r| ≤ π/4 (S. Moshier, Cephes
 /// `sinf.c`), the quadrant chosen by `k mod 4`. Within 2·10⁻⁷ of the exact values (a test
 /// against libm), where libm's `sinf` and `cosf` take the Cortex-M4F's software doubles.
@@ -199,11 +198,12 @@ mod tests {
 
     #[test]
     fn f32_sine_and_cosine_follow_libm() {
-        // Elevations and azimuths as the tokens give them (−π/2 .. 2π and a turn beyond),
-        // every 10⁻⁴ rad and the quadrants' edges.
+        // Elevations and azimuths as the tokens give them (−π/2 .. 2π and a turn beyond) and
+        // the broadcast ionosphere's pierce-point angles (down to −3π), every 10⁻⁴ rad and the
+        // quadrants' edges.
         let mut worst = 0.0f64;
-        let edges = (-4..=12).map(|q| q as f32 * core::f32::consts::FRAC_PI_2);
-        for x in (-20_000..=70_000).map(|i| i as f32 * 1e-4).chain(edges) {
+        let edges = (-7..=12).map(|q| q as f32 * core::f32::consts::FRAC_PI_2);
+        for x in (-100_000..=70_000).map(|i| i as f32 * 1e-4).chain(edges) {
             let (s, c) = sin_cos_f32(x);
             let exact = f64::from(x);
             worst = worst.max((f64::from(s) - libm::sin(exact)).abs()).max((f64::from(c) - libm::cos(exact)).abs());
